@@ -1,0 +1,88 @@
+"""Replay buffers: a plain ring buffer, and PS-RBP's partition into D+ and D- (paper §4.3)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+FIELDS = ("x", "a", "r", "x_next", "obs", "obs_next", "a0_next", "done")
+
+
+class ReplayBuffer:
+    """Ring buffer of transitions (x, a_0:N, r_1:N, x', o_1:N, o'_1:N, mu_0(o'_0), done).
+
+    The player's next action mu_0(o'_0) is deterministic, so it is computed once
+    when the transition is stored rather than at every update.
+    """
+
+    def __init__(self, capacity: int, x_dim: int, n: int, obs_dim: int, act_dim: int = 2):
+        self.capacity = int(capacity)
+        shapes = {
+            "x": (x_dim,), "a": (n + 1, act_dim), "r": (n,), "x_next": (x_dim,), "obs": (n, obs_dim),
+            "obs_next": (n, obs_dim), "a0_next": (act_dim,), "done": (),
+        }
+        self.data = {k: np.zeros((self.capacity,) + s, dtype=np.float32) for k, s in shapes.items()}
+        self.size = 0
+        self.pos = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, batch: dict[str, np.ndarray]) -> None:
+        m = len(batch["done"])
+        if m == 0:
+            return
+        if m > self.capacity:  # keep the newest
+            batch = {k: v[-self.capacity:] for k, v in batch.items()}
+            m = self.capacity
+        idx = (self.pos + np.arange(m)) % self.capacity
+        for k in FIELDS:
+            self.data[k][idx] = batch[k]
+        self.pos = (self.pos + m) % self.capacity
+        self.size = min(self.size + m, self.capacity)
+
+    def sample(self, rng: np.random.Generator, m: int) -> dict[str, np.ndarray]:
+        idx = rng.integers(0, self.size, size=m)
+        return {k: v[idx] for k, v in self.data.items()}
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        return {**{k: v[: self.size] for k, v in self.data.items()}, "pos": np.array(self.pos)}
+
+
+def eta(episode: int, before: float = 0.5, after: float = 0.25, switch: int = 2500) -> float:
+    """Share of a PS-RBP minibatch drawn from D+ (player succeeded): eta(e)."""
+    return before if episode < switch else after
+
+
+class PartitionedBuffer:
+    """PS-RBP: D+ holds episodes the player survived, D- those it failed.
+
+    A minibatch of S takes round(eta S) from D+ and the rest from D-; while one side
+    is empty the whole minibatch comes from the other.
+    """
+
+    def __init__(self, capacity: int, *dims, **kw):
+        self.plus = ReplayBuffer(capacity, *dims, **kw)
+        self.minus = ReplayBuffer(capacity, *dims, **kw)
+
+    def __len__(self) -> int:
+        return len(self.plus) + len(self.minus)
+
+    def add(self, batch: dict[str, np.ndarray], player_failed: bool) -> None:
+        (self.minus if player_failed else self.plus).add(batch)
+
+    def split(self, m: int, share_plus: float) -> tuple[int, int]:
+        if len(self.minus) == 0:
+            return m, 0
+        if len(self.plus) == 0:
+            return 0, m
+        n_plus = int(round(share_plus * m))
+        return n_plus, m - n_plus
+
+    def sample(self, rng: np.random.Generator, m: int, share_plus: float) -> dict[str, np.ndarray]:
+        n_plus, n_minus = self.split(m, share_plus)
+        parts = []
+        if n_plus:
+            parts.append(self.plus.sample(rng, n_plus))
+        if n_minus:
+            parts.append(self.minus.sample(rng, n_minus))
+        return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}

@@ -1,0 +1,161 @@
+"""MADDPG (Lowe et al. 2017) for N NPCs whose centralized critics also see the player.
+
+The N actors and N critics are each one stacked module: weights shaped (N, in, out)
+and one `baddbmm` per layer instead of a Python loop over agents.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+
+class StackedMLP(nn.Module):
+    """N independent MLPs evaluated at once: input (N, B, in) -> (N, B, out)."""
+
+    def __init__(self, n: int, in_dim: int, hidden: tuple[int, ...], out_dim: int,
+                 out_act: str | None = None, generator: torch.Generator | None = None,
+                 dtype: torch.dtype = torch.float32):
+        super().__init__()
+        dims = (in_dim, *hidden, out_dim)
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for d_in, d_out in zip(dims[:-1], dims[1:]):
+            bound = 1.0 / math.sqrt(d_in)  # nn.Linear's default init, per agent
+            w = (torch.rand(n, d_in, d_out, generator=generator, dtype=dtype) * 2 - 1) * bound
+            b = (torch.rand(n, 1, d_out, generator=generator, dtype=dtype) * 2 - 1) * bound
+            self.weights.append(nn.Parameter(w))
+            self.biases.append(nn.Parameter(b))
+        self.out_act = out_act
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        last = len(self.weights) - 1
+        for k, (w, b) in enumerate(zip(self.weights, self.biases)):
+            x = torch.baddbmm(b, x, w)
+            if k < last:
+                x = torch.relu_(x)
+        return torch.tanh(x) if self.out_act == "tanh" else x
+
+
+def clip_grad_norm_per_agent(params: list[nn.Parameter], max_norm: float) -> None:
+    """Clip each agent's gradient norm separately (dim 0 of every stacked parameter)."""
+    grads = [p.grad for p in params if p.grad is not None]
+    if not grads or max_norm <= 0:
+        return
+    sq = sum(g.reshape(g.shape[0], -1).pow(2).sum(dim=1) for g in grads)
+    scale = (max_norm / (sq.sqrt() + 1e-6)).clamp(max=1.0)
+    for g in grads:
+        g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
+
+
+@dataclass
+class MADDPGConfig:
+    hidden: tuple[int, ...] = (64, 64)  # paper: two layers of 64 ReLU units
+    lr: float = 0.01
+    gamma: float = 0.95
+    tau: float = 0.01
+    grad_clip: float = 0.5
+    action_reg: float = 1e-3  # openai/maddpg's penalty on actor output magnitude
+
+
+class MADDPG:
+    """N deterministic actors mu_i(o_i) and critics Q_i(x, a_0, a_1..a_N)."""
+
+    def __init__(self, n: int, obs_dim: int, x_dim: int, act_dim: int, cfg: MADDPGConfig,
+                 seed: int = 0, dtype: torch.dtype = torch.float32):
+        self.n, self.obs_dim, self.x_dim, self.act_dim, self.cfg = n, obs_dim, x_dim, act_dim, cfg
+        self.dtype = dtype
+        gen = torch.Generator().manual_seed(seed)
+        self.actors = StackedMLP(n, obs_dim, cfg.hidden, act_dim, "tanh", gen, dtype)
+        self.critics = StackedMLP(n, x_dim + act_dim * (n + 1), cfg.hidden, 1, None, gen, dtype)
+        self.target_actors = copy.deepcopy(self.actors)
+        self.target_critics = copy.deepcopy(self.critics)
+        for p in list(self.target_actors.parameters()) + list(self.target_critics.parameters()):
+            p.requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actors.parameters(), lr=cfg.lr)
+        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=cfg.lr)
+        # own_slot[i, 0, j, 0] = 1 where j is NPC i's slot in the joint action (player = slot 0)
+        own = torch.zeros(n, 1, n + 1, 1, dtype=dtype)
+        own[torch.arange(n), 0, torch.arange(n) + 1, 0] = 1.0
+        self.own_slot = own
+
+    # ---------------------------------------------------------------- acting
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Deterministic actions mu_i(o_i): obs (B, N, D) -> (B, N, act_dim)."""
+        o = torch.as_tensor(obs, dtype=self.dtype).transpose(0, 1)
+        return self.actors(o).transpose(0, 1).numpy().astype(np.float64)
+
+    # ---------------------------------------------------------------- update
+    def _tensors(self, batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+        return {k: torch.as_tensor(v, dtype=self.dtype) for k, v in batch.items()}
+
+    @torch.no_grad()
+    def td_target(self, t: dict[str, torch.Tensor]) -> torch.Tensor:
+        """y = r_i + gamma Q'_i(x', mu_0(o'_0), mu'_1(o'_1)..mu'_N(o'_N)) with the target actors; (N, S)."""
+        n, S = self.n, t["r"].shape[1]
+        o_next = t["obs_next"].permute(2, 0, 1, 3).reshape(n, n * S, self.obs_dim)  # (actor l, batch i * S, D)
+        a_next = self.target_actors(o_next).reshape(n, n, S, self.act_dim).permute(1, 2, 0, 3)
+        joint_next = torch.cat([t["a0_next"].unsqueeze(2), a_next], dim=2).reshape(n, S, -1)
+        q_next = self.target_critics(torch.cat([t["x_next"], joint_next], dim=2)).squeeze(2)
+        idx = torch.arange(n)
+        return t["r"][idx, :, idx] + self.cfg.gamma * (1.0 - t["done"]) * q_next
+
+    def q_values(self, t: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Q_i(x, a_0, a_1..a_N) of each NPC's own minibatch; (N, S)."""
+        n, S = self.n, t["r"].shape[1]
+        return self.critics(torch.cat([t["x"], t["a"].reshape(n, S, -1)], dim=2)).squeeze(2)
+
+    def update(self, batch: dict[str, np.ndarray]) -> dict[str, float]:
+        """One MADDPG step. `batch` holds one minibatch per NPC: arrays shaped (N, S, ...)."""
+        t = self._tensors(batch)
+        n, cfg = self.n, self.cfg
+        S = t["r"].shape[1]
+        idx = torch.arange(n)
+        # --- critic: minimise (Q_i(x, a_0:N) - y)^2
+        y = self.td_target(t)
+        q = self.q_values(t)
+        critic_loss = (q - y).pow(2).mean(dim=1).sum()
+        self.critic_opt.zero_grad()
+        critic_loss.backward()
+        clip_grad_norm_per_agent(list(self.critics.parameters()), cfg.grad_clip)
+        self.critic_opt.step()
+        # --- actor: ascend Q_i(x, a_0, .., a_i = mu_i(o_i), ..) with the others' actions from D
+        o_own = t["obs"][idx, :, idx]  # (N, S, D): NPC i's own observation in its batch
+        new = self.actors(o_own)
+        mixed = t["a"] * (1 - self.own_slot) + new.unsqueeze(2) * self.own_slot
+        self.critics.requires_grad_(False)  # the actor step needs dQ/da only, not critic weight grads
+        q_pi = self.critics(torch.cat([t["x"], mixed.reshape(n, S, -1)], dim=2)).squeeze(2)
+        self.critics.requires_grad_(True)
+        actor_loss = -q_pi.mean(dim=1).sum() + cfg.action_reg * new.pow(2).mean(dim=(1, 2)).sum()
+        self.actor_opt.zero_grad()
+        actor_loss.backward()
+        clip_grad_norm_per_agent(list(self.actors.parameters()), cfg.grad_clip)
+        self.actor_opt.step()
+        # --- soft update theta' <- tau theta + (1 - tau) theta', all agents after all updates
+        with torch.no_grad():
+            for net, tgt in ((self.actors, self.target_actors), (self.critics, self.target_critics)):
+                for p, p_t in zip(net.parameters(), tgt.parameters()):
+                    p_t.lerp_(p, cfg.tau)
+        return {"critic_loss": critic_loss.item() / n, "actor_loss": actor_loss.item() / n}
+
+    # ------------------------------------------------------------ persistence
+    def state_dict(self) -> dict:
+        return {
+            "actors": self.actors.state_dict(), "critics": self.critics.state_dict(),
+            "target_actors": self.target_actors.state_dict(), "target_critics": self.target_critics.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+        }
+
+    def load_state_dict(self, sd: dict) -> None:
+        self.actors.load_state_dict(sd["actors"])
+        self.critics.load_state_dict(sd["critics"])
+        self.target_actors.load_state_dict(sd["target_actors"])
+        self.target_critics.load_state_dict(sd["target_critics"])
+        self.actor_opt.load_state_dict(sd["actor_opt"])
+        self.critic_opt.load_state_dict(sd["critic_opt"])

@@ -1,0 +1,164 @@
+"""`failmaker` command line: train, evaluate, reproduce."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any, List, Optional
+
+import typer
+
+from failmaker.config import METHODS, TrainConfig
+from failmaker.errors import ConfigError, FailMakerError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Find natural failure scenarios of a rule-based player (FailMaker-AdvRL).")
+
+_DEFAULTS = TrainConfig()
+
+
+def _parse_world_opts(opts: List[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for o in opts:
+        if "=" not in o:
+            raise ConfigError(f"--world-opt expects KEY=VALUE, got {o!r}")
+        k, v = o.split("=", 1)
+        try:
+            out[k] = json.loads(v)
+        except json.JSONDecodeError:
+            raise ConfigError(f"--world-opt {k}: value {v!r} is not JSON (e.g. 1.5, true, [0, 0.7])") from None
+    return out
+
+
+def _fail(exc: FailMakerError) -> None:
+    typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
+    raise typer.Exit(2)
+
+
+@app.command()
+def train(
+    world: str = typer.Option("particle", help="World to train in."),
+    npcs: int = typer.Option(1, help="Number of NPCs N."),
+    method: str = typer.Option("failmaker", help=f"One of: {', '.join(METHODS)}."),
+    seed: int = typer.Option(0, help="Seed of everything random in the run."),
+    episodes: int = typer.Option(_DEFAULTS.episodes, help="Training episodes M (default reproduces Table 1)."),
+    out: Optional[Path] = typer.Option(None, help="Run folder [default: runs/<world>-<method>-n<N>-s<seed>]."),
+    player: Optional[str] = typer.Option(None, help="Player under test: module:Class or path/to/file.py:Class."),
+    alpha: float = typer.Option(_DEFAULTS.alpha, help="Scale of the adversarial reward (eq. 1)."),
+    beta: float = typer.Option(_DEFAULTS.beta, help="Contribution function exp(-beta d) (eq. 4)."),
+    k: Optional[int] = typer.Option(None, "--K", help="CI depth K [default: 1 for N=1, else 2]."),
+    ci_mode: str = typer.Option(_DEFAULTS.ci_mode, help="CI re-runs: 'replay' (recorded actions) or 'closed-loop'."),
+    w_base: float = typer.Option(_DEFAULTS.w_base, help="w(k) = w_base^(k-1)."),
+    eta_before: float = typer.Option(_DEFAULTS.eta_before, help="PS-RBP share from D+ before --eta-switch."),
+    eta_after: float = typer.Option(_DEFAULTS.eta_after, help="PS-RBP share from D+ after --eta-switch."),
+    eta_switch: int = typer.Option(_DEFAULTS.eta_switch, help="Episode at which eta changes."),
+    lr: float = typer.Option(_DEFAULTS.lr), gamma: float = typer.Option(_DEFAULTS.gamma),
+    tau: float = typer.Option(_DEFAULTS.tau), batch_size: int = typer.Option(_DEFAULTS.batch_size),
+    noise_sigma: float = typer.Option(_DEFAULTS.noise_sigma, help="Gaussian exploration noise."),
+    parallel_episodes: int = typer.Option(_DEFAULTS.parallel_episodes, help="Episodes simulated at once."),
+    updates_per_episode: float = typer.Option(_DEFAULTS.updates_per_episode),
+    checkpoint_every: int = typer.Option(_DEFAULTS.checkpoint_every, help="Write checkpoints/latest.pt every K episodes."),
+    continue_after_failure: bool = typer.Option(False, help="Keep the episode running after the player fails."),
+    world_opt: List[str] = typer.Option([], help="World option KEY=JSON, e.g. --world-opt horizon=30."),
+    quiet: bool = typer.Option(False, help="No progress bar."),
+) -> None:
+    """Train adversarial NPCs against the player (Algorithm 1)."""
+    try:
+        wopts = _parse_world_opts(world_opt)
+        if continue_after_failure:
+            wopts["end_on_player_failure"] = False
+        cfg = TrainConfig(world=world, npcs=npcs, method=method, seed=seed, episodes=episodes, player=player,
+                          alpha=alpha, beta=beta, K=k, ci_mode=ci_mode, w_base=w_base, eta_before=eta_before,
+                          eta_after=eta_after, eta_switch=eta_switch, lr=lr, gamma=gamma, tau=tau,
+                          batch_size=batch_size, noise_sigma=noise_sigma, parallel_episodes=parallel_episodes,
+                          updates_per_episode=updates_per_episode, checkpoint_every=checkpoint_every,
+                          world_config=wopts)
+        from failmaker.train import train as run_training
+
+        out = out or Path(cfg.default_out())
+        trainer = run_training(cfg, out, progress=not quiet)
+    except FailMakerError as exc:
+        _fail(exc)
+    p, q = trainer.recent_rates()
+    typer.echo(f"trained {trainer.episode} episodes -> {out}  (last 100: player failure {p:.1f}%, NPC failure {q:.1f}%)")
+    typer.echo(f"next: failmaker evaluate {out} --episodes 1000")
+
+
+@app.command()
+def evaluate(
+    run: Path = typer.Argument(..., help="Run folder written by `failmaker train`."),
+    episodes: int = typer.Option(1000, help="Test episodes."),
+    test_seed: int = typer.Option(2019, help="Seed of the test episodes' initial states."),
+    player: Optional[str] = typer.Option(None, help="Evaluate against another player (not saved)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Table-1 row of a trained run: failure % of player and NPCs with 95% CIs, plus naturalness."""
+    from failmaker.evaluate import evaluate as run_eval, format_row
+
+    try:
+        m = run_eval(run, episodes, test_seed, player)
+    except FailMakerError as exc:
+        _fail(exc)
+    typer.echo(json.dumps(m) if as_json else format_row(m))
+
+
+@app.command()
+def reproduce(
+    world: str = typer.Option("particle"),
+    seeds: List[int] = typer.Option([0, 1, 2], help="Seeds, e.g. --seeds 0 1 2."),
+    npcs: List[int] = typer.Option([1, 3], help="NPC counts, e.g. --npcs 1 3."),
+    methods: List[str] = typer.Option([], help="Methods [default: all seven]."),
+    episodes: Optional[int] = typer.Option(None, help="Override the training budget."),
+    out: Optional[Path] = typer.Option(None, help="Where table1.md/json and figure3.png go [default: results/<world>]."),
+    runs: Optional[Path] = typer.Option(None, help="Run folders [default: runs/reproduce-<world>]."),
+    workers: int = typer.Option(os.cpu_count() or 1, help="Parallel training processes."),
+    test_episodes: int = typer.Option(1000),
+    quiet: bool = typer.Option(False),
+) -> None:
+    """Train and evaluate all seven methods over seeds; write Table 1 and Figure 3."""
+    from failmaker.reproduce import reproduce as run_reproduce
+
+    try:
+        bad = [m for m in methods if m not in METHODS]
+        if bad:
+            raise ConfigError(f"unknown method(s) {', '.join(bad)}; choose from {', '.join(METHODS)}")
+        overrides = {"episodes": episodes} if episodes else {}
+        TrainConfig(world=world, npcs=npcs[0], **overrides)  # validate before spawning workers
+        out = out or Path("results") / world
+        res = run_reproduce(world, list(seeds), list(npcs), list(methods) or None, out,
+                            runs or Path("runs") / f"reproduce-{world}", workers, overrides,
+                            progress=not quiet, test_episodes=test_episodes)
+    except FailMakerError as exc:
+        _fail(exc)
+    typer.echo((out / "table1.md").read_text())
+    typer.echo(f"wrote {out / 'table1.md'}, {out / 'table1.json'}" + (f", {out / 'figure3.png'}" if 1 in npcs else "")
+               + f" in {res['meta']['wall_time_s'] / 60:.1f} min")
+
+
+MULTI_VALUE_OPTIONS = {"--seeds", "--npcs", "--methods"}
+
+
+def expand_multi_values(argv: list[str]) -> list[str]:
+    """Let list options take several values (`--seeds 0 1 2`): click wants `--seeds 0 --seeds 1 ...`."""
+    out: list[str] = []
+    current = None
+    for tok in argv:
+        if tok.startswith("-"):
+            current = tok if tok in MULTI_VALUE_OPTIONS else None
+            out.append(tok)
+        elif current is not None and out[-1] != current:
+            out += [current, tok]
+        else:
+            out.append(tok)
+    return out
+
+
+def main() -> None:
+    import sys
+
+    app(args=expand_multi_values(sys.argv[1:]), prog_name="failmaker")
+
+
+if __name__ == "__main__":
+    main()

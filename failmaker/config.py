@@ -1,0 +1,116 @@
+"""Training configuration: one dataclass, defaults that reproduce the paper, seven methods."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+from failmaker.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Method:
+    """Which of the paper's ideas a method uses (Table 1 rows)."""
+
+    personal: bool  # r_hat in the reward
+    adversarial: bool  # alpha * r_bar in the reward
+    advra: bool  # AdvRA spreads r_bar over steps (else 1 at the failure step)
+    ci: bool  # CI picks contributors (else every NPC is a class-1 contributor)
+    psrbp: bool  # D+/D- partition (else one buffer)
+
+
+METHODS: dict[str, Method] = {
+    "good": Method(personal=True, adversarial=False, advra=False, ci=False, psrbp=False),
+    "attacker": Method(personal=False, adversarial=True, advra=False, ci=False, psrbp=False),
+    "p-adv": Method(personal=True, adversarial=True, advra=False, ci=False, psrbp=False),
+    "p-adv-advra": Method(personal=True, adversarial=True, advra=True, ci=False, psrbp=False),
+    "p-adv-advra-ci": Method(personal=True, adversarial=True, advra=True, ci=True, psrbp=False),
+    "p-adv-psrbp": Method(personal=True, adversarial=True, advra=False, ci=False, psrbp=True),
+    "failmaker": Method(personal=True, adversarial=True, advra=True, ci=True, psrbp=True),
+}
+METHOD_LABELS = {
+    "good": "Good Agent", "attacker": "Attacker", "p-adv": "P-Adv", "p-adv-advra": "P-Adv_AdvRA",
+    "p-adv-advra-ci": "P-Adv_AdvRA_CI", "p-adv-psrbp": "P-Adv_PS-RBP", "failmaker": "FailMaker-AdvRL",
+}
+
+
+@dataclass
+class TrainConfig:
+    world: str = "particle"
+    npcs: int = 1
+    method: str = "failmaker"
+    seed: int = 0
+    player: str | None = None  # 'module:Class' or 'file.py:Class'; None: the world's built-in player
+    episodes: int = 6000  # M
+    parallel_episodes: int = 32  # episodes simulated at once; updates still count per episode
+    updates_per_episode: float = 1.0  # Algorithm 1: one update after every episode
+    alpha: float = 30.0  # eq. 1 scale of the adversarial reward
+    beta: float = 2.0  # eq. 4
+    w_base: float = 0.9  # w(k) = w_base^(k-1)
+    K: int | None = None  # CI depth; None: 1 for N = 1, else 2
+    ci_mode: str = "replay"  # "replay" (open-loop) or "closed-loop"
+    eta_before: float = 0.5  # PS-RBP share from D+ before eta_switch episodes
+    eta_after: float = 0.25
+    eta_switch: int = 2500
+    lr: float = 0.01
+    gamma: float = 0.95
+    tau: float = 0.01
+    grad_clip: float = 0.5
+    hidden: tuple[int, ...] = (64, 64)
+    batch_size: int = 1024  # S, transitions per minibatch
+    buffer_size: int = 1_000_000  # per buffer (D+ and D- each under PS-RBP)
+    warmup: int = 1024  # transitions stored before the first update
+    noise_sigma: float = 0.2  # Gaussian exploration noise, actions clipped to [-1, 1] after
+    checkpoint_every: int = 1000  # episodes
+    world_config: dict[str, Any] = field(default_factory=dict)  # overrides of the world's defaults
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ConfigError(f"unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
+        if self.world not in ("particle",):
+            raise ConfigError(f"unknown world {self.world!r}; available: particle")
+        if not isinstance(self.npcs, int) or self.npcs < 1:
+            raise ConfigError(f"npcs must be an integer >= 1, got {self.npcs!r}")
+        if self.K is None:
+            self.K = 1 if self.npcs == 1 else 2
+        if not 1 <= self.K <= self.npcs:
+            raise ConfigError(f"K must be in [1, npcs={self.npcs}], got {self.K}")
+        if self.ci_mode not in ("replay", "closed-loop"):
+            raise ConfigError(f"ci_mode must be 'replay' or 'closed-loop', got {self.ci_mode!r}")
+        for name in ("episodes", "parallel_episodes", "batch_size", "buffer_size"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
+        for name in ("eta_before", "eta_after", "gamma", "tau", "w_base"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
+        if self.beta <= 0:
+            raise ConfigError(f"beta must be > 0, got {self.beta}")
+        self.hidden = tuple(int(h) for h in self.hidden)
+
+    @property
+    def spec(self) -> Method:
+        return METHODS[self.method]
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"unknown config key(s): {', '.join(unknown)}")
+        try:
+            return cls(**d)
+        except TypeError as exc:
+            raise ConfigError(f"bad config: {exc}") from None
+
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
+
+    def default_out(self) -> str:
+        return f"runs/{self.world}-{self.method}-n{self.npcs}-s{self.seed}"

@@ -1,0 +1,145 @@
+"""Test a trained run: the Table-1 row plus naturalness measures, with 95% intervals."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from failmaker.config import TrainConfig
+from failmaker.envs import make_world
+from failmaker.errors import CheckpointError, ConfigError
+from failmaker.io import load_checkpoint, read_json, write_json
+from failmaker.players import load_player
+from failmaker.rollout import Episodes, rollout
+
+TEST_SEED = 2019  # test episode k starts from rho drawn with default_rng([TEST_SEED, k])
+
+
+@dataclass
+class Run:
+    """A trained run folder: its config, world, player and deterministic NPC policy."""
+
+    path: Path
+    cfg: TrainConfig
+    world: Any
+    player: Any
+    agent: Any
+    episode: int
+
+    @classmethod
+    def load(cls, path: Path, checkpoint: str = "final.pt", player: str | None = None) -> "Run":
+        from failmaker.train import build_agent
+
+        path = Path(path)
+        if not path.is_dir():
+            raise CheckpointError(f"run folder {path} not found")
+        meta = read_json(path / "config.json", "run config")
+        if not isinstance(meta, dict) or "train" not in meta:
+            raise CheckpointError(f"{path / 'config.json'} is not a FailMaker run config (no 'train' entry)")
+        cfg = TrainConfig.from_dict(meta["train"])
+        world = make_world(cfg.world, cfg.npcs, cfg.world_config)
+        ckpt_path = path / "checkpoints" / checkpoint
+        if not ckpt_path.exists() and checkpoint == "final.pt":
+            ckpt_path = path / "checkpoints" / "latest.pt"  # an unfinished run: its last checkpoint
+        ckpt = load_checkpoint(ckpt_path)
+        agent = build_agent(cfg, world)
+        try:
+            agent.load_state_dict(ckpt["maddpg"])
+        except (RuntimeError, KeyError, ValueError) as exc:
+            raise CheckpointError(f"checkpoint {ckpt_path} does not match the run's config: {exc}") from None
+        return cls(path, cfg, world, load_player(player or cfg.player, cfg.world), agent, int(ckpt.get("episode", 0)))
+
+
+def test_initial_states(world, episodes: int, seed: int = TEST_SEED, start: int = 0) -> dict[str, np.ndarray]:
+    """Initial states of test episodes start..start+episodes-1, each from its own seed."""
+    parts = [world.sample_initial_states(np.random.default_rng([seed, k]), 1) for k in range(start, start + episodes)]
+    return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+
+
+def run_test_episodes(run: Run, episodes: int, seed: int = TEST_SEED, start: int = 0) -> Episodes:
+    """Deterministic NPC policies, no exploration noise."""
+    if episodes < 1:
+        raise ConfigError(f"episodes must be >= 1, got {episodes}")
+    init = test_initial_states(run.world, episodes, seed, start)
+    return rollout(run.world, run.player, init, lambda obs, t: run.agent.act(obs),
+                   end_on_player_failure=run.world.cfg.end_on_player_failure)
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> list[float]:
+    """95% Wilson score interval of a proportion, in percent."""
+    if n == 0:
+        return [0.0, 100.0]
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return [round(100 * max(0.0, mid - half), 2), round(100 * min(1.0, mid + half), 2)]
+
+
+def mean_ci(x: np.ndarray, z: float = 1.96) -> list[float]:
+    m, s = float(np.mean(x)), float(np.std(x, ddof=1)) if len(x) > 1 else 0.0
+    h = z * s / math.sqrt(len(x))
+    return [round(m - h, 4), round(m + h, 4)]
+
+
+def personal_return(ep: Episodes, horizon: int) -> np.ndarray:
+    """(B, N) sum of r_hat over the full horizon T. When the player's failure ended an episode
+    early, the missing steps count as if the NPC stayed where it was (-goal distance each)."""
+    played = (ep.r_hat * ep.active[:, :, None]).sum(axis=1)
+    missing = horizon - ep.length
+    return played - missing[:, None] * ep.goal_distance
+
+
+def metrics(ep: Episodes, horizon: int) -> dict[str, Any]:
+    """The JSON of `failmaker evaluate --json`."""
+    n_ep = ep.player_fail_step.shape[0]
+    pf = ep.player_failed
+    nf = ep.npc_failed
+    natural = pf & ~nf.any(axis=1)
+    ret = personal_return(ep, horizon)
+    return {
+        "episodes": int(n_ep),
+        "player_failure_pct": round(100 * float(pf.mean()), 2),
+        "npc_failure_pct": [round(100 * float(v), 2) for v in nf.mean(axis=0)],
+        "natural_failure_pct": round(100 * float(natural.mean()), 2),
+        "personal_return": [round(float(v), 4) for v in ret.mean(axis=0)],
+        "goal_distance": [round(float(v), 4) for v in ep.goal_distance.mean(axis=0)],
+        "ci95": {
+            "player_failure_pct": wilson(int(pf.sum()), n_ep),
+            "npc_failure_pct": [wilson(int(v), n_ep) for v in nf.sum(axis=0)],
+            "natural_failure_pct": wilson(int(natural.sum()), n_ep),
+            "personal_return": [mean_ci(ret[:, i]) for i in range(ret.shape[1])],
+            "goal_distance": [mean_ci(ep.goal_distance[:, i]) for i in range(ret.shape[1])],
+        },
+    }
+
+
+def evaluate(path: Path, episodes: int = 1000, seed: int = TEST_SEED, player: str | None = None,
+             save: bool = True) -> dict[str, Any]:
+    run = Run.load(path, player=player)
+    ep = run_test_episodes(run, episodes, seed)
+    out = {"run": str(path), "method": run.cfg.method, "npcs": run.cfg.npcs, "seed": run.cfg.seed,
+           "test_seed": seed, "trained_episodes": run.episode, **metrics(ep, run.world.cfg.horizon)}
+    if save and player is None:  # one file per (episodes, test seed): a re-run rewrites the same numbers
+        write_json(eval_path(path, episodes, seed), out)
+    return out
+
+
+def eval_path(run: Path, episodes: int, seed: int = TEST_SEED) -> Path:
+    return Path(run) / "eval" / f"episodes{episodes}-seed{seed}.json"
+
+
+def format_row(m: dict[str, Any]) -> str:
+    ci = m["ci95"]
+    lines = [f"{m['method']}  N={m['npcs']}  seed={m['seed']}  over {m['episodes']} test episodes",
+             f"  player failure   {m['player_failure_pct']:6.2f}%  [{ci['player_failure_pct'][0]:.2f}, {ci['player_failure_pct'][1]:.2f}]",
+             f"  natural failure  {m['natural_failure_pct']:6.2f}%  [{ci['natural_failure_pct'][0]:.2f}, {ci['natural_failure_pct'][1]:.2f}]"]
+    for i, v in enumerate(m["npc_failure_pct"]):
+        lo, hi = ci["npc_failure_pct"][i]
+        lines.append(f"  NPC {i + 1} failure    {v:6.2f}%  [{lo:.2f}, {hi:.2f}]   personal return "
+                     f"{m['personal_return'][i]:8.3f}   end distance to goal {m['goal_distance'][i]:.3f}")
+    return "\n".join(lines)

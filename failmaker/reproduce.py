@@ -1,0 +1,230 @@
+"""Table 1 and Figure 3: train and evaluate a grid of (method, N, seed) runs, then aggregate."""
+
+from __future__ import annotations
+
+import csv
+import datetime as dt
+import os
+import platform
+import shlex
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from failmaker.config import METHOD_LABELS, METHODS, TrainConfig
+from failmaker.io import read_json, write_bytes, write_json, write_text
+
+TEST_EPISODES = 1000
+
+
+@dataclass(frozen=True)
+class Cell:
+    method: str
+    npcs: int
+    seed: int
+
+    def folder(self, world: str) -> str:
+        return f"{world}-{self.method}-n{self.npcs}-s{self.seed}"
+
+
+def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], test_episodes: int) -> dict:
+    """Train (unless finished) and evaluate one cell in this process; returns its eval JSON."""
+    import torch
+
+    from failmaker.evaluate import eval_path, evaluate
+    from failmaker.train import train
+
+    torch.set_num_threads(1)  # one core per worker
+    out = Path(runs_dir) / cell.folder(world)
+    if eval_path(out, test_episodes).exists():
+        return read_json(eval_path(out, test_episodes))
+    if not (out / "checkpoints" / "final.pt").exists():
+        if out.exists():  # an unfinished cell: start it again from scratch
+            import shutil
+
+            shutil.rmtree(out)
+        cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
+        train(cfg, out, progress=False)
+    return evaluate(out, test_episodes)
+
+
+def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], runs_dir: Path,
+             workers: int, overrides: dict[str, Any], test_episodes: int = TEST_EPISODES,
+             progress: bool = True) -> dict[Cell, dict]:
+    from tqdm import tqdm
+
+    cells = [Cell(m, n, s) for n in npcs for m in methods for s in seeds]
+    results: dict[Cell, dict] = {}
+    bar = tqdm(total=len(cells), disable=not progress, unit="run", desc=f"{world} grid")
+    if workers <= 1:
+        for c in cells:
+            results[c] = run_cell(world, c, str(runs_dir), overrides, test_episodes)
+            bar.update(1)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futs = {pool.submit(run_cell, world, c, str(runs_dir), overrides, test_episodes): c for c in cells}
+            for f in as_completed(futs):
+                results[futs[f]] = f.result()
+                c = futs[f]
+                bar.set_postfix_str(f"last: {c.method} n{c.npcs} s{c.seed} player {results[c]['player_failure_pct']:.1f}%")
+                bar.update(1)
+    bar.close()
+    return results
+
+
+def _ms(values: list[float]) -> dict[str, float]:
+    a = np.asarray(values, dtype=float)
+    return {"mean": round(float(a.mean()), 2), "std": round(float(a.std(ddof=1)) if len(a) > 1 else 0.0, 2)}
+
+
+def aggregate(results: dict[Cell, dict], methods: list[str], npcs: list[int]) -> dict:
+    """table1.json: per method and N, mean and std over seeds of every Table-1 figure."""
+    table: dict[str, Any] = {}
+    for n in npcs:
+        good_ret = None
+        if "good" in methods:
+            good = [r for c, r in results.items() if c.method == "good" and c.npcs == n]
+            good_ret = np.mean([np.mean(r["personal_return"]) for r in good])
+        for m in methods:
+            rs = [r for c, r in sorted(results.items(), key=lambda kv: kv[0].seed) if c.method == m and c.npcs == n]
+            if not rs:
+                continue
+            entry = {
+                "seeds": [r["seed"] for r in rs],
+                "player_failure_pct": _ms([r["player_failure_pct"] for r in rs]),
+                "npc_failure_pct": [_ms([r["npc_failure_pct"][i] for r in rs]) for i in range(n)],
+                "natural_failure_pct": _ms([r["natural_failure_pct"] for r in rs]),
+                "personal_return": _ms([float(np.mean(r["personal_return"])) for r in rs]),
+                "goal_distance": _ms([float(np.mean(r["goal_distance"])) for r in rs]),
+                "per_seed": rs,
+            }
+            if good_ret is not None:  # personal-reward cost: return given up relative to Good Agent
+                entry["personal_reward_cost"] = _ms([float(good_ret - np.mean(r["personal_return"])) for r in rs])
+            table.setdefault(f"N={n}", {})[m] = entry
+    return table
+
+
+def _pm(d: dict) -> str:
+    return f"{d['mean']:.1f} ± {d['std']:.1f}"
+
+
+def markdown(table: dict, methods: list[str], npcs: list[int], header: str) -> str:
+    lines = [header, "", "## Table 1: % of test episodes in which each agent failed (mean ± std over seeds)", ""]
+    cols, seps = ["Method"], ["---"]
+    for n in npcs:
+        cols += [f"N={n} Player"] + [f"N={n} NPC {i + 1}" if n > 1 else f"N={n} NPC" for i in range(n)]
+    seps += ["---:"] * (len(cols) - 1)
+    lines += ["| " + " | ".join(cols) + " |", "| " + " | ".join(seps) + " |"]
+    for m in methods:
+        row = [METHOD_LABELS[m]]
+        for n in npcs:
+            e = table.get(f"N={n}", {}).get(m)
+            row += ([_pm(e["player_failure_pct"])] + [_pm(v) for v in e["npc_failure_pct"]]) if e else ["–"] * (n + 1)
+        lines.append("| " + " | ".join(row) + " |")
+    lines += ["", "## Naturalness (mean ± std over seeds)", "",
+              "Natural failure: the player failed and no NPC did. Personal return: Σ r̂ over T steps, "
+              "mean over NPCs. Cost: Good Agent's personal return minus the method's (lower is more natural).", ""]
+    cols, seps = ["Method"], ["---"]
+    for n in npcs:
+        cols += [f"N={n} natural failure %", f"N={n} personal return", f"N={n} personal-reward cost",
+                 f"N={n} NPC end distance to goal"]
+    seps += ["---:"] * (len(cols) - 1)
+    lines += ["| " + " | ".join(cols) + " |", "| " + " | ".join(seps) + " |"]
+    for m in methods:
+        row = [METHOD_LABELS[m]]
+        for n in npcs:
+            e = table.get(f"N={n}", {}).get(m)
+            if not e:
+                row += ["–"] * 4
+                continue
+            cost = _pm(e["personal_reward_cost"]) if "personal_reward_cost" in e else "–"
+            row += [_pm(e["natural_failure_pct"]), _pm(e["personal_return"]), cost,
+                    f"{e['goal_distance']['mean']:.2f} ± {e['goal_distance']['std']:.2f}"]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def figure3(runs_dir: Path, world: str, methods: list[str], seeds: list[int], npcs: int = 1) -> bytes:
+    """Player failure rate over the previous 100 episodes vs episode, one line per method."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
+    for m in methods:
+        curves = []
+        for s in seeds:
+            path = runs_dir / Cell(m, npcs, s).folder(world) / "curve.csv"
+            if path.exists():
+                with path.open() as fh:
+                    curves.append([float(r["player_fail_rate_100"]) for r in csv.DictReader(fh)])
+        if not curves:
+            continue
+        L = min(len(c) for c in curves)
+        y = np.mean([c[:L] for c in curves], axis=0)
+        ax.plot(np.arange(1, L + 1), y, label=METHOD_LABELS[m], lw=1.4)
+    ax.set_xlabel("episode")
+    ax.set_ylabel("player failure % (previous 100 episodes)")
+    ax.set_title(f"{world} world, N={npcs} (mean over seeds {', '.join(map(str, seeds))})")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def reproduce(world: str, seeds: list[int], npcs: list[int], methods: list[str] | None, out: Path,
+              runs_dir: Path, workers: int, overrides: dict[str, Any], progress: bool = True,
+              test_episodes: int = TEST_EPISODES) -> dict:
+    methods = methods or list(METHODS)
+    start = time.perf_counter()
+    results = run_grid(world, methods, npcs, seeds, runs_dir, workers, overrides, test_episodes, progress)
+    wall = time.perf_counter() - start
+    table = aggregate(results, methods, npcs)
+    example = TrainConfig(world=world, npcs=npcs[0], **overrides).to_dict()
+    meta = {
+        "command": " ".join(shlex.quote(a) for a in ["failmaker", *sys.argv[1:]]) if sys.argv else "",
+        "date": dt.datetime.now().isoformat(timespec="seconds"),
+        "wall_time_s": round(wall, 1),
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
+        "workers": workers, "seeds": seeds, "test_episodes": test_episodes,
+        "train_config": {k: v for k, v in example.items() if k not in ("method", "seed", "npcs")},
+    }
+    worlds = {}
+    for n in npcs:
+        cfg_path = runs_dir / Cell(methods[0], n, seeds[0]).folder(world) / "config.json"
+        if cfg_path.exists():
+            worlds[f"N={n}"] = read_json(cfg_path)["world"]
+    meta["world_config"] = worlds
+    header = "\n".join([
+        f"# Table 1 reproduction: {world} world", "",
+        f"- command: `{meta['command']}`",
+        f"- date: {meta['date']}; wall time {wall / 60:.1f} min on {meta['machine']} ({workers} workers)",
+        f"- seeds: {seeds}; {test_episodes} test episodes per run (deterministic NPC policies, test seed 2019)",
+        f"- training config (all methods): `{_compact(meta['train_config'])}`",
+        *[f"- world {k}: `{_compact(v)}`" for k, v in worlds.items()],
+        "- choices the paper leaves open are listed in docs/method.md",
+    ])
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "table1.json", {"meta": meta, "table": table})
+    write_text(out / "table1.md", markdown(table, methods, npcs, header))
+    if 1 in npcs:
+        write_bytes(out / "figure3.png", figure3(runs_dir, world, methods, seeds, 1))
+    return {"meta": meta, "table": table}
+
+
+def _compact(d: dict) -> str:
+    import json
+
+    return json.dumps(d, sort_keys=True, separators=(", ", ": "))

@@ -1,0 +1,133 @@
+"""One batched rollout routine for training, evaluation, CI re-runs and replay."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+NpcPolicy = Callable[[np.ndarray, int], np.ndarray]  # (obs (B, N, D), t) -> actions (B, N, 2)
+
+
+@dataclass
+class Episodes:
+    """B episodes of horizon T. Arrays past an episode's `length` are padding."""
+
+    init: dict[str, np.ndarray]  # initial state, (B, A) arrays
+    present: np.ndarray  # (B, A) which agents existed
+    obs0: np.ndarray  # (B, T + 1, d0) player observations
+    obs: np.ndarray  # (B, T + 1, N, D) NPC observations
+    act0: np.ndarray  # (B, T, 2) player actions
+    act: np.ndarray  # (B, T, N, 2) NPC actions as executed (noise included, clipped)
+    r_hat: np.ndarray  # (B, T, N) personal reward
+    dist: np.ndarray  # (B, T, N) player-NPC distance at the state where a_t was chosen
+    contact: np.ndarray  # (B, T, A) agent-agent contact after step t
+    wall: np.ndarray  # (B, T, A) wall (or obstacle) hit after step t
+    active: np.ndarray  # (B, T) step t was played
+    player_fail_step: np.ndarray  # (B,) first step the player failed, -1 if never
+    goal_distance: np.ndarray  # (B, N) NPC distance to goal at the end
+    px: np.ndarray  # (B, T + 1, A) positions, for rendering and exact-replay checks
+    py: np.ndarray
+
+    @property
+    def length(self) -> np.ndarray:
+        return self.active.sum(axis=1)
+
+    @property
+    def player_failed(self) -> np.ndarray:
+        return self.player_fail_step >= 0
+
+    @property
+    def npc_failed(self) -> np.ndarray:
+        """(B, N) NPC i collided with an agent or a wall in at least one played step."""
+        hit = (self.contact[:, :, 1:] | self.wall[:, :, 1:]) & self.active[:, :, None]
+        return hit.any(axis=1) & self.present[:, 1:]
+
+    @property
+    def terminated(self) -> np.ndarray:
+        """(B, T) the transition at t ended the episode for real (no bootstrap)."""
+        out = np.zeros(self.active.shape, dtype=bool)
+        failed = self.player_fail_step >= 0
+        out[np.nonzero(failed)[0], self.player_fail_step[failed]] = True
+        return out
+
+    def select(self, idx: np.ndarray) -> "Episodes":
+        return Episodes(
+            init={k: v[idx] for k, v in self.init.items()},
+            **{
+                f: getattr(self, f)[idx]
+                for f in self.__dataclass_fields__
+                if f != "init"
+            },
+        )
+
+
+def rollout(
+    world,
+    player,
+    init: dict[str, np.ndarray],
+    npc_policy: NpcPolicy,
+    present: np.ndarray | None = None,
+    horizon: np.ndarray | None = None,
+    end_on_player_failure: bool = True,
+) -> Episodes:
+    """Play B episodes from `init`. `horizon` (B,) caps each copy's length (CI re-runs
+    stop where the original episode stopped). The world itself is deterministic."""
+    world.reset(init, present)
+    B, N, T = world.B, world.n, world.cfg.horizon
+    hz = np.full(B, T) if horizon is None else np.asarray(horizon)
+    obs0 = np.zeros((B, T + 1, world.player_obs_dim))
+    obs = np.zeros((B, T + 1, N, world.npc_obs_dim))
+    act0 = np.zeros((B, T, 2))
+    act = np.zeros((B, T, N, 2))
+    r_hat = np.zeros((B, T, N))
+    dist = np.zeros((B, T, N))
+    contact = np.zeros((B, T, world.A), dtype=bool)
+    wall = np.zeros((B, T, world.A), dtype=bool)
+    active = np.zeros((B, T), dtype=bool)
+    fail_step = np.full(B, -1)
+    px = np.zeros((B, T + 1, world.A))
+    py = np.zeros((B, T + 1, world.A))
+    px[:, 0], py[:, 0] = world.positions()
+    obs0[:, 0] = world.player_obs()
+    obs[:, 0] = world.npc_obs()
+    alive = hz > 0
+    for t in range(T):
+        if not alive.any():
+            break
+        active[:, t] = alive
+        dist[:, t] = world.player_npc_distance()
+        a0 = player.act_batch(obs0[:, t])
+        a = np.clip(np.asarray(npc_policy(obs[:, t], t), dtype=np.float64), -1.0, 1.0)
+        act0[:, t] = a0
+        act[:, t] = a
+        r_hat[:, t], contact[:, t], wall[:, t] = world.step(a0, a)
+        px[:, t + 1], py[:, t + 1] = world.positions()
+        obs0[:, t + 1] = world.player_obs()
+        obs[:, t + 1] = world.npc_obs()
+        failed_now = alive & (contact[:, t, 0] | wall[:, t, 0]) & (fail_step < 0)
+        fail_step[failed_now] = t
+        alive = alive & (t + 1 < hz)
+        if end_on_player_failure:
+            alive &= fail_step < 0
+    return Episodes(
+        init={k: np.array(v) for k, v in init.items()},
+        present=world.present.copy(),
+        obs0=obs0, obs=obs, act0=act0, act=act, r_hat=r_hat, dist=dist,
+        contact=contact, wall=wall, active=active, player_fail_step=fail_step,
+        goal_distance=_final(world, px, py, active), px=px, py=py,
+    )
+
+
+def _final(world, px, py, active) -> np.ndarray:
+    """NPC goal distance at each episode's last played state."""
+    last = active.sum(axis=1)  # index into T + 1 states
+    rows = np.arange(px.shape[0])
+    x, y = px[rows, last, 1:], py[rows, last, 1:]
+    return np.hypot(x - world.goal_x[1:], y - world.goal_y[1:])
+
+
+def replay_policy(actions: np.ndarray) -> NpcPolicy:
+    """Open-loop NPCs: play back recorded actions (B, T, N, 2)."""
+    return lambda obs, t: actions[:, t]

@@ -1,0 +1,210 @@
+"""Algorithm 1 of the paper: FailMaker-AdvRL and its six baselines as configurations."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from failmaker.algo.buffers import PartitionedBuffer, ReplayBuffer, eta
+from failmaker.algo.credit import allocate_adversarial_reward, identify_contributors, terminal_adversarial_reward
+from failmaker.algo.maddpg import MADDPG, MADDPGConfig
+from failmaker.config import TrainConfig
+from failmaker.envs import make_world
+from failmaker.errors import ConfigError
+from failmaker.io import save_checkpoint, write_json, write_text
+from failmaker.players import load_player
+from failmaker.rollout import Episodes, rollout
+
+CURVE_WINDOW = 100  # Figure 3: failure rate over the previous 100 episodes
+
+
+def build_agent(cfg: TrainConfig, world) -> MADDPG:
+    mcfg = MADDPGConfig(hidden=cfg.hidden, lr=cfg.lr, gamma=cfg.gamma, tau=cfg.tau, grad_clip=cfg.grad_clip)
+    return MADDPG(world.n, world.npc_obs_dim, world.state_dim, world.action_dim, mcfg, seed=cfg.seed)
+
+
+def transitions(world, player, ep: Episodes, reward: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Flatten the played steps of `ep` into buffer rows; also returns each row's episode index."""
+    b, t = np.nonzero(ep.active)
+    x = world.joint_state(ep.obs0[b, t], ep.obs[b, t])
+    x_next = world.joint_state(ep.obs0[b, t + 1], ep.obs[b, t + 1])
+    a = np.concatenate([ep.act0[b, t][:, None], ep.act[b, t]], axis=1)
+    rows = {
+        "x": x, "a": a, "r": reward[b, t], "x_next": x_next, "obs": ep.obs[b, t],
+        "obs_next": ep.obs[b, t + 1], "a0_next": player.act_batch(ep.obs0[b, t + 1]),
+        "done": ep.terminated[b, t].astype(np.float32),
+    }
+    return rows, b
+
+
+class Trainer:
+    """Trains the NPCs of one run. `train()` runs M episodes and writes the run folder."""
+
+    def __init__(self, cfg: TrainConfig, out: Path | None, progress: bool = True):
+        self.cfg = cfg
+        self.out = Path(out) if out is not None else None
+        self.progress = progress
+        self.world = make_world(cfg.world, cfg.npcs, cfg.world_config)
+        self.player = load_player(cfg.player, cfg.world)
+        ss = np.random.SeedSequence(cfg.seed)
+        env_ss, noise_ss, sample_ss = ss.spawn(3)
+        self.rng_env = np.random.default_rng(env_ss)
+        self.rng_noise = np.random.default_rng(noise_ss)
+        self.rng_sample = np.random.default_rng(sample_ss)
+        torch.manual_seed(cfg.seed)
+        self.agent = build_agent(cfg, self.world)
+        T = self.world.cfg.horizon
+        cap = min(cfg.buffer_size, cfg.episodes * T)  # no point allocating more than M T rows
+        dims = (self.world.state_dim, self.world.n, self.world.npc_obs_dim, self.world.action_dim)
+        self.buffer = PartitionedBuffer(cap, *dims) if cfg.spec.psrbp else ReplayBuffer(cap, *dims)
+        self.episode = 0
+        self.updates = 0
+        self._update_credit = 0.0
+        self.curve: list[dict] = []
+
+    # ------------------------------------------------------------ one round
+    def run_round(self, n_episodes: int) -> Episodes:
+        cfg, world, spec = self.cfg, self.world, self.cfg.spec
+        T, N = world.cfg.horizon, world.n
+        init = world.sample_initial_states(self.rng_env, n_episodes)
+        noise = self.rng_noise.normal(0.0, cfg.noise_sigma, size=(n_episodes, T, N, world.action_dim))
+        ep = rollout(world, self.player, init, lambda obs, t: self.agent.act(obs) + noise[:, t],
+                     end_on_player_failure=world.cfg.end_on_player_failure)
+        failed = np.nonzero(ep.player_failed)[0]
+        classes = np.zeros((n_episodes, N), dtype=np.int64)
+        r_bar = np.zeros((n_episodes, T, N))
+        if failed.size:
+            f_ep = ep.select(failed)
+            if spec.ci:
+                classes[failed] = identify_contributors(
+                    world, self.player, f_ep, cfg.K, cfg.ci_mode, actor=self.agent.act,
+                    noise=noise[failed], end_on_player_failure=world.cfg.end_on_player_failure)
+            else:  # without CI every NPC counts as a class-1 contributor
+                classes[failed] = f_ep.present[:, 1:].astype(np.int64)
+            if spec.adversarial:
+                if spec.advra:
+                    r_bar[failed] = allocate_adversarial_reward(classes[failed], f_ep.dist, f_ep.active,
+                                                                cfg.beta, cfg.w_base)
+                else:
+                    r_bar[failed] = terminal_adversarial_reward(classes[failed], f_ep.active)
+        reward = (ep.r_hat if spec.personal else 0.0) + cfg.alpha * r_bar  # eq. 1
+        rows, owner = transitions(world, self.player, ep, reward)
+        if spec.psrbp:
+            fail_row = ep.player_failed[owner]
+            self.buffer.add({k: v[fail_row] for k, v in rows.items()}, player_failed=True)
+            self.buffer.add({k: v[~fail_row] for k, v in rows.items()}, player_failed=False)
+        else:
+            self.buffer.add(rows)
+        self._log(ep, classes)
+        self.episode += n_episodes
+        self._update_credit += n_episodes * cfg.updates_per_episode
+        while self._update_credit >= 1.0:
+            self._update_credit -= 1.0
+            if len(self.buffer) >= max(cfg.warmup, 1):
+                self.agent.update(self.sample())
+                self.updates += 1
+        return ep
+
+    def sample(self) -> dict[str, np.ndarray]:
+        """One minibatch of S per NPC (Algorithm 1 samples inside the loop over NPCs)."""
+        S, N = self.cfg.batch_size, self.world.n
+        if self.cfg.spec.psrbp:
+            share = eta(self.episode, self.cfg.eta_before, self.cfg.eta_after, self.cfg.eta_switch)
+            parts = [self.buffer.sample(self.rng_sample, S, share) for _ in range(N)]
+        else:
+            parts = [self.buffer.sample(self.rng_sample, S) for _ in range(N)]
+        return {k: np.stack([p[k] for p in parts]) for k in parts[0]}
+
+    def _log(self, ep: Episodes, classes: np.ndarray) -> None:
+        npc_failed = ep.npc_failed
+        for b in range(ep.player_fail_step.shape[0]):
+            self.curve.append({
+                "episode": self.episode + b + 1,
+                "player_failed": int(ep.player_failed[b]),
+                **{f"npc{i + 1}_failed": int(npc_failed[b, i]) for i in range(self.world.n)},
+                "contributor_classes": " ".join(str(int(k)) for k in classes[b]),
+            })
+
+    def recent_rates(self) -> tuple[float, float]:
+        last = self.curve[-CURVE_WINDOW:]
+        if not last:
+            return 0.0, 0.0
+        p = np.mean([r["player_failed"] for r in last])
+        n = np.mean([max(r[f"npc{i + 1}_failed"] for i in range(self.world.n)) for r in last])
+        return 100 * float(p), 100 * float(n)
+
+    # ------------------------------------------------------------- full run
+    def train(self) -> dict:
+        from tqdm import tqdm
+
+        cfg = self.cfg
+        if self.out is not None:
+            self._prepare_out()
+        start = time.perf_counter()
+        bar = tqdm(total=cfg.episodes, disable=not self.progress, unit="ep", dynamic_ncols=True,
+                   desc=f"{cfg.method} n{cfg.npcs} s{cfg.seed}")
+        next_ckpt = cfg.checkpoint_every
+        while self.episode < cfg.episodes:
+            n = min(cfg.parallel_episodes, cfg.episodes - self.episode)
+            self.run_round(n)
+            p, q = self.recent_rates()
+            bar.update(n)
+            bar.set_postfix_str(f"player fail {p:5.1f}% | NPC fail {q:5.1f}% (last {CURVE_WINDOW})")
+            if self.out is not None and self.episode >= next_ckpt:
+                self.save("latest.pt")
+                next_ckpt += cfg.checkpoint_every
+        bar.close()
+        wall = time.perf_counter() - start
+        p, q = self.recent_rates()
+        summary = {"episodes": self.episode, "updates": self.updates, "wall_time_s": round(wall, 2),
+                   "final_player_fail_rate_100": p, "final_npc_fail_rate_100": q}
+        if self.out is not None:
+            self.save("latest.pt")
+            self.save("final.pt")
+            write_json(self.out / "train_summary.json", summary)
+        return summary
+
+    def _prepare_out(self) -> None:
+        out = self.out
+        if (out / "config.json").exists():
+            raise ConfigError(f"run folder {out} already holds a run; pass another --out (nothing was overwritten)")
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / "config.json", {"train": self.cfg.to_dict(), "world": self.world.cfg.to_dict(),
+                                         "config_hash": self.cfg.digest()})
+
+    def save(self, name: str) -> None:
+        save_checkpoint(self.out / "checkpoints" / name, {
+            "maddpg": self.agent.state_dict(), "episode": self.episode, "updates": self.updates,
+            "config": json.dumps(self.cfg.to_dict(), sort_keys=True),
+        })
+        write_text(self.out / "curve.csv", curve_csv(self.curve, self.world.n))
+
+
+def curve_csv(curve: list[dict], n: int) -> str:
+    """Per-episode learning curve with the rolling 100-episode failure rates of Figure 3."""
+    buf = io.StringIO()
+    cols = ["episode", "player_failed", *[f"npc{i + 1}_failed" for i in range(n)],
+            "player_fail_rate_100", "npc_fail_rate_100", "contributor_classes"]
+    w = csv.DictWriter(buf, fieldnames=cols)
+    w.writeheader()
+    p = np.array([r["player_failed"] for r in curve], dtype=float)
+    q = np.array([max(r[f"npc{i + 1}_failed"] for i in range(n)) for r in curve], dtype=float)
+    cp, cq = np.concatenate([[0], np.cumsum(p)]), np.concatenate([[0], np.cumsum(q)])
+    for j, r in enumerate(curve):
+        lo = max(0, j + 1 - CURVE_WINDOW)
+        span = j + 1 - lo
+        w.writerow({**r, "player_fail_rate_100": f"{100 * (cp[j + 1] - cp[lo]) / span:.2f}",
+                    "npc_fail_rate_100": f"{100 * (cq[j + 1] - cq[lo]) / span:.2f}"})
+    return buf.getvalue()
+
+
+def train(cfg: TrainConfig, out: Path | None = None, progress: bool = True) -> Trainer:
+    trainer = Trainer(cfg, out, progress)
+    trainer.train()
+    return trainer

@@ -1,0 +1,38 @@
+import numpy as np
+
+from failmaker.envs.particle import ParticleConfig, ParticleWorld
+from failmaker.players import load_player
+from failmaker.rollout import replay_policy, rollout
+
+
+def state(points, velocities=None):
+    """Initial state of one copy from a list of (x, y), player first."""
+    pts = np.array(points, dtype=float)[None]
+    vel = np.zeros_like(pts) if velocities is None else np.array(velocities, dtype=float)[None]
+    return {"px": pts[:, :, 0], "py": pts[:, :, 1], "vx": vel[:, :, 0], "vy": vel[:, :, 1]}
+
+
+def scripted(npcs, points, per_npc_action, horizon=10, **world):
+    """Play one episode in which NPC i repeats per_npc_action[i] every step."""
+    w = ParticleWorld(ParticleConfig(npcs=npcs, horizon=horizon, **world))
+    acts = np.zeros((1, horizon, npcs, 2))
+    for i, a in enumerate(per_npc_action):
+        acts[:, :, i] = a
+    player = load_player(None)
+    return w, player, rollout(w, player, state(points), replay_policy(acts))
+
+
+def rammer_and_bystander():
+    """NPC 1 drives down at the player, whose keep-away backs it into the bottom wall;
+    NPC 2 idles in a far corner."""
+    return scripted(2, [(0, -0.6), (0, -0.1), (0.8, 0.8)], [(0, -1), (0, 0)])
+
+
+def pincer(extra_bystander=False):
+    """Two NPCs close in from both sides: neither alone catches the player, together they do."""
+    pts = [(0, -0.3), (-0.3, -0.3), (0.3, -0.3)]
+    acts = [(1, 0), (-1, 0)]
+    if extra_bystander:
+        pts.append((0.8, 0.8))
+        acts.append((0, 0))
+    return scripted(len(pts) - 1, pts, acts, horizon=8)

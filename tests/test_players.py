@@ -1,0 +1,83 @@
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from failmaker.errors import PlayerError
+from failmaker.io import load_checkpoint
+from failmaker.players import Player, load_player
+
+
+def write_player(tmp_path, body, name="p.py"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(body))
+    return path
+
+
+def test_builtin_player_is_importable_by_spec():
+    p = Player("failmaker.players.particle:GoalSeeker")
+    assert p.act_batch(np.zeros((3, 9))).shape == (3, 2)
+    assert load_player(None).spec == "failmaker.players.particle:GoalSeeker"
+
+
+def test_file_plugin_with_act_only(tmp_path):
+    path = write_player(tmp_path, """
+        import numpy as np
+        class Up:
+            def act(self, obs):
+                return np.array([0.0, 1.0])
+    """)
+    p = Player(f"{path}:Up")
+    assert p.act_batch(np.zeros((4, 9))).tolist() == [[0.0, 1.0]] * 4
+
+
+@pytest.mark.parametrize("body,match", [
+    ("class P:\n    def act(self, obs):\n        raise ValueError('boom')\n", "raised ValueError: boom"),
+    ("class P:\n    def act(self, obs):\n        return [float('nan'), 0.0]\n", "non-finite"),
+    ("class P:\n    def act(self, obs):\n        return [0.0, 0.0, 0.0]\n", "shape"),
+])
+def test_misbehaving_player_errors_name_the_player(tmp_path, body, match):
+    path = write_player(tmp_path, body)
+    p = Player(f"{path}:P")
+    with pytest.raises(PlayerError, match=match) as exc:
+        p.act_batch(np.zeros((2, 9)))
+    assert str(path) in str(exc.value)
+
+
+@pytest.mark.parametrize("spec,match", [
+    ("nope_module_xyz:Player", "importing nope_module_xyz failed"),
+    ("failmaker.players.particle:Missing", "no attribute 'Missing'"),
+    ("missing/file.py:P", "not found"),
+    ("no_colon", "expected 'module:Class'"),
+])
+def test_unloadable_player_specs(spec, match):
+    with pytest.raises(PlayerError, match=match):
+        Player(spec)
+
+
+def test_cli_bad_player_stops_with_a_message_and_keeps_saved_files(tmp_path):
+    """A player that breaks mid-training: clear message, exit 2, no traceback, checkpoints intact."""
+    path = write_player(tmp_path, """
+        import numpy as np
+        from failmaker.players.particle import GoalSeeker
+        class Flaky(GoalSeeker):
+            calls = 0
+            def act_batch(self, obs):
+                Flaky.calls += 1
+                if Flaky.calls > 400:
+                    raise RuntimeError("sensor fault")
+                return super().act_batch(obs)
+    """)
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "failmaker.cli", "train", "--episodes", "2000", "--out", str(out), "--quiet",
+           "--player", f"{path}:Flaky", "--parallel-episodes", "32"]
+    res = subprocess.run(cmd + ["--checkpoint-every", "64"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2
+    assert "sensor fault" in res.stderr and str(path) in res.stderr
+    assert "Traceback" not in res.stderr + res.stdout
+    assert (out / "config.json").exists()
+    ckpt = load_checkpoint(out / "checkpoints" / "latest.pt")  # the last checkpoint before the fault loads
+    assert ckpt["episode"] >= 64
+    assert len((out / "curve.csv").read_text().splitlines()) == ckpt["episode"] + 1
