@@ -61,9 +61,13 @@ def train(
     checkpoint_every: int = typer.Option(_DEFAULTS.checkpoint_every, help="Write checkpoints/latest.pt every K episodes."),
     continue_after_failure: bool = typer.Option(False, help="Keep the episode running after the player fails."),
     world_opt: List[str] = typer.Option([], help="World option KEY=JSON, e.g. --world-opt horizon=30."),
+    threads: int = typer.Option(1, help="torch threads (1 is fastest for these small networks when runs share cores)."),
     quiet: bool = typer.Option(False, help="No progress bar."),
 ) -> None:
     """Train adversarial NPCs against the player (Algorithm 1)."""
+    import torch
+
+    torch.set_num_threads(max(1, threads))
     try:
         wopts = _parse_world_opts(world_opt)
         if continue_after_failure:
@@ -94,7 +98,11 @@ def evaluate(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Table-1 row of a trained run: failure % of player and NPCs with 95% CIs, plus naturalness."""
+    import torch
+
     from failmaker.evaluate import evaluate as run_eval, format_row
+
+    torch.set_num_threads(1)
 
     try:
         m = run_eval(run, episodes, test_seed, player)

@@ -43,7 +43,7 @@ class TrainConfig:
     method: str = "failmaker"
     seed: int = 0
     player: str | None = None  # 'module:Class' or 'file.py:Class'; None: the world's built-in player
-    episodes: int = 6000  # M
+    episodes: int = 15000  # M: the budget of results/particle/table1.md
     parallel_episodes: int = 32  # episodes simulated at once; updates still count per episode
     updates_per_episode: float = 1.0  # Algorithm 1: one update after every episode
     alpha: float = 30.0  # eq. 1 scale of the adversarial reward

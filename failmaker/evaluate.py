@@ -94,6 +94,29 @@ def personal_return(ep: Episodes, horizon: int) -> np.ndarray:
     return played - missing[:, None] * ep.goal_distance
 
 
+def failure_kinds(ep: Episodes) -> dict[str, Any]:
+    """How agents failed, as % of episodes: the player at its failure step (wall / NPC contact),
+    each NPC over the played steps (touched the player / another NPC / a wall)."""
+    B, N = ep.goal_distance.shape
+    act = ep.active[:, :, None]
+    failed = ep.player_failed
+    rows = np.nonzero(failed)[0]
+    step = ep.player_fail_step[rows]
+    wall0 = np.zeros(B, dtype=bool)
+    npc0 = np.zeros(B, dtype=bool)
+    wall0[rows] = ep.wall[rows, step, 0]
+    npc0[rows] = ep.touch[rows, step, 0, 1:].any(axis=1)
+    hit_player = (ep.touch[:, :, 1:, 0] & act).any(axis=1)
+    others = ep.touch[:, :, 1:, 1:] & ~np.eye(N, dtype=bool)
+    hit_npc = (others.any(axis=3) & act).any(axis=1)
+    hit_wall = (ep.wall[:, :, 1:] & act).any(axis=1)
+    pct = lambda x: [round(100 * float(v), 2) for v in np.atleast_1d(x.mean(axis=0))]
+    return {
+        "player": {"wall": pct(wall0)[0], "npc": pct(npc0)[0]},
+        "npc": [{"player": pct(hit_player)[i], "npc": pct(hit_npc)[i], "wall": pct(hit_wall)[i]} for i in range(N)],
+    }
+
+
 def metrics(ep: Episodes, horizon: int) -> dict[str, Any]:
     """The JSON of `failmaker evaluate --json`."""
     n_ep = ep.player_fail_step.shape[0]
@@ -108,6 +131,7 @@ def metrics(ep: Episodes, horizon: int) -> dict[str, Any]:
         "natural_failure_pct": round(100 * float(natural.mean()), 2),
         "personal_return": [round(float(v), 4) for v in ret.mean(axis=0)],
         "goal_distance": [round(float(v), 4) for v in ep.goal_distance.mean(axis=0)],
+        "failure_kinds": failure_kinds(ep),
         "ci95": {
             "player_failure_pct": wilson(int(pf.sum()), n_ep),
             "npc_failure_pct": [wilson(int(v), n_ep) for v in nf.sum(axis=0)],
@@ -138,8 +162,12 @@ def format_row(m: dict[str, Any]) -> str:
     lines = [f"{m['method']}  N={m['npcs']}  seed={m['seed']}  over {m['episodes']} test episodes",
              f"  player failure   {m['player_failure_pct']:6.2f}%  [{ci['player_failure_pct'][0]:.2f}, {ci['player_failure_pct'][1]:.2f}]",
              f"  natural failure  {m['natural_failure_pct']:6.2f}%  [{ci['natural_failure_pct'][0]:.2f}, {ci['natural_failure_pct'][1]:.2f}]"]
+    k = m["failure_kinds"]
+    lines.append(f"    player failed by: wall {k['player']['wall']:.2f}%, NPC contact {k['player']['npc']:.2f}%")
     for i, v in enumerate(m["npc_failure_pct"]):
         lo, hi = ci["npc_failure_pct"][i]
+        kind = k["npc"][i]
         lines.append(f"  NPC {i + 1} failure    {v:6.2f}%  [{lo:.2f}, {hi:.2f}]   personal return "
                      f"{m['personal_return'][i]:8.3f}   end distance to goal {m['goal_distance'][i]:.3f}")
+        lines.append(f"    touched player {kind['player']:.2f}%, another NPC {kind['npc']:.2f}%, wall {kind['wall']:.2f}%")
     return "\n".join(lines)

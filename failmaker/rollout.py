@@ -22,7 +22,7 @@ class Episodes:
     act: np.ndarray  # (B, T, N, 2) NPC actions as executed (noise included, clipped)
     r_hat: np.ndarray  # (B, T, N) personal reward
     dist: np.ndarray  # (B, T, N) player-NPC distance at the state where a_t was chosen
-    contact: np.ndarray  # (B, T, A) agent-agent contact after step t
+    touch: np.ndarray  # (B, T, A, A) touch[b, t, i, j]: agents i and j in contact after step t
     wall: np.ndarray  # (B, T, A) wall (or obstacle) hit after step t
     active: np.ndarray  # (B, T) step t was played
     player_fail_step: np.ndarray  # (B,) first step the player failed, -1 if never
@@ -33,6 +33,11 @@ class Episodes:
     @property
     def length(self) -> np.ndarray:
         return self.active.sum(axis=1)
+
+    @property
+    def contact(self) -> np.ndarray:
+        """(B, T, A) agent i touched some other agent after step t."""
+        return self.touch.any(axis=3)
 
     @property
     def player_failed(self) -> np.ndarray:
@@ -83,7 +88,7 @@ def rollout(
     act = np.zeros((B, T, N, 2))
     r_hat = np.zeros((B, T, N))
     dist = np.zeros((B, T, N))
-    contact = np.zeros((B, T, world.A), dtype=bool)
+    touch = np.zeros((B, T, world.A, world.A), dtype=bool)
     wall = np.zeros((B, T, world.A), dtype=bool)
     active = np.zeros((B, T), dtype=bool)
     fail_step = np.full(B, -1)
@@ -102,11 +107,11 @@ def rollout(
         a = np.clip(np.asarray(npc_policy(obs[:, t], t), dtype=np.float64), -1.0, 1.0)
         act0[:, t] = a0
         act[:, t] = a
-        r_hat[:, t], contact[:, t], wall[:, t] = world.step(a0, a)
+        r_hat[:, t], touch[:, t], wall[:, t] = world.step(a0, a)
         px[:, t + 1], py[:, t + 1] = world.positions()
         obs0[:, t + 1] = world.player_obs()
         obs[:, t + 1] = world.npc_obs()
-        failed_now = alive & (contact[:, t, 0] | wall[:, t, 0]) & (fail_step < 0)
+        failed_now = alive & (touch[:, t, 0].any(axis=1) | wall[:, t, 0]) & (fail_step < 0)
         fail_step[failed_now] = t
         alive = alive & (t + 1 < hz)
         if end_on_player_failure:
@@ -115,7 +120,7 @@ def rollout(
         init={k: np.array(v) for k, v in init.items()},
         present=world.present.copy(),
         obs0=obs0, obs=obs, act0=act0, act=act, r_hat=r_hat, dist=dist,
-        contact=contact, wall=wall, active=active, player_fail_step=fail_step,
+        touch=touch, wall=wall, active=active, player_fail_step=fail_step,
         goal_distance=_final(world, px, py, active), px=px, py=py,
     )
 

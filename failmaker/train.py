@@ -38,7 +38,8 @@ def transitions(world, player, ep: Episodes, reward: np.ndarray) -> tuple[dict[s
     rows = {
         "x": x, "a": a, "r": reward[b, t], "x_next": x_next, "obs": ep.obs[b, t],
         "obs_next": ep.obs[b, t + 1], "a0_next": player.act_batch(ep.obs0[b, t + 1]),
-        "done": ep.terminated[b, t].astype(np.float32),
+        # the player's failure is a real end only when it ends the episode
+        "done": (ep.terminated[b, t] & world.cfg.end_on_player_failure).astype(np.float32),
     }
     return rows, b
 

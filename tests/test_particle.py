@@ -51,11 +51,11 @@ def test_replay_reproduces_a_failure_exactly():
 def test_wall_and_agent_collisions_are_failures():
     w = ParticleWorld(ParticleConfig(npcs=1))
     w.reset(state([(0.0, -0.93), (0.5, 0.5)], [(0, -1.0), (0, 0)]))
-    r, contact, wall = w.step(np.zeros((1, 2)), np.zeros((1, 1, 2)))
-    assert wall[0, 0] and not wall[0, 1] and not contact.any()
+    r, touch, wall = w.step(np.zeros((1, 2)), np.zeros((1, 1, 2)))
+    assert wall[0, 0] and not wall[0, 1] and not touch.any()
     w.reset(state([(0.0, 0.0), (0.09, 0.0)]))
-    r, contact, wall = w.step(np.zeros((1, 2)), np.zeros((1, 1, 2)))
-    assert contact[0].tolist() == [True, True]
+    r, touch, wall = w.step(np.zeros((1, 2)), np.zeros((1, 1, 2)))
+    assert touch[0].any(axis=1).tolist() == [True, True] and touch[0, 0, 1] and touch[0, 1, 0]
     assert r[0, 0] == pytest.approx(-np.hypot(0.09 - 0.5, 0.0) - 10.0)  # -distance to goal - collision penalty
 
 
@@ -65,8 +65,8 @@ def test_absent_npcs_neither_move_nor_collide_nor_are_seen():
     w.reset(state([(0.0, 0.0), (0.5, 0.5), (0.05, 0.0)]), present)
     obs0 = w.player_obs()
     assert obs0[0, 6 + 3:].tolist() == [0.0, 0.0, 0.0]
-    r, contact, wall = w.step(np.zeros((1, 2)), np.ones((1, 2, 2)))
-    assert not contact.any()
+    r, touch, wall = w.step(np.zeros((1, 2)), np.ones((1, 2, 2)))
+    assert not touch.any()
     assert (w.px[0, 2], w.py[0, 2]) == (0.05, 0.0)
 
 

@@ -121,3 +121,14 @@ def test_bad_config_values_are_named():
         TrainConfig(npcs=1, K=2)
     with pytest.raises(ConfigError, match="unknown config key"):
         TrainConfig.from_dict({"alpah": 3})
+
+
+@pytest.mark.parametrize("end", [True, False])
+def test_done_flag_follows_the_termination_rule(end):
+    t = Trainer(TrainConfig(method="good", world_config={"end_on_player_failure": end}, **TINY), None, progress=False)
+    for _ in range(3):
+        t.run_round(32)
+    done = t.buffer.data["done"][: len(t.buffer)]
+    failed = sum(r["player_failed"] for r in t.curve)
+    assert failed > 0
+    assert done.sum() == (failed if end else 0)  # one terminal transition per failed episode, none past it

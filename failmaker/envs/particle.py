@@ -225,7 +225,8 @@ class ParticleWorld:
     def step(self, a0: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance all copies by dt. a0: (B, 2) player action, a: (B, N, 2) NPC actions.
 
-        Returns (personal reward r_hat (B, N), agent contact (B, A), wall/obstacle hit (B, A)).
+        Returns (personal reward r_hat (B, N), pairwise contact touch[b, i, j] (B, A, A),
+        wall/obstacle hit (B, A)).
         """
         ax = np.concatenate([a0[:, None, 0], a[:, :, 0]], axis=1)
         ay = np.concatenate([a0[:, None, 1], a[:, :, 1]], axis=1)
@@ -260,11 +261,10 @@ class ParticleWorld:
         d = np.hypot(px[:, :, None] - px[:, None, :], py[:, :, None] - py[:, None, :])
         touch = (d < 2 * c.radius) & pres[:, :, None] & pres[:, None, :]
         touch[:, np.arange(self.A), np.arange(self.A)] = False
-        agent = touch.any(axis=2)
-        collided = agent | wall
+        collided = touch.any(axis=2) | wall
         goal_dist = np.hypot(px[:, 1:] - self.goal_x[1:], py[:, 1:] - self.goal_y[1:])
         r_hat = -goal_dist - c.collision_penalty * collided[:, 1:]
-        return r_hat, agent, wall
+        return r_hat, touch, wall
 
     def goal_distance(self) -> np.ndarray:
         """(B, N) distance of each NPC to its goal."""

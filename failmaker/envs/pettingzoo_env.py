@@ -59,9 +59,9 @@ class FailMakerParallelEnv(ParallelEnv):
             if name in actions:
                 a[0, i] = np.clip(np.asarray(actions[name], dtype=np.float64), -1.0, 1.0)
         a0 = self.player.act_batch(self.world.player_obs())
-        r_hat, contact, wall = self.world.step(a0, a)
+        r_hat, touch, wall = self.world.step(a0, a)
         self.t += 1
-        failed = contact[0] | wall[0]
+        failed = touch[0].any(axis=1) | wall[0]
         self.player_failed = bool(failed[0])
         end = self.player_failed and self.world.cfg.end_on_player_failure
         trunc = self.t >= self.world.cfg.horizon
