@@ -113,39 +113,42 @@ def _pm(d: dict) -> str:
     return f"{d['mean']:.1f} ± {d['std']:.1f}"
 
 
+def _md_table(cols: list[str], rows: list[list[str]]) -> list[str]:
+    return ["| " + " | ".join(cols) + " |", "| " + " | ".join(["---"] + ["---:"] * (len(cols) - 1)) + " |",
+            *["| " + " | ".join(r) + " |" for r in rows]]
+
+
+def _failure_row(e: dict | None, n: int) -> list[str]:
+    if not e:
+        return ["–"] * (n + 1)
+    return [_pm(e["player_failure_pct"])] + [_pm(v) for v in e["npc_failure_pct"]]
+
+
+def _naturalness_row(e: dict | None) -> list[str]:
+    if not e:
+        return ["–"] * 4
+    cost = _pm(e["personal_reward_cost"]) if "personal_reward_cost" in e else "–"
+    return [_pm(e["natural_failure_pct"]), _pm(e["personal_return"]), cost,
+            f"{e['goal_distance']['mean']:.2f} ± {e['goal_distance']['std']:.2f}"]
+
+
 def markdown(table: dict, methods: list[str], npcs: list[int], header: str) -> str:
-    lines = [header, "", "## Table 1: % of test episodes in which each agent failed (mean ± std over seeds)", ""]
-    cols, seps = ["Method"], ["---"]
+    entry = lambda m, n: table.get(f"N={n}", {}).get(m)
+    cols = ["Method"]
     for n in npcs:
         cols += [f"N={n} Player"] + [f"N={n} NPC {i + 1}" if n > 1 else f"N={n} NPC" for i in range(n)]
-    seps += ["---:"] * (len(cols) - 1)
-    lines += ["| " + " | ".join(cols) + " |", "| " + " | ".join(seps) + " |"]
-    for m in methods:
-        row = [METHOD_LABELS[m]]
-        for n in npcs:
-            e = table.get(f"N={n}", {}).get(m)
-            row += ([_pm(e["player_failure_pct"])] + [_pm(v) for v in e["npc_failure_pct"]]) if e else ["–"] * (n + 1)
-        lines.append("| " + " | ".join(row) + " |")
-    lines += ["", "## Naturalness (mean ± std over seeds)", "",
-              "Natural failure: the player failed and no NPC did. Personal return: Σ r̂ over T steps, "
-              "mean over NPCs. Cost: Good Agent's personal return minus the method's (lower is more natural).", ""]
-    cols, seps = ["Method"], ["---"]
+    rows = [[METHOD_LABELS[m]] + sum((_failure_row(entry(m, n), n) for n in npcs), []) for m in methods]
+    lines = [header, "", "## Table 1: % of test episodes in which each agent failed (mean ± std over seeds)", "",
+             *_md_table(cols, rows)]
+    cols = ["Method"]
     for n in npcs:
         cols += [f"N={n} natural failure %", f"N={n} personal return", f"N={n} personal-reward cost",
                  f"N={n} NPC end distance to goal"]
-    seps += ["---:"] * (len(cols) - 1)
-    lines += ["| " + " | ".join(cols) + " |", "| " + " | ".join(seps) + " |"]
-    for m in methods:
-        row = [METHOD_LABELS[m]]
-        for n in npcs:
-            e = table.get(f"N={n}", {}).get(m)
-            if not e:
-                row += ["–"] * 4
-                continue
-            cost = _pm(e["personal_reward_cost"]) if "personal_reward_cost" in e else "–"
-            row += [_pm(e["natural_failure_pct"]), _pm(e["personal_return"]), cost,
-                    f"{e['goal_distance']['mean']:.2f} ± {e['goal_distance']['std']:.2f}"]
-        lines.append("| " + " | ".join(row) + " |")
+    rows = [[METHOD_LABELS[m]] + sum((_naturalness_row(entry(m, n)) for n in npcs), []) for m in methods]
+    lines += ["", "## Naturalness (mean ± std over seeds)", "",
+              "Natural failure: the player failed and no NPC did. Personal return: Σ r̂ over T steps, "
+              "mean over NPCs. Cost: Good Agent's personal return minus the method's (lower is more natural).", "",
+              *_md_table(cols, rows)]
     return "\n".join(lines) + "\n"
 
 
