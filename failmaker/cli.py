@@ -61,6 +61,7 @@ def train(
     checkpoint_every: int = typer.Option(_DEFAULTS.checkpoint_every, help="Write checkpoints/latest.pt every K episodes."),
     continue_after_failure: bool = typer.Option(False, help="Keep the episode running after the player fails."),
     world_opt: List[str] = typer.Option([], help="World option KEY=JSON, e.g. --world-opt horizon=30."),
+    resume: Optional[Path] = typer.Option(None, help="Continue this run folder from its last checkpoint (its saved config is used)."),
     threads: int = typer.Option(1, help="torch threads (1 is fastest for these small networks when runs share cores)."),
     quiet: bool = typer.Option(False, help="No progress bar."),
 ) -> None:
@@ -78,10 +79,17 @@ def train(
                           batch_size=batch_size, noise_sigma=noise_sigma, parallel_episodes=parallel_episodes,
                           updates_per_episode=updates_per_episode, checkpoint_every=checkpoint_every,
                           world_config=wopts)
-        from failmaker.train import train as run_training
+        from failmaker.train import Trainer
 
-        out = out or Path(cfg.default_out())
-        trainer = run_training(cfg, out, progress=not quiet)
+        if resume is not None:
+            trainer, out = Trainer.resume(resume, progress=not quiet), resume
+            if (resume / "checkpoints" / "final.pt").exists() and trainer.episode >= trainer.cfg.episodes:
+                typer.echo(f"{resume} already finished its {trainer.cfg.episodes} episodes; nothing to do")
+                raise typer.Exit(0)
+        else:
+            out = out or Path(cfg.default_out())
+            trainer = Trainer(cfg, out, progress=not quiet)
+        trainer.train()
     except FailMakerError as exc:
         _fail(exc)
     p, q = trainer.recent_rates()
@@ -111,32 +119,20 @@ def evaluate(
     typer.echo(json.dumps(m) if as_json else format_row(m))
 
 
-@app.command()
-def reproduce(
-    world: str = typer.Option("particle"),
-    seeds: List[int] = typer.Option([0, 1, 2], help="Seeds, e.g. --seeds 0 1 2."),
-    npcs: List[int] = typer.Option([1, 3], help="NPC counts, e.g. --npcs 1 3."),
-    methods: List[str] = typer.Option([], help="Methods [default: all seven]."),
-    episodes: Optional[int] = typer.Option(None, help="Override the training budget."),
-    out: Optional[Path] = typer.Option(None, help="Where table1.md/json and figure3.png go [default: results/<world>]."),
-    runs: Optional[Path] = typer.Option(None, help="Run folders [default: runs/reproduce-<world>]."),
-    workers: int = typer.Option(os.cpu_count() or 1, help="Parallel training processes."),
-    test_episodes: int = typer.Option(1000),
-    quiet: bool = typer.Option(False),
-) -> None:
-    """Train and evaluate all seven methods over seeds; write Table 1 and Figure 3."""
-    from failmaker.reproduce import reproduce as run_reproduce
+def _grid(world: str, methods: List[str], npcs: List[int], seeds: List[int], episodes: Optional[int], out: Path,
+          runs: Optional[Path], workers: int, ray: Optional[str], test_episodes: int, quiet: bool) -> None:
+    from failmaker.reproduce import sweep
 
     try:
+        methods = list(METHODS) if not methods or methods == ["all"] else list(methods)
         bad = [m for m in methods if m not in METHODS]
         if bad:
-            raise ConfigError(f"unknown method(s) {', '.join(bad)}; choose from {', '.join(METHODS)}")
+            raise ConfigError(f"unknown method(s) {', '.join(bad)}; choose from {', '.join(METHODS)} or all")
         overrides = {"episodes": episodes} if episodes else {}
-        TrainConfig(world=world, npcs=npcs[0], **overrides)  # validate before spawning workers
-        out = out or Path("results") / world
-        res = run_reproduce(world, list(seeds), list(npcs), list(methods) or None, out,
-                            runs or Path("runs") / f"reproduce-{world}", workers, overrides,
-                            progress=not quiet, test_episodes=test_episodes)
+        for n in npcs:  # validate before spawning workers
+            TrainConfig(world=world, npcs=n, **overrides)
+        res = sweep(world, methods, list(npcs), list(seeds), out, runs, workers, overrides,
+                    progress=not quiet, test_episodes=test_episodes, ray_address=ray)
     except FailMakerError as exc:
         _fail(exc)
     typer.echo((out / "table1.md").read_text())
@@ -144,11 +140,54 @@ def reproduce(
                + f" in {res['meta']['wall_time_s'] / 60:.1f} min")
 
 
+_RAY_HELP = "Run the grid as Ray tasks: --ray alone starts a local Ray instance, --ray ADDRESS joins a cluster."
+
+
+@app.command()
+def reproduce(
+    world: str = typer.Option("particle"),
+    seeds: List[int] = typer.Option([0, 1, 2], help="Seeds, e.g. --seeds 0 1 2."),
+    npcs: List[int] = typer.Option([1, 3], help="NPC counts, e.g. --npcs 1 3."),
+    episodes: Optional[int] = typer.Option(None, help="Override the training budget."),
+    out: Optional[Path] = typer.Option(None, help="Where table1.md/json and figure3.png go [default: results/<world>]."),
+    runs: Optional[Path] = typer.Option(None, help="Run folders [default: runs/reproduce-<world>]."),
+    workers: int = typer.Option(os.cpu_count() or 1, help="Parallel training processes."),
+    ray: Optional[str] = typer.Option(None, help=_RAY_HELP),
+    test_episodes: int = typer.Option(1000),
+    quiet: bool = typer.Option(False),
+) -> None:
+    """Table 1 and Figure 3: all seven methods over seeds (a preset of `sweep`)."""
+    _grid(world, list(METHODS), npcs, seeds, episodes, out or Path("results") / world,
+          runs or Path("runs") / f"reproduce-{world}", workers, ray, test_episodes, quiet)
+
+
+@app.command()
+def sweep(
+    world: str = typer.Option("particle"),
+    npcs: List[int] = typer.Option([1], help="NPC counts, e.g. --npcs 1 3."),
+    methods: List[str] = typer.Option(["all"], help="Methods, e.g. --methods failmaker good, or all."),
+    seeds: List[int] = typer.Option([0], help="Seeds, e.g. --seeds 0 1 2 3 4."),
+    episodes: Optional[int] = typer.Option(None, help="Override the training budget."),
+    out: Path = typer.Option(..., help="Folder for table1.md, table1.json, figure3.png and runs/."),
+    workers: int = typer.Option(os.cpu_count() or 1, help="Parallel training processes (or Ray CPUs)."),
+    ray: Optional[str] = typer.Option(None, help=_RAY_HELP),
+    test_episodes: int = typer.Option(1000),
+    quiet: bool = typer.Option(False),
+) -> None:
+    """Train and evaluate any grid of methods x NPC counts x seeds; re-runs skip finished cells and resume broken ones."""
+    _grid(world, methods, npcs, seeds, episodes, out, None, workers, ray, test_episodes, quiet)
+
+
 MULTI_VALUE_OPTIONS = {"--seeds", "--npcs", "--methods"}
 
 
 def expand_multi_values(argv: list[str]) -> list[str]:
-    """Let list options take several values (`--seeds 0 1 2`): click wants `--seeds 0 --seeds 1 ...`."""
+    """Let list options take several values (`--seeds 0 1 2`): click wants `--seeds 0 --seeds 1 ...`.
+    A bare `--ray` (no address after it) becomes `--ray local`."""
+    argv = list(argv)
+    for i, tok in enumerate(argv):
+        if tok == "--ray" and (i + 1 == len(argv) or argv[i + 1].startswith("-")):
+            argv[i] = "--ray=local"
     out: list[str] = []
     current = None
     for tok in argv:

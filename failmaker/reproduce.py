@@ -33,48 +33,82 @@ class Cell:
 
 
 def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], test_episodes: int) -> dict:
-    """Train (unless finished) and evaluate one cell in this process; returns its eval JSON."""
+    """Train (resuming a broken run, skipping a finished one) and evaluate one cell; returns its eval JSON."""
     import torch
 
     from failmaker.evaluate import eval_path, evaluate
-    from failmaker.train import train
+    from failmaker.train import Trainer
 
     torch.set_num_threads(1)  # one core per worker
     out = Path(runs_dir) / cell.folder(world)
     if eval_path(out, test_episodes).exists():
-        return read_json(eval_path(out, test_episodes))
+        return {**read_json(eval_path(out, test_episodes)), "reused": True}
     if not (out / "checkpoints" / "final.pt").exists():
-        if out.exists():  # an unfinished cell: start it again from scratch
-            import shutil
-
-            shutil.rmtree(out)
-        cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
-        train(cfg, out, progress=False)
+        if (out / "config.json").exists():  # a cell that was killed: go on from its last checkpoint
+            trainer = Trainer.resume(out, progress=False)
+        else:
+            cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
+            trainer = Trainer(cfg, out, progress=False)
+        trainer.train()
     return evaluate(out, test_episodes)
 
 
 def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], runs_dir: Path,
              workers: int, overrides: dict[str, Any], test_episodes: int = TEST_EPISODES,
-             progress: bool = True) -> dict[Cell, dict]:
+             progress: bool = True, ray_address: str | None = None) -> dict[Cell, dict]:
+    """Run every (method, N, seed) cell on a local process pool, or as Ray tasks when
+    `ray_address` is given ("local" starts a Ray instance on this machine)."""
     from tqdm import tqdm
 
     cells = [Cell(m, n, s) for n in npcs for m in methods for s in seeds]
+    args = lambda c: (world, c, str(Path(runs_dir).resolve()), overrides, test_episodes)
     results: dict[Cell, dict] = {}
     bar = tqdm(total=len(cells), disable=not progress, unit="run", desc=f"{world} grid")
-    if workers <= 1:
+
+    def done(c: Cell, r: dict) -> None:
+        results[c] = r
+        bar.set_postfix_str(f"last: {c.method} n{c.npcs} s{c.seed} player {r['player_failure_pct']:.1f}%")
+        bar.update(1)
+
+    if ray_address is not None:
+        for c, r in _run_on_ray(cells, args, workers, ray_address):
+            done(c, r)
+    elif workers <= 1:
         for c in cells:
-            results[c] = run_cell(world, c, str(runs_dir), overrides, test_episodes)
-            bar.update(1)
+            done(c, run_cell(*args(c)))
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futs = {pool.submit(run_cell, world, c, str(runs_dir), overrides, test_episodes): c for c in cells}
+            futs = {pool.submit(run_cell, *args(c)): c for c in cells}
             for f in as_completed(futs):
-                results[futs[f]] = f.result()
-                c = futs[f]
-                bar.set_postfix_str(f"last: {c.method} n{c.npcs} s{c.seed} player {results[c]['player_failure_pct']:.1f}%")
-                bar.update(1)
+                done(futs[f], f.result())
     bar.close()
     return results
+
+
+def _run_on_ray(cells: list[Cell], args, workers: int, address: str):
+    """Ray tasks, one CPU each. On a cluster the run folders must be on a shared filesystem."""
+    try:
+        import ray
+    except ImportError:
+        from failmaker.errors import ConfigError
+
+        raise ConfigError("--ray needs Ray: pip install -e '.[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        if address == "local":
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    try:
+        task = ray.remote(num_cpus=1)(run_cell)
+        pending = {task.remote(*args(c)): c for c in cells}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                yield pending.pop(ref), ray.get(ref)
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def _ms(values: list[float]) -> dict[str, float]:
@@ -187,21 +221,32 @@ def figure3(runs_dir: Path, world: str, methods: list[str], seeds: list[int], np
     return buf.getvalue()
 
 
-def reproduce(world: str, seeds: list[int], npcs: list[int], methods: list[str] | None, out: Path,
-              runs_dir: Path, workers: int, overrides: dict[str, Any], progress: bool = True,
-              test_episodes: int = TEST_EPISODES) -> dict:
-    methods = methods or list(METHODS)
+def sweep(world: str, methods: list[str], npcs: list[int], seeds: list[int], out: Path,
+          runs_dir: Path | None = None, workers: int = 1, overrides: dict[str, Any] | None = None,
+          progress: bool = True, test_episodes: int = TEST_EPISODES, ray_address: str | None = None) -> dict:
+    """Train and evaluate a grid, then write out/table1.md, out/table1.json (and figure3.png with N=1).
+    A re-run skips finished cells and resumes broken ones."""
+    overrides = overrides or {}
+    runs_dir = Path(runs_dir) if runs_dir is not None else Path(out) / "runs"
     start = time.perf_counter()
-    results = run_grid(world, methods, npcs, seeds, runs_dir, workers, overrides, test_episodes, progress)
+    results = run_grid(world, methods, npcs, seeds, runs_dir, workers, overrides, test_episodes, progress, ray_address)
     wall = time.perf_counter() - start
+    reused = sum(bool(r.pop("reused", False)) for r in results.values())
+    train_s = 0.0
+    for c in results:
+        summary = runs_dir / c.folder(world) / "train_summary.json"
+        if summary.exists():
+            train_s += float(read_json(summary).get("wall_time_s", 0.0))
     table = aggregate(results, methods, npcs)
     example = TrainConfig(world=world, npcs=npcs[0], **overrides).to_dict()
     meta = {
         "command": " ".join(shlex.quote(a) for a in ["failmaker", *sys.argv[1:]]) if sys.argv else "",
         "date": dt.datetime.now().isoformat(timespec="seconds"),
-        "wall_time_s": round(wall, 1),
+        "wall_time_s": round(wall, 1), "cells": len(results), "cells_reused": reused,
+        "train_time_s_total": round(train_s, 1),
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
-        "workers": workers, "seeds": seeds, "test_episodes": test_episodes,
+        "workers": workers, "backend": "ray" if ray_address is not None else "process pool",
+        "seeds": seeds, "test_episodes": test_episodes,
         "train_config": {k: v for k, v in example.items() if k not in ("method", "seed", "npcs")},
     }
     worlds = {}
@@ -210,21 +255,33 @@ def reproduce(world: str, seeds: list[int], npcs: list[int], methods: list[str] 
         if cfg_path.exists():
             worlds[f"N={n}"] = read_json(cfg_path)["world"]
     meta["world_config"] = worlds
+    timing = f"wall time {wall / 60:.1f} min on {meta['machine']} ({workers} workers, {meta['backend']})"
+    if reused:
+        timing += f"; {reused} of {len(results)} cells were finished by an earlier invocation"
     header = "\n".join([
-        f"# Table 1 reproduction: {world} world", "",
+        f"# Table 1: {world} world", "",
         f"- command: `{meta['command']}`",
-        f"- date: {meta['date']}; wall time {wall / 60:.1f} min on {meta['machine']} ({workers} workers)",
+        f"- date: {meta['date']}; {timing}; training compute {train_s / 60:.1f} min summed over runs",
         f"- seeds: {seeds}; {test_episodes} test episodes per run (deterministic NPC policies, test seed 2019)",
         f"- training config (all methods): `{_compact(meta['train_config'])}`",
         *[f"- world {k}: `{_compact(v)}`" for k, v in worlds.items()],
         "- choices the paper leaves open are listed in docs/method.md",
     ])
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "table1.json", {"meta": meta, "table": table})
     write_text(out / "table1.md", markdown(table, methods, npcs, header))
     if 1 in npcs:
         write_bytes(out / "figure3.png", figure3(runs_dir, world, methods, seeds, 1))
     return {"meta": meta, "table": table}
+
+
+def reproduce(world: str, seeds: list[int], npcs: list[int], methods: list[str] | None, out: Path,
+              runs_dir: Path, workers: int, overrides: dict[str, Any], progress: bool = True,
+              test_episodes: int = TEST_EPISODES, ray_address: str | None = None) -> dict:
+    """The paper's Table 1 and Figure 3: a sweep over all seven methods."""
+    return sweep(world, methods or list(METHODS), npcs, seeds, out, runs_dir, workers, overrides, progress,
+                 test_episodes, ray_address)
 
 
 def _compact(d: dict) -> str:

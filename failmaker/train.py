@@ -16,10 +16,10 @@ from failmaker.algo.credit import allocate_adversarial_reward, identify_contribu
 from failmaker.algo.maddpg import MADDPG, MADDPGConfig
 from failmaker.config import TrainConfig
 from failmaker.envs import make_world
-from failmaker.errors import ConfigError
+from failmaker.errors import CheckpointError, ConfigError
 from failmaker.io import save_checkpoint, write_json, write_text
 from failmaker.players import load_player
-from failmaker.rollout import Episodes, rollout
+from failmaker.rollout import Episodes, replay_policy, rollout
 
 CURVE_WINDOW = 100  # Figure 3: failure rate over the previous 100 episodes
 
@@ -68,41 +68,23 @@ class Trainer:
         self.updates = 0
         self._update_credit = 0.0
         self.curve: list[dict] = []
+        self.history: list[tuple[dict, np.ndarray, np.ndarray]] = []  # per round: init, NPC actions, classes
+        self._resumed = False
+        self._wall_before = 0.0
 
     # ------------------------------------------------------------ one round
     def run_round(self, n_episodes: int) -> Episodes:
-        cfg, world, spec = self.cfg, self.world, self.cfg.spec
+        """Lines 2-21 of Algorithm 1 for n_episodes episodes simulated at once."""
+        cfg, world = self.cfg, self.world
         T, N = world.cfg.horizon, world.n
         init = world.sample_initial_states(self.rng_env, n_episodes)
         noise = self.rng_noise.normal(0.0, cfg.noise_sigma, size=(n_episodes, T, N, world.action_dim))
         ep = rollout(world, self.player, init, lambda obs, t: self.agent.act(obs) + noise[:, t],
                      end_on_player_failure=world.cfg.end_on_player_failure)
-        failed = np.nonzero(ep.player_failed)[0]
-        classes = np.zeros((n_episodes, N), dtype=np.int64)
-        r_bar = np.zeros((n_episodes, T, N))
-        if failed.size:
-            f_ep = ep.select(failed)
-            if spec.ci:
-                classes[failed] = identify_contributors(
-                    world, self.player, f_ep, cfg.K, cfg.ci_mode, actor=self.agent.act,
-                    noise=noise[failed], end_on_player_failure=world.cfg.end_on_player_failure)
-            else:  # without CI every NPC counts as a class-1 contributor
-                classes[failed] = f_ep.present[:, 1:].astype(np.int64)
-            if spec.adversarial:
-                if spec.advra:
-                    r_bar[failed] = allocate_adversarial_reward(classes[failed], f_ep.dist, f_ep.active,
-                                                                cfg.beta, cfg.w_base)
-                else:
-                    r_bar[failed] = terminal_adversarial_reward(classes[failed], f_ep.active)
-        reward = (ep.r_hat if spec.personal else 0.0) + cfg.alpha * r_bar  # eq. 1
-        rows, owner = transitions(world, self.player, ep, reward)
-        if spec.psrbp:
-            fail_row = ep.player_failed[owner]
-            self.buffer.add({k: v[fail_row] for k, v in rows.items()}, player_failed=True)
-            self.buffer.add({k: v[~fail_row] for k, v in rows.items()}, player_failed=False)
-        else:
-            self.buffer.add(rows)
+        classes = self.contributors(ep, noise)
+        self.store(ep, classes)
         self._log(ep, classes)
+        self.history.append((init, ep.act, classes))  # enough to rebuild the buffers on resume
         self.episode += n_episodes
         self._update_credit += n_episodes * cfg.updates_per_episode
         while self._update_credit >= 1.0:
@@ -111,6 +93,40 @@ class Trainer:
                 self.agent.update(self.sample())
                 self.updates += 1
         return ep
+
+    def contributors(self, ep: Episodes, noise: np.ndarray) -> np.ndarray:
+        """Classes (B, N) of every episode: CI for failed ones, zeros where the player survived."""
+        cfg, world = self.cfg, self.world
+        failed = np.nonzero(ep.player_failed)[0]
+        classes = np.zeros((ep.player_fail_step.shape[0], world.n), dtype=np.int64)
+        if failed.size and cfg.spec.ci:
+            classes[failed] = identify_contributors(
+                world, self.player, ep.select(failed), cfg.K, cfg.ci_mode, actor=self.agent.act,
+                noise=noise[failed], end_on_player_failure=world.cfg.end_on_player_failure)
+        elif failed.size:  # without CI every NPC counts as a class-1 contributor
+            classes[failed] = ep.present[failed, 1:].astype(np.int64)
+        return classes
+
+    def store(self, ep: Episodes, classes: np.ndarray) -> None:
+        """Reward r = r_hat + alpha r_bar (eq. 1), then D_tmp -> D+ or D- (or the one buffer)."""
+        cfg, spec = self.cfg, self.cfg.spec
+        failed = np.nonzero(ep.player_failed)[0]
+        r_bar = np.zeros(ep.r_hat.shape)
+        if failed.size and spec.adversarial:
+            f_ep = ep.select(failed)
+            if spec.advra:
+                r_bar[failed] = allocate_adversarial_reward(classes[failed], f_ep.dist, f_ep.active,
+                                                            cfg.beta, cfg.w_base)
+            else:
+                r_bar[failed] = terminal_adversarial_reward(classes[failed], f_ep.active)
+        reward = (ep.r_hat if spec.personal else 0.0) + cfg.alpha * r_bar  # eq. 1
+        rows, owner = transitions(self.world, self.player, ep, reward)
+        if spec.psrbp:
+            fail_row = ep.player_failed[owner]
+            self.buffer.add({k: v[fail_row] for k, v in rows.items()}, player_failed=True)
+            self.buffer.add({k: v[~fail_row] for k, v in rows.items()}, player_failed=False)
+        else:
+            self.buffer.add(rows)
 
     def sample(self) -> dict[str, np.ndarray]:
         """One minibatch of S per NPC (Algorithm 1 samples inside the loop over NPCs)."""
@@ -145,12 +161,12 @@ class Trainer:
         from tqdm import tqdm
 
         cfg = self.cfg
-        if self.out is not None:
+        if self.out is not None and self.episode == 0 and not self._resumed:
             self._prepare_out()
-        start = time.perf_counter()
-        bar = tqdm(total=cfg.episodes, disable=not self.progress, unit="ep", dynamic_ncols=True,
-                   desc=f"{cfg.method} n{cfg.npcs} s{cfg.seed}")
-        next_ckpt = cfg.checkpoint_every
+        start = time.perf_counter() - self._wall_before
+        bar = tqdm(total=cfg.episodes, initial=self.episode, disable=not self.progress, unit="ep",
+                   dynamic_ncols=True, desc=f"{cfg.method} n{cfg.npcs} s{cfg.seed}")
+        next_ckpt = (self.episode // cfg.checkpoint_every + 1) * cfg.checkpoint_every
         while self.episode < cfg.episodes:
             n = min(cfg.parallel_episodes, cfg.episodes - self.episode)
             self.run_round(n)
@@ -158,7 +174,7 @@ class Trainer:
             bar.update(n)
             bar.set_postfix_str(f"player fail {p:5.1f}% | NPC fail {q:5.1f}% (last {CURVE_WINDOW})")
             if self.out is not None and self.episode >= next_ckpt:
-                self.save("latest.pt")
+                self.save("latest.pt", time.perf_counter() - start)
                 next_ckpt += cfg.checkpoint_every
         bar.close()
         wall = time.perf_counter() - start
@@ -166,25 +182,97 @@ class Trainer:
         summary = {"episodes": self.episode, "updates": self.updates, "wall_time_s": round(wall, 2),
                    "final_player_fail_rate_100": p, "final_npc_fail_rate_100": q}
         if self.out is not None:
-            self.save("latest.pt")
-            self.save("final.pt")
+            self.save("latest.pt", wall)
+            self.save("final.pt", wall)
             write_json(self.out / "train_summary.json", summary)
         return summary
 
     def _prepare_out(self) -> None:
         out = self.out
         if (out / "config.json").exists():
-            raise ConfigError(f"run folder {out} already holds a run; pass another --out (nothing was overwritten)")
+            raise ConfigError(f"run folder {out} already holds a run; pass another --out or --resume it "
+                              "(nothing was overwritten)")
         out.mkdir(parents=True, exist_ok=True)
         write_json(out / "config.json", {"train": self.cfg.to_dict(), "world": self.world.cfg.to_dict(),
                                          "config_hash": self.cfg.digest()})
 
-    def save(self, name: str) -> None:
+    def save(self, name: str, wall_s: float = 0.0) -> None:
+        """Everything needed to continue exactly: networks, optimizers, RNG states, counters,
+        the learning curve and the episode history the replay buffers are rebuilt from."""
+        hist = self._history_tensors()
         save_checkpoint(self.out / "checkpoints" / name, {
             "maddpg": self.agent.state_dict(), "episode": self.episode, "updates": self.updates,
+            "update_credit": self._update_credit, "wall_time_s": float(wall_s),
+            "rng": json.dumps([g.bit_generator.state for g in (self.rng_env, self.rng_noise, self.rng_sample)]),
+            "curve": json.dumps(self.curve), "history": hist,
             "config": json.dumps(self.cfg.to_dict(), sort_keys=True),
         })
         write_text(self.out / "curve.csv", curve_csv(self.curve, self.world.n))
+
+    def _history_tensors(self) -> dict[str, torch.Tensor]:
+        if not self.history:
+            return {}
+        cat = lambda xs: torch.from_numpy(np.concatenate(xs))
+        out = {k: cat([h[0][k] for h in self.history]) for k in self.history[0][0]}
+        out["act"] = cat([h[1] for h in self.history])
+        out["classes"] = cat([h[2] for h in self.history])
+        out["round_sizes"] = torch.tensor([len(h[2]) for h in self.history])
+        return out
+
+    @classmethod
+    def resume(cls, out: Path, progress: bool = True) -> "Trainer":
+        """Continue a run from checkpoints/latest.pt with its saved config; the replay buffers
+        are rebuilt by replaying the logged episodes, so the run goes on exactly as if it had
+        never stopped."""
+        from failmaker.io import load_checkpoint, read_json
+
+        out = Path(out)
+        meta = read_json(out / "config.json", "run config")
+        if not isinstance(meta, dict) or "train" not in meta:
+            raise CheckpointError(f"{out / 'config.json'} is not a FailMaker run config")
+        cfg = TrainConfig.from_dict(meta["train"])
+        trainer = cls(cfg, out, progress)
+        trainer._resumed = True
+        ckpt_path = out / "checkpoints" / "latest.pt"
+        if not ckpt_path.exists():  # killed before the first checkpoint: start over, same config
+            return trainer
+        ck = load_checkpoint(ckpt_path)
+        if json.loads(ck["config"]) != cfg.to_dict():
+            raise CheckpointError(f"{ckpt_path} was written by another config than {out / 'config.json'}")
+        try:
+            trainer.agent.load_state_dict(ck["maddpg"])
+            states = json.loads(ck["rng"])
+            for g, st in zip((trainer.rng_env, trainer.rng_noise, trainer.rng_sample), states):
+                g.bit_generator.state = st
+            trainer.curve = json.loads(ck["curve"])
+            trainer.episode, trainer.updates = int(ck["episode"]), int(ck["updates"])
+            trainer._update_credit = float(ck["update_credit"])
+            trainer._wall_before = float(ck.get("wall_time_s", 0.0))
+            trainer._rebuild(ck["history"])
+        except (KeyError, ValueError, TypeError, RuntimeError) as exc:
+            raise CheckpointError(f"{ckpt_path} is incomplete or corrupted: {type(exc).__name__}: {exc}") from None
+        return trainer
+
+    def _rebuild(self, hist: dict[str, torch.Tensor]) -> None:
+        if not hist:
+            return
+        sizes = hist["round_sizes"].tolist()
+        state_keys = [k for k in hist if k not in ("act", "classes", "round_sizes")]
+        start = 0
+        for n in sizes:
+            init = {k: hist[k][start:start + n].numpy() for k in state_keys}
+            act, classes = hist["act"][start:start + n].numpy(), hist["classes"][start:start + n].numpy()
+            ep = rollout(self.world, self.player, init, replay_policy(act),
+                         end_on_player_failure=self.world.cfg.end_on_player_failure)
+            logged = [r["player_failed"] for r in self.curve[start:start + n]]
+            if ep.player_failed.astype(int).tolist() != logged:
+                raise CheckpointError("replaying the logged episodes does not give the logged failures: "
+                                      "the player or the world changed since the checkpoint")
+            self.store(ep, classes)
+            self.history.append((init, act, classes))
+            start += n
+        if start != self.episode:
+            raise CheckpointError(f"checkpoint history holds {start} episodes, its counter says {self.episode}")
 
 
 def curve_csv(curve: list[dict], n: int) -> str:

@@ -1,0 +1,101 @@
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from failmaker.config import TrainConfig
+from failmaker.errors import CheckpointError
+from failmaker.io import load_checkpoint
+from failmaker.train import Trainer
+
+CFG = dict(episodes=256, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16), checkpoint_every=64)
+
+
+def same_agent(a, b):
+    return all(torch.equal(p, q) for p, q in zip(a.agent.state_dict()["actors"].values(),
+                                                   b.agent.state_dict()["actors"].values())) and \
+        all(torch.equal(p, q) for p, q in zip(a.agent.critics.parameters(), b.agent.critics.parameters()))
+
+
+@pytest.mark.parametrize("method,npcs,crash_at", [("failmaker", 2, 160), ("p-adv", 1, 128)])
+def test_resume_continues_exactly_as_an_uninterrupted_run(tmp_path, method, npcs, crash_at):
+    cfg = TrainConfig(method=method, npcs=npcs, **CFG)
+    full = Trainer(cfg, tmp_path / "full", progress=False)
+    full.train()
+    broken = Trainer(cfg, tmp_path / "broken", progress=False)
+    real = broken.run_round
+
+    def crash(n):
+        if broken.episode >= crash_at:
+            raise KeyboardInterrupt  # stands in for the process dying mid-run
+        return real(n)
+
+    broken.run_round = crash
+    with pytest.raises(KeyboardInterrupt):
+        broken.train()
+    resumed = Trainer.resume(tmp_path / "broken", progress=False)
+    assert resumed.episode == 128  # the last checkpoint before the crash
+    resumed.train()
+    assert resumed.curve == full.curve
+    assert resumed.updates == full.updates
+    assert same_agent(resumed, full)
+    assert (tmp_path / "broken" / "curve.csv").read_text() == (tmp_path / "full" / "curve.csv").read_text()
+
+
+def test_sigkilled_training_resumes_from_its_last_checkpoint(tmp_path):
+    out = tmp_path / "run"
+    base = [sys.executable, "-m", "failmaker.cli", "train"]
+    args = ["--episodes", "1600", "--batch-size", "64", "--checkpoint-every", "64", "--quiet"]
+    proc = subprocess.Popen(base + args + ["--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    ckpt = out / "checkpoints" / "latest.pt"
+    deadline = time.time() + 240
+    while time.time() < deadline:
+        if ckpt.exists() and load_checkpoint(ckpt)["episode"] >= 192:
+            break
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    saved = load_checkpoint(ckpt)["episode"]
+    assert 192 <= saved < 1600
+    res = subprocess.run(base + ["--resume", str(out), "--quiet"], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    final = load_checkpoint(out / "checkpoints" / "final.pt")
+    assert final["episode"] == 1600
+    assert len((out / "curve.csv").read_text().splitlines()) == 1601
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as the CLI: results are bit-exact for a given thread count
+    try:
+        ref = Trainer(TrainConfig(episodes=1600, batch_size=64, checkpoint_every=64), None, progress=False)
+        ref.train()
+    finally:
+        torch.set_num_threads(threads)
+    resumed = Trainer.resume(out, progress=False)
+    assert resumed.curve == ref.curve and same_agent(resumed, ref)
+    again = subprocess.run(base + ["--resume", str(out), "--quiet"], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0 and "already finished" in again.stdout
+
+
+def test_tampered_or_truncated_checkpoint_is_refused(tmp_path):
+    out = tmp_path / "run"
+    Trainer(TrainConfig(**CFG), out, progress=False).train()
+    ckpt = out / "checkpoints" / "latest.pt"
+    data = ckpt.read_bytes()
+    ckpt.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="truncated"):
+        Trainer.resume(out, progress=False)
+
+    class Evil:
+        def __reduce__(self):
+            return (os.system, (f"touch {tmp_path / 'pwned'}",))
+
+    import pickle
+
+    ckpt.write_bytes(pickle.dumps({"maddpg": Evil()}))
+    with pytest.raises(CheckpointError):
+        Trainer.resume(out, progress=False)
+    assert not (tmp_path / "pwned").exists()

@@ -1,0 +1,62 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from failmaker.config import TrainConfig
+from failmaker.reproduce import Cell, sweep
+from failmaker.train import Trainer
+
+TINY = dict(episodes=128, parallel_episodes=32, batch_size=64, warmup=64, hidden=(8,), checkpoint_every=32)
+
+
+def test_sweep_resumes_a_broken_cell_and_skips_finished_ones(tmp_path):
+    out = tmp_path / "grid"
+    cell = Cell("failmaker", 1, 0)
+    broken = Trainer(TrainConfig(method="failmaker", seed=0, **TINY), out / "runs" / cell.folder("particle"),
+                     progress=False)
+    real = broken.run_round
+
+    def crash(n):
+        if broken.episode >= 64:
+            raise KeyboardInterrupt
+        return real(n)
+
+    broken.run_round = crash
+    with pytest.raises(KeyboardInterrupt):
+        broken.train()
+    res = sweep("particle", ["good", "failmaker"], [1], [0], out, workers=1, overrides=TINY, progress=False,
+                test_episodes=20)
+    clean = sweep("particle", ["good", "failmaker"], [1], [0], tmp_path / "clean", workers=1, overrides=TINY,
+                  progress=False, test_episodes=20)
+    assert res["table"]["N=1"]["failmaker"]["per_seed"] == [
+        {**r, "run": r["run"].replace(str(tmp_path / "clean"), str(out))} for r in clean["table"]["N=1"]["failmaker"]["per_seed"]]
+    again = sweep("particle", ["good", "failmaker"], [1], [0], out, workers=1, overrides=TINY, progress=False,
+                  test_episodes=20)
+    assert again["meta"]["cells_reused"] == 2 and res["meta"]["cells_reused"] == 0
+    assert "2 of 2 cells were finished by an earlier invocation" in (out / "table1.md").read_text()
+
+
+def test_sweep_runs_a_grid_on_a_local_ray_instance(tmp_path):
+    res = sweep("particle", ["good", "p-adv"], [1], [0, 1], tmp_path / "g", workers=2, overrides=TINY,
+                progress=False, test_episodes=20, ray_address="local")
+    assert res["meta"]["backend"] == "ray"
+    assert sorted(res["table"]["N=1"]) == ["good", "p-adv"]
+    assert all(len(e["per_seed"]) == 2 for e in res["table"]["N=1"].values())
+    for m in ("good", "p-adv"):
+        for s in (0, 1):
+            assert (tmp_path / "g" / "runs" / f"particle-{m}-n1-s{s}" / "checkpoints" / "final.pt").exists()
+
+
+def test_sweep_cli_with_several_values_per_option(tmp_path):
+    out = tmp_path / "s"
+    res = subprocess.run([sys.executable, "-m", "failmaker.cli", "sweep", "--npcs", "1", "2", "--methods", "good",
+                          "--seeds", "0", "1", "--episodes", "32", "--test-episodes", "10", "--workers", "2",
+                          "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    table = json.loads((out / "table1.json").read_text())["table"]
+    assert set(table) == {"N=1", "N=2"} and table["N=2"]["good"]["seeds"] == [0, 1]
+    bad = subprocess.run([sys.executable, "-m", "failmaker.cli", "sweep", "--methods", "nope", "--out", str(out)],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "unknown method" in bad.stderr
