@@ -119,6 +119,60 @@ def evaluate(
     typer.echo(json.dumps(m) if as_json else format_row(m))
 
 
+@app.command()
+def replay(
+    scenario: Path = typer.Argument(..., help="A scenario file (RUN/scenarios/<id>.json)."),
+    player: Optional[str] = typer.Option(None, help="Replay against another player (module:Class)."),
+) -> None:
+    """Re-simulate a scenario and check that the same failure happens at the same step (exit 1 if not)."""
+    from failmaker.scenarios import load_scenario, replay as run_replay
+
+    try:
+        record = load_scenario(scenario)
+        res = run_replay(record, player)
+    except FailMakerError as exc:
+        _fail(exc)
+    want = record["failure"]
+    got = f"player fails ({res.kind}) at step {res.step}" if res.player_failed else "player does not fail"
+    typer.echo(f"{record['id']}: recorded: player fails ({want['kind']}) at step {want['step']}; replayed: {got}")
+    if player is None:
+        typer.echo("trajectory identical" if res.positions_equal else "trajectory differs")
+    if not (res.same and (player is not None or res.positions_equal)):
+        raise typer.Exit(1)
+
+
+@app.command()
+def render(
+    target: Path = typer.Argument(..., help="A scenario file, or a run folder with --episode."),
+    output: Path = typer.Option(..., "-o", "--output", help="failure.gif or failure.mp4"),
+    episode: Optional[int] = typer.Option(None, help="Test episode K of the run (the episodes `evaluate` runs)."),
+    test_seed: int = typer.Option(2019),
+) -> None:
+    """Draw a scenario: player blue, NPCs red with their contributor class, the failure marked."""
+    from failmaker.render import write_animation
+
+    try:
+        if target.is_dir():
+            if episode is None:
+                raise ConfigError("render RUN needs --episode K (or pass a scenario file)")
+            import numpy as np
+
+            from failmaker.evaluate import Run, run_test_episodes
+            from failmaker.scenarios import build_records
+
+            run = Run.load(target)
+            ep = run_test_episodes(run, 1, test_seed, start=episode)
+            record = build_records(run, ep, np.array([episode]), test_seed, include_successes=True)[0]
+        else:
+            from failmaker.scenarios import load_scenario
+
+            record = load_scenario(target)
+        path = write_animation(record, output)
+    except FailMakerError as exc:
+        _fail(exc)
+    typer.echo(f"wrote {path} ({record['id']}, {record['steps']} steps)")
+
+
 def _grid(world: str, methods: List[str], npcs: List[int], seeds: List[int], episodes: Optional[int], out: Path,
           runs: Optional[Path], workers: int, ray: Optional[str], test_episodes: int, quiet: bool) -> None:
     from failmaker.reproduce import sweep

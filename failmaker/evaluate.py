@@ -143,13 +143,20 @@ def metrics(ep: Episodes, horizon: int) -> dict[str, Any]:
 
 
 def evaluate(path: Path, episodes: int = 1000, seed: int = TEST_SEED, player: str | None = None,
-             save: bool = True) -> dict[str, Any]:
+             save: bool = True, scenarios: bool = True) -> dict[str, Any]:
+    """Test a run; with `save`, write eval/…json and (with `scenarios`) one scenario record per
+    failed test episode under RUN/scenarios/."""
     run = Run.load(path, player=player)
     ep = run_test_episodes(run, episodes, seed)
     out = {"run": str(path), "method": run.cfg.method, "npcs": run.cfg.npcs, "seed": run.cfg.seed,
            "test_seed": seed, "trained_episodes": run.episode, **metrics(ep, run.world.cfg.horizon)}
     if save and player is None:  # one file per (episodes, test seed): a re-run rewrites the same numbers
         write_json(eval_path(path, episodes, seed), out)
+        if scenarios:
+            from failmaker.scenarios import build_records, write_scenarios
+
+            records = build_records(run, ep, np.arange(episodes), seed)
+            out["scenarios"] = str(write_scenarios(Path(path) / "scenarios", records))
     return out
 
 

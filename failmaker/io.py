@@ -36,8 +36,8 @@ def write_bytes(path: Path, data: bytes) -> None:
     _atomic(path, lambda fh: fh.write(data))
 
 
-def write_json(path: Path, obj: Any) -> None:
-    write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
+def write_json(path: Path, obj: Any, indent: int | None = 2) -> None:
+    write_text(path, json.dumps(obj, indent=indent, sort_keys=True) + "\n")
 
 
 def read_json(path: Path, what: str = "file") -> Any:

@@ -50,7 +50,7 @@ def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], t
             cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
             trainer = Trainer(cfg, out, progress=False)
         trainer.train()
-    return evaluate(out, test_episodes)
+    return evaluate(out, test_episodes, scenarios=False)
 
 
 def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], runs_dir: Path,

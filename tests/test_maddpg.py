@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from failmaker.algo.maddpg import MADDPG, MADDPGConfig, StackedMLP
-from tests.reference_maddpg import ReferenceMADDPG, per_agent_nets
+from failmaker.algo.reference import ReferenceMADDPG, per_agent_nets
 
 N, OBS, X, ACT, S = 3, 7, 11, 2, 64
 

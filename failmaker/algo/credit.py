@@ -89,18 +89,26 @@ def allocate_adversarial_reward(
     g = contribution(dist, beta) * active[:, :, None]
     F, T, N = g.shape
     out = np.zeros((F, T, N))
+    stars = biggest_contributor(classes, g)
     for f in range(F):
-        c = classes[f]
-        if not (c > 0).any():
+        c, i_star = classes[f], stars[f]
+        if i_star < 0:
             continue
-        k_min = c[c > 0].min()
-        cand = np.nonzero(c == k_min)[0]
-        i_star = cand[np.argmax(g[f, :, cand].max(axis=1))]
         total = g[f, :, i_star].sum()
         w = class_weight(c, w_base)
         w[i_star] = 1.0  # i* gets the whole unit of reward
         out[f] = w[None, :] * g[f] / total
     return out
+
+
+def biggest_contributor(classes: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """i* = argmax over C_kmin of max_t g_i^t, per episode; -1 where nobody contributed. g: (F, T, N)."""
+    stars = np.full(classes.shape[0], -1)
+    for f, c in enumerate(classes):
+        if (c > 0).any():
+            cand = np.nonzero(c == c[c > 0].min())[0]
+            stars[f] = cand[np.argmax(g[f, :, cand].max(axis=1))]
+    return stars
 
 
 def terminal_adversarial_reward(

@@ -33,12 +33,17 @@ class StackedMLP(nn.Module):
             self.biases.append(nn.Parameter(b))
         self.out_act = out_act
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def logits(self, x: torch.Tensor) -> torch.Tensor:
+        """Output before the final activation."""
         last = len(self.weights) - 1
         for k, (w, b) in enumerate(zip(self.weights, self.biases)):
             x = torch.baddbmm(b, x, w)
             if k < last:
                 x = torch.relu_(x)
+        return x
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = self.logits(x)
         return torch.tanh(x) if self.out_act == "tanh" else x
 
 
@@ -60,7 +65,7 @@ class MADDPGConfig:
     gamma: float = 0.95
     tau: float = 0.01
     grad_clip: float = 0.5
-    action_reg: float = 1e-3  # openai/maddpg's penalty on actor output magnitude
+    action_reg: float = 1e-3  # openai/maddpg's penalty on the actor's pre-activation output
 
 
 class MADDPG:
@@ -127,12 +132,15 @@ class MADDPG:
         self.critic_opt.step()
         # --- actor: ascend Q_i(x, a_0, .., a_i = mu_i(o_i), ..) with the others' actions from D
         o_own = t["obs"][idx, :, idx]  # (N, S, D): NPC i's own observation in its batch
-        new = self.actors(o_own)
+        logits = self.actors.logits(o_own)
+        new = torch.tanh(logits)
         mixed = t["a"] * (1 - self.own_slot) + new.unsqueeze(2) * self.own_slot
         self.critics.requires_grad_(False)  # the actor step needs dQ/da only, not critic weight grads
         q_pi = self.critics(torch.cat([t["x"], mixed.reshape(n, S, -1)], dim=2)).squeeze(2)
         self.critics.requires_grad_(True)
-        actor_loss = -q_pi.mean(dim=1).sum() + cfg.action_reg * new.pow(2).mean(dim=(1, 2)).sum()
+        # openai/maddpg's penalty on the pre-activation: keeps tanh out of saturation, where the
+        # actor's gradient vanishes and an NPC can stay pinned against a wall for good
+        actor_loss = -q_pi.mean(dim=1).sum() + cfg.action_reg * logits.pow(2).mean(dim=(1, 2)).sum()
         self.actor_opt.zero_grad()
         actor_loss.backward()
         clip_grad_norm_per_agent(list(self.actors.parameters()), cfg.grad_clip)

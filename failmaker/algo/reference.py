@@ -1,5 +1,6 @@
 """A plain per-agent MADDPG update (one nn.Sequential per NPC, Python loops), written
-the straightforward openai/maddpg way, to check the stacked version against."""
+the straightforward openai/maddpg way. Used to check the stacked version (tests) and to
+time it against (benchmarks); training never uses it."""
 
 from __future__ import annotations
 
@@ -54,11 +55,12 @@ class ReferenceMADDPG:
             nn.utils.clip_grad_norm_(self.critics[i].parameters(), cfg.grad_clip)
             self.critic_opts[i].step()
 
-            new = self.actors[i](obs[:, i])
+            logits = self.actors[i][:-1](obs[:, i])  # all layers but the final Tanh
+            new = torch.tanh(logits)
             joint = [a[:, j] for j in range(n + 1)]
             joint[i + 1] = new
             q_pi = self.critics[i](torch.cat([x] + joint, dim=1)).squeeze(1)
-            p_loss = -q_pi.mean() + cfg.action_reg * (new ** 2).mean()
+            p_loss = -q_pi.mean() + cfg.action_reg * (logits ** 2).mean()
             self.actor_opts[i].zero_grad()
             p_loss.backward()
             nn.utils.clip_grad_norm_(self.actors[i].parameters(), cfg.grad_clip)

@@ -1,0 +1,243 @@
+"""Scenario records: every failed test episode saved as JSON, validated on load, replayable exactly.
+
+Schema: failmaker/schemas/scenario-v1.schema.json, documented in docs/scenarios.md.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from failmaker.algo.credit import biggest_contributor, contribution, identify_contributors
+from failmaker.errors import FailMakerError
+from failmaker.io import write_json
+from failmaker.rollout import Episodes, replay_policy, rollout
+
+SCHEMA_VERSION = 1
+SCHEMA_PATH = Path(__file__).parent / "schemas" / "scenario-v1.schema.json"
+
+
+class ScenarioError(FailMakerError):
+    """A scenario file that is missing, not JSON or does not follow the schema."""
+
+
+def _list(a: np.ndarray) -> list:
+    return np.asarray(a, dtype=float).tolist()  # Python floats: JSON keeps float64 exactly
+
+
+def min_time_to_collision(px: np.ndarray, py: np.ndarray, steps: int, dt: float, reach: float) -> float | None:
+    """Smallest time, over the played steps, until the player and an NPC would touch if both kept
+    their current velocities (positions (T + 1, A), velocities by finite differences); None if never."""
+    best = np.inf
+    for t in range(steps):
+        rx, ry = px[t, 1:] - px[t, 0], py[t, 1:] - py[t, 0]
+        vx = (px[t + 1, 1:] - px[t + 1, 0] - rx) / dt
+        vy = (py[t + 1, 1:] - py[t + 1, 0] - ry) / dt
+        a = vx * vx + vy * vy
+        b = 2 * (rx * vx + ry * vy)
+        c = rx * rx + ry * ry - reach * reach
+        disc = b * b - 4 * a * c
+        ok = (a > 1e-12) & (disc >= 0)
+        root = np.where(ok, (-b - np.sqrt(np.where(ok, disc, 0.0))) / np.where(ok, 2 * a, 1.0), np.inf)
+        root = np.where(c <= 0, 0.0, root)  # already touching
+        root = root[root >= 0]
+        if root.size:
+            best = min(best, float(root.min()))
+    return None if not np.isfinite(best) else best
+
+
+def build_records(run, ep: Episodes, episode_indices: np.ndarray, test_seed: int,
+                  include_successes: bool = False) -> list[dict[str, Any]]:
+    """One record per failed episode of `ep` (test episodes `episode_indices`), with CI run on each.
+    With include_successes, episodes the player survived get a record too (failure None; for
+    rendering only, they are not scenarios)."""
+    from failmaker.evaluate import personal_return
+
+    world, cfg = run.world, run.cfg
+    keep = np.arange(ep.player_fail_step.shape[0]) if include_successes else np.nonzero(ep.player_failed)[0]
+    if keep.size == 0:
+        return []
+    sel = ep.select(keep)
+    classes = np.zeros((keep.size, world.n), dtype=np.int64)
+    failed = np.nonzero(sel.player_failed)[0]
+    if failed.size:
+        f_ep = sel.select(failed)
+        classes[failed] = identify_contributors(
+            world, run.player, f_ep, cfg.K, cfg.ci_mode, actor=run.agent.act, noise=np.zeros(f_ep.act.shape),
+            end_on_player_failure=world.cfg.end_on_player_failure)
+    stars = biggest_contributor(classes, contribution(sel.dist, cfg.beta) * sel.active[:, :, None])
+    ret = personal_return(sel, world.cfg.horizon)
+    npc_failed = sel.npc_failed
+    world_cfg = world.cfg.to_dict()
+    whash = hashlib.sha256(json.dumps(world_cfg, sort_keys=True).encode()).hexdigest()[:12]
+    records = []
+    for j, b in enumerate(keep):
+        steps = int(sel.length[j])
+        failure = None
+        if sel.player_failed[j]:
+            t_fail = int(sel.player_fail_step[j])
+            touched = [int(i) for i in np.nonzero(sel.touch[j, t_fail, 0, 1:])[0] + 1]
+            wall = bool(sel.wall[j, t_fail, 0])
+            kind = "wall+npc" if wall and touched else ("wall" if wall else "npc")
+            failure = {"agent": "player", "step": t_fail, "kind": kind, "touched": touched}
+        d = sel.dist[j, :steps]
+        records.append({
+            "schema_version": SCHEMA_VERSION,
+            "id": f"{world.name}-n{world.n}-ep{int(episode_indices[b]):05d}",
+            "world": {"name": world.name, "npcs": world.n, "config": world_cfg, "config_hash": whash},
+            "source": {"run": str(run.path), "method": cfg.method, "train_seed": cfg.seed,
+                       "checkpoint_episode": int(run.episode), "test_seed": int(test_seed),
+                       "episode_index": int(episode_indices[b])},
+            "player": run.player.spec,
+            "horizon": world.cfg.horizon,
+            "steps": steps,
+            "initial_state": {k: _list(v[j]) for k, v in sel.init.items()},
+            "present": [bool(v) for v in sel.present[j]],
+            "actions": {"player": _list(sel.act0[j, :steps]), "npcs": _list(sel.act[j, :steps])},
+            "states": {"px": _list(sel.px[j, :steps + 1]), "py": _list(sel.py[j, :steps + 1])},
+            "failure": failure,
+            "npc_failures": _npc_failures(sel, j, steps),
+            "contributors": {"classes": [int(k) for k in classes[j]],
+                             "i_star": int(stars[j]) + 1 if stars[j] >= 0 else None,
+                             "K": int(cfg.K), "mode": cfg.ci_mode},
+            "naturalness": {
+                "npc_failed": [bool(v) for v in npc_failed[j]],
+                "personal_return": _list(ret[j]),
+                "goal_distance": _list(sel.goal_distance[j]),
+                "min_player_npc_distance": float(d.min()) if d.size else 0.0,
+                "min_time_to_collision": min_time_to_collision(sel.px[j], sel.py[j], steps, world.cfg.dt,
+                                                               2 * world.cfg.radius),
+            },
+        })
+    return records
+
+
+def _npc_failures(ep: Episodes, j: int, steps: int) -> list[dict]:
+    """First failure of each NPC in episode j: the step and what it touched then."""
+    out = []
+    n = ep.goal_distance.shape[1]
+    for i in range(n):
+        for t in range(steps):
+            kinds = []
+            if ep.touch[j, t, i + 1, 0]:
+                kinds.append("player")
+            if np.delete(ep.touch[j, t, i + 1, 1:], i).any():
+                kinds.append("npc")
+            if ep.wall[j, t, i + 1]:
+                kinds.append("wall")
+            if kinds:
+                out.append({"npc": i + 1, "step": t, "kinds": kinds})
+                break
+    return out
+
+
+def write_scenarios(folder: Path, records: list[dict]) -> Path:
+    """One JSON file per scenario plus index.json, each written atomically."""
+    folder = Path(folder)
+    for r in records:
+        write_json(folder / f"{r['id']}.json", r, indent=None)  # long arrays: one line
+    index = [{"id": r["id"], "file": f"{r['id']}.json", "failure": r["failure"],
+              "contributors": r["contributors"]["classes"], "npc_failed": r["naturalness"]["npc_failed"]}
+             for r in records]
+    write_json(folder / "index.json", {"schema_version": SCHEMA_VERSION, "scenarios": index})
+    return folder
+
+
+_VALIDATOR = None
+
+
+def validate(record: Any, where: str = "scenario") -> dict:
+    """Raise ScenarioError naming the first bad field."""
+    global _VALIDATOR
+    import jsonschema
+
+    if _VALIDATOR is None:
+        _VALIDATOR = jsonschema.Draft202012Validator(json.loads(SCHEMA_PATH.read_text()))
+    errors = sorted(_VALIDATOR.iter_errors(record), key=lambda e: list(e.absolute_path))
+    if errors:
+        e = errors[0]
+        field = ".".join(str(p) for p in e.absolute_path) or "(top level)"
+        raise ScenarioError(f"{where}: field '{field}': {e.message}")
+    n, A = record["world"]["npcs"], record["world"]["npcs"] + 1
+    steps = record["steps"]
+    checks = [
+        (len(record["present"]) == A, "present", f"needs {A} entries"),
+        (all(len(record["initial_state"][k]) == A for k in ("px", "py", "vx", "vy")), "initial_state",
+         f"needs {A} values per coordinate"),
+        (len(record["actions"]["player"]) == steps, "actions.player", f"needs {steps} steps"),
+        (len(record["actions"]["npcs"]) == steps and all(len(a) == n for a in record["actions"]["npcs"]),
+         "actions.npcs", f"needs {steps} steps of {n} NPC actions"),
+        (record["failure"]["step"] < steps, "failure.step", f"must be below steps={steps}"),
+        (len(record["contributors"]["classes"]) == n, "contributors.classes", f"needs {n} entries"),
+    ]
+    for ok, field, msg in checks:
+        if not ok:
+            raise ScenarioError(f"{where}: field '{field}': {msg}")
+    return record
+
+
+def load_scenario(path: Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"scenario file {path} not found")
+    try:
+        record = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"scenario {path}: not valid JSON ({exc})") from None
+    return validate(record, f"scenario {path}")
+
+
+def scenario_files(target: Path) -> list[Path]:
+    """A run folder, its scenarios/ folder, or one scenario file."""
+    target = Path(target)
+    if target.is_file():
+        return [target]
+    folder = target / "scenarios" if (target / "scenarios").is_dir() else target
+    if not folder.is_dir():
+        raise ScenarioError(f"{target}: no scenario file or scenarios/ folder there")
+    return sorted(p for p in folder.glob("*.json") if p.name != "index.json")
+
+
+@dataclass
+class ReplayResult:
+    same: bool  # the same failure at the same step
+    player_failed: bool
+    step: int | None
+    kind: str | None
+    positions_equal: bool
+    episodes: Episodes
+
+
+def replay(record: dict, player_spec: str | None = None) -> ReplayResult:
+    """Re-simulate a scenario: same initial state, NPCs replay their recorded actions, the player
+    (the recorded one, or `player_spec`) acts by its rule."""
+    from failmaker.envs import make_world
+    from failmaker.players import load_player
+
+    cfg = dict(record["world"]["config"])
+    n = cfg.pop("npcs")
+    world = make_world(record["world"]["name"], n, cfg)
+    player = load_player(player_spec or record["player"], record["world"]["name"])
+    init = {k: np.array(v, dtype=float)[None] for k, v in record["initial_state"].items()}
+    steps = record["steps"]
+    acts = np.zeros((1, world.cfg.horizon, n, 2))
+    acts[0, :steps] = np.array(record["actions"]["npcs"], dtype=float)
+    ep = rollout(world, player, init, replay_policy(acts), present=np.array([record["present"]]),
+                 horizon=np.array([steps]) if player_spec is None else None,
+                 end_on_player_failure=world.cfg.end_on_player_failure)
+    failed = bool(ep.player_failed[0])
+    step = int(ep.player_fail_step[0]) if failed else None
+    kind = None
+    if failed:
+        wall, touch = bool(ep.wall[0, step, 0]), bool(ep.touch[0, step, 0, 1:].any())
+        kind = "wall+npc" if wall and touch else ("wall" if wall else "npc")
+    k = steps + 1
+    same_pos = (ep.px.shape[1] >= k and np.array_equal(ep.px[0, :k], np.array(record["states"]["px"]))
+                and np.array_equal(ep.py[0, :k], np.array(record["states"]["py"])))
+    same = failed and step == record["failure"]["step"] and kind == record["failure"]["kind"]
+    return ReplayResult(same, failed, step, kind, bool(same_pos), ep)
