@@ -173,6 +173,45 @@ def render(
     typer.echo(f"wrote {path} ({record['id']}, {record['steps']} steps)")
 
 
+@app.command()
+def catalog(
+    target: Path = typer.Argument(..., help="A run folder (its scenarios/) or a scenarios folder."),
+    as_json: bool = typer.Option(False, "--json", help="Print the modes as JSON."),
+) -> None:
+    """Group the scenario records into failure modes and print a table (also writes catalog.json)."""
+    from failmaker.catalog import catalog as run_catalog, format_catalog
+
+    try:
+        modes = run_catalog(target)
+    except FailMakerError as exc:
+        _fail(exc)
+    typer.echo(json.dumps(modes) if as_json else format_catalog(modes))
+
+
+@app.command()
+def regress(
+    target: Path = typer.Argument(..., help="A run folder, its scenarios/ folder, or one scenario file."),
+    player: str = typer.Option(..., help="The new player version: module:Class or file.py:Class."),
+    junit: Optional[Path] = typer.Option(None, help="Write a JUnit XML report here."),
+    closed_loop: Optional[Path] = typer.Option(None, help="Re-attack with this run's trained NPC policies instead."),
+) -> None:
+    """Replay every saved failure against another player; exit 1 if any still fails."""
+    from failmaker.catalog import regress as run_regress, write_junit
+
+    try:
+        verdicts = run_regress(target, player, closed_loop)
+        if junit is not None:
+            write_junit(junit, verdicts, player)
+    except FailMakerError as exc:
+        _fail(exc)
+    for v in verdicts:
+        typer.echo(f"{'FAIL' if v.still_fails else 'pass'}  {v.id}: {v.outcome} ({v.detail})")
+    n_fail = sum(v.still_fails for v in verdicts)
+    typer.echo(f"{len(verdicts) - n_fail} now pass, {n_fail} still fail" + (f"; JUnit: {junit}" if junit else ""))
+    if n_fail:
+        raise typer.Exit(1)
+
+
 def _grid(world: str, methods: List[str], npcs: List[int], seeds: List[int], episodes: Optional[int], out: Path,
           runs: Optional[Path], workers: int, ray: Optional[str], test_episodes: int, quiet: bool) -> None:
     from failmaker.reproduce import sweep
