@@ -16,6 +16,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
                   help="Find natural failure scenarios of a rule-based player (FailMaker-AdvRL).")
 
 _DEFAULTS = TrainConfig()
+_RAY_HELP = "Run the grid as Ray tasks: --ray alone starts a local Ray instance, --ray ADDRESS joins a cluster."
 
 
 def _parse_world_opts(opts: List[str]) -> dict[str, Any]:
@@ -212,6 +213,53 @@ def regress(
         raise typer.Exit(1)
 
 
+@app.command()
+def report(
+    runs: List[Path] = typer.Argument(..., help="One or more run folders."),
+    output: Path = typer.Option(Path("report.html"), "-o", "--output"),
+    tradeoff: Optional[Path] = typer.Option(None, help="A `failmaker tradeoff` output folder to include."),
+    episodes: int = typer.Option(1000, help="Test episodes for runs not evaluated yet."),
+) -> None:
+    """One self-contained HTML report: rates with CIs, naturalness, curves, failure modes, gallery, contributors."""
+    import torch
+
+    from failmaker.report import report as make_report
+
+    torch.set_num_threads(1)
+    try:
+        path = make_report(list(runs), output, tradeoff, episodes)
+    except FailMakerError as exc:
+        _fail(exc)
+    typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+
+
+@app.command()
+def tradeoff(
+    world: str = typer.Option("particle"),
+    npcs: int = typer.Option(1),
+    alphas: List[float] = typer.Option([3.0, 10.0, 30.0, 100.0], help="e.g. --alphas 3 10 30 100"),
+    seeds: List[int] = typer.Option([0, 1, 2]),
+    episodes: Optional[int] = typer.Option(None, help="Override the training budget."),
+    out: Optional[Path] = typer.Option(None, help="[default: results/<world>/tradeoff-n<N>]"),
+    workers: int = typer.Option(os.cpu_count() or 1),
+    ray: Optional[str] = typer.Option(None, help=_RAY_HELP),
+    test_episodes: int = typer.Option(1000),
+    quiet: bool = typer.Option(False),
+) -> None:
+    """Train FailMaker at each alpha; plot player and natural failure % against the personal-reward cost."""
+    from failmaker.tradeoff import tradeoff as run_tradeoff
+
+    out = out or Path("results") / world / f"tradeoff-n{npcs}"
+    try:
+        overrides = {"episodes": episodes} if episodes else {}
+        TrainConfig(world=world, npcs=npcs, **overrides)
+        run_tradeoff(world, npcs, list(alphas), list(seeds), out, workers, overrides, not quiet, test_episodes, ray)
+    except FailMakerError as exc:
+        _fail(exc)
+    typer.echo((out / "tradeoff.md").read_text())
+    typer.echo(f"wrote {out / 'tradeoff.png'}")
+
+
 def _grid(world: str, methods: List[str], npcs: List[int], seeds: List[int], episodes: Optional[int], out: Path,
           runs: Optional[Path], workers: int, ray: Optional[str], test_episodes: int, quiet: bool) -> None:
     from failmaker.reproduce import sweep
@@ -231,9 +279,6 @@ def _grid(world: str, methods: List[str], npcs: List[int], seeds: List[int], epi
     typer.echo((out / "table1.md").read_text())
     typer.echo(f"wrote {out / 'table1.md'}, {out / 'table1.json'}" + (f", {out / 'figure3.png'}" if 1 in npcs else "")
                + f" in {res['meta']['wall_time_s'] / 60:.1f} min")
-
-
-_RAY_HELP = "Run the grid as Ray tasks: --ray alone starts a local Ray instance, --ray ADDRESS joins a cluster."
 
 
 @app.command()
@@ -271,7 +316,7 @@ def sweep(
     _grid(world, methods, npcs, seeds, episodes, out, None, workers, ray, test_episodes, quiet)
 
 
-MULTI_VALUE_OPTIONS = {"--seeds", "--npcs", "--methods"}
+MULTI_VALUE_OPTIONS = {"--seeds", "--npcs", "--methods", "--alphas"}
 
 
 def expand_multi_values(argv: list[str]) -> list[str]:

@@ -156,7 +156,7 @@ def evaluate(path: Path, episodes: int = 1000, seed: int = TEST_SEED, player: st
             from failmaker.scenarios import build_records, write_scenarios
 
             records = build_records(run, ep, np.arange(episodes), seed)
-            out["scenarios"] = str(write_scenarios(Path(path) / "scenarios", records))
+            out["scenarios"] = str(write_scenarios(Path(path) / "scenarios", records, episodes, seed))
     return out
 
 

@@ -136,15 +136,19 @@ def _npc_failures(ep: Episodes, j: int, steps: int) -> list[dict]:
     return out
 
 
-def write_scenarios(folder: Path, records: list[dict]) -> Path:
-    """One JSON file per scenario plus index.json, each written atomically."""
+def write_scenarios(folder: Path, records: list[dict], episodes: int | None = None,
+                    test_seed: int | None = None) -> Path:
+    """One JSON file per scenario plus index.json (the scenarios of this evaluation), each
+    written atomically. Records of an earlier, longer evaluation stay on disk: test episode k
+    is the same episode whatever the number of episodes, so nothing is lost."""
     folder = Path(folder)
     for r in records:
         write_json(folder / f"{r['id']}.json", r, indent=None)  # long arrays: one line
     index = [{"id": r["id"], "file": f"{r['id']}.json", "failure": r["failure"],
               "contributors": r["contributors"]["classes"], "npc_failed": r["naturalness"]["npc_failed"]}
              for r in records]
-    write_json(folder / "index.json", {"schema_version": SCHEMA_VERSION, "scenarios": index})
+    write_json(folder / "index.json", {"schema_version": SCHEMA_VERSION, "episodes": episodes,
+                                       "test_seed": test_seed, "scenarios": index})
     return folder
 
 
@@ -200,7 +204,13 @@ def scenario_files(target: Path) -> list[Path]:
     folder = target / "scenarios" if (target / "scenarios").is_dir() else target
     if not folder.is_dir():
         raise ScenarioError(f"{target}: no scenario file or scenarios/ folder there")
-    return sorted(p for p in folder.glob("*.json") if p.name != "index.json")
+    index = folder / "index.json"
+    if index.exists():  # the scenarios of the latest evaluation
+        try:
+            return [folder / e["file"] for e in json.loads(index.read_text())["scenarios"]]
+        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise ScenarioError(f"{index}: not a FailMaker scenario index ({exc})") from None
+    return sorted(p for p in folder.glob("*.json") if p.name not in ("index.json", "catalog.json"))
 
 
 @dataclass
