@@ -102,3 +102,13 @@ def test_render_writes_a_gif_whose_frames_differ(run_with_scenarios, tmp_path):
     bad = subprocess.run([sys.executable, "-m", "failmaker.cli", "render", str(f), "-o", str(tmp_path / "x.avi")],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and ".gif or .mp4" in bad.stderr
+
+
+def test_closed_loop_regress_reattacks_with_the_trained_policies(run_with_scenarios):
+    from failmaker.catalog import regress
+
+    out, _ = run_with_scenarios
+    same = regress(out, "failmaker.players.particle:GoalSeeker", closed_loop_run=out)
+    assert len(same) == len(scenario_files(out))
+    # deterministic policies from the same initial states: every failure happens again, identically
+    assert all(v.outcome == "same failure" for v in same)
