@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from failmaker.io import write_json, write_text
-from failmaker.scenarios import load_scenario, replay, scenario_files
+from failmaker.scenarios import load_scenario, player_failure, replay, scenario_files
 
 # Two failures belong to one mode when they have the same failure kind and the same
 # contributor set, and happened near each other in space and time: distance between
@@ -147,16 +147,8 @@ def _regress_closed_loop(records: list[dict], player: str, run_dir: Path) -> lis
     init = {k: np.array([r["initial_state"][k] for r in records], dtype=float) for k in records[0]["initial_state"]}
     ep = rollout(run.world, run.player, init, lambda obs, t: run.agent.act(obs),
                  end_on_player_failure=run.world.cfg.end_on_player_failure)
-    out = []
-    for j, r in enumerate(records):
-        failed = bool(ep.player_failed[j])
-        step = int(ep.player_fail_step[j]) if failed else None
-        kind = None
-        if failed:
-            wall, touch = bool(ep.wall[j, step, 0]), bool(ep.touch[j, step, 0, 1:].any())
-            kind = "wall+npc" if wall and touch else ("wall" if wall else "npc")
-        out.append(_verdict(r, failed, step, kind))
-    return out
+    return [_verdict(r, bool(ep.player_failed[j]), *(player_failure(ep, j) or (None, None)))
+            for j, r in enumerate(records)]
 
 
 def junit_xml(verdicts: list[Verdict], player: str) -> str:

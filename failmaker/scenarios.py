@@ -51,6 +51,15 @@ def min_time_to_collision(px: np.ndarray, py: np.ndarray, steps: int, dt: float,
     return None if not np.isfinite(best) else best
 
 
+def player_failure(ep: Episodes, j: int) -> tuple[int, str] | None:
+    """(step, kind) of the player's failure in episode j, kind "wall", "npc" or "wall+npc"; None if it survived."""
+    if not ep.player_failed[j]:
+        return None
+    t = int(ep.player_fail_step[j])
+    wall, touch = bool(ep.wall[j, t, 0]), bool(ep.touch[j, t, 0, 1:].any())
+    return t, "wall+npc" if wall and touch else ("wall" if wall else "npc")
+
+
 def build_records(run, ep: Episodes, episode_indices: np.ndarray, test_seed: int,
                   include_successes: bool = False) -> list[dict[str, Any]]:
     """One record per failed episode of `ep` (test episodes `episode_indices`), with CI run on each.
@@ -79,12 +88,9 @@ def build_records(run, ep: Episodes, episode_indices: np.ndarray, test_seed: int
     for j, b in enumerate(keep):
         steps = int(sel.length[j])
         failure = None
-        if sel.player_failed[j]:
-            t_fail = int(sel.player_fail_step[j])
-            touched = [int(i) for i in np.nonzero(sel.touch[j, t_fail, 0, 1:])[0] + 1]
-            wall = bool(sel.wall[j, t_fail, 0])
-            kind = "wall+npc" if wall and touched else ("wall" if wall else "npc")
-            failure = {"agent": "player", "step": t_fail, "kind": kind, "touched": touched}
+        if (pf := player_failure(sel, j)) is not None:
+            touched = [int(i) for i in np.nonzero(sel.touch[j, pf[0], 0, 1:])[0] + 1]
+            failure = {"agent": "player", "step": pf[0], "kind": pf[1], "touched": touched}
         d = sel.dist[j, :steps]
         records.append({
             "schema_version": SCHEMA_VERSION,
@@ -241,11 +247,7 @@ def replay(record: dict, player_spec: str | None = None) -> ReplayResult:
                  horizon=np.array([steps]) if player_spec is None else None,
                  end_on_player_failure=world.cfg.end_on_player_failure)
     failed = bool(ep.player_failed[0])
-    step = int(ep.player_fail_step[0]) if failed else None
-    kind = None
-    if failed:
-        wall, touch = bool(ep.wall[0, step, 0]), bool(ep.touch[0, step, 0, 1:].any())
-        kind = "wall+npc" if wall and touch else ("wall" if wall else "npc")
+    step, kind = player_failure(ep, 0) or (None, None)
     k = steps + 1
     same_pos = (ep.px.shape[1] >= k and np.array_equal(ep.px[0, :k], np.array(record["states"]["px"]))
                 and np.array_equal(ep.py[0, :k], np.array(record["states"]["py"])))
