@@ -6,7 +6,7 @@
 1. particle env: FailMaker's batched world (B = 1024, player + 3 NPCs, observations, the
    player's rule and the step) vs a PettingZoo MPE single-env loop on a 4-agent scene
    (mpe2 simple_spread, N = 4, continuous actions): agent-scene steps/s of each.
-2. MADDPG update, N = 3, batch 1024: the stacked update vs a plain per-agent loop
+2. MADDPG update, N = 3 (and 8), batch 1024: the stacked update vs a plain per-agent loop
    (failmaker.algo.reference, the openai/maddpg structure): ms each.
 3. CI re-simulation, N = 3, K = 2: one batched rollout per CI level over a round of failed
    episodes vs one re-run at a time: ms each.
@@ -69,8 +69,8 @@ def env_pair() -> tuple[float, float]:
     return ours_sps, timed(theirs)
 
 
-def update_pair(reps: int = 40) -> tuple[float, float]:
-    t = Trainer(TrainConfig(npcs=3, episodes=10**6), None, progress=False)
+def update_pair(npcs: int = 3, reps: int = 40) -> tuple[float, float]:
+    t = Trainer(TrainConfig(npcs=npcs, episodes=10**6), None, progress=False)
     while len(t.buffer) < 4096:
         t.run_round(32)
     batch = t.sample()
@@ -142,9 +142,10 @@ def main() -> None:
               f"simple_spread N=4) single env {theirs:,.0f} steps/s | ratio {ours / theirs:,.0f}x")
     except ImportError:
         print("particle env pair skipped: pip install -e '.[bench]' for mpe2")
-    stacked, loop = update_pair()
-    print(f"MADDPG update N=3 batch 1024: stacked {stacked:.2f} ms | per-agent loop {loop:.2f} ms | "
-          f"ratio {loop / stacked:.2f}x")
+    for n in (3, 8):
+        stacked, loop = update_pair(n)
+        print(f"MADDPG update N={n} batch 1024: stacked {stacked:.2f} ms | per-agent loop {loop:.2f} ms | "
+              f"ratio {loop / stacked:.2f}x")
     batched, single = ci_pair()
     print(f"CI re-simulation N=3 K=2, 32 failed episodes: batched {batched:.1f} ms | one re-run at a time "
           f"{single:.1f} ms | ratio {single / batched:.1f}x")
