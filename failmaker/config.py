@@ -109,6 +109,20 @@ class TrainConfig:
         except TypeError as exc:
             raise ConfigError(f"bad config: {exc}") from None
 
+    @classmethod
+    def from_run(cls, run) -> "TrainConfig":
+        """The training config saved in a run folder's config.json."""
+        from pathlib import Path
+
+        from failmaker.errors import CheckpointError
+        from failmaker.io import read_json
+
+        path = Path(run) / "config.json"
+        meta = read_json(path, "run config")
+        if not isinstance(meta, dict) or "train" not in meta:
+            raise CheckpointError(f"{path} is not a FailMaker run config (no 'train' entry)")
+        return cls.from_dict(meta["train"])
+
     def digest(self) -> str:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
 

@@ -12,7 +12,7 @@ import numpy as np
 from failmaker.config import TrainConfig
 from failmaker.envs import make_world
 from failmaker.errors import CheckpointError, ConfigError
-from failmaker.io import load_checkpoint, read_json, write_json
+from failmaker.io import load_checkpoint, write_json
 from failmaker.players import load_player
 from failmaker.rollout import Episodes, rollout
 
@@ -37,10 +37,7 @@ class Run:
         path = Path(path)
         if not path.is_dir():
             raise CheckpointError(f"run folder {path} not found")
-        meta = read_json(path / "config.json", "run config")
-        if not isinstance(meta, dict) or "train" not in meta:
-            raise CheckpointError(f"{path / 'config.json'} is not a FailMaker run config (no 'train' entry)")
-        cfg = TrainConfig.from_dict(meta["train"])
+        cfg = TrainConfig.from_run(path)
         world = make_world(cfg.world, cfg.npcs, cfg.world_config)
         ckpt_path = path / "checkpoints" / checkpoint
         if not ckpt_path.exists() and checkpoint == "final.pt":

@@ -170,7 +170,8 @@ def report(runs: list[Path], out: Path, tradeoff: Path | None = None, episodes: 
         if not png.exists() or not md.exists():
             raise CheckpointError(f"{tradeoff}: no tradeoff.png / tradeoff.json (run `failmaker tradeoff` first)")
         rows = json.loads(md.read_text())["rows"]
-        pm = lambda d: f"{d['mean']:.1f} ± {d['std']:.1f}"
+        from failmaker.reproduce import _pm as pm
+
         body += ["<h2>Naturalness trade-off (α)</h2>",
                  f'<img class="plot" alt="alpha trade-off" src="{_data_uri(png.read_bytes(), "image/png")}">',
                  _table(["α", "player failure %", "natural failure %", "max NPC failure %", "personal-reward cost"],

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from failmaker.io import write_bytes, write_json, write_text
-from failmaker.reproduce import TEST_EPISODES, run_grid
+from failmaker.reproduce import TEST_EPISODES, _ms, _pm, run_grid
 
 
 def _fmt(a: float) -> str:
@@ -40,9 +40,8 @@ def tradeoff(world: str, npcs: int, alphas: list[float], seeds: list[int], out: 
         pf = [r["player_failure_pct"] for r in rs]
         nf = [r["natural_failure_pct"] for r in rs]
         npc = [max(r["npc_failure_pct"]) for r in rs]
-        ms = lambda v: {"mean": round(float(np.mean(v)), 2), "std": round(float(np.std(v, ddof=1)) if len(v) > 1 else 0.0, 2)}
-        rows.append({"alpha": a, "player_failure_pct": ms(pf), "natural_failure_pct": ms(nf),
-                     "max_npc_failure_pct": ms(npc), "personal_reward_cost": ms(cost), "seeds": seeds})
+        rows.append({"alpha": a, "player_failure_pct": _ms(pf), "natural_failure_pct": _ms(nf),
+                     "max_npc_failure_pct": _ms(npc), "personal_reward_cost": _ms(cost), "seeds": seeds})
     wall = time.perf_counter() - start
     meta = {"command": " ".join(shlex.quote(x) for x in ["failmaker", *sys.argv[1:]]),
             "date": dt.datetime.now().isoformat(timespec="seconds"), "wall_time_s": round(wall, 1),
@@ -55,7 +54,7 @@ def tradeoff(world: str, npcs: int, alphas: list[float], seeds: list[int], out: 
              f"({good_ret:.2f}) minus FailMaker's", "",
              "| α | player failure % | natural failure % | max NPC failure % | personal-reward cost |",
              "| ---: | ---: | ---: | ---: | ---: |"]
-    pm = lambda d: f"{d['mean']:.1f} ± {d['std']:.1f}"
+    pm = _pm
     for r in rows:
         lines.append(f"| {_fmt(r['alpha'])} | {pm(r['player_failure_pct'])} | {pm(r['natural_failure_pct'])} | "
                      f"{pm(r['max_npc_failure_pct'])} | {r['personal_reward_cost']['mean']:.2f} ± "

@@ -224,13 +224,10 @@ class Trainer:
         """Continue a run from checkpoints/latest.pt with its saved config; the replay buffers
         are rebuilt by replaying the logged episodes, so the run goes on exactly as if it had
         never stopped."""
-        from failmaker.io import load_checkpoint, read_json
+        from failmaker.io import load_checkpoint
 
         out = Path(out)
-        meta = read_json(out / "config.json", "run config")
-        if not isinstance(meta, dict) or "train" not in meta:
-            raise CheckpointError(f"{out / 'config.json'} is not a FailMaker run config")
-        cfg = TrainConfig.from_dict(meta["train"])
+        cfg = TrainConfig.from_run(out)
         trainer = cls(cfg, out, progress)
         trainer._resumed = True
         ckpt_path = out / "checkpoints" / "latest.pt"

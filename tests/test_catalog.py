@@ -1,5 +1,4 @@
 import copy
-import json
 import subprocess
 import sys
 import xml.etree.ElementTree as ET

@@ -173,7 +173,7 @@ class ParticleWorld:
     def player_obs(self) -> np.ndarray:
         """(B, 6 + 3N): [x, y, vx, vy, goal_x - x, goal_y - y, then per NPC: dx, dy, present]."""
         c = self.cfg
-        B, n = self.B, self.n
+        B = self.B
         out = np.empty((B, self.player_obs_dim))
         out[:, 0] = self.px[:, 0]
         out[:, 1] = self.py[:, 0]
