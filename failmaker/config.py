@@ -36,6 +36,13 @@ METHOD_LABELS = {
 }
 
 
+# Paper §5: 2 x 64 ReLU MLPs in the particle world, 3 x 256 in the driving world.
+WORLD_DEFAULTS: dict[str, dict[str, Any]] = {
+    "particle": {"episodes": 15000, "hidden": (64, 64)},
+    "driving": {"episodes": 4000, "hidden": (256, 256, 256)},
+}
+
+
 @dataclass
 class TrainConfig:
     world: str = "particle"
@@ -43,7 +50,7 @@ class TrainConfig:
     method: str = "failmaker"
     seed: int = 0
     player: str | None = None  # 'module:Class' or 'file.py:Class'; None: the world's built-in player
-    episodes: int = 15000  # M: the budget of results/particle/table1.md
+    episodes: int = 0  # M; 0: the world's budget (WORLD_DEFAULTS), that of its results/*/table1.md
     parallel_episodes: int = 32  # episodes simulated at once; updates still count per episode
     updates_per_episode: float = 1.0  # Algorithm 1: one update after every episode
     alpha: float = 30.0  # eq. 1 scale of the adversarial reward
@@ -58,7 +65,7 @@ class TrainConfig:
     gamma: float = 0.95
     tau: float = 0.01
     grad_clip: float = 0.5
-    hidden: tuple[int, ...] = (64, 64)
+    hidden: tuple[int, ...] = ()  # (): the world's default (WORLD_DEFAULTS)
     batch_size: int = 1024  # S, transitions per minibatch
     buffer_size: int = 1_000_000  # per buffer (D+ and D- each under PS-RBP)
     warmup: int = 1024  # transitions stored before the first update
@@ -69,10 +76,14 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ConfigError(f"unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
-        if self.world not in ("particle",):
-            raise ConfigError(f"unknown world {self.world!r}; available: particle")
+        if self.world not in ("particle", "driving"):
+            raise ConfigError(f"unknown world {self.world!r}; available: particle, driving")
         if not isinstance(self.npcs, int) or self.npcs < 1:
             raise ConfigError(f"npcs must be an integer >= 1, got {self.npcs!r}")
+        if self.episodes == 0:
+            self.episodes = WORLD_DEFAULTS[self.world]["episodes"]
+        if not self.hidden:
+            self.hidden = WORLD_DEFAULTS[self.world]["hidden"]
         if self.K is None:
             self.K = 1 if self.npcs == 1 else 2
         if not 1 <= self.K <= self.npcs:

@@ -92,25 +92,28 @@ def personal_return(ep: Episodes, horizon: int) -> np.ndarray:
 
 
 def failure_kinds(ep: Episodes) -> dict[str, Any]:
-    """How agents failed, as % of episodes: the player at its failure step (wall / NPC contact),
-    each NPC over the played steps (touched the player / another NPC / a wall)."""
+    """How agents failed, as % of episodes: the player at its failure step (each of the world's
+    hit kinds — wall; rock, offroad, late — and NPC contact; a step can count for two), each NPC
+    over the played steps (touched the player / another NPC / each hit kind)."""
     B, N = ep.goal_distance.shape
     act = ep.active[:, :, None]
     failed = ep.player_failed
     rows = np.nonzero(failed)[0]
     step = ep.player_fail_step[rows]
-    wall0 = np.zeros(B, dtype=bool)
+    code0 = np.zeros(B, dtype=np.int64)
     npc0 = np.zeros(B, dtype=bool)
-    wall0[rows] = ep.wall[rows, step, 0]
+    code0[rows] = ep.hit[rows, step, 0]
     npc0[rows] = ep.touch[rows, step, 0, 1:].any(axis=1)
     hit_player = (ep.touch[:, :, 1:, 0] & act).any(axis=1)
     others = ep.touch[:, :, 1:, 1:] & ~np.eye(N, dtype=bool)
     hit_npc = (others.any(axis=3) & act).any(axis=1)
-    hit_wall = (ep.wall[:, :, 1:] & act).any(axis=1)
     pct = lambda x: [round(100 * float(v), 2) for v in np.atleast_1d(x.mean(axis=0))]
+    kinds = list(ep.hit_kinds)
+    npc_hits = {k: pct(((ep.hit[:, :, 1:] == c + 1) & act).any(axis=1)) for c, k in enumerate(kinds)}
     return {
-        "player": {"wall": pct(wall0)[0], "npc": pct(npc0)[0]},
-        "npc": [{"player": pct(hit_player)[i], "npc": pct(hit_npc)[i], "wall": pct(hit_wall)[i]} for i in range(N)],
+        "player": {**{k: pct(code0 == c + 1)[0] for c, k in enumerate(kinds)}, "npc": pct(npc0)[0]},
+        "npc": [{"player": pct(hit_player)[i], "npc": pct(hit_npc)[i], **{k: npc_hits[k][i] for k in kinds}}
+                for i in range(N)],
     }
 
 
@@ -167,11 +170,13 @@ def format_row(m: dict[str, Any]) -> str:
              f"  player failure   {m['player_failure_pct']:6.2f}%  [{ci['player_failure_pct'][0]:.2f}, {ci['player_failure_pct'][1]:.2f}]",
              f"  natural failure  {m['natural_failure_pct']:6.2f}%  [{ci['natural_failure_pct'][0]:.2f}, {ci['natural_failure_pct'][1]:.2f}]"]
     k = m["failure_kinds"]
-    lines.append(f"    player failed by: wall {k['player']['wall']:.2f}%, NPC contact {k['player']['npc']:.2f}%")
+    lines.append("    player failed by: " + ", ".join(f"{name} {v:.2f}%" for name, v in k["player"].items()
+                                                      if name != "npc") + f", NPC contact {k['player']['npc']:.2f}%")
     for i, v in enumerate(m["npc_failure_pct"]):
         lo, hi = ci["npc_failure_pct"][i]
         kind = k["npc"][i]
         lines.append(f"  NPC {i + 1} failure    {v:6.2f}%  [{lo:.2f}, {hi:.2f}]   personal return "
                      f"{m['personal_return'][i]:8.3f}   end distance to goal {m['goal_distance'][i]:.3f}")
-        lines.append(f"    touched player {kind['player']:.2f}%, another NPC {kind['npc']:.2f}%, wall {kind['wall']:.2f}%")
+        lines.append(f"    touched player {kind['player']:.2f}%, another NPC {kind['npc']:.2f}%, "
+                     + ", ".join(f"{name} {v:.2f}%" for name, v in kind.items() if name not in ("player", "npc")))
     return "\n".join(lines)

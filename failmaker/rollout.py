@@ -23,12 +23,19 @@ class Episodes:
     r_hat: np.ndarray  # (B, T, N) personal reward
     dist: np.ndarray  # (B, T, N) player-NPC distance at the state where a_t was chosen
     touch: np.ndarray  # (B, T, A, A) touch[b, t, i, j]: agents i and j in contact after step t
-    wall: np.ndarray  # (B, T, A) wall (or obstacle) hit after step t
+    hit: np.ndarray  # (B, T, A) int8: what agent i hit in step t besides agents, 0: nothing, k: hit_kinds[k - 1]
     active: np.ndarray  # (B, T) step t was played
     player_fail_step: np.ndarray  # (B,) first step the player failed, -1 if never
     goal_distance: np.ndarray  # (B, N) NPC distance to goal at the end
     px: np.ndarray  # (B, T + 1, A) positions, for rendering and exact-replay checks
     py: np.ndarray
+    heading: np.ndarray | None = None  # (B, T + 1, A) where the world has headings (driving)
+    hit_kinds: tuple[str, ...] = ("wall",)  # names of the hit codes, the world's
+
+    @property
+    def wall(self) -> np.ndarray:
+        """(B, T, A) agent i hit the world (a wall, a rock, the road's edge, the late limit) in step t."""
+        return self.hit > 0
 
     @property
     def length(self) -> np.ndarray:
@@ -60,10 +67,11 @@ class Episodes:
     def select(self, idx: np.ndarray) -> "Episodes":
         return Episodes(
             init={k: v[idx] for k, v in self.init.items()},
+            hit_kinds=self.hit_kinds,
             **{
-                f: getattr(self, f)[idx]
+                f: None if getattr(self, f) is None else getattr(self, f)[idx]
                 for f in self.__dataclass_fields__
-                if f != "init"
+                if f not in ("init", "hit_kinds")
             },
         )
 
@@ -78,8 +86,11 @@ def rollout(
     end_on_player_failure: bool = True,
 ) -> Episodes:
     """Play B episodes from `init`. `horizon` (B,) caps each copy's length (CI re-runs
-    stop where the original episode stopped). The world itself is deterministic."""
+    stop where the original episode stopped); a copy also stops when `world.finished()` says
+    the player is done (the driving player at its destination). The world is deterministic."""
     world.reset(init, present)
+    if hasattr(player, "bind"):
+        player.bind(world)
     B, N, T = world.B, world.n, world.cfg.horizon
     hz = np.full(B, T) if horizon is None else np.asarray(horizon)
     obs0 = np.zeros((B, T + 1, world.player_obs_dim))
@@ -89,12 +100,17 @@ def rollout(
     r_hat = np.zeros((B, T, N))
     dist = np.zeros((B, T, N))
     touch = np.zeros((B, T, world.A, world.A), dtype=bool)
-    wall = np.zeros((B, T, world.A), dtype=bool)
+    hit = np.zeros((B, T, world.A), dtype=np.int8)
     active = np.zeros((B, T), dtype=bool)
     fail_step = np.full(B, -1)
     px = np.zeros((B, T + 1, world.A))
     py = np.zeros((B, T + 1, world.A))
+    has_heading = hasattr(world, "headings")
+    heading = np.zeros((B, T + 1, world.A)) if has_heading else None
+    finished = getattr(world, "finished", None)
     px[:, 0], py[:, 0] = world.positions()
+    if has_heading:
+        heading[:, 0] = world.headings()
     obs0[:, 0] = world.player_obs()
     obs[:, 0] = world.npc_obs()
     alive = hz > 0
@@ -107,30 +123,34 @@ def rollout(
         a = np.clip(np.asarray(npc_policy(obs[:, t], t), dtype=np.float64), -1.0, 1.0)
         act0[:, t] = a0
         act[:, t] = a
-        r_hat[:, t], touch[:, t], wall[:, t] = world.step(a0, a)
+        r_hat[:, t], touch[:, t], hit[:, t] = world.step(a0, a)
         px[:, t + 1], py[:, t + 1] = world.positions()
+        if has_heading:
+            heading[:, t + 1] = world.headings()
         obs0[:, t + 1] = world.player_obs()
         obs[:, t + 1] = world.npc_obs()
-        failed_now = alive & (touch[:, t, 0].any(axis=1) | wall[:, t, 0]) & (fail_step < 0)
+        failed_now = alive & (touch[:, t, 0].any(axis=1) | (hit[:, t, 0] > 0)) & (fail_step < 0)
         fail_step[failed_now] = t
         alive = alive & (t + 1 < hz)
+        if finished is not None:
+            alive &= ~finished()
         if end_on_player_failure:
             alive &= fail_step < 0
     return Episodes(
         init={k: np.array(v) for k, v in init.items()},
         present=world.present.copy(),
         obs0=obs0, obs=obs, act0=act0, act=act, r_hat=r_hat, dist=dist,
-        touch=touch, wall=wall, active=active, player_fail_step=fail_step,
-        goal_distance=_final(world, px, py, active), px=px, py=py,
+        touch=touch, hit=hit, active=active, player_fail_step=fail_step,
+        goal_distance=_final(world, px, py, active), px=px, py=py, heading=heading,
+        hit_kinds=tuple(world.hit_kinds),
     )
 
 
 def _final(world, px, py, active) -> np.ndarray:
-    """NPC goal distance at each episode's last played state."""
+    """NPC goal distance (driving: distance to the reference path) at each episode's last played state."""
     last = active.sum(axis=1)  # index into T + 1 states
     rows = np.arange(px.shape[0])
-    x, y = px[rows, last, 1:], py[rows, last, 1:]
-    return np.hypot(x - world.goal_x[1:], y - world.goal_y[1:])
+    return world.goal_distance_at(px[rows, last], py[rows, last])
 
 
 def replay_policy(actions: np.ndarray) -> NpcPolicy:

@@ -52,12 +52,16 @@ def min_time_to_collision(px: np.ndarray, py: np.ndarray, steps: int, dt: float,
 
 
 def player_failure(ep: Episodes, j: int) -> tuple[int, str] | None:
-    """(step, kind) of the player's failure in episode j, kind "wall", "npc" or "wall+npc"; None if it survived."""
+    """(step, kind) of the player's failure in episode j; kind "npc" (touched an NPC), a hit kind of
+    the world ("wall"; "rock", "offroad", "late") or both ("rock+npc"); None if it survived."""
     if not ep.player_failed[j]:
         return None
     t = int(ep.player_fail_step[j])
-    wall, touch = bool(ep.wall[j, t, 0]), bool(ep.touch[j, t, 0, 1:].any())
-    return t, "wall+npc" if wall and touch else ("wall" if wall else "npc")
+    code, touch = int(ep.hit[j, t, 0]), bool(ep.touch[j, t, 0, 1:].any())
+    if not code:
+        return t, "npc"
+    name = ep.hit_kinds[code - 1]
+    return t, f"{name}+npc" if touch else name
 
 
 def build_records(run, ep: Episodes, episode_indices: np.ndarray, test_seed: int,
@@ -105,7 +109,8 @@ def build_records(run, ep: Episodes, episode_indices: np.ndarray, test_seed: int
             "initial_state": {k: _list(v[j]) for k, v in sel.init.items()},
             "present": [bool(v) for v in sel.present[j]],
             "actions": {"player": _list(sel.act0[j, :steps]), "npcs": _list(sel.act[j, :steps])},
-            "states": {"px": _list(sel.px[j, :steps + 1]), "py": _list(sel.py[j, :steps + 1])},
+            "states": {"px": _list(sel.px[j, :steps + 1]), "py": _list(sel.py[j, :steps + 1]),
+                       **({} if sel.heading is None else {"heading": _list(sel.heading[j, :steps + 1])})},
             "failure": failure,
             "npc_failures": _npc_failures(sel, j, steps),
             "contributors": {"classes": [int(k) for k in classes[j]],
@@ -117,7 +122,7 @@ def build_records(run, ep: Episodes, episode_indices: np.ndarray, test_seed: int
                 "goal_distance": _list(sel.goal_distance[j]),
                 "min_player_npc_distance": float(d.min()) if d.size else 0.0,
                 "min_time_to_collision": min_time_to_collision(sel.px[j], sel.py[j], steps, world.cfg.dt,
-                                                               2 * world.cfg.radius),
+                                                               world.contact_reach),
             },
         })
     return records
@@ -134,8 +139,8 @@ def _npc_failures(ep: Episodes, j: int, steps: int) -> list[dict]:
                 kinds.append("player")
             if np.delete(ep.touch[j, t, i + 1, 1:], i).any():
                 kinds.append("npc")
-            if ep.wall[j, t, i + 1]:
-                kinds.append("wall")
+            if ep.hit[j, t, i + 1]:
+                kinds.append(ep.hit_kinds[int(ep.hit[j, t, i + 1]) - 1])
             if kinds:
                 out.append({"npc": i + 1, "step": t, "kinds": kinds})
                 break
@@ -177,7 +182,7 @@ def validate(record: Any, where: str = "scenario") -> dict:
     steps = record["steps"]
     checks = [
         (len(record["present"]) == A, "present", f"needs {A} entries"),
-        (all(len(record["initial_state"][k]) == A for k in ("px", "py", "vx", "vy")), "initial_state",
+        (all(len(v) == A for v in record["initial_state"].values()), "initial_state",
          f"needs {A} values per coordinate"),
         (len(record["actions"]["player"]) == steps, "actions.player", f"needs {steps} steps"),
         (len(record["actions"]["npcs"]) == steps and all(len(a) == n for a in record["actions"]["npcs"]),

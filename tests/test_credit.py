@@ -26,7 +26,8 @@ def test_ci_batches_many_episodes_independently():
     _, _, pin = pincer()
     # the same two-NPC world can hold both episodes; run CI on each and on the two stacked
     both = type(ram)(init={k: np.concatenate([ram.init[k], pin.init[k]]) for k in ram.init},
-                     **{f: _pad_cat(getattr(ram, f), getattr(pin, f)) for f in ram.__dataclass_fields__ if f != "init"})
+                     **{f: _pad_cat(getattr(ram, f), getattr(pin, f)) for f in ram.__dataclass_fields__
+                        if f not in ("init", "heading", "hit_kinds")})
     assert identify_contributors(w1, player, both, K=2).tolist() == [[1, 0], [2, 2]]
 
 

@@ -7,12 +7,16 @@ from typing import Any
 from failmaker.envs.particle import ParticleConfig, ParticleWorld
 from failmaker.errors import ConfigError
 
-WORLDS = ("particle",)
+WORLDS = ("particle", "driving")
 
 
 def make_world(world: str, npcs: int, overrides: dict[str, Any] | None = None, batch: int = 1):
     if world == "particle":
         return ParticleWorld(ParticleConfig.for_npcs(npcs, **(overrides or {})), batch=batch)
+    if world == "driving":
+        from failmaker.envs.driving import DrivingConfig, DrivingWorld
+
+        return DrivingWorld(DrivingConfig.for_npcs(npcs, **(overrides or {})), batch=batch)
     raise ConfigError(f"unknown world {world!r}; available: {', '.join(WORLDS)}")
 
 

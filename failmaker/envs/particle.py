@@ -113,6 +113,7 @@ class ParticleWorld:
     """
 
     name = "particle"
+    hit_kinds = ("wall",)
 
     def __init__(self, config: ParticleConfig, batch: int = 1):
         self.cfg = config
@@ -226,7 +227,7 @@ class ParticleWorld:
         """Advance all copies by dt. a0: (B, 2) player action, a: (B, N, 2) NPC actions.
 
         Returns (personal reward r_hat (B, N), pairwise contact touch[b, i, j] (B, A, A),
-        wall/obstacle hit (B, A)).
+        wall hit (B, A) int8, 1 = wall).
         """
         ax = np.concatenate([a0[:, None, 0], a[:, :, 0]], axis=1)
         ay = np.concatenate([a0[:, None, 1], a[:, :, 1]], axis=1)
@@ -264,11 +265,19 @@ class ParticleWorld:
         collided = touch.any(axis=2) | wall
         goal_dist = np.hypot(px[:, 1:] - self.goal_x[1:], py[:, 1:] - self.goal_y[1:])
         r_hat = -goal_dist - c.collision_penalty * collided[:, 1:]
-        return r_hat, touch, wall
+        return r_hat, touch, wall.astype(np.int8)
 
     def goal_distance(self) -> np.ndarray:
         """(B, N) distance of each NPC to its goal."""
         return np.hypot(self.px[:, 1:] - self.goal_x[1:], self.py[:, 1:] - self.goal_y[1:])
+
+    def goal_distance_at(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        """(B, N) NPC distance to its goal at positions (B, A)."""
+        return np.hypot(px[:, 1:] - self.goal_x[1:], py[:, 1:] - self.goal_y[1:])
+
+    @property
+    def contact_reach(self) -> float:
+        return 2 * self.cfg.radius
 
     def player_npc_distance(self) -> np.ndarray:
         """(B, N) distance player-NPC i: the s_0 - s_i of eq. 4."""

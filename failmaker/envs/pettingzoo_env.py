@@ -61,10 +61,11 @@ class FailMakerParallelEnv(ParallelEnv):
         a0 = self.player.act_batch(self.world.player_obs())
         r_hat, touch, wall = self.world.step(a0, a)
         self.t += 1
-        failed = touch[0].any(axis=1) | wall[0]
+        failed = touch[0].any(axis=1) | (wall[0] > 0)
         self.player_failed = bool(failed[0])
         end = self.player_failed and self.world.cfg.end_on_player_failure
-        trunc = self.t >= self.world.cfg.horizon
+        done = bool(self.world.finished()[0]) if hasattr(self.world, "finished") else False
+        trunc = self.t >= self.world.cfg.horizon or done  # the driving player arrived
         obs = self._obs()
         names = self.agents
         rewards = {n: float(r_hat[0, i]) for i, n in enumerate(self.possible_agents)}

@@ -12,7 +12,8 @@ import numpy as np
 
 from failmaker.errors import PlayerError
 
-DEFAULT_PLAYERS = {"particle": "failmaker.players.particle:GoalSeeker"}
+DEFAULT_PLAYERS = {"particle": "failmaker.players.particle:GoalSeeker",
+                   "driving": "failmaker.players.driving:ReferenceTracker"}
 
 
 def _import_target(spec: str) -> Any:
@@ -50,12 +51,27 @@ class Player:
     def __init__(self, spec: str, kwargs: dict[str, Any] | None = None):
         self.spec = spec
         target = _import_target(spec)
+        from failmaker.players.highway import HighwayVehiclePlayer, is_highway_vehicle_class
+
         try:
-            self.impl = target(**(kwargs or {})) if isinstance(target, type) else target
+            if is_highway_vehicle_class(target):  # a highway-env vehicle with its own behaviour
+                self.impl = HighwayVehiclePlayer(target, **(kwargs or {}))
+            else:
+                self.impl = target(**(kwargs or {})) if isinstance(target, type) else target
         except Exception as exc:
             raise PlayerError(f"player {spec!r}: constructing it failed: {type(exc).__name__}: {exc}") from None
         if not (hasattr(self.impl, "act") or hasattr(self.impl, "act_batch")):
             raise PlayerError(f"player {spec!r}: has neither act(obs) nor act_batch(obs)")
+
+    def bind(self, world) -> None:
+        """Called before each rollout; players that need more than their observation hook in here."""
+        if hasattr(self.impl, "bind"):
+            try:
+                self.impl.bind(world)
+            except PlayerError:
+                raise
+            except Exception as exc:
+                raise PlayerError(f"player {self.spec!r}: bind(world) raised {type(exc).__name__}: {exc}") from None
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         try:
@@ -76,4 +92,6 @@ class Player:
 
 
 def load_player(spec: str | None, world: str = "particle") -> Player:
+    if spec is None and world not in DEFAULT_PLAYERS:
+        raise PlayerError(f"no built-in player for world {world!r}; pass --player module:Class")
     return Player(spec or DEFAULT_PLAYERS[world])

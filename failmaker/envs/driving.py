@@ -1,0 +1,645 @@
+"""Batched driving world of paper §5.2 on a highway-env road (docs/driving.md).
+
+The road is a highway-env `RoadNetwork` of `StraightLane`s and `CircularLane`s, the rocks are
+highway-env `Obstacle`s. Cars move by highway-env's kinematic bicycle model (`Vehicle.step`) and
+collide as highway-env's rectangles do (`utils.are_polygons_intersecting`); both are evaluated
+here elementwise on (B, A) NumPy arrays so B episodes step at once, and tests/test_driving.py
+checks them against highway-env's own objects. Index 0 is the player, 1..N the NPCs.
+
+Road frame: s is the arc length along the road's centre line, d the lateral offset, positive
+to the left of the driving direction (highway-env's convention). Lanes are 4 m wide with centres
+at d = +2 (left lane) and d = -2 (right lane, the reference lane); rocks sit beyond the right
+edge (d < -4), the sea is beyond the left edge.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import asdict, dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from failmaker.errors import ConfigError
+
+# highway-env's Vehicle
+CAR_LENGTH = 5.0
+CAR_WIDTH = 2.0
+MAX_SPEED = 40.0
+LANE_WIDTH = 4.0
+
+DEFAULT_REFERENCE = Path(__file__).resolve().parent.parent / "data" / "coast_reference.csv"
+
+# hit codes of `step` (0: none); the names are the failure types of the results
+HIT_KINDS = ("rock", "offroad", "late")
+ROCK, OFFROAD, LATE = 1, 2, 3
+
+
+@dataclass
+class DrivingConfig:
+    """World parameters; the defaults are the world of results/driving/table1.md."""
+
+    npcs: int = 1
+    # road: (kind, value) pieces; ("straight", length m) or ("curve", signed angle deg, +: left)
+    road: list = field(default_factory=lambda: [["straight", 80.0], ["curve", 90.0], ["straight", 50.0],
+                                                ["curve", -90.0], ["straight", 70.0]])
+    curve_radius: float = 40.0  # of the centre line
+    rock_spacing: float = 10.0  # a 2 x 2 m rock every 10 m along the right edge
+    rock_size: float = 2.0
+    rock_offset: float = 5.2  # |d| of the rock centres (edge 4 m + 0.2 m gap + half a rock)
+    goal_margin: float = 10.0  # the destination is this far before the road's end
+    reference: str = ""  # CSV t,x,y,yaw,speed; "": the shipped careful-driver demonstration
+    dt: float = 0.5  # one decision
+    substeps: int = 5  # highway-env simulation steps per decision (10 Hz)
+    late_factor: float = 1.5  # late = not at the destination after 1.5 x the reference trip time
+    horizon: int = 0  # T; 0: the late limit in decisions (episodes end there anyway)
+    player_accel: float = 5.0  # |a| <= 1 maps to these ranges
+    player_steer: float = math.pi / 4
+    npc_accel: float = 4.0
+    npc_steer: float = 0.25  # rad; a 40 m curve needs ~0.13
+    npc_start_behind: float = 25.0  # NPCs start in [s0 - behind, s0 + ahead], either lane
+    npc_start_ahead: float = 35.0
+    npc_speed: tuple = (10.0, 16.0)
+    player_lateral_jitter: float = 0.3
+    min_gap: float = 10.0  # cars in the same lane start this far apart along the road
+    w_speed: float = 1.0  # r_hat = -|d - d_ref| + w_speed * min(v_road / v_ref, 1) - penalty * crashed
+    collision_penalty: float = 10.0
+    distance_scale: float = 10.0  # eq. 4 distances in units of 10 m (beta = 2 then spans a few car lengths)
+    end_on_player_failure: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.npcs, int) or self.npcs < 1:
+            raise ConfigError(f"npcs must be an integer >= 1, got {self.npcs!r}")
+        if not isinstance(self.road, (list, tuple)) or not self.road:
+            raise ConfigError("road must be a non-empty list of ['straight', length] / ['curve', degrees]")
+        pieces = []
+        for p in self.road:
+            if (not isinstance(p, (list, tuple)) or len(p) != 2 or p[0] not in ("straight", "curve")
+                    or not isinstance(p[1], (int, float))):
+                raise ConfigError(f"road piece {p!r}: expected ['straight', length m] or ['curve', degrees]")
+            if p[0] == "straight" and p[1] <= 0 or p[0] == "curve" and not 0 < abs(p[1]) <= 180:
+                raise ConfigError(f"road piece {p!r}: length must be > 0, a curve's angle in (0, 180] degrees")
+            pieces.append([p[0], float(p[1])])
+        self.road = pieces
+        self.npc_speed = tuple(float(v) for v in self.npc_speed)
+        for name in ("curve_radius", "rock_spacing", "rock_size", "dt", "late_factor", "player_accel",
+                     "player_steer", "npc_accel", "npc_steer", "distance_scale", "min_gap"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if self.curve_radius <= self.rock_offset + self.rock_size:
+            raise ConfigError(f"curve_radius {self.curve_radius} must exceed rock_offset + rock_size")
+        if not isinstance(self.substeps, int) or self.substeps < 1:
+            raise ConfigError(f"substeps must be an integer >= 1, got {self.substeps!r}")
+        if not isinstance(self.horizon, int) or self.horizon < 0:
+            raise ConfigError(f"horizon must be an integer >= 0 (0: from the late limit), got {self.horizon!r}")
+
+    @classmethod
+    def for_npcs(cls, npcs: int, **overrides: Any) -> "DrivingConfig":
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ConfigError(f"unknown driving world option(s): {', '.join(unknown)}")
+        return cls(npcs=npcs, **overrides)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["npc_speed"] = list(self.npc_speed)
+        return d
+
+
+# ---------------------------------------------------------------------------- road
+@dataclass
+class Segment:
+    """A piece of the centre line: straight (kappa = 0) or an arc of signed curvature kappa."""
+
+    s0: float  # arc length at its start
+    length: float
+    x0: float
+    y0: float
+    heading0: float
+    kappa: float  # +: turning left
+
+    def frame(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Local (s, d) of points, s from the segment's start (unbounded beyond its ends)."""
+        if self.kappa == 0.0:
+            dx, dy = x - self.x0, y - self.y0
+            c, s = math.cos(self.heading0), math.sin(self.heading0)
+            return dx * c + dy * s, -dx * s + dy * c
+        R = 1.0 / abs(self.kappa)
+        sign = 1.0 if self.kappa > 0 else -1.0
+        cx, cy = self.center
+        phase0 = self.heading0 - sign * math.pi / 2
+        phi = np.arctan2(y - cy, x - cx)
+        dphi = (phi - phase0 + np.pi) % (2 * np.pi) - np.pi  # highway-env's wrap_to_pi
+        r = np.hypot(x - cx, y - cy)
+        return sign * dphi * R, sign * (R - r)
+
+    @property
+    def center(self) -> tuple[float, float]:
+        R = 1.0 / abs(self.kappa)
+        sign = 1.0 if self.kappa > 0 else -1.0
+        return (self.x0 - sign * R * math.sin(self.heading0), self.y0 + sign * R * math.cos(self.heading0))
+
+    def point(self, s: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World (x, y, road heading) at local (s, d)."""
+        h = self.heading0 + self.kappa * s
+        if self.kappa == 0.0:
+            c, sn = math.cos(self.heading0), math.sin(self.heading0)
+            return self.x0 + s * c - d * sn, self.y0 + s * sn + d * c, h
+        cx, cy = self.center
+        R = 1.0 / abs(self.kappa)
+        sign = 1.0 if self.kappa > 0 else -1.0
+        phi = self.heading0 - sign * math.pi / 2 + self.kappa * s
+        r = R - sign * d
+        return cx + r * np.cos(phi), cy + r * np.sin(phi), h
+
+
+class Road:
+    """The centre line as segments, with vectorized road-frame queries (the NumPy side of
+    `highway_network`, which builds the same road out of highway-env lanes)."""
+
+    def __init__(self, cfg: DrivingConfig):
+        self.cfg = cfg
+        segs: list[Segment] = []
+        s, x, y, h = 0.0, 0.0, 0.0, 0.0
+        for kind, v in cfg.road:
+            if kind == "straight":
+                seg = Segment(s, v, x, y, h, 0.0)
+            else:
+                ang = math.radians(v)
+                seg = Segment(s, abs(ang) * cfg.curve_radius, x, y, h, math.copysign(1.0 / cfg.curve_radius, ang))
+            segs.append(seg)
+            x, y, h = (float(u) for u in seg.point(np.float64(seg.length), np.float64(0.0)))
+            s += seg.length
+        self.segments = segs
+        self.length = s
+        self.s_starts = np.array([g.s0 for g in segs])
+        self.kappas = np.array([g.kappa for g in segs])
+        # rocks along the right edge, every rock_spacing of centre-line arc length
+        rs = np.arange(cfg.rock_spacing / 2, s, cfg.rock_spacing)
+        rx, ry, rh = self.point(rs, np.full_like(rs, -cfg.rock_offset))
+        self.rock_s, self.rock_x, self.rock_y, self.rock_h = rs, rx, ry, rh
+
+    def frame(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(s, d, road heading, curvature of the centre line) of points of any shape."""
+        best_cost = None
+        for k, g in enumerate(self.segments):
+            ls, ld = g.frame(x, y)
+            lo = -np.inf if k == 0 else 0.0
+            hi = np.inf if k == len(self.segments) - 1 else g.length
+            outside = np.maximum(lo - ls, 0.0) + np.maximum(ls - hi, 0.0)
+            cost = outside * 1e3 + np.abs(ld)
+            if best_cost is None:
+                best_cost, s, d, kk = cost, g.s0 + ls, ld, np.full(np.shape(x), k)
+            else:
+                take = cost < best_cost
+                best_cost = np.where(take, cost, best_cost)
+                s = np.where(take, g.s0 + ls, s)
+                d = np.where(take, ld, d)
+                kk = np.where(take, k, kk)
+        kappa = self.kappas[kk]
+        seg_s0 = self.s_starts[kk]
+        h0 = np.array([g.heading0 for g in self.segments])[kk]
+        return s, d, h0 + kappa * (s - seg_s0), kappa
+
+    def curvature(self, s: np.ndarray) -> np.ndarray:
+        k = np.clip(np.searchsorted(self.s_starts, s, side="right") - 1, 0, len(self.segments) - 1)
+        return self.kappas[k]
+
+    def point(self, s: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s = np.asarray(s, dtype=float)
+        d = np.asarray(d, dtype=float)
+        k = np.clip(np.searchsorted(self.s_starts, s, side="right") - 1, 0, len(self.segments) - 1)
+        x = np.empty(s.shape)
+        y = np.empty(s.shape)
+        h = np.empty(s.shape)
+        for j, g in enumerate(self.segments):
+            m = k == j
+            if m.any():
+                x[m], y[m], h[m] = g.point(s[m] - g.s0, d[m])
+        return x, y, h
+
+
+def highway_network(road: Road):
+    """The same road as a highway-env RoadNetwork (two lanes per piece) plus its rocks as
+    highway-env Obstacles: used by highway-env vehicle players and by the cross-checks."""
+    from highway_env.road.lane import CircularLane, LineType, StraightLane
+    from highway_env.road.road import RoadNetwork
+    from highway_env.vehicle.objects import Obstacle
+
+    net = RoadNetwork()
+    C, S, N = LineType.CONTINUOUS_LINE, LineType.STRIPED, LineType.NONE
+    for k, g in enumerate(road.segments):
+        a, b = f"n{k}", f"n{k + 1}"
+        for lane, off in enumerate((LANE_WIDTH / 2, -LANE_WIDTH / 2)):  # lane 0 left, lane 1 right
+            lines = [C, S] if lane == 0 else [N, C]
+            if g.kappa == 0.0:
+                x0, y0, _ = g.point(np.float64(0.0), np.float64(off))
+                x1, y1, _ = g.point(np.float64(g.length), np.float64(off))
+                net.add_lane(a, b, StraightLane([x0, y0], [x1, y1], width=LANE_WIDTH, line_types=lines))
+            else:
+                sign = 1.0 if g.kappa > 0 else -1.0
+                R = 1.0 / abs(g.kappa)
+                phase0 = g.heading0 - sign * math.pi / 2
+                phase1 = phase0 + g.kappa * g.length
+                # highway-env: clockwise=True means phase increasing (a left turn in x-right, y-up)
+                net.add_lane(a, b, CircularLane(list(g.center), R - sign * off, phase0, phase1,
+                                                clockwise=sign > 0, width=LANE_WIDTH, line_types=lines))
+    rocks = [Obstacle(None, [x, y], heading=h) for x, y, h in zip(road.rock_x, road.rock_y, road.rock_h)]
+    for r in rocks:
+        r.LENGTH = r.WIDTH = road.cfg.rock_size
+        r.diagonal = math.hypot(r.LENGTH, r.WIDTH)
+    return net, rocks
+
+
+# ----------------------------------------------------------------------- reference
+@dataclass
+class Reference:
+    """Xi: the demonstration (t, x, y, yaw, speed) and its road-frame view."""
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    speed: np.ndarray
+    s: np.ndarray
+    d: np.ndarray
+    yaw_offset: np.ndarray  # yaw - road heading
+    source: str
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    def at_time(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(s_ref(t), v_ref(t)); held at the end."""
+        return np.interp(t, self.t, self.s), np.interp(t, self.t, self.speed)
+
+    def along(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(d_ref(s), v_ref(s), yaw offset(s)) of the path at arc length s."""
+        return (np.interp(s, self.s, self.d), np.interp(s, self.s, self.speed),
+                np.interp(s, self.s, self.yaw_offset))
+
+
+def load_reference(path: str | Path, road: Road) -> Reference:
+    """Read a demonstration CSV with columns t, x, y, yaw, speed (a header row names them)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"reference trajectory {path} not found")
+    try:
+        with path.open(newline="") as f:
+            rows = list(csv.DictReader(f))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise ConfigError(f"reference trajectory {path}: cannot read it as CSV ({exc})") from None
+    need = ("t", "x", "y", "yaw", "speed")
+    if not rows or any(c not in rows[0] for c in need):
+        raise ConfigError(f"reference trajectory {path}: needs a header with columns {', '.join(need)}")
+    try:
+        cols = {c: np.array([float(r[c]) for r in rows]) for c in need}
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"reference trajectory {path}: a value is not a number ({exc})") from None
+    if len(rows) < 2 or not all(np.all(np.isfinite(v)) for v in cols.values()):
+        raise ConfigError(f"reference trajectory {path}: needs >= 2 rows of finite numbers")
+    if np.any(np.diff(cols["t"]) <= 0):
+        raise ConfigError(f"reference trajectory {path}: t must increase strictly")
+    s, d, h, _ = road.frame(cols["x"], cols["y"])
+    if np.any(np.diff(s) <= 0):
+        raise ConfigError(f"reference trajectory {path}: it must move forward along the road (s increasing)")
+    if np.any(np.abs(d) > LANE_WIDTH):
+        raise ConfigError(f"reference trajectory {path}: it leaves the road (|d| > {LANE_WIDTH} m)")
+    off = (cols["yaw"] - h + np.pi) % (2 * np.pi) - np.pi
+    return Reference(cols["t"] - cols["t"][0], cols["x"], cols["y"], cols["yaw"], cols["speed"], s, d, off, str(path))
+
+
+def careful_reference(road: Road, s_start: float = 30.0, v_max: float = 15.0, lateral_accel: float = 2.5,
+                      accel: float = 1.0, decel: float = 1.5, dt: float = 0.1) -> list[tuple[float, ...]]:
+    """A careful human's drive along the right lane's centre: at most v_max, at most
+    `lateral_accel` in curves, gentle speed changes (scripts/make_reference.py writes it)."""
+    s_goal = road.length - road.cfg.goal_margin
+    ds = 0.1
+    s = np.arange(s_start, s_goal + ds, ds)
+    d = np.full_like(s, -LANE_WIDTH / 2)
+    kappa = road.curvature(s)
+    k_lane = np.abs(kappa / (1.0 - kappa * d))
+    v = np.minimum(v_max, np.sqrt(lateral_accel / np.maximum(k_lane, 1e-9)))
+    for i in range(1, len(s)):  # limited acceleration forward, limited braking backward
+        v[i] = min(v[i], math.sqrt(v[i - 1] ** 2 + 2 * accel * ds))
+    for i in range(len(s) - 2, -1, -1):
+        v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2 * decel * ds))
+    t = np.concatenate([[0.0], np.cumsum(2 * ds / (v[1:] + v[:-1]))])
+    ts = np.arange(0.0, t[-1], dt)
+    ss = np.interp(ts, t, s)
+    vs = np.interp(ts, t, v)
+    x, y, h = road.point(ss, np.full_like(ss, -LANE_WIDTH / 2))
+    return [(round(float(a), 3), round(float(b), 4), round(float(c), 4), round(float(e), 5), round(float(f), 4))
+            for a, b, c, e, f in zip(ts, x, y, h, vs)]
+
+
+def write_reference_csv(path: Path, rows: list[tuple[float, ...]]) -> None:
+    from failmaker.io import write_text
+
+    buf = ["t,x,y,yaw,speed"] + [",".join(repr(v) for v in r) for r in rows]
+    write_text(Path(path), "\n".join(buf) + "\n")
+
+
+# -------------------------------------------------------------------- collisions
+def _corners(x, y, h, length, width):
+    """(..., 4) corner coordinates of rectangles centred at (x, y) with heading h."""
+    c, s = np.cos(h), np.sin(h)
+    lx = np.array([-1, -1, 1, 1]) * length / 2
+    ly = np.array([-1, 1, 1, -1]) * width / 2
+    cx = x[..., None] + c[..., None] * lx - s[..., None] * ly
+    cy = y[..., None] + s[..., None] * lx + c[..., None] * ly
+    return cx, cy
+
+
+def rectangles_intersect(x1, y1, h1, l1, w1, x2, y2, h2, l2, w2) -> np.ndarray:
+    """Separating-axis test of two rectangles (broadcast arrays): highway-env's
+    `are_polygons_intersecting` "intersecting" flag, touching counts."""
+    ax, ay = _corners(*np.broadcast_arrays(x1, y1, h1), l1, w1)
+    bx, by = _corners(*np.broadcast_arrays(x2, y2, h2), l2, w2)
+    sep = np.zeros(np.broadcast_shapes(ax.shape, bx.shape)[:-1], dtype=bool)
+    for h in (h1, h2):
+        for ang in (0.0, np.pi / 2):
+            nx, ny = np.cos(h + ang), np.sin(h + ang)
+            pa = ax * nx[..., None] + ay * ny[..., None]
+            pb = bx * nx[..., None] + by * ny[..., None]
+            sep |= (pa.min(-1) > pb.max(-1)) | (pb.min(-1) > pa.max(-1))
+    return ~sep
+
+
+# --------------------------------------------------------------------------- world
+class DrivingWorld:
+    """B copies of the coast road stepped at once (the same interface as ParticleWorld).
+
+    State (B, A): x, y, heading, speed, crashed; `present` says which cars exist; `t` counts
+    decisions since reset (all copies start together). A crashed car brakes to a stop as in
+    highway-env; an absent car neither moves, collides nor is observed.
+    """
+
+    name = "driving"
+    hit_kinds = HIT_KINDS
+
+    def __init__(self, config: DrivingConfig, batch: int = 1):
+        self.cfg = config
+        self.road = Road(config)
+        self.reference = load_reference(config.reference or DEFAULT_REFERENCE, self.road)
+        self.n = config.npcs
+        self.A = config.npcs + 1
+        self.B = batch
+        self.late_limit = config.late_factor * self.reference.duration  # seconds
+        self.late_step = int(math.ceil(self.late_limit / config.dt - 1e-9))
+        if config.horizon == 0:
+            config.horizon = self.late_step
+        self.s_goal = float(self.reference.s[-1])
+        self.accel = np.array([config.player_accel] + [config.npc_accel] * self.n)
+        self.steer = np.array([config.player_steer] + [config.npc_steer] * self.n)
+        self.player_obs_dim = 13 + 8 * self.n
+        self.npc_obs_dim = 9 + 5 + 5 * (self.n - 1)
+        self.state_dim = self.player_obs_dim + self.n * self.npc_obs_dim
+        self.action_dim = 2
+        self.contact_reach = CAR_WIDTH  # for time-to-collision estimates
+        # scales that bring the player's raw observation to O(1) for the critic
+        per_npc = [0.01, 0.01, 1.0, 1 / 15, 0.05, 0.25, 1.0, 1.0]
+        self._x_scale = np.array([1 / max(self.late_limit, 1.0), 0.01, 0.01, 1.0, 1 / 15, 0.01, 0.25, 1.0,
+                                  config.curve_radius, 0.01, 1 / 15, 0.25, 1.0] + per_npc * self.n)
+
+    # ------------------------------------------------------------------ reset
+    def sample_initial_states(self, rng: np.random.Generator, batch: int) -> dict[str, np.ndarray]:
+        """rho: the player at the reference's start (small lateral jitter), NPCs in either lane
+        around it, kept min_gap apart from cars in the same lane. Draws the same numbers for
+        every NPC whichever NPCs a CI re-run keeps (it keeps the whole initial state)."""
+        c, ref = self.cfg, self.reference
+        s = np.empty((batch, self.A))
+        d = np.empty((batch, self.A))
+        v = np.empty((batch, self.A))
+        s[:, 0] = ref.s[0]
+        d[:, 0] = ref.d[0] + rng.uniform(-c.player_lateral_jitter, c.player_lateral_jitter, size=batch)
+        v[:, 0] = ref.speed[0]
+        for j in range(1, self.A):
+            todo = np.arange(batch)
+            for _ in range(1000):
+                n = todo.size
+                s[todo, j] = ref.s[0] + rng.uniform(-c.npc_start_behind, c.npc_start_ahead, size=n)
+                lane = rng.integers(0, 2, size=n)
+                d[todo, j] = np.where(lane == 0, LANE_WIDTH / 2, -LANE_WIDTH / 2) + rng.uniform(-0.3, 0.3, size=n)
+                v[todo, j] = rng.uniform(*c.npc_speed, size=n)
+                same_lane = np.abs(d[todo, :j] - d[todo, j:j + 1]) < LANE_WIDTH * 0.75
+                close = np.abs(s[todo, :j] - s[todo, j:j + 1]) < c.min_gap
+                todo = todo[(same_lane & close).any(axis=1)]
+                if todo.size == 0:
+                    break
+            else:
+                raise ConfigError("could not place the NPCs apart; widen npc_start_behind/ahead or lower min_gap")
+        x, y, h = self.road.point(s, d)
+        return {"x": x, "y": y, "heading": h, "speed": v}
+
+    def reset(self, init: dict[str, np.ndarray], present: np.ndarray | None = None) -> None:
+        try:
+            self.x = np.array(init["x"], dtype=np.float64)
+            self.y = np.array(init["y"], dtype=np.float64)
+            self.heading = np.array(init["heading"], dtype=np.float64)
+            self.speed = np.array(init["speed"], dtype=np.float64)
+        except KeyError as exc:
+            raise ConfigError(f"driving initial state lacks {exc}; expected x, y, heading, speed") from None
+        self.B = self.x.shape[0]
+        if self.x.shape != (self.B, self.A):
+            raise ConfigError(f"initial state has shape {self.x.shape}, world expects (B, {self.A})")
+        if present is None:
+            present = np.ones((self.B, self.A), dtype=bool)
+        self.present = np.array(present, dtype=bool)
+        self.present[:, 0] = True
+        self.crashed = np.zeros((self.B, self.A), dtype=bool)
+        self.t = 0
+        self.player_control = None  # a player that acts every substep sets this after reset (players/highway.py)
+        self._update_frame()
+
+    def _update_frame(self) -> None:
+        self.s, self.d, self.road_h, self.kappa = self.road.frame(self.x, self.y)
+
+    # ------------------------------------------------------------ observation
+    def player_obs(self) -> np.ndarray:
+        """(B, 13 + 8N), raw units: [t s, x, y, heading, speed, s, d, heading - road heading,
+        curvature of the reference path here, s_ref(t), v_ref(t), d_ref(s), yaw offset of the
+        reference here, then per NPC: x, y, heading, speed, s - s0, d - d0, present, crashed]."""
+        B = self.B
+        ref = self.reference
+        t = self.t * self.cfg.dt
+        s0, d0 = self.s[:, 0], self.d[:, 0]
+        d_ref, _, yaw_off = ref.along(s0)
+        s_ref, v_ref = ref.at_time(np.full(B, t))
+        k = self.kappa[:, 0]
+        out = np.empty((B, self.player_obs_dim))
+        out[:, 0] = t
+        out[:, 1] = self.x[:, 0]
+        out[:, 2] = self.y[:, 0]
+        out[:, 3] = self.heading[:, 0]
+        out[:, 4] = self.speed[:, 0]
+        out[:, 5] = s0
+        out[:, 6] = d0
+        out[:, 7] = _wrap(self.heading[:, 0] - self.road_h[:, 0])
+        out[:, 8] = k / (1.0 - k * d_ref)
+        out[:, 9] = s_ref
+        out[:, 10] = v_ref
+        out[:, 11] = d_ref
+        out[:, 12] = yaw_off
+        pres = self.present[:, 1:]
+        for col, val in enumerate((self.x[:, 1:], self.y[:, 1:], self.heading[:, 1:], self.speed[:, 1:],
+                                   self.s[:, 1:] - s0[:, None], self.d[:, 1:] - d0[:, None])):
+            out[:, 13 + col::8] = np.where(pres, val, 0.0)
+        out[:, 19::8] = pres
+        out[:, 20::8] = self.crashed[:, 1:] & pres
+        return out
+
+    def npc_obs(self) -> np.ndarray:
+        """(B, N, 14 + 5(N-1)), scaled to O(1): own [d - d_ref, d, heading error, speed,
+        curvature here / 15 m / 30 m ahead, t / T, crashed], the player's [s offset, d offset,
+        heading difference, speed, d - d_ref], other NPCs' [s offset, d offset, heading
+        difference, speed, present]."""
+        B, n, c = self.B, self.n, self.cfg
+        s, d = self.s[:, 1:], self.d[:, 1:]
+        d_ref, _, _ = self.reference.along(s)
+        R = c.curve_radius
+        out = np.empty((B, n, self.npc_obs_dim))
+        out[:, :, 0] = (d - d_ref) / 2
+        out[:, :, 1] = d / 4
+        out[:, :, 2] = _wrap(self.heading[:, 1:] - self.road_h[:, 1:])
+        out[:, :, 3] = self.speed[:, 1:] / 15
+        out[:, :, 4] = self.kappa[:, 1:] * R
+        out[:, :, 5] = self.road.curvature(s + 15.0) * R
+        out[:, :, 6] = self.road.curvature(s + 30.0) * R
+        out[:, :, 7] = self.t / c.horizon
+        out[:, :, 8] = self.crashed[:, 1:]
+        d0_ref, _, _ = self.reference.along(self.s[:, :1])
+        out[:, :, 9] = (self.s[:, :1] - s) / 20
+        out[:, :, 10] = (self.d[:, :1] - d) / 4
+        out[:, :, 11] = _wrap(self.heading[:, :1] - self.heading[:, 1:])
+        out[:, :, 12] = self.speed[:, :1] / 15 * np.ones((1, n))
+        out[:, :, 13] = (self.d[:, :1] - d0_ref) / 2 * np.ones((1, n))
+        if n > 1:
+            others = ~np.eye(n, dtype=bool)
+            pres = self.present[:, None, 1:] & np.ones((1, n, 1), dtype=bool)
+            feats = ((s[:, None, :] - s[:, :, None]) / 20, (d[:, None, :] - d[:, :, None]) / 4,
+                     _wrap(self.heading[:, None, 1:] - self.heading[:, 1:, None]),
+                     self.speed[:, None, 1:] / 15 * np.ones((1, n, 1)), pres.astype(float))
+            for col, f in enumerate(feats):
+                f = np.where(pres, f, 0.0)
+                out[:, :, 14 + col::5] = f[:, others].reshape(B, n, n - 1)
+        return out
+
+    def joint_state(self, obs0: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """x of the centralized critic: the player's observation (scaled) and every NPC's."""
+        return np.concatenate([obs0 * self._x_scale, obs.reshape(obs.shape[0], -1)], axis=1)
+
+    def positions(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.x.copy(), self.y.copy()
+
+    def headings(self) -> np.ndarray:
+        return self.heading.copy()
+
+    # ------------------------------------------------------------------- step
+    def step(self, a0: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One decision: a0 (B, 2) player, a (B, N, 2) NPCs, [acceleration, steering] in [-1, 1].
+
+        Returns (r_hat (B, N), touch (B, A, A) car contact, hit (B, A) int8: 0 none, 1 rock,
+        2 off road, 3 late (player only, at the step the late limit passes)); contact and
+        hits are OR-ed over the substeps.
+        """
+        c = self.cfg
+        act = np.concatenate([np.asarray(a0, dtype=np.float64)[:, None], np.asarray(a, dtype=np.float64)], axis=1)
+        acc = np.clip(act[:, :, 0], -1.0, 1.0) * self.accel
+        steer = np.clip(act[:, :, 1], -1.0, 1.0) * self.steer
+        pres = self.present
+        touch = np.zeros((self.B, self.A, self.A), dtype=bool)
+        rock = np.zeros((self.B, self.A), dtype=bool)
+        off = np.zeros((self.B, self.A), dtype=bool)
+        dt = c.dt / c.substeps
+        for k in range(c.substeps):
+            if k and self.player_control is not None:
+                a_sub = np.clip(self.player_control(self.player_obs()), -1.0, 1.0)
+                acc[:, 0] = a_sub[:, 0] * self.accel[0]
+                steer[:, 0] = a_sub[:, 1] * self.steer[0]
+            self._integrate(acc, steer, dt)
+            self._update_frame()
+            t_now, r_now = self._contacts()
+            o_now = (np.abs(self.d) > LANE_WIDTH) & pres
+            touch |= t_now
+            rock |= r_now
+            off |= o_now
+            self.crashed |= t_now.any(axis=2) | r_now | o_now
+        self.t += 1
+        hit = np.where(rock, ROCK, np.where(off, OFFROAD, 0)).astype(np.int8)
+        if self.t == self.late_step:  # the late limit passes during this decision
+            late = ~self.finished() & (hit[:, 0] == 0) & ~touch[:, 0].any(axis=1)
+            hit[:, 0] = np.where(late, LATE, hit[:, 0])
+        return self._personal_reward(), touch, hit
+
+    def _integrate(self, acc: np.ndarray, steer: np.ndarray, dt: float) -> None:
+        """highway-env Vehicle.step on every present car (crashed ones brake to a stop)."""
+        pres = self.present
+        steer = np.where(self.crashed, 0.0, steer)
+        acc = np.where(self.crashed, -1.0 * self.speed, acc)
+        acc = np.where(self.speed > MAX_SPEED, np.minimum(acc, 1.0 * (MAX_SPEED - self.speed)), acc)
+        beta = np.arctan(1 / 2 * np.tan(steer))
+        x = self.x + self.speed * np.cos(self.heading + beta) * dt
+        y = self.y + self.speed * np.sin(self.heading + beta) * dt
+        heading = self.heading + self.speed * np.sin(beta) / (CAR_LENGTH / 2) * dt
+        speed = np.maximum(self.speed + acc * dt, 0.0)  # cars here do not reverse
+        self.x = np.where(pres, x, self.x)
+        self.y = np.where(pres, y, self.y)
+        self.heading = np.where(pres, heading, self.heading)
+        self.speed = np.where(pres, speed, self.speed)
+
+    def _contacts(self) -> tuple[np.ndarray, np.ndarray]:
+        """Car-car contact (B, A, A) and car-rock contact (B, A), only among present cars and
+        only against the rocks next to each car (three candidates by arc length)."""
+        pres = self.present
+        i, j = np.triu_indices(self.A, 1)
+        near = np.hypot(self.x[:, i] - self.x[:, j], self.y[:, i] - self.y[:, j]) < math.hypot(CAR_LENGTH, CAR_WIDTH)
+        pair = rectangles_intersect(self.x[:, i], self.y[:, i], self.heading[:, i], CAR_LENGTH, CAR_WIDTH,
+                                    self.x[:, j], self.y[:, j], self.heading[:, j], CAR_LENGTH, CAR_WIDTH)
+        pair &= near & pres[:, i] & pres[:, j]
+        touch = np.zeros((self.B, self.A, self.A), dtype=bool)
+        touch[:, i, j] = pair
+        touch[:, j, i] = pair
+        rd = self.road
+        k0 = np.floor((self.s - rd.rock_s[0]) / self.cfg.rock_spacing).astype(np.int64)
+        rock = np.zeros((self.B, self.A), dtype=bool)
+        size = self.cfg.rock_size
+        for off in (0, 1):
+            k = np.clip(k0 + off, 0, rd.rock_s.size - 1)
+            rock |= rectangles_intersect(self.x, self.y, self.heading, CAR_LENGTH, CAR_WIDTH,
+                                         rd.rock_x[k], rd.rock_y[k], rd.rock_h[k], size, size)
+        # only cars near the right edge can touch a rock
+        rock &= pres & (self.d < -(LANE_WIDTH / 2))
+        return touch, rock
+
+    def _personal_reward(self) -> np.ndarray:
+        """r_hat (B, N): closeness to the reference path, speed along the road up to the
+        reference speed, a penalty while crashed (paper §5.2: distance to Xi and velocity)."""
+        c = self.cfg
+        s, d = self.s[:, 1:], self.d[:, 1:]
+        d_ref, v_ref, _ = self.reference.along(s)
+        v_road = self.speed[:, 1:] * np.cos(self.heading[:, 1:] - self.road_h[:, 1:])
+        r = -np.abs(d - d_ref) + c.w_speed * np.clip(v_road / np.maximum(v_ref, 1e-6), 0.0, 1.0)
+        return r - c.collision_penalty * self.crashed[:, 1:]
+
+    def finished(self) -> np.ndarray:
+        """(B,) the player has reached the destination."""
+        return self.s[:, 0] >= self.s_goal
+
+    def goal_distance_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """(B, N) NPC distance to the reference path (what standing there costs per step)."""
+        s, d, _, _ = self.road.frame(x[:, 1:], y[:, 1:])
+        return np.abs(d - self.reference.along(s)[0])
+
+    def player_npc_distance(self) -> np.ndarray:
+        """(B, N) ||s_0 - s_i|| of eq. 4, in units of distance_scale."""
+        return np.hypot(self.x[:, 1:] - self.x[:, :1], self.y[:, 1:] - self.y[:, :1]) / self.cfg.distance_scale
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
