@@ -65,8 +65,8 @@ class DrivingConfig:
     npc_speed: tuple = (10.0, 16.0)
     player_lateral_jitter: float = 0.3
     min_gap: float = 10.0  # cars in the same lane start this far apart along the road
-    w_speed: float = 1.0  # r_hat = -|d - d_ref| + w_speed * min(v_road / v_ref, 1) - penalty * crashed
-    collision_penalty: float = 10.0
+    w_speed: float = 1.0  # r_hat = -|d - d_ref| + w_speed * min(v_road / v_ref, 1) - crash_penalty at a crash
+    crash_penalty: float = 50.0  # once, when the car crashes (> alpha: ramming the player does not pay)
     distance_scale: float = 10.0  # eq. 4 distances in units of 10 m (beta = 2 then spans a few car lengths)
     end_on_player_failure: bool = True
 
@@ -463,7 +463,7 @@ class DrivingWorld:
     # ------------------------------------------------------------ observation
     def player_obs(self) -> np.ndarray:
         """(B, 13 + 8N), raw units: [t s, x, y, heading, speed, s, d, heading - road heading,
-        curvature of the reference path here, s_ref(t), v_ref(t), d_ref(s), yaw offset of the
+        curvature of the reference path half a decision ahead, s_ref(t), v_ref(t), d_ref(s), yaw offset of the
         reference here, then per NPC: x, y, heading, speed, s - s0, d - d0, present, crashed]."""
         B = self.B
         ref = self.reference
@@ -471,7 +471,10 @@ class DrivingWorld:
         s0, d0 = self.s[:, 0], self.d[:, 0]
         d_ref, _, yaw_off = ref.along(s0)
         s_ref, v_ref = ref.at_time(np.full(B, t))
-        k = self.kappa[:, 0]
+        # curvature of the reference path half a decision ahead: the action is held for dt
+        s_pre = s0 + self.speed[:, 0] * self.cfg.dt / 2
+        k = self.road.curvature(s_pre)
+        d_pre = ref.along(s_pre)[0]
         out = np.empty((B, self.player_obs_dim))
         out[:, 0] = t
         out[:, 1] = self.x[:, 0]
@@ -481,7 +484,7 @@ class DrivingWorld:
         out[:, 5] = s0
         out[:, 6] = d0
         out[:, 7] = _wrap(self.heading[:, 0] - self.road_h[:, 0])
-        out[:, 8] = k / (1.0 - k * d_ref)
+        out[:, 8] = k / (1.0 - k * d_pre)
         out[:, 9] = s_ref
         out[:, 10] = v_ref
         out[:, 11] = d_ref
@@ -557,6 +560,7 @@ class DrivingWorld:
         rock = np.zeros((self.B, self.A), dtype=bool)
         off = np.zeros((self.B, self.A), dtype=bool)
         dt = c.dt / c.substeps
+        was_crashed = self.crashed.copy()
         for k in range(c.substeps):
             if k and self.player_control is not None:
                 a_sub = np.clip(self.player_control(self.player_obs()), -1.0, 1.0)
@@ -571,11 +575,12 @@ class DrivingWorld:
             off |= o_now
             self.crashed |= t_now.any(axis=2) | r_now | o_now
         self.t += 1
+        crashed_now = self.crashed & ~was_crashed
         hit = np.where(rock, ROCK, np.where(off, OFFROAD, 0)).astype(np.int8)
         if self.t == self.late_step:  # the late limit passes during this decision
             late = ~self.finished() & (hit[:, 0] == 0) & ~touch[:, 0].any(axis=1)
             hit[:, 0] = np.where(late, LATE, hit[:, 0])
-        return self._personal_reward(), touch, hit
+        return self._personal_reward(crashed_now), touch, hit
 
     def _integrate(self, acc: np.ndarray, steer: np.ndarray, dt: float) -> None:
         """highway-env Vehicle.step on every present car (crashed ones brake to a stop)."""
@@ -594,38 +599,47 @@ class DrivingWorld:
         self.speed = np.where(pres, speed, self.speed)
 
     def _contacts(self) -> tuple[np.ndarray, np.ndarray]:
-        """Car-car contact (B, A, A) and car-rock contact (B, A), only among present cars and
-        only against the rocks next to each car (three candidates by arc length)."""
+        """Car-car contact (B, A, A) and car-rock contact (B, A) among present cars. The exact
+        rectangle test runs only where a cheap bound says contact is possible: pairs closer than
+        a car's diagonal, cars whose outline can reach beyond the right edge (against the two
+        rocks next to them by arc length)."""
         pres = self.present
+        touch = np.zeros((self.B, self.A, self.A), dtype=bool)
         i, j = np.triu_indices(self.A, 1)
         near = np.hypot(self.x[:, i] - self.x[:, j], self.y[:, i] - self.y[:, j]) < math.hypot(CAR_LENGTH, CAR_WIDTH)
-        pair = rectangles_intersect(self.x[:, i], self.y[:, i], self.heading[:, i], CAR_LENGTH, CAR_WIDTH,
-                                    self.x[:, j], self.y[:, j], self.heading[:, j], CAR_LENGTH, CAR_WIDTH)
-        pair &= near & pres[:, i] & pres[:, j]
-        touch = np.zeros((self.B, self.A, self.A), dtype=bool)
-        touch[:, i, j] = pair
-        touch[:, j, i] = pair
-        rd = self.road
-        k0 = np.floor((self.s - rd.rock_s[0]) / self.cfg.rock_spacing).astype(np.int64)
+        near &= pres[:, i] & pres[:, j]
+        b, p = np.nonzero(near)
+        if b.size:
+            ii, jj = i[p], j[p]
+            hit = rectangles_intersect(self.x[b, ii], self.y[b, ii], self.heading[b, ii], CAR_LENGTH, CAR_WIDTH,
+                                       self.x[b, jj], self.y[b, jj], self.heading[b, jj], CAR_LENGTH, CAR_WIDTH)
+            touch[b[hit], ii[hit], jj[hit]] = True
+            touch[b[hit], jj[hit], ii[hit]] = True
         rock = np.zeros((self.B, self.A), dtype=bool)
-        size = self.cfg.rock_size
-        for off in (0, 1):
-            k = np.clip(k0 + off, 0, rd.rock_s.size - 1)
-            rock |= rectangles_intersect(self.x, self.y, self.heading, CAR_LENGTH, CAR_WIDTH,
-                                         rd.rock_x[k], rd.rock_y[k], rd.rock_h[k], size, size)
-        # only cars near the right edge can touch a rock
-        rock &= pres & (self.d < -(LANE_WIDTH / 2))
+        rd, c = self.road, self.cfg
+        err = np.abs(_wrap(self.heading - self.road_h))
+        reach = CAR_WIDTH / 2 + CAR_LENGTH / 2 * np.minimum(err, 1.0) + 0.5  # lateral half-extent, generous
+        inner = c.rock_offset - c.rock_size / 2  # |d| where the rocks begin
+        b, a = np.nonzero(pres & (self.d - reach < -inner))
+        if b.size:
+            k0 = np.floor((self.s[b, a] - rd.rock_s[0]) / c.rock_spacing).astype(np.int64)
+            for off in (0, 1):
+                k = np.clip(k0 + off, 0, rd.rock_s.size - 1)
+                hit = rectangles_intersect(self.x[b, a], self.y[b, a], self.heading[b, a], CAR_LENGTH, CAR_WIDTH,
+                                           rd.rock_x[k], rd.rock_y[k], rd.rock_h[k], c.rock_size, c.rock_size)
+                rock[b[hit], a[hit]] = True
         return touch, rock
 
-    def _personal_reward(self) -> np.ndarray:
+    def _personal_reward(self, crashed_now: np.ndarray) -> np.ndarray:
         """r_hat (B, N): closeness to the reference path, speed along the road up to the
-        reference speed, a penalty while crashed (paper §5.2: distance to Xi and velocity)."""
+        reference speed (paper §5.2: distance to Xi and velocity), a penalty at a crash (a crashed
+        car stops, so it also loses the speed term for the rest of the episode)."""
         c = self.cfg
         s, d = self.s[:, 1:], self.d[:, 1:]
         d_ref, v_ref, _ = self.reference.along(s)
         v_road = self.speed[:, 1:] * np.cos(self.heading[:, 1:] - self.road_h[:, 1:])
         r = -np.abs(d - d_ref) + c.w_speed * np.clip(v_road / np.maximum(v_ref, 1e-6), 0.0, 1.0)
-        return r - c.collision_penalty * self.crashed[:, 1:]
+        return r - c.crash_penalty * crashed_now[:, 1:]
 
     def finished(self) -> np.ndarray:
         """(B,) the player has reached the destination."""
