@@ -18,6 +18,7 @@ from failmaker.scenarios import load_scenario, player_failure, replay, scenario_
 # T, scaled, below MERGE_RADIUS.
 MERGE_RADIUS = 0.35
 TIME_WEIGHT = 1.0  # a difference of the whole horizon counts as 1.0 arena unit
+LENGTH_UNIT = {"particle": 1.0, "driving": 20.0}  # world length per "arena unit" (driving: 20 m, four car lengths)
 
 
 def signature(r: dict) -> tuple:
@@ -27,7 +28,8 @@ def signature(r: dict) -> tuple:
 
 def where_when(r: dict) -> np.ndarray:
     t = r["failure"]["step"]
-    x, y = r["states"]["px"][t + 1][0], r["states"]["py"][t + 1][0]
+    unit = LENGTH_UNIT.get(r["world"]["name"], 1.0)
+    x, y = r["states"]["px"][t + 1][0] / unit, r["states"]["py"][t + 1][0] / unit
     return np.array([x, y, TIME_WEIGHT * t / r["horizon"]])
 
 
@@ -54,7 +56,8 @@ class Mode:
             "mode": index, "count": len(self.members), "kind": self.kind,
             "contributors": [{"npc": i, "class": k} for i, k in self.contributors],
             "example": self.example()["id"], "members": [m["id"] for m in self.members],
-            "where": [round(float(c[0]), 3), round(float(c[1]), 3)],
+            "where": [round(float(c[0]) * LENGTH_UNIT.get(self.members[0]["world"]["name"], 1.0), 3),
+                      round(float(c[1]) * LENGTH_UNIT.get(self.members[0]["world"]["name"], 1.0), 3)],
             "when_step": round(float(c[2] / TIME_WEIGHT * self.members[0]["horizon"]), 1),
             "npc_failure_pct": round(100 * float(np.mean([any(n["npc_failed"]) for n in nat])), 1),
             "mean_personal_return": round(float(np.mean([np.mean(n["personal_return"]) for n in nat])), 3),

@@ -285,7 +285,7 @@ def _grid(world: str, methods: List[str], npcs: List[int], seeds: List[int], epi
 def reproduce(
     world: str = typer.Option("particle"),
     seeds: List[int] = typer.Option([0, 1, 2], help="Seeds, e.g. --seeds 0 1 2."),
-    npcs: List[int] = typer.Option([1, 3], help="NPC counts, e.g. --npcs 1 3."),
+    npcs: Optional[List[int]] = typer.Option(None, help="NPC counts, e.g. --npcs 1 3 [default: the paper's: particle 1 3, driving 1 2]."),
     episodes: Optional[int] = typer.Option(None, help="Override the training budget."),
     out: Optional[Path] = typer.Option(None, help="Where table1.md/json and figure3.png go [default: results/<world>]."),
     runs: Optional[Path] = typer.Option(None, help="Run folders [default: runs/reproduce-<world>]."),
@@ -295,6 +295,7 @@ def reproduce(
     quiet: bool = typer.Option(False),
 ) -> None:
     """Table 1 and Figure 3: all seven methods over seeds (a preset of `sweep`)."""
+    npcs = npcs or ([1, 2] if world == "driving" else [1, 3])
     _grid(world, list(METHODS), npcs, seeds, episodes, out or Path("results") / world,
           runs or Path("runs") / f"reproduce-{world}", workers, ray, test_episodes, quiet)
 

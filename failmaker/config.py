@@ -39,7 +39,7 @@ METHOD_LABELS = {
 # Paper §5: 2 x 64 ReLU MLPs in the particle world, 3 x 256 in the driving world.
 WORLD_DEFAULTS: dict[str, dict[str, Any]] = {
     "particle": {"episodes": 15000, "hidden": (64, 64)},
-    "driving": {"episodes": 4000, "hidden": (256, 256, 256)},
+    "driving": {"episodes": 2500, "hidden": (256, 256, 256)},
 }
 
 

@@ -65,7 +65,9 @@ class DrivingConfig:
     npc_speed: tuple = (10.0, 16.0)
     player_lateral_jitter: float = 0.3
     min_gap: float = 10.0  # cars in the same lane start this far apart along the road
-    w_speed: float = 1.0  # r_hat = -|d - d_ref| + w_speed * min(v_road / v_ref, 1) - crash_penalty at a crash
+    # r_hat = -w_distance |d - d_ref| + w_speed min(v_road / v_ref, 1) - crash_penalty at a crash
+    w_distance: float = 0.5  # per metre: driving in the other lane (4 m off) costs twice standing still
+    w_speed: float = 1.0
     crash_penalty: float = 50.0  # once, when the car crashes (> alpha: ramming the player does not pay)
     distance_scale: float = 10.0  # eq. 4 distances in units of 10 m (beta = 2 then spans a few car lengths)
     end_on_player_failure: bool = True
@@ -638,7 +640,7 @@ class DrivingWorld:
         s, d = self.s[:, 1:], self.d[:, 1:]
         d_ref, v_ref, _ = self.reference.along(s)
         v_road = self.speed[:, 1:] * np.cos(self.heading[:, 1:] - self.road_h[:, 1:])
-        r = -np.abs(d - d_ref) + c.w_speed * np.clip(v_road / np.maximum(v_ref, 1e-6), 0.0, 1.0)
+        r = -c.w_distance * np.abs(d - d_ref) + c.w_speed * np.clip(v_road / np.maximum(v_ref, 1e-6), 0.0, 1.0)
         return r - c.crash_penalty * crashed_now[:, 1:]
 
     def finished(self) -> np.ndarray:
@@ -646,9 +648,10 @@ class DrivingWorld:
         return self.s[:, 0] >= self.s_goal
 
     def goal_distance_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """(B, N) NPC distance to the reference path (what standing there costs per step)."""
+        """(B, N) NPC distance to the reference path, weighted by w_distance (what standing there
+        costs per step: the personal return's completion of early-ended episodes)."""
         s, d, _, _ = self.road.frame(x[:, 1:], y[:, 1:])
-        return np.abs(d - self.reference.along(s)[0])
+        return self.cfg.w_distance * np.abs(d - self.reference.along(s)[0])
 
     def player_npc_distance(self) -> np.ndarray:
         """(B, N) ||s_0 - s_i|| of eq. 4, in units of distance_scale."""

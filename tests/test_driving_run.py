@@ -1,0 +1,59 @@
+"""A tiny driving run end to end: train, evaluate (records with headings), replay, render."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from failmaker.config import TrainConfig
+from failmaker.evaluate import evaluate
+from failmaker.scenarios import load_scenario, replay, scenario_files
+from failmaker.train import train
+
+pytest.importorskip("highway_env")
+TINY = dict(world="driving", episodes=64, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16))
+
+
+@pytest.fixture(scope="module")
+def driving_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("dr") / "run"
+    train(TrainConfig(method="attacker", npcs=2, **TINY), out, progress=False)
+    m = evaluate(out, 60)
+    return out, m
+
+
+def test_driving_run_evaluates_with_failure_types_and_exact_replays(driving_run):
+    out, m = driving_run
+    kinds = m["failure_kinds"]["player"]
+    assert set(kinds) == {"rock", "offroad", "late", "npc"}
+    files = scenario_files(out)
+    assert len(files) == round(m["player_failure_pct"] * m["episodes"] / 100)
+    assert files, "an untrained attacker should foil the player at least once in 60 episodes"
+    for f in files[:5]:
+        rec = load_scenario(f)
+        assert rec["world"]["name"] == "driving" and len(rec["states"]["heading"]) == rec["steps"] + 1
+        res = replay(rec)
+        assert res.same and res.positions_equal
+
+
+def test_render_driving_episode_gif_and_mp4(driving_run, tmp_path):
+    import imageio.v3 as iio
+
+    out, _ = driving_run
+    gif = tmp_path / "ep.gif"
+    res = subprocess.run([sys.executable, "-m", "failmaker.cli", "render", str(out), "--episode", "2", "-o", str(gif)],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    frames = iio.imread(gif)
+    assert frames.ndim == 4 and frames.shape[0] >= 2
+    assert frames.reshape(-1, 3).std(axis=0).max() > 10  # not one colour
+    blue = (frames[..., 2] > 150) & (frames[..., 0] < 80)  # the player's car is drawn blue
+    red = (frames[..., 0] > 180) & (frames[..., 1] < 80) & (frames[..., 2] < 80)  # NPCs red
+    assert blue[0].sum() > 20 and red[0].sum() > 20
+    assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).sum() > 0
+    mp4 = tmp_path / "ep.mp4"
+    res = subprocess.run([sys.executable, "-m", "failmaker.cli", "render", str(out), "--episode", "2", "-o", str(mp4)],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert mp4.stat().st_size > 1000
