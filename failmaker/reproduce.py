@@ -135,6 +135,8 @@ def aggregate(results: dict[Cell, dict], methods: list[str], npcs: list[int]) ->
                 "natural_failure_pct": _ms([r["natural_failure_pct"] for r in rs]),
                 "personal_return": _ms([float(np.mean(r["personal_return"])) for r in rs]),
                 "goal_distance": _ms([float(np.mean(r["goal_distance"])) for r in rs]),
+                "player_failure_kinds": {k: _ms([r["failure_kinds"]["player"][k] for r in rs])
+                                         for k in rs[0]["failure_kinds"]["player"]},
                 "per_seed": rs,
             }
             if good_ret is not None:  # personal-reward cost: return given up relative to Good Agent
@@ -183,6 +185,15 @@ def markdown(table: dict, methods: list[str], npcs: list[int], header: str) -> s
               "Natural failure: the player failed and no NPC did. Personal return: Σ r̂ over T steps, "
               "mean over NPCs. Cost: Good Agent's personal return minus the method's (lower is more natural).", "",
               *_md_table(cols, rows)]
+    kinds = next((list(e["player_failure_kinds"]) for n in npcs for m in methods
+                  if (e := entry(m, n)) and "player_failure_kinds" in e), [])
+    if kinds:
+        cols = ["Method"] + [f"N={n} {k}" for n in npcs for k in kinds]
+        rows = [[METHOD_LABELS[m]] + [(_pm(e["player_failure_kinds"][k]) if (e := entry(m, n)) else "–")
+                                      for n in npcs for k in kinds] for m in methods]
+        lines += ["", "## How the player failed (% of test episodes, mean ± std over seeds)", "",
+                  "By what the player hit at its failure step (`npc`: an NPC; a step can count for two).", "",
+                  *_md_table(cols, rows)]
     return "\n".join(lines) + "\n"
 
 

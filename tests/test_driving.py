@@ -18,7 +18,7 @@ from failmaker.rollout import replay_policy, rollout
 from failmaker.scenarios import player_failure
 from tests.driving_helpers import lane_keeper, place, scene, squeezer
 
-hw = pytest.importorskip("highway_env")
+import highway_env  # noqa: F401,E402  (a core dependency: no skip)
 
 
 def test_road_frame_matches_highway_env_lanes():

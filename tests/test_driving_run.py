@@ -11,7 +11,7 @@ from failmaker.evaluate import evaluate
 from failmaker.scenarios import load_scenario, replay, scenario_files
 from failmaker.train import train
 
-pytest.importorskip("highway_env")
+
 TINY = dict(world="driving", episodes=64, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16))
 
 
