@@ -190,3 +190,19 @@ def test_reference_file_is_the_scripts_output_and_bad_files_are_named(tmp_path):
         make_world("driving", 1, {"lanes": 3})
     with pytest.raises(ConfigError, match="road piece"):
         DrivingConfig(road=[["zigzag", 3]])
+
+
+def test_world_defaults_follow_the_paper():
+    from failmaker.config import TrainConfig
+    from failmaker.errors import PlayerError
+
+    d, p = TrainConfig(world="driving", npcs=2), TrainConfig()
+    assert d.hidden == (256, 256, 256) and p.hidden == (64, 64)  # paper §5.2 / §5.1
+    assert d.K == 2 and d.episodes == 2500 and p.episodes == 15000
+    assert TrainConfig(world="driving", hidden=(32,)).hidden == (32,)
+    w = make_world("driving", 1)
+    with pytest.raises(PlayerError, match="only in the driving world"):
+        rollout(make_world("particle", 1), load_player("highway_env.vehicle.behavior:IDMVehicle", "particle"),
+                make_world("particle", 1).sample_initial_states(np.random.default_rng(0), 1),
+                lambda o, t: np.zeros((1, 1, 2)))
+    assert w.cfg.horizon == w.late_step == math.ceil(1.5 * w.reference.duration / w.cfg.dt - 1e-9)
