@@ -43,7 +43,8 @@ def train(
     npcs: int = typer.Option(1, help="Number of NPCs N."),
     method: str = typer.Option("failmaker", help=f"One of: {', '.join(METHODS)}."),
     seed: int = typer.Option(0, help="Seed of everything random in the run."),
-    episodes: int = typer.Option(_DEFAULTS.episodes, help="Training episodes M (default reproduces Table 1)."),
+    episodes: int = typer.Option(0, help="Training episodes M; 0: the world's budget (particle 15000, driving 2500), "
+                                         "that of its results/<world>/table1.md."),
     out: Optional[Path] = typer.Option(None, help="Run folder [default: runs/<world>-<method>-n<N>-s<seed>]."),
     player: Optional[str] = typer.Option(None, help="Player under test: module:Class or path/to/file.py:Class."),
     alpha: float = typer.Option(_DEFAULTS.alpha, help="Scale of the adversarial reward (eq. 1)."),

@@ -206,3 +206,22 @@ def test_world_defaults_follow_the_paper():
                 make_world("particle", 1).sample_initial_states(np.random.default_rng(0), 1),
                 lambda o, t: np.zeros((1, 1, 2)))
     assert w.cfg.horizon == w.late_step == math.ceil(1.5 * w.reference.duration / w.cfg.dt - 1e-9)
+
+
+def test_cli_train_uses_the_worlds_budget(monkeypatch, tmp_path):
+    from typer.testing import CliRunner
+
+    from failmaker import cli
+    from failmaker.train import Trainer
+
+    seen = {}
+
+    def fake_train(self):
+        seen["cfg"] = self.cfg
+        self.episode = 0
+
+    monkeypatch.setattr(Trainer, "train", fake_train)
+    monkeypatch.setattr(Trainer, "recent_rates", lambda self: (0.0, 0.0))
+    res = CliRunner().invoke(cli.app, ["train", "--world", "driving", "--npcs", "2", "--out", str(tmp_path / "r")])
+    assert res.exit_code == 0, res.output
+    assert seen["cfg"].episodes == 2500 and seen["cfg"].hidden == (256, 256, 256)
