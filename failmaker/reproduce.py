@@ -269,6 +269,14 @@ def sweep(world: str, methods: list[str], npcs: list[int], seeds: list[int], out
     timing = f"wall time {wall / 60:.1f} min on {meta['machine']} ({workers} workers, {meta['backend']})"
     if reused:
         timing += f"; {reused} of {len(results)} cells were finished by an earlier invocation"
+        prev = Path(out) / "table1.json"
+        if prev.exists():  # keep the timing of the invocation that did the work
+            first = read_json(prev).get("meta", {})
+            first = first.get("first_invocation", first)
+            if first.get("cells_reused") == 0:
+                meta["first_invocation"] = {k: first.get(k) for k in ("command", "date", "wall_time_s", "cells_reused")}
+                timing += (f" (the invocation that trained them: {first['date']}, "
+                           f"wall time {first['wall_time_s'] / 60:.1f} min)")
     header = "\n".join([
         f"# Table 1: {world} world", "",
         f"- command: `{meta['command']}`",
