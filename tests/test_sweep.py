@@ -36,6 +36,9 @@ def test_sweep_resumes_a_broken_cell_and_skips_finished_ones(tmp_path):
                   test_episodes=20)
     assert again["meta"]["cells_reused"] == 2 and res["meta"]["cells_reused"] == 0
     assert "2 of 2 cells were finished by an earlier invocation" in (out / "table1.md").read_text()
+    # the timing of the invocation that did the work is kept
+    assert again["meta"]["first_invocation"]["wall_time_s"] == res["meta"]["wall_time_s"]
+    assert f"{res['meta']['date']}, wall time" in (out / "table1.md").read_text()
 
 
 def test_sweep_runs_a_grid_on_a_local_ray_instance(tmp_path):
