@@ -9,7 +9,7 @@ from typing import Any, List, Optional
 
 import typer
 
-from failmaker.config import METHODS, TrainConfig
+from failmaker.config import METHODS, WORLD_DEFAULTS, TrainConfig
 from failmaker.errors import ConfigError, FailMakerError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -296,7 +296,7 @@ def reproduce(
     quiet: bool = typer.Option(False),
 ) -> None:
     """Table 1 and Figure 3: all seven methods over seeds (a preset of `sweep`)."""
-    npcs = npcs or ([1, 2] if world == "driving" else [1, 3])
+    npcs = npcs or WORLD_DEFAULTS.get(world, {}).get("npcs", [1])  # an unknown world is reported by _grid
     _grid(world, list(METHODS), npcs, seeds, episodes, out or Path("results") / world,
           runs or Path("runs") / f"reproduce-{world}", workers, ray, test_episodes, quiet)
 

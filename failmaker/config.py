@@ -36,10 +36,11 @@ METHOD_LABELS = {
 }
 
 
-# Paper §5: 2 x 64 ReLU MLPs in the particle world, 3 x 256 in the driving world.
+# Paper §5: 2 x 64 ReLU MLPs in the particle world, 3 x 256 in the driving world; the NPC
+# counts of its Table 1.
 WORLD_DEFAULTS: dict[str, dict[str, Any]] = {
-    "particle": {"episodes": 15000, "hidden": (64, 64)},
-    "driving": {"episodes": 2500, "hidden": (256, 256, 256)},
+    "particle": {"episodes": 15000, "hidden": (64, 64), "npcs": [1, 3]},
+    "driving": {"episodes": 2500, "hidden": (256, 256, 256), "npcs": [1, 2]},
 }
 
 
@@ -76,8 +77,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ConfigError(f"unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
-        if self.world not in ("particle", "driving"):
-            raise ConfigError(f"unknown world {self.world!r}; available: particle, driving")
+        if self.world not in WORLD_DEFAULTS:
+            raise ConfigError(f"unknown world {self.world!r}; available: {', '.join(WORLD_DEFAULTS)}")
         if not isinstance(self.npcs, int) or self.npcs < 1:
             raise ConfigError(f"npcs must be an integer >= 1, got {self.npcs!r}")
         if self.episodes == 0:

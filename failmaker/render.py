@@ -47,19 +47,28 @@ def frames(record: dict, size: int = 360) -> list[np.ndarray]:
             ax.plot(px[: t + 1, j], py[: t + 1, j], color=color, lw=1, alpha=0.5)
             ax.add_patch(Circle((px[t, j], py[t, j]), r, color=color))
             if j > 0:
-                k = classes[j - 1]
-                label = f"NPC {j}" + (f" (class {k})" if k else "") + (" i*" if i_star == j else "")
-                ax.annotate(label, (px[t, j], py[t, j]), xytext=(6, 6), textcoords="offset points", fontsize=7,
-                            color="darkred")
+                _label_npc(ax, j, px[t, j], py[t, j], classes, i_star)
         title = f"{record['id']}  step {t}/{px.shape[0] - 1}" + ("  (player survived)" if fail is None else "")
         if fail is not None and t >= fail["step"] + 1:
             ax.plot(px[fail["step"] + 1, 0], py[fail["step"] + 1, 0], marker="X", ms=16, color="black")
             title = f"player {_failure_text(fail['kind'])} at step {fail['step']}"
         ax.set_title(title, fontsize=8)
-        fig.canvas.draw()
-        out.append(np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy())
+        out.append(_grab(fig))
     plt.close(fig)
     return out
+
+
+def _label_npc(ax, j: int, x: float, y: float, classes: list[int], i_star: int | None) -> None:
+    """NPC j's name, contributor class and whether it is i*, next to it."""
+    k = classes[j - 1]
+    label = f"NPC {j}" + (f" (class {k})" if k else "") + (" i*" if i_star == j else "")
+    ax.annotate(label, (x, y), xytext=(6, 6), textcoords="offset points", fontsize=7, color="darkred")
+
+
+def _grab(fig) -> np.ndarray:
+    """The figure as an RGB frame (H, W, 3)."""
+    fig.canvas.draw()
+    return np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy()
 
 
 FAILURE_TEXT = {"wall": "hits the wall", "npc": "hits an NPC", "rock": "hits a rock", "offroad": "leaves the road",
@@ -128,10 +137,7 @@ def driving_frames(record: dict, size: int = 360, view: float = 70.0) -> list[np
             cx, cy = _corners(np.array([px[t, j]]), np.array([py[t, j]]), np.array([heading[t, j]]), CAR_LENGTH, CAR_WIDTH)
             ax.add_patch(Polygon(np.stack([cx[0], cy[0]], 1), color=color))
             if j > 0:
-                k = classes[j - 1]
-                label = f"NPC {j}" + (f" (class {k})" if k else "") + (" i*" if i_star == j else "")
-                ax.annotate(label, (px[t, j], py[t, j]), xytext=(6, 6), textcoords="offset points", fontsize=7,
-                            color="darkred")
+                _label_npc(ax, j, px[t, j], py[t, j], classes, i_star)
         title = f"{record['id']}  t = {t * world.cfg.dt:.1f} s" + ("  (player survived)" if fail is None else "")
         if fail is not None and t >= fail["step"] + 1:
             f = fail["step"] + 1
@@ -140,8 +146,7 @@ def driving_frames(record: dict, size: int = 360, view: float = 70.0) -> list[np
             title = f"player {_failure_text(fail['kind'])} at t = {f * world.cfg.dt:.1f} s"
         ax.set_title(title, fontsize=8)
         ax_map.set_title("coast road: player blue, NPCs red, reference green", fontsize=7)
-        fig.canvas.draw()
-        out.append(np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy())
+        out.append(_grab(fig))
     plt.close(fig)
     return out
 

@@ -130,19 +130,28 @@ class Segment:
             dx, dy = x - self.x0, y - self.y0
             c, s = math.cos(self.heading0), math.sin(self.heading0)
             return dx * c + dy * s, -dx * s + dy * c
-        R = 1.0 / abs(self.kappa)
-        sign = 1.0 if self.kappa > 0 else -1.0
+        R, sign = self.radius, self.sign
         cx, cy = self.center
-        phase0 = self.heading0 - sign * math.pi / 2
-        phi = np.arctan2(y - cy, x - cx)
-        dphi = (phi - phase0 + np.pi) % (2 * np.pi) - np.pi  # highway-env's wrap_to_pi
+        dphi = _wrap(np.arctan2(y - cy, x - cx) - self.phase0)  # highway-env's wrap_to_pi
         r = np.hypot(x - cx, y - cy)
         return sign * dphi * R, sign * (R - r)
 
+    # arc geometry (curves only): radius, turn sign (+1 left), centre, polar angle at the start
+    @property
+    def radius(self) -> float:
+        return 1.0 / abs(self.kappa)
+
+    @property
+    def sign(self) -> float:
+        return 1.0 if self.kappa > 0 else -1.0
+
+    @property
+    def phase0(self) -> float:
+        return self.heading0 - self.sign * math.pi / 2
+
     @property
     def center(self) -> tuple[float, float]:
-        R = 1.0 / abs(self.kappa)
-        sign = 1.0 if self.kappa > 0 else -1.0
+        R, sign = self.radius, self.sign
         return (self.x0 - sign * R * math.sin(self.heading0), self.y0 + sign * R * math.cos(self.heading0))
 
     def point(self, s: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -152,10 +161,8 @@ class Segment:
             c, sn = math.cos(self.heading0), math.sin(self.heading0)
             return self.x0 + s * c - d * sn, self.y0 + s * sn + d * c, h
         cx, cy = self.center
-        R = 1.0 / abs(self.kappa)
-        sign = 1.0 if self.kappa > 0 else -1.0
-        phi = self.heading0 - sign * math.pi / 2 + self.kappa * s
-        r = R - sign * d
+        phi = self.phase0 + self.kappa * s
+        r = self.radius - self.sign * d
         return cx + r * np.cos(phi), cy + r * np.sin(phi), h
 
 
@@ -180,6 +187,7 @@ class Road:
         self.length = s
         self.s_starts = np.array([g.s0 for g in segs])
         self.kappas = np.array([g.kappa for g in segs])
+        self.headings0 = np.array([g.heading0 for g in segs])
         # rocks along the right edge, every rock_spacing of centre-line arc length
         rs = np.arange(cfg.rock_spacing / 2, s, cfg.rock_spacing)
         rx, ry, rh = self.point(rs, np.full_like(rs, -cfg.rock_offset))
@@ -203,9 +211,7 @@ class Road:
                 d = np.where(take, ld, d)
                 kk = np.where(take, k, kk)
         kappa = self.kappas[kk]
-        seg_s0 = self.s_starts[kk]
-        h0 = np.array([g.heading0 for g in self.segments])[kk]
-        return s, d, h0 + kappa * (s - seg_s0), kappa
+        return s, d, self.headings0[kk] + kappa * (s - self.s_starts[kk]), kappa
 
     def curvature(self, s: np.ndarray) -> np.ndarray:
         k = np.clip(np.searchsorted(self.s_starts, s, side="right") - 1, 0, len(self.segments) - 1)
@@ -243,13 +249,10 @@ def highway_network(road: Road):
                 x1, y1, _ = g.point(np.float64(g.length), np.float64(off))
                 net.add_lane(a, b, StraightLane([x0, y0], [x1, y1], width=LANE_WIDTH, line_types=lines))
             else:
-                sign = 1.0 if g.kappa > 0 else -1.0
-                R = 1.0 / abs(g.kappa)
-                phase0 = g.heading0 - sign * math.pi / 2
-                phase1 = phase0 + g.kappa * g.length
                 # highway-env: clockwise=True means phase increasing (a left turn in x-right, y-up)
-                net.add_lane(a, b, CircularLane(list(g.center), R - sign * off, phase0, phase1,
-                                                clockwise=sign > 0, width=LANE_WIDTH, line_types=lines))
+                net.add_lane(a, b, CircularLane(list(g.center), g.radius - g.sign * off, g.phase0,
+                                                g.phase0 + g.kappa * g.length, clockwise=g.sign > 0,
+                                                width=LANE_WIDTH, line_types=lines))
     rocks = [Obstacle(None, [x, y], heading=h) for x, y, h in zip(road.rock_x, road.rock_y, road.rock_h)]
     for r in rocks:
         r.LENGTH = r.WIDTH = road.cfg.rock_size
@@ -312,7 +315,7 @@ def load_reference(path: str | Path, road: Road) -> Reference:
         raise ConfigError(f"reference trajectory {path}: it must move forward along the road (s increasing)")
     if np.any(np.abs(d) > LANE_WIDTH):
         raise ConfigError(f"reference trajectory {path}: it leaves the road (|d| > {LANE_WIDTH} m)")
-    off = (cols["yaw"] - h + np.pi) % (2 * np.pi) - np.pi
+    off = _wrap(cols["yaw"] - h)
     return Reference(cols["t"] - cols["t"][0], cols["x"], cols["y"], cols["yaw"], cols["speed"], s, d, off, str(path))
 
 

@@ -29,6 +29,7 @@ class HighwayVehiclePlayer:
         self.vehicle_class = vehicle_class
         self.target_speed = target_speed  # None: the reference speed at the current time
         self.world = None
+        self._no_lane_change = "enable_lane_change" in vehicle_class.__init__.__code__.co_varnames
 
     def bind(self, world) -> None:
         if getattr(world, "name", None) != "driving":
@@ -54,7 +55,7 @@ class HighwayVehiclePlayer:
         out = np.empty((obs.shape[0], 2))
         for b, o in enumerate(obs):
             kwargs = {"heading": float(o[3]), "speed": float(o[4])}
-            if "enable_lane_change" in self.vehicle_class.__init__.__code__.co_varnames:
+            if self._no_lane_change:
                 kwargs["enable_lane_change"] = False
             me = self.vehicle_class(self.road, np.array([o[1], o[2]]), **kwargs)
             if hasattr(me, "target_speed"):
