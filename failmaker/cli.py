@@ -15,7 +15,10 @@ from failmaker.errors import ConfigError, FailMakerError
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Find natural failure scenarios of a rule-based player (FailMaker-AdvRL).")
 
-_DEFAULTS = TrainConfig()
+_DEFAULTS_DEVICE, _DEFAULTS_PRECISION = "auto", "auto"
+_DEFAULTS = TrainConfig(device="cpu", precision="fp32")  # numeric defaults only; no hardware probe at import
+_PRECISION_HELP = ("fp32, bf16 (bf16 matmuls, float32 weights and optimizer) or auto (bf16 where the CPU has AMX / "
+                   "AVX-512-bf16 units or the GPU supports it). Saved resolved in config.json.")
 _RAY_HELP = "Run the grid as Ray tasks: --ray alone starts a local Ray instance, --ray ADDRESS joins a cluster."
 
 
@@ -30,6 +33,14 @@ def _parse_world_opts(opts: List[str]) -> dict[str, Any]:
         except json.JSONDecodeError:
             raise ConfigError(f"--world-opt {k}: value {v!r} is not JSON (e.g. 1.5, true, [0, 0.7])") from None
     return out
+
+
+def _hardware(device: str, precision: str) -> dict[str, str]:
+    """Resolve device and precision once, so every cell of a grid gets the same ones."""
+    from failmaker.precision import resolve_device, resolve_precision
+
+    dev = resolve_device(device)
+    return {"device": dev, "precision": resolve_precision(precision, dev)}
 
 
 def _fail(exc: FailMakerError) -> None:
@@ -65,6 +76,8 @@ def train(
     world_opt: List[str] = typer.Option([], help="World option KEY=JSON, e.g. --world-opt horizon=30."),
     resume: Optional[Path] = typer.Option(None, help="Continue this run folder from its last checkpoint (its saved config is used)."),
     threads: int = typer.Option(1, help="torch threads (1 is fastest for these small networks when runs share cores)."),
+    device: str = typer.Option(_DEFAULTS_DEVICE, help="Where the networks run: cpu, cuda or auto (a GPU when there is one)."),
+    precision: str = typer.Option(_DEFAULTS_PRECISION, help=_PRECISION_HELP),
     quiet: bool = typer.Option(False, help="No progress bar."),
 ) -> None:
     """Train adversarial NPCs against the player (Algorithm 1)."""
@@ -80,7 +93,7 @@ def train(
                           eta_after=eta_after, eta_switch=eta_switch, lr=lr, gamma=gamma, tau=tau,
                           batch_size=batch_size, noise_sigma=noise_sigma, parallel_episodes=parallel_episodes,
                           updates_per_episode=updates_per_episode, checkpoint_every=checkpoint_every,
-                          world_config=wopts)
+                          world_config=wopts, device=device, precision=precision)
         from failmaker.train import Trainer
 
         if resume is not None:
@@ -105,6 +118,8 @@ def evaluate(
     episodes: int = typer.Option(1000, help="Test episodes."),
     test_seed: int = typer.Option(2019, help="Seed of the test episodes' initial states."),
     player: Optional[str] = typer.Option(None, help="Evaluate against another player (not saved)."),
+    device: Optional[str] = typer.Option(None, help="cpu, cuda or auto [default: the run's; cpu if it trained on a GPU and there is none]."),
+    precision: Optional[str] = typer.Option(None, help="fp32, bf16 or auto [default: the run's]; another than the run's is not saved."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Table-1 row of a trained run: failure % of player and NPCs with 95% CIs, plus naturalness."""
@@ -115,7 +130,7 @@ def evaluate(
     torch.set_num_threads(1)
 
     try:
-        m = run_eval(run, episodes, test_seed, player)
+        m = run_eval(run, episodes, test_seed, player, device=device, precision=precision)
     except FailMakerError as exc:
         _fail(exc)
     typer.echo(json.dumps(m) if as_json else format_row(m))
@@ -245,6 +260,8 @@ def tradeoff(
     workers: int = typer.Option(os.cpu_count() or 1),
     ray: Optional[str] = typer.Option(None, help=_RAY_HELP),
     test_episodes: int = typer.Option(1000),
+    device: str = typer.Option("auto", help="cpu, cuda or auto, for every cell."),
+    precision: str = typer.Option("auto", help="fp32, bf16 or auto, for every cell (see train --help)."),
     quiet: bool = typer.Option(False),
 ) -> None:
     """Train FailMaker at each alpha; plot player and natural failure % against the personal-reward cost."""
@@ -253,6 +270,7 @@ def tradeoff(
     out = out or Path("results") / world / f"tradeoff-n{npcs}"
     try:
         overrides = {"episodes": episodes} if episodes else {}
+        overrides.update(_hardware(device, precision))
         TrainConfig(world=world, npcs=npcs, **overrides)
         run_tradeoff(world, npcs, list(alphas), list(seeds), out, workers, overrides, not quiet, test_episodes, ray)
     except FailMakerError as exc:
@@ -262,7 +280,8 @@ def tradeoff(
 
 
 def _grid(world: str, methods: List[str], npcs: List[int], seeds: List[int], episodes: Optional[int], out: Path,
-          runs: Optional[Path], workers: int, ray: Optional[str], test_episodes: int, quiet: bool) -> None:
+          runs: Optional[Path], workers: int, ray: Optional[str], test_episodes: int, quiet: bool,
+          device: str = "auto", precision: str = "auto") -> None:
     from failmaker.reproduce import sweep
 
     try:
@@ -271,6 +290,7 @@ def _grid(world: str, methods: List[str], npcs: List[int], seeds: List[int], epi
         if bad:
             raise ConfigError(f"unknown method(s) {', '.join(bad)}; choose from {', '.join(METHODS)} or all")
         overrides = {"episodes": episodes} if episodes else {}
+        overrides.update(_hardware(device, precision))
         for n in npcs:  # validate before spawning workers
             TrainConfig(world=world, npcs=n, **overrides)
         res = sweep(world, methods, list(npcs), list(seeds), out, runs, workers, overrides,
@@ -293,12 +313,14 @@ def reproduce(
     workers: int = typer.Option(os.cpu_count() or 1, help="Parallel training processes."),
     ray: Optional[str] = typer.Option(None, help=_RAY_HELP),
     test_episodes: int = typer.Option(1000),
+    device: str = typer.Option("auto", help="cpu, cuda or auto, for every cell."),
+    precision: str = typer.Option("auto", help="fp32, bf16 or auto, for every cell (see train --help)."),
     quiet: bool = typer.Option(False),
 ) -> None:
     """Table 1 and Figure 3: all seven methods over seeds (a preset of `sweep`)."""
     npcs = npcs or WORLD_DEFAULTS.get(world, {}).get("npcs", [1])  # an unknown world is reported by _grid
     _grid(world, list(METHODS), npcs, seeds, episodes, out or Path("results") / world,
-          runs or Path("runs") / f"reproduce-{world}", workers, ray, test_episodes, quiet)
+          runs or Path("runs") / f"reproduce-{world}", workers, ray, test_episodes, quiet, device, precision)
 
 
 @app.command()
@@ -312,10 +334,12 @@ def sweep(
     workers: int = typer.Option(os.cpu_count() or 1, help="Parallel training processes (or Ray CPUs)."),
     ray: Optional[str] = typer.Option(None, help=_RAY_HELP),
     test_episodes: int = typer.Option(1000),
+    device: str = typer.Option("auto", help="cpu, cuda or auto, for every cell."),
+    precision: str = typer.Option("auto", help="fp32, bf16 or auto, for every cell (see train --help)."),
     quiet: bool = typer.Option(False),
 ) -> None:
     """Train and evaluate any grid of methods x NPC counts x seeds; re-runs skip finished cells and resume broken ones."""
-    _grid(world, methods, npcs, seeds, episodes, out, None, workers, ray, test_episodes, quiet)
+    _grid(world, methods, npcs, seeds, episodes, out, None, workers, ray, test_episodes, quiet, device, precision)
 
 
 MULTI_VALUE_OPTIONS = {"--seeds", "--npcs", "--methods", "--alphas"}

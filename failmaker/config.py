@@ -72,6 +72,11 @@ class TrainConfig:
     warmup: int = 1024  # transitions stored before the first update
     noise_sigma: float = 0.2  # Gaussian exploration noise, actions clipped to [-1, 1] after
     checkpoint_every: int = 1000  # episodes
+    # where the networks run: "cpu", "cuda" or "auto" (a GPU when torch sees one); saved resolved
+    device: str = "auto"
+    # "fp32", "bf16" (mixed: bf16 matmuls, fp32 weights/optimizer/targets) or "auto" (bf16 where
+    # the CPU has AMX or AVX-512-bf16 units, or the GPU supports bf16); saved resolved
+    precision: str = "auto"
     world_config: dict[str, Any] = field(default_factory=dict)  # overrides of the world's defaults
 
     def __post_init__(self) -> None:
@@ -100,6 +105,10 @@ class TrainConfig:
         if self.beta <= 0:
             raise ConfigError(f"beta must be > 0, got {self.beta}")
         self.hidden = tuple(int(h) for h in self.hidden)
+        from failmaker.precision import resolve_device, resolve_precision
+
+        self.device = resolve_device(self.device)
+        self.precision = resolve_precision(self.precision, self.device)
 
     @property
     def spec(self) -> Method:
@@ -133,7 +142,11 @@ class TrainConfig:
         meta = read_json(path, "run config")
         if not isinstance(meta, dict) or "train" not in meta:
             raise CheckpointError(f"{path} is not a FailMaker run config (no 'train' entry)")
-        return cls.from_dict(meta["train"])
+        train = dict(meta["train"])
+        # runs written before --device/--precision existed trained in float32 on the CPU
+        train.setdefault("device", "cpu")
+        train.setdefault("precision", "fp32")
+        return cls.from_dict(train)
 
     def digest(self) -> str:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:12]

@@ -31,7 +31,13 @@ class Run:
     episode: int
 
     @classmethod
-    def load(cls, path: Path, checkpoint: str = "final.pt", player: str | None = None) -> "Run":
+    def load(cls, path: Path, checkpoint: str = "final.pt", player: str | None = None,
+             device: str | None = None, precision: str | None = None) -> "Run":
+        """The NPC policy acts on the run's own device and precision unless others are given;
+        a run trained on a GPU acts on the CPU where there is none."""
+        import torch
+
+        from failmaker.precision import resolve_device, resolve_precision
         from failmaker.train import build_agent
 
         path = Path(path)
@@ -43,7 +49,11 @@ class Run:
         if not ckpt_path.exists() and checkpoint == "final.pt":
             ckpt_path = path / "checkpoints" / "latest.pt"  # an unfinished run: its last checkpoint
         ckpt = load_checkpoint(ckpt_path)
-        agent = build_agent(cfg, world)
+        if device is None:
+            device = "cpu" if cfg.device == "cuda" and not torch.cuda.is_available() else cfg.device
+        device = resolve_device(device)
+        precision = cfg.precision if precision is None else resolve_precision(precision, device)
+        agent = build_agent(cfg, world, device, precision)
         try:
             agent.load_state_dict(ckpt["maddpg"])
         except (RuntimeError, KeyError, ValueError) as exc:
@@ -143,14 +153,18 @@ def metrics(ep: Episodes, horizon: int) -> dict[str, Any]:
 
 
 def evaluate(path: Path, episodes: int = 1000, seed: int = TEST_SEED, player: str | None = None,
-             save: bool = True, scenarios: bool = True) -> dict[str, Any]:
+             save: bool = True, scenarios: bool = True, device: str | None = None,
+             precision: str | None = None) -> dict[str, Any]:
     """Test a run; with `save`, write eval/…json and (with `scenarios`) one scenario record per
-    failed test episode under RUN/scenarios/."""
-    run = Run.load(path, player=player)
+    failed test episode under RUN/scenarios/. Another player or precision than the run's is
+    printed, never saved over the run's own evaluation."""
+    run = Run.load(path, player=player, device=device, precision=precision)
     ep = run_test_episodes(run, episodes, seed)
     out = {"run": str(path), "method": run.cfg.method, "npcs": run.cfg.npcs, "seed": run.cfg.seed,
-           "test_seed": seed, "trained_episodes": run.episode, **metrics(ep, run.world.cfg.horizon)}
-    if save and player is None:  # one file per (episodes, test seed): a re-run rewrites the same numbers
+           "test_seed": seed, "trained_episodes": run.episode, "device": run.agent.device.type,
+           "precision": run.agent.precision, **metrics(ep, run.world.cfg.horizon)}
+    own = player is None and run.agent.precision == run.cfg.precision
+    if save and own:  # one file per (episodes, test seed): a re-run rewrites the same numbers
         write_json(eval_path(path, episodes, seed), out)
         if scenarios:
             from failmaker.scenarios import build_records, write_scenarios

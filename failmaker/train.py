@@ -24,9 +24,11 @@ from failmaker.rollout import Episodes, replay_policy, rollout
 CURVE_WINDOW = 100  # Figure 3: failure rate over the previous 100 episodes
 
 
-def build_agent(cfg: TrainConfig, world) -> MADDPG:
+def build_agent(cfg: TrainConfig, world, device: str | None = None, precision: str | None = None) -> MADDPG:
+    """The run's networks, on cfg's device and precision unless others are given (evaluation)."""
     mcfg = MADDPGConfig(hidden=cfg.hidden, lr=cfg.lr, gamma=cfg.gamma, tau=cfg.tau, grad_clip=cfg.grad_clip)
-    return MADDPG(world.n, world.npc_obs_dim, world.state_dim, world.action_dim, mcfg, seed=cfg.seed)
+    return MADDPG(world.n, world.npc_obs_dim, world.state_dim, world.action_dim, mcfg, seed=cfg.seed,
+                  device=device or cfg.device, precision=precision or cfg.precision)
 
 
 def transitions(world, player, ep: Episodes, reward: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
@@ -133,10 +135,8 @@ class Trainer:
         S, N = self.cfg.batch_size, self.world.n
         if self.cfg.spec.psrbp:
             share = eta(self.episode, self.cfg.eta_before, self.cfg.eta_after, self.cfg.eta_switch)
-            parts = [self.buffer.sample(self.rng_sample, S, share) for _ in range(N)]
-        else:
-            parts = [self.buffer.sample(self.rng_sample, S) for _ in range(N)]
-        return {k: np.stack([p[k] for p in parts]) for k in parts[0]}
+            return self.buffer.sample(self.rng_sample, S, share, batches=N)
+        return self.buffer.sample(self.rng_sample, S, batches=N)
 
     def _log(self, ep: Episodes, classes: np.ndarray) -> None:
         npc_failed = ep.npc_failed

@@ -11,18 +11,29 @@ class ReplayBuffer:
     """Ring buffer of transitions (x, a_0:N, r_1:N, x', o_1:N, o'_1:N, mu_0(o'_0), done).
 
     The player's next action mu_0(o'_0) is deterministic, so it is computed once
-    when the transition is stored rather than at every update.
+    when the transition is stored rather than at every update. All fields of a row lie side
+    by side in one float32 matrix, so a minibatch is one gather, not one per field.
     """
 
     def __init__(self, capacity: int, x_dim: int, n: int, obs_dim: int, act_dim: int = 2):
         self.capacity = int(capacity)
-        shapes = {
+        self.shapes = {
             "x": (x_dim,), "a": (n + 1, act_dim), "r": (n,), "x_next": (x_dim,), "obs": (n, obs_dim),
             "obs_next": (n, obs_dim), "a0_next": (act_dim,), "done": (),
         }
-        self.data = {k: np.zeros((self.capacity,) + s, dtype=np.float32) for k, s in shapes.items()}
+        self.cols: dict[str, slice] = {}
+        w = 0
+        for k, shape in self.shapes.items():
+            self.cols[k] = slice(w, w + int(np.prod(shape)))
+            w += int(np.prod(shape))
+        self.rows = np.zeros((self.capacity, w), dtype=np.float32)
+        self.data = self._fields(self.rows)  # views of self.rows, one per field
         self.size = 0
         self.pos = 0
+
+    def _fields(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        lead = rows.shape[:-1]
+        return {k: rows[..., self.cols[k]].reshape(lead + s) for k, s in self.shapes.items()}
 
     def __len__(self) -> int:
         return self.size
@@ -40,9 +51,11 @@ class ReplayBuffer:
         self.pos = (self.pos + m) % self.capacity
         self.size = min(self.size + m, self.capacity)
 
-    def sample(self, rng: np.random.Generator, m: int) -> dict[str, np.ndarray]:
-        idx = rng.integers(0, self.size, size=m)
-        return {k: v[idx] for k, v in self.data.items()}
+    def sample(self, rng: np.random.Generator, m: int, batches: int | None = None) -> dict[str, np.ndarray]:
+        """m rows drawn uniformly with replacement; with `batches`, that many independent
+        minibatches at once, every field shaped (batches, m, ...)."""
+        shape = (m,) if batches is None else (batches, m)
+        return self._fields(self.rows[rng.integers(0, self.size, size=shape)])
 
     def state_dict(self) -> dict[str, np.ndarray]:
         return {**{k: v[: self.size] for k, v in self.data.items()}, "pos": np.array(self.pos)}
@@ -78,11 +91,13 @@ class PartitionedBuffer:
         n_plus = int(round(share_plus * m))
         return n_plus, m - n_plus
 
-    def sample(self, rng: np.random.Generator, m: int, share_plus: float) -> dict[str, np.ndarray]:
+    def sample(self, rng: np.random.Generator, m: int, share_plus: float,
+               batches: int | None = None) -> dict[str, np.ndarray]:
         n_plus, n_minus = self.split(m, share_plus)
+        shape = lambda k: (k,) if batches is None else (batches, k)
         parts = []
         if n_plus:
-            parts.append(self.plus.sample(rng, n_plus))
+            parts.append(self.plus.rows[rng.integers(0, len(self.plus), size=shape(n_plus))])
         if n_minus:
-            parts.append(self.minus.sample(rng, n_minus))
-        return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+            parts.append(self.minus.rows[rng.integers(0, len(self.minus), size=shape(n_minus))])
+        return self.plus._fields(parts[0] if len(parts) == 1 else np.concatenate(parts, axis=-2))

@@ -1,7 +1,9 @@
 """MADDPG (Lowe et al. 2017) for N NPCs whose centralized critics also see the player.
 
 The N actors and N critics are each one stacked module: weights shaped (N, in, out)
-and one `baddbmm` per layer instead of a Python loop over agents.
+and one `baddbmm` per layer instead of a Python loop over agents. The networks live on
+`device`; with precision "bf16" every forward pass runs under torch.autocast (bf16 matmuls,
+float32 weights, optimizer state, losses and TD targets).
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 from torch import nn
+
+from failmaker.precision import autocast
 
 
 class StackedMLP(nn.Module):
@@ -40,7 +44,8 @@ class StackedMLP(nn.Module):
             x = torch.baddbmm(b, x, w)
             if k < last:
                 x = torch.relu_(x)
-        return x
+        # heads back in the weights' dtype: under bf16 autocast, tanh, losses and targets stay float32
+        return x.to(self.weights[0].dtype)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = self.logits(x)
@@ -72,33 +77,42 @@ class MADDPG:
     """N deterministic actors mu_i(o_i) and critics Q_i(x, a_0, a_1..a_N)."""
 
     def __init__(self, n: int, obs_dim: int, x_dim: int, act_dim: int, cfg: MADDPGConfig,
-                 seed: int = 0, dtype: torch.dtype = torch.float32):
+                 seed: int = 0, dtype: torch.dtype = torch.float32, device: str = "cpu",
+                 precision: str = "fp32"):
         self.n, self.obs_dim, self.x_dim, self.act_dim, self.cfg = n, obs_dim, x_dim, act_dim, cfg
-        self.dtype = dtype
-        gen = torch.Generator().manual_seed(seed)
-        self.actors = StackedMLP(n, obs_dim, cfg.hidden, act_dim, "tanh", gen, dtype)
-        self.critics = StackedMLP(n, x_dim + act_dim * (n + 1), cfg.hidden, 1, None, gen, dtype)
+        self.dtype, self.device, self.precision = dtype, torch.device(device), precision
+        gen = torch.Generator().manual_seed(seed)  # weights drawn on the CPU: the same on every device
+        self.actors = StackedMLP(n, obs_dim, cfg.hidden, act_dim, "tanh", gen, dtype).to(self.device)
+        self.critics = StackedMLP(n, x_dim + act_dim * (n + 1), cfg.hidden, 1, None, gen, dtype).to(self.device)
         self.target_actors = copy.deepcopy(self.actors)
         self.target_critics = copy.deepcopy(self.critics)
         for p in list(self.target_actors.parameters()) + list(self.target_critics.parameters()):
             p.requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actors.parameters(), lr=cfg.lr)
-        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=cfg.lr)
+        # fused Adam: one kernel over all parameters (torch's CPU default is a per-tensor loop)
+        fused = dtype in (torch.float32, torch.float64)
+        self.actor_opt = torch.optim.Adam(self.actors.parameters(), lr=cfg.lr, fused=fused)
+        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=cfg.lr, fused=fused)
         # own_slot[i, 0, j, 0] = 1 where j is NPC i's slot in the joint action (player = slot 0)
         own = torch.zeros(n, 1, n + 1, 1, dtype=dtype)
         own[torch.arange(n), 0, torch.arange(n) + 1, 0] = 1.0
-        self.own_slot = own
+        self.own_slot = own.to(self.device)
+        self._idx = torch.arange(n, device=self.device)
+
+    def _autocast(self):
+        return autocast(self.device.type, self.precision)
 
     # ---------------------------------------------------------------- acting
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Deterministic actions mu_i(o_i): obs (B, N, D) -> (B, N, act_dim)."""
-        o = torch.as_tensor(obs, dtype=self.dtype).transpose(0, 1)
-        return self.actors(o).transpose(0, 1).numpy().astype(np.float64)
+        o = torch.as_tensor(obs, dtype=self.dtype).transpose(0, 1).to(self.device)
+        with self._autocast():
+            a = self.actors(o)
+        return a.transpose(0, 1).cpu().numpy().astype(np.float64)
 
     # ---------------------------------------------------------------- update
     def _tensors(self, batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
-        return {k: torch.as_tensor(v, dtype=self.dtype) for k, v in batch.items()}
+        return {k: torch.as_tensor(v, dtype=self.dtype).to(self.device, non_blocking=True) for k, v in batch.items()}
 
     @torch.no_grad()
     def td_target(self, t: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -108,7 +122,7 @@ class MADDPG:
         a_next = self.target_actors(o_next).reshape(n, n, S, self.act_dim).permute(1, 2, 0, 3)
         joint_next = torch.cat([t["a0_next"].unsqueeze(2), a_next], dim=2).reshape(n, S, -1)
         q_next = self.target_critics(torch.cat([t["x_next"], joint_next], dim=2)).squeeze(2)
-        idx = torch.arange(n)
+        idx = self._idx
         return t["r"][idx, :, idx] + self.cfg.gamma * (1.0 - t["done"]) * q_next
 
     def q_values(self, t: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -121,10 +135,11 @@ class MADDPG:
         t = self._tensors(batch)
         n, cfg = self.n, self.cfg
         S = t["r"].shape[1]
-        idx = torch.arange(n)
+        idx = self._idx
         # --- critic: minimise (Q_i(x, a_0:N) - y)^2
-        y = self.td_target(t)
-        q = self.q_values(t)
+        with self._autocast():
+            y = self.td_target(t)
+            q = self.q_values(t)
         critic_loss = (q - y).pow(2).mean(dim=1).sum()
         self.critic_opt.zero_grad()
         critic_loss.backward()
@@ -132,11 +147,12 @@ class MADDPG:
         self.critic_opt.step()
         # --- actor: ascend Q_i(x, a_0, .., a_i = mu_i(o_i), ..) with the others' actions from D
         o_own = t["obs"][idx, :, idx]  # (N, S, D): NPC i's own observation in its batch
-        logits = self.actors.logits(o_own)
-        new = torch.tanh(logits)
-        mixed = t["a"] * (1 - self.own_slot) + new.unsqueeze(2) * self.own_slot
         self.critics.requires_grad_(False)  # the actor step needs dQ/da only, not critic weight grads
-        q_pi = self.critics(torch.cat([t["x"], mixed.reshape(n, S, -1)], dim=2)).squeeze(2)
+        with self._autocast():
+            logits = self.actors.logits(o_own)
+            new = torch.tanh(logits)
+            mixed = t["a"] * (1 - self.own_slot) + new.unsqueeze(2) * self.own_slot
+            q_pi = self.critics(torch.cat([t["x"], mixed.reshape(n, S, -1)], dim=2)).squeeze(2)
         self.critics.requires_grad_(True)
         # openai/maddpg's penalty on the pre-activation: keeps tanh out of saturation, where the
         # actor's gradient vanishes and an NPC can stay pinned against a wall for good
@@ -148,8 +164,7 @@ class MADDPG:
         # --- soft update theta' <- tau theta + (1 - tau) theta', all agents after all updates
         with torch.no_grad():
             for net, tgt in ((self.actors, self.target_actors), (self.critics, self.target_critics)):
-                for p, p_t in zip(net.parameters(), tgt.parameters()):
-                    p_t.lerp_(p, cfg.tau)
+                torch._foreach_lerp_(list(tgt.parameters()), list(net.parameters()), cfg.tau)
         return {"critic_loss": critic_loss.item() / n, "actor_loss": actor_loss.item() / n}
 
     # ------------------------------------------------------------ persistence

@@ -363,16 +363,17 @@ def _corners(x, y, h, length, width):
 
 def rectangles_intersect(x1, y1, h1, l1, w1, x2, y2, h2, l2, w2) -> np.ndarray:
     """Separating-axis test of two rectangles (broadcast arrays): highway-env's
-    `are_polygons_intersecting` "intersecting" flag, touching counts."""
-    ax, ay = _corners(*np.broadcast_arrays(x1, y1, h1), l1, w1)
-    bx, by = _corners(*np.broadcast_arrays(x2, y2, h2), l2, w2)
-    sep = np.zeros(np.broadcast_shapes(ax.shape, bx.shape)[:-1], dtype=bool)
-    for h in (h1, h2):
-        for ang in (0.0, np.pi / 2):
-            nx, ny = np.cos(h + ang), np.sin(h + ang)
-            pa = ax * nx[..., None] + ay * ny[..., None]
-            pb = bx * nx[..., None] + by * ny[..., None]
-            sep |= (pa.min(-1) > pb.max(-1)) | (pb.min(-1) > pa.max(-1))
+    `are_polygons_intersecting` "intersecting" flag, touching counts. On each of the four
+    axes (both rectangles' length and width directions) the centres' distance is compared
+    with the sum of the two projected half-extents, which equals comparing corner projections."""
+    dx, dy = np.subtract(x2, x1), np.subtract(y2, y1)
+    c1, s1, c2, s2 = np.cos(h1), np.sin(h1), np.cos(h2), np.sin(h2)
+    cd, sd = np.abs(c1 * c2 + s1 * s2), np.abs(s1 * c2 - c1 * s2)  # |cos|, |sin| of h2 - h1
+    a1, b1, a2, b2 = l1 / 2, w1 / 2, l2 / 2, w2 / 2
+    sep = np.abs(dx * c1 + dy * s1) > a1 + a2 * cd + b2 * sd  # rectangle 1's length axis
+    sep |= np.abs(-dx * s1 + dy * c1) > b1 + a2 * sd + b2 * cd  # its width axis
+    sep |= np.abs(dx * c2 + dy * s2) > a2 + a1 * cd + b1 * sd  # rectangle 2's length axis
+    sep |= np.abs(-dx * s2 + dy * c2) > b2 + a1 * sd + b1 * cd
     return ~sep
 
 
@@ -407,6 +408,7 @@ class DrivingWorld:
         self.state_dim = self.player_obs_dim + self.n * self.npc_obs_dim
         self.action_dim = 2
         self.contact_reach = CAR_WIDTH  # for time-to-collision estimates
+        self._pairs = np.triu_indices(self.A, 1)  # car pairs (i < j), for the contact check
         # scales that bring the player's raw observation to O(1) for the critic
         per_npc = [0.01, 0.01, 1.0, 1 / 15, 0.05, 0.25, 1.0, 1.0]
         self._x_scale = np.array([1 / max(self.late_limit, 1.0), 0.01, 0.01, 1.0, 1 / 15, 0.01, 0.25, 1.0,
@@ -610,7 +612,7 @@ class DrivingWorld:
         rocks next to them by arc length)."""
         pres = self.present
         touch = np.zeros((self.B, self.A, self.A), dtype=bool)
-        i, j = np.triu_indices(self.A, 1)
+        i, j = self._pairs
         near = np.hypot(self.x[:, i] - self.x[:, j], self.y[:, i] - self.y[:, j]) < math.hypot(CAR_LENGTH, CAR_WIDTH)
         near &= pres[:, i] & pres[:, j]
         b, p = np.nonzero(near)
