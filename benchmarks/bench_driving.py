@@ -3,6 +3,7 @@ objects on the same scene for comparison, and one default FailMaker N=2 training
 
     python benchmarks/bench_driving.py               # all figures (the training takes minutes)
     python benchmarks/bench_driving.py --skip-train
+    python benchmarks/bench_driving.py --quick       # tiny sizes (the test suite runs it)
 
 An env step is one decision (dt = 0.5 s, 5 simulation substeps) of one copy of the world,
 counting the observations and the player's rule, as in a rollout.
@@ -73,32 +74,35 @@ def highway_env_steps_per_s(npcs: int = 2, seconds: float = 3.0) -> float:
     return n / (time.perf_counter() - start)
 
 
-def training(npcs: int = 2, seed: int = 0) -> dict[str, float]:
-    cfg = TrainConfig(world="driving", npcs=npcs, method="failmaker", seed=seed)
+def training(npcs: int = 2, seed: int = 0, episodes: int = 0, precision: str = "auto") -> dict:
+    cfg = TrainConfig(world="driving", npcs=npcs, method="failmaker", seed=seed, episodes=episodes, precision=precision)
     tr = Trainer(cfg, None, progress=False)
     start = time.perf_counter()
     tr.train()
     wall = time.perf_counter() - start
-    return {"episodes": cfg.episodes, "wall_s": round(wall, 1), "updates": tr.updates}
+    return {"episodes": cfg.episodes, "wall_s": round(wall, 1), "updates": tr.updates, "precision": cfg.precision}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--skip-train", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="tiny sizes: checks that every figure still runs")
     ap.add_argument("--json", help="also write the figures to this file")
     args = ap.parse_args()
+    q = args.quick
     torch.set_num_threads(1)
     res: dict = {"date": dt.datetime.now().isoformat(timespec="seconds"), "machine": platform.processor() or platform.machine()}
-    print(f"# {res['date']}  {res['machine']}, 1 torch thread")
-    for b in (1, 32, 1024):
-        res[f"world_steps_per_s_B{b}"] = v = world_steps_per_s(b)
+    print(f"# {res['date']}  {res['machine']}, 1 torch thread{'  (--quick: tiny sizes, figures meaningless)' if q else ''}")
+    secs = 0.1 if q else 3.0
+    for b in ((1, 32) if q else (1, 32, 1024)):
+        res[f"world_steps_per_s_B{b}"] = v = world_steps_per_s(b, seconds=secs)
         print(f"driving N=2 env steps/s at B={b:5d}: {v:12,.0f}")
-    res["highway_env_steps_per_s"] = v = highway_env_steps_per_s()
+    res["highway_env_steps_per_s"] = v = highway_env_steps_per_s(seconds=secs)
     print(f"driving N=2 env steps/s with highway-env's own objects (one copy): {v:12,.0f}")
     if not args.skip_train:
-        res["training_n2"] = r = training()
-        print(f"default FailMaker N=2 driving training ({r['episodes']} episodes, seed 0, 1 thread): {r['wall_s']:.0f} s, "
-              f"{r['updates']} updates")
+        res["training_n2"] = r = training(episodes=64 if q else 0)
+        print(f"default FailMaker N=2 driving training ({r['episodes']} episodes, seed 0, 1 thread, {r['precision']}): "
+              f"{r['wall_s']:.0f} s, {r['updates']} updates")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=2)

@@ -2,6 +2,7 @@
 
     pip install -e ".[bench]"          # mpe2, PettingZoo's own MPE, for the first pair
     python benchmarks/bench_ratios.py  # about 2 minutes on 2 cores
+    python benchmarks/bench_ratios.py --quick  # every pair at a tiny size (the test suite runs it)
 
 1. particle env: FailMaker's batched world (B = 1024, player + 3 NPCs, observations, the
    player's rule and the step) vs a PettingZoo MPE single-env loop on a 4-agent scene
@@ -14,6 +15,7 @@
 
 from __future__ import annotations
 
+import argparse
 import datetime as dt
 import os
 import platform
@@ -28,12 +30,15 @@ from failmaker.algo.reference import ReferenceMADDPG
 from failmaker.config import TrainConfig
 from failmaker.envs import make_world
 from failmaker.players import load_player
-from failmaker.rollout import replay_policy, rollout
+from failmaker.rollout import Episodes, replay_policy, rollout
 from failmaker.train import Trainer
 
+SECONDS = 2.0  # per side of a pair; --quick makes it tiny
 
-def timed(fn, seconds: float = 2.0) -> float:
+
+def timed(fn, seconds: float | None = None) -> float:
     """Calls of fn per second over about `seconds`."""
+    seconds = SECONDS if seconds is None else seconds
     fn()
     n, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
@@ -42,10 +47,9 @@ def timed(fn, seconds: float = 2.0) -> float:
     return n / (time.perf_counter() - start)
 
 
-def env_pair() -> tuple[float, float]:
+def env_pair(B: int = 1024) -> tuple[float, float]:
     world = make_world("particle", 3)
     player = load_player(None)
-    B = 1024
     init = world.sample_initial_states(np.random.default_rng(0), B)
     world.reset(init)
     a = np.random.default_rng(1).uniform(-1, 1, size=(B, 3, 2))
@@ -69,9 +73,9 @@ def env_pair() -> tuple[float, float]:
     return ours_sps, timed(theirs)
 
 
-def update_pair(npcs: int = 3, reps: int = 40) -> tuple[float, float]:
-    t = Trainer(TrainConfig(npcs=npcs, episodes=10**6), None, progress=False)
-    while len(t.buffer) < 4096:
+def update_pair(npcs: int = 3, reps: int = 40, batch_size: int = 1024) -> tuple[float, float]:
+    t = Trainer(TrainConfig(npcs=npcs, episodes=10**6, batch_size=batch_size, precision="fp32"), None, progress=False)
+    while len(t.buffer) < 4 * batch_size:
         t.run_round(32)
     batch = t.sample()
     ref = ReferenceMADDPG(t.agent)
@@ -89,25 +93,18 @@ def update_pair(npcs: int = 3, reps: int = 40) -> tuple[float, float]:
     return med(lambda: t.agent.update(batch)), med(lambda: ref.update(tb))
 
 
-def ci_pair() -> tuple[float, float]:
-    """CI over 32 failed episodes of an untrained N = 3 run (replay mode, K = 2)."""
+def ci_pair(m: int = 32) -> tuple[float, float]:
+    """CI over m failed episodes of an untrained N = 3 run (replay mode, K = 2)."""
     world = make_world("particle", 3)
     player = load_player(None)
     rng = np.random.default_rng(0)
     eps = []
-    while sum(e.player_fail_step.shape[0] for e in eps) < 32:
+    while sum(e.player_fail_step.shape[0] for e in eps) < m:
         init = world.sample_initial_states(rng, 256)
         acts = rng.uniform(-1, 1, size=(256, world.cfg.horizon, 3, 2))
         ep = rollout(world, player, init, replay_policy(acts))
         eps.append(ep.select(np.nonzero(ep.player_failed)[0]))
-    ep = eps[0] if len(eps) == 1 else None
-    if ep is None:
-        idx = np.arange(32)
-        cat = {f: np.concatenate([getattr(e, f) for e in eps]) for f in eps[0].__dataclass_fields__ if f != "init"}
-        init = {k: np.concatenate([e.init[k] for e in eps]) for k in eps[0].init}
-        ep = type(eps[0])(init=init, **cat).select(idx)
-    else:
-        ep = ep.select(np.arange(32))
+    ep = Episodes.concat(eps).select(np.arange(m))
 
     def batched():
         identify_contributors(world, player, ep, K=2)
@@ -115,7 +112,7 @@ def ci_pair() -> tuple[float, float]:
     def one_at_a_time():
         # the same re-runs, each its own rollout of one copy
         lengths = ep.length
-        for f in range(32):
+        for f in range(m):
             one = ep.select(np.array([f]))
             found = set()
             for k in (1, 2):
@@ -133,21 +130,28 @@ def ci_pair() -> tuple[float, float]:
 
 
 def main() -> None:
+    global SECONDS
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="tiny sizes: checks that every pair still runs")
+    q = ap.parse_args().quick
+    if q:
+        SECONDS = 0.05
+    B, reps, bs, m = (64, 2, 64, 4) if q else (1024, 40, 1024, 32)
     torch.set_num_threads(1)
     print(f"# {dt.datetime.now().isoformat(timespec='seconds')}  {platform.machine()}, {os.cpu_count()} cores, "
-          f"torch {torch.__version__}, 1 torch thread")
+          f"torch {torch.__version__}, 1 torch thread, fp32{'  (--quick: tiny sizes, figures meaningless)' if q else ''}")
     try:
-        ours, theirs = env_pair()
-        print(f"particle env, 4 agents: FailMaker batched B=1024 {ours:,.0f} steps/s | PettingZoo MPE (mpe2 "
+        ours, theirs = env_pair(B)
+        print(f"particle env, 4 agents: FailMaker batched B={B} {ours:,.0f} steps/s | PettingZoo MPE (mpe2 "
               f"simple_spread N=4) single env {theirs:,.0f} steps/s | ratio {ours / theirs:,.0f}x")
     except ImportError:
         print("particle env pair skipped: pip install -e '.[bench]' for mpe2")
     for n in (3, 8):
-        stacked, loop = update_pair(n)
-        print(f"MADDPG update N={n} batch 1024: stacked {stacked:.2f} ms | per-agent loop {loop:.2f} ms | "
+        stacked, loop = update_pair(n, reps, bs)
+        print(f"MADDPG update N={n} batch {bs}: stacked {stacked:.2f} ms | per-agent loop {loop:.2f} ms | "
               f"ratio {loop / stacked:.2f}x")
-    batched, single = ci_pair()
-    print(f"CI re-simulation N=3 K=2, 32 failed episodes: batched {batched:.1f} ms | one re-run at a time "
+    batched, single = ci_pair(m)
+    print(f"CI re-simulation N=3 K=2, {m} failed episodes: batched {batched:.1f} ms | one re-run at a time "
           f"{single:.1f} ms | ratio {single / batched:.1f}x")
 
 

@@ -3,7 +3,10 @@ goals (a scripted stand-in for Good Agents), in the N = 1 world with 3 NPCs and 
 N >= 2 world. 2000 episodes, seed 0.
 
     python benchmarks/scripted_good_agents.py
+    python benchmarks/scripted_good_agents.py --quick   # 50 episodes (the test suite runs it)
 """
+
+import argparse
 
 import numpy as np
 
@@ -25,5 +28,8 @@ def player_failure_pct(cfg: ParticleConfig, episodes: int = 2000) -> float:
 
 
 if __name__ == "__main__":
-    print(f"N=1 world with 3 goal-seeking NPCs: player failure {player_failure_pct(ParticleConfig(npcs=3)):.1f}%")
-    print(f"N>=2 world with 3 goal-seeking NPCs: player failure {player_failure_pct(ParticleConfig.for_npcs(3)):.1f}%")
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    m = 50 if ap.parse_args().quick else 2000
+    print(f"N=1 world with 3 goal-seeking NPCs: player failure {player_failure_pct(ParticleConfig(npcs=3), m):.1f}% ({m} episodes)")
+    print(f"N>=2 world with 3 goal-seeking NPCs: player failure {player_failure_pct(ParticleConfig.for_npcs(3), m):.1f}% ({m} episodes)")

@@ -61,6 +61,8 @@ def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], 
     from tqdm import tqdm
 
     cells = [Cell(m, n, s) for n in npcs for m in methods for s in seeds]
+    # longest first (more NPCs cost more per update): the pool does not end on one long cell alone
+    order = sorted(cells, key=lambda c: -c.npcs)
     args = lambda c: (world, c, str(Path(runs_dir).resolve()), overrides, test_episodes)
     results: dict[Cell, dict] = {}
     bar = tqdm(total=len(cells), disable=not progress, unit="run", desc=f"{world} grid")
@@ -71,14 +73,14 @@ def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], 
         bar.update(1)
 
     if ray_address is not None:
-        for c, r in _run_on_ray(cells, args, workers, ray_address):
+        for c, r in _run_on_ray(order, args, workers, ray_address):
             done(c, r)
     elif workers <= 1:
-        for c in cells:
+        for c in order:
             done(c, run_cell(*args(c)))
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futs = {pool.submit(run_cell, *args(c)): c for c in cells}
+            futs = {pool.submit(run_cell, *args(c)): c for c in order}
             for f in as_completed(futs):
                 done(futs[f], f.result())
     bar.close()

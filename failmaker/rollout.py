@@ -64,6 +64,15 @@ class Episodes:
         out[np.nonzero(failed)[0], self.player_fail_step[failed]] = True
         return out
 
+    @classmethod
+    def concat(cls, parts: list["Episodes"]) -> "Episodes":
+        """The episodes of several batches (same world) as one batch."""
+        skip = ("init", "hit_kinds")
+        cat = lambda xs: None if xs[0] is None else np.concatenate(xs)
+        return cls(init={k: np.concatenate([p.init[k] for p in parts]) for k in parts[0].init},
+                   hit_kinds=parts[0].hit_kinds,
+                   **{f: cat([getattr(p, f) for p in parts]) for f in cls.__dataclass_fields__ if f not in skip})
+
     def select(self, idx: np.ndarray) -> "Episodes":
         return Episodes(
             init={k: v[idx] for k, v in self.init.items()},

@@ -112,7 +112,9 @@ class MADDPG:
 
     # ---------------------------------------------------------------- update
     def _tensors(self, batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
-        return {k: torch.as_tensor(v, dtype=self.dtype).to(self.device, non_blocking=True) for k, v in batch.items()}
+        # contiguous: a sampled minibatch is a set of column views of one gathered block
+        return {k: torch.as_tensor(v, dtype=self.dtype).to(self.device, non_blocking=True).contiguous()
+                for k, v in batch.items()}
 
     @torch.no_grad()
     def td_target(self, t: dict[str, torch.Tensor]) -> torch.Tensor:

@@ -1,0 +1,100 @@
+"""--device / --precision: resolution, what a run records, determinism per precision, exact replay."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from failmaker.config import TrainConfig
+from failmaker.errors import ConfigError
+from failmaker.evaluate import evaluate
+from failmaker.precision import cpu_bf16_features, resolve_device, resolve_precision
+from failmaker.train import Trainer
+
+TINY = dict(episodes=96, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16))
+
+
+def test_auto_resolves_from_the_hardware_and_bad_names_are_named():
+    dev = resolve_device("auto")
+    assert dev == ("cuda" if torch.cuda.is_available() else "cpu")
+    if dev == "cpu":
+        assert resolve_precision("auto", "cpu") == ("bf16" if cpu_bf16_features() else "fp32")
+    assert resolve_precision("fp32", dev) == "fp32" and resolve_precision("bf16", dev) == "bf16"
+    with pytest.raises(ConfigError, match="precision must be one of"):
+        TrainConfig(precision="fp16")
+    with pytest.raises(ConfigError, match="device must be one of"):
+        TrainConfig(device="tpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(ConfigError, match="no CUDA GPU"):
+            TrainConfig(device="cuda")
+
+
+def test_config_records_the_resolved_precision(tmp_path):
+    cfg = TrainConfig(precision="auto", **TINY)
+    assert cfg.precision in ("fp32", "bf16") and cfg.device in ("cpu", "cuda")
+    Trainer(cfg, tmp_path / "run", progress=False).train()
+    saved = json.loads((tmp_path / "run" / "config.json").read_text())["train"]
+    assert saved["precision"] == cfg.precision and saved["device"] == cfg.device
+    # a run folder written before these fields existed trained in fp32 on the CPU
+    meta = json.loads((tmp_path / "run" / "config.json").read_text())
+    del meta["train"]["precision"], meta["train"]["device"]
+    (tmp_path / "run" / "config.json").write_text(json.dumps(meta))
+    old = TrainConfig.from_run(tmp_path / "run")
+    assert old.precision == "fp32" and old.device == "cpu"
+
+
+def _weights(t):
+    return [p.detach().clone() for p in t.agent.actors.parameters()]
+
+
+def test_same_seed_same_precision_same_run_and_bf16_really_differs():
+    runs = {}
+    for tag, prec in (("a", "bf16"), ("b", "bf16"), ("f", "fp32")):
+        t = Trainer(TrainConfig(seed=5, precision=prec, **TINY), None, progress=False)
+        t.train()
+        runs[tag] = t
+    assert runs["a"].curve == runs["b"].curve
+    assert all(torch.equal(p, q) for p, q in zip(_weights(runs["a"]), _weights(runs["b"])))
+    # float32 master weights under bf16, and bf16 matmuls make the updates differ from fp32
+    assert all(p.dtype == torch.float32 for p in runs["a"].agent.actors.parameters())
+    assert any(not torch.equal(p, q) for p, q in zip(_weights(runs["a"]), _weights(runs["f"])))
+
+
+def test_bf16_actor_matches_fp32_actor_to_bf16_accuracy():
+    t = Trainer(TrainConfig(precision="bf16", **TINY), None, progress=False)
+    obs = np.random.default_rng(0).normal(size=(64, 1, t.world.npc_obs_dim))
+    a16 = t.agent.act(obs)
+    t.agent.precision = "fp32"
+    a32 = t.agent.act(obs)
+    assert a16.dtype == np.float64 and a16.shape == a32.shape
+    assert np.abs(a16 - a32).max() < 0.05 and not np.array_equal(a16, a32)
+
+
+def test_bf16_run_replays_its_scenarios_exactly_and_other_precision_is_not_saved(tmp_path):
+    from failmaker.scenarios import load_scenario, replay
+
+    out = tmp_path / "run"
+    Trainer(TrainConfig(precision="bf16", method="attacker", **TINY), out, progress=False).train()
+    m = evaluate(out, 40)
+    assert m["precision"] == "bf16"
+    index = json.loads((out / "scenarios" / "index.json").read_text())
+    files = sorted((out / "scenarios").glob("*.json"))
+    records = [f for f in files if f.name != "index.json"]
+    assert records, index  # an attacker fails the player in some of 40 episodes
+    for f in records[:5]:
+        res = replay(load_scenario(f))
+        assert res.same and res.positions_equal
+    saved = (out / "eval" / "episodes40-seed2019.json").read_text()
+    m32 = evaluate(out, 40, precision="fp32")
+    assert m32["precision"] == "fp32"
+    assert (out / "eval" / "episodes40-seed2019.json").read_text() == saved  # the run's own numbers stay
+
+
+def test_cli_bad_precision_exits_2_without_traceback(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "failmaker.cli", "train", "--precision", "half", "--episodes", "32",
+                        "--out", str(tmp_path / "x"), "--quiet"], capture_output=True, text=True)
+    assert r.returncode == 2 and "precision must be one of" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "x").exists()
