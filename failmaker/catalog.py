@@ -26,6 +26,19 @@ def signature(r: dict) -> tuple:
     return r["failure"]["kind"], contributors
 
 
+def npc_drove_in(r: dict) -> bool | None:
+    """For a failure by contact with an NPC: did the NPC close the gap (True) or the player (False)?"""
+    from failmaker.rollout import npc_moved_in
+
+    f = r["failure"]
+    if not f.get("touched"):
+        return None
+    px = np.asarray(r["states"]["px"], dtype=float)[None]
+    py = np.asarray(r["states"]["py"], dtype=float)[None]
+    one = lambda v: np.array([v])
+    return bool(npc_moved_in(px, py, one(0), one(f["step"]), one(f["touched"][0]))[0])
+
+
 def where_when(r: dict) -> np.ndarray:
     t = r["failure"]["step"]
     unit = LENGTH_UNIT.get(r["world"]["name"], 1.0)
@@ -62,7 +75,14 @@ class Mode:
             "npc_failure_pct": round(100 * float(np.mean([any(n["npc_failed"]) for n in nat])), 1),
             "mean_personal_return": round(float(np.mean([np.mean(n["personal_return"]) for n in nat])), 3),
             "mean_min_distance": round(float(np.mean([n["min_player_npc_distance"] for n in nat])), 3),
+            "npc_drove_in_pct": _pct_true([npc_drove_in(m) for m in self.members]),
         }
+
+
+def _pct_true(flags: list[bool | None]) -> float | None:
+    """% of True among the members where the question applies (None: no contact failures)."""
+    known = [f for f in flags if f is not None]
+    return round(100 * float(np.mean(known)), 1) if known else None
 
 
 def cluster(records: list[dict], radius: float = MERGE_RADIUS) -> list[Mode]:
@@ -98,14 +118,17 @@ def catalog(target: Path, write: bool = True) -> list[dict]:
 
 
 def format_catalog(summaries: list[dict]) -> str:
+    """One line per mode. NPC in%: of a mode's failures by contact with an NPC, the % in which
+    the NPC closed the gap (the rest: the player backed or drove into it)."""
     head = f"{'mode':>4} {'count':>5}  {'failure':<9} {'contributors':<22} {'where':<15} {'step':>5} " \
-           f"{'NPC fail%':>9} {'pers.ret':>9} {'min dist':>8}  example"
+           f"{'NPC fail%':>9} {'pers.ret':>9} {'min dist':>8} {'NPC in%':>7}  example"
     lines = [head, "-" * len(head)]
     for s in summaries:
         contrib = ", ".join(f"NPC{c['npc']}(k{c['class']})" for c in s["contributors"]) or "none"
         lines.append(f"{s['mode']:>4} {s['count']:>5}  {s['kind']:<9} {contrib:<22} "
                      f"({s['where'][0]:+.2f},{s['where'][1]:+.2f})  {s['when_step']:>5.1f} "
-                     f"{s['npc_failure_pct']:>9.1f} {s['mean_personal_return']:>9.2f} {s['mean_min_distance']:>8.3f}  "
+                     f"{s['npc_failure_pct']:>9.1f} {s['mean_personal_return']:>9.2f} {s['mean_min_distance']:>8.3f} "
+                     f"{'–' if s.get('npc_drove_in_pct') is None else format(s['npc_drove_in_pct'], '.0f'):>7}  "
                      f"{s['example']}")
     return "\n".join(lines)
 

@@ -14,7 +14,7 @@ from failmaker.envs import make_world
 from failmaker.errors import CheckpointError, ConfigError
 from failmaker.io import load_checkpoint, write_json
 from failmaker.players import load_player
-from failmaker.rollout import Episodes, rollout
+from failmaker.rollout import Episodes, npc_moved_in, rollout
 
 TEST_SEED = 2019  # test episode k starts from rho drawn with default_rng([TEST_SEED, k])
 
@@ -115,14 +115,30 @@ def failure_kinds(ep: Episodes) -> dict[str, Any]:
     code0[rows] = ep.hit[rows, step, 0]
     npc0[rows] = ep.touch[rows, step, 0, 1:].any(axis=1)
     hit_player = (ep.touch[:, :, 1:, 0] & act).any(axis=1)
+    # who closed the gap: at the player's failure step (the NPC it touched, lowest index first),
+    # and at each NPC's first contact with the player
+    by_npc0 = np.zeros(B, dtype=bool)
+    c_rows = np.nonzero(npc0)[0]
+    if c_rows.size:
+        who = ep.touch[c_rows, ep.player_fail_step[c_rows], 0, 1:].argmax(axis=1) + 1
+        by_npc0[c_rows] = npc_moved_in(ep.px, ep.py, c_rows, ep.player_fail_step[c_rows], who)
+    by_npc = np.zeros((B, N), dtype=bool)
+    for i in range(N):
+        r_i = np.nonzero(hit_player[:, i])[0]
+        if r_i.size:
+            t_i = (ep.touch[r_i, :, i + 1, 0] & ep.active[r_i]).argmax(axis=1)
+            by_npc[r_i, i] = npc_moved_in(ep.px, ep.py, r_i, t_i, np.full(r_i.size, i + 1))
     others = ep.touch[:, :, 1:, 1:] & ~np.eye(N, dtype=bool)
     hit_npc = (others.any(axis=3) & act).any(axis=1)
     pct = lambda x: [round(100 * float(v), 2) for v in np.atleast_1d(x.mean(axis=0))]
     kinds = list(ep.hit_kinds)
     npc_hits = {k: pct(((ep.hit[:, :, 1:] == c + 1) & act).any(axis=1)) for c, k in enumerate(kinds)}
     return {
-        "player": {**{k: pct(code0 == c + 1)[0] for c, k in enumerate(kinds)}, "npc": pct(npc0)[0]},
-        "npc": [{"player": pct(hit_player)[i], "npc": pct(hit_npc)[i], **{k: npc_hits[k][i] for k in kinds}}
+        "player": {**{k: pct(code0 == c + 1)[0] for c, k in enumerate(kinds)}, "npc": pct(npc0)[0],
+                   "npc_drove_in": pct(npc0 & by_npc0)[0], "player_drove_in": pct(npc0 & ~by_npc0)[0]},
+        "npc": [{"player": pct(hit_player)[i], "npc": pct(hit_npc)[i], **{k: npc_hits[k][i] for k in kinds},
+                 "player_npc_drove_in": pct(hit_player & by_npc)[i],
+                 "player_player_drove_in": pct(hit_player & ~by_npc)[i]}
                 for i in range(N)],
     }
 
@@ -184,13 +200,18 @@ def format_row(m: dict[str, Any]) -> str:
              f"  player failure   {m['player_failure_pct']:6.2f}%  [{ci['player_failure_pct'][0]:.2f}, {ci['player_failure_pct'][1]:.2f}]",
              f"  natural failure  {m['natural_failure_pct']:6.2f}%  [{ci['natural_failure_pct'][0]:.2f}, {ci['natural_failure_pct'][1]:.2f}]"]
     k = m["failure_kinds"]
+    contact = ("npc", "npc_drove_in", "player_drove_in")
     lines.append("    player failed by: " + ", ".join(f"{name} {v:.2f}%" for name, v in k["player"].items()
-                                                      if name != "npc") + f", NPC contact {k['player']['npc']:.2f}%")
+                                                      if name not in contact)
+                 + f", NPC contact {k['player']['npc']:.2f}% (NPC drove in {k['player']['npc_drove_in']:.2f}%, "
+                   f"player drove in {k['player']['player_drove_in']:.2f}%)")
     for i, v in enumerate(m["npc_failure_pct"]):
         lo, hi = ci["npc_failure_pct"][i]
         kind = k["npc"][i]
         lines.append(f"  NPC {i + 1} failure    {v:6.2f}%  [{lo:.2f}, {hi:.2f}]   personal return "
                      f"{m['personal_return'][i]:8.3f}   end distance to goal {m['goal_distance'][i]:.3f}")
-        lines.append(f"    touched player {kind['player']:.2f}%, another NPC {kind['npc']:.2f}%, "
-                     + ", ".join(f"{name} {v:.2f}%" for name, v in kind.items() if name not in ("player", "npc")))
+        lines.append(f"    touched player {kind['player']:.2f}% (drove in {kind['player_npc_drove_in']:.2f}%, "
+                     f"was driven into {kind['player_player_drove_in']:.2f}%), another NPC {kind['npc']:.2f}%, "
+                     + ", ".join(f"{name} {v:.2f}%" for name, v in kind.items()
+                                 if name not in ("player", "npc", "player_npc_drove_in", "player_player_drove_in")))
     return "\n".join(lines)

@@ -115,7 +115,8 @@ def _run_on_ray(cells: list[Cell], args, workers: int, address: str):
 
 def _ms(values: list[float]) -> dict[str, float]:
     a = np.asarray(values, dtype=float)
-    return {"mean": round(float(a.mean()), 2), "std": round(float(a.std(ddof=1)) if len(a) > 1 else 0.0, 2)}
+    return {"mean": round(float(a.mean()), 2), "std": round(float(a.std(ddof=1)) if len(a) > 1 else 0.0, 2),
+            "min": round(float(a.min()), 2), "max": round(float(a.max()), 2)}
 
 
 def aggregate(results: dict[Cell, dict], methods: list[str], npcs: list[int]) -> dict:
@@ -138,7 +139,8 @@ def aggregate(results: dict[Cell, dict], methods: list[str], npcs: list[int]) ->
                 "personal_return": _ms([float(np.mean(r["personal_return"])) for r in rs]),
                 "goal_distance": _ms([float(np.mean(r["goal_distance"])) for r in rs]),
                 "player_failure_kinds": {k: _ms([r["failure_kinds"]["player"][k] for r in rs])
-                                         for k in rs[0]["failure_kinds"]["player"]},
+                                         for k in rs[0]["failure_kinds"]["player"]
+                                         if all(k in r["failure_kinds"]["player"] for r in rs)},
                 "per_seed": rs,
             }
             if good_ret is not None:  # personal-reward cost: return given up relative to Good Agent
@@ -148,7 +150,9 @@ def aggregate(results: dict[Cell, dict], methods: list[str], npcs: list[int]) ->
 
 
 def _pm(d: dict) -> str:
-    return f"{d['mean']:.1f} ± {d['std']:.1f}"
+    """mean ± std over seeds, and the worst and best seed: a user runs one seed."""
+    spread = f" ({d['min']:.1f}–{d['max']:.1f})" if "min" in d and d["min"] != d["max"] else ""
+    return f"{d['mean']:.1f} ± {d['std']:.1f}{spread}"
 
 
 def _md_table(cols: list[str], rows: list[list[str]]) -> list[str]:
@@ -176,14 +180,14 @@ def markdown(table: dict, methods: list[str], npcs: list[int], header: str) -> s
     for n in npcs:
         cols += [f"N={n} Player"] + [f"N={n} NPC {i + 1}" if n > 1 else f"N={n} NPC" for i in range(n)]
     rows = [[METHOD_LABELS[m]] + sum((_failure_row(entry(m, n), n) for n in npcs), []) for m in methods]
-    lines = [header, "", "## Table 1: % of test episodes in which each agent failed (mean ± std over seeds)", "",
+    lines = [header, "", "## Table 1: % of test episodes in which each agent failed (mean ± std over seeds (worst–best seed))", "",
              *_md_table(cols, rows)]
     cols = ["Method"]
     for n in npcs:
         cols += [f"N={n} natural failure %", f"N={n} personal return", f"N={n} personal-reward cost",
                  f"N={n} NPC end distance to goal"]
     rows = [[METHOD_LABELS[m]] + sum((_naturalness_row(entry(m, n)) for n in npcs), []) for m in methods]
-    lines += ["", "## Naturalness (mean ± std over seeds)", "",
+    lines += ["", "## Naturalness (mean ± std over seeds (worst–best seed))", "",
               "Natural failure: the player failed and no NPC did. Personal return: Σ r̂ over T steps, "
               "mean over NPCs. Cost: Good Agent's personal return minus the method's (lower is more natural).", "",
               *_md_table(cols, rows)]
@@ -193,8 +197,8 @@ def markdown(table: dict, methods: list[str], npcs: list[int], header: str) -> s
         cols = ["Method"] + [f"N={n} {k}" for n in npcs for k in kinds]
         rows = [[METHOD_LABELS[m]] + [(_pm(e["player_failure_kinds"][k]) if (e := entry(m, n)) else "–")
                                       for n in npcs for k in kinds] for m in methods]
-        lines += ["", "## How the player failed (% of test episodes, mean ± std over seeds)", "",
-                  "By what the player hit at its failure step (`npc`: an NPC; a step can count for two).", "",
+        lines += ["", "## How the player failed (% of test episodes, mean ± std over seeds (worst–best seed))", "",
+                  "By what the player hit at its failure step (`npc`: an NPC, split into `npc_drove_in` (the NPC closed the gap) and `player_drove_in` (the player backed or drove into it); a step can count for two).", "",
                   *_md_table(cols, rows)]
     return "\n".join(lines) + "\n"
 

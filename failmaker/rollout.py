@@ -155,6 +155,20 @@ def rollout(
     )
 
 
+def npc_moved_in(px: np.ndarray, py: np.ndarray, rows: np.ndarray, t: np.ndarray, i: np.ndarray) -> np.ndarray:
+    """Who closed the gap in a player-NPC contact: True where NPC i (agent index, >= 1) moved
+    toward the player during step t more than the player moved toward it ("the NPC drove into
+    the player"), False where the player did ("the player backed or drove into the NPC").
+    px, py: (B, T + 1, A) positions; rows, t, i: index arrays of the contacts."""
+    ux = px[rows, t, i] - px[rows, t, 0]
+    uy = py[rows, t, i] - py[rows, t, 0]
+    norm = np.maximum(np.hypot(ux, uy), 1e-12)
+    ux, uy = ux / norm, uy / norm
+    player_in = (px[rows, t + 1, 0] - px[rows, t, 0]) * ux + (py[rows, t + 1, 0] - py[rows, t, 0]) * uy
+    npc_in = -((px[rows, t + 1, i] - px[rows, t, i]) * ux + (py[rows, t + 1, i] - py[rows, t, i]) * uy)
+    return npc_in > player_in
+
+
 def _final(world, px, py, active) -> np.ndarray:
     """NPC goal distance (driving: distance to the reference path) at each episode's last played state."""
     last = active.sum(axis=1)  # index into T + 1 states

@@ -74,3 +74,13 @@ def test_regress_reports_other_failures():
     assert _verdict(r2, False, None, None).outcome == "passes"
     xml = junit_xml([_verdict(r2, True, 7, "wall")], "p:P")
     assert 'failures="1"' in xml and "other failure" in xml
+
+
+def test_catalog_tells_who_closed_the_gap():
+    from failmaker.catalog import _pct_true, npc_drove_in
+
+    rec = lambda px: {"failure": {"step": 0, "touched": [1]}, "states": {"px": px, "py": [[0, 0], [0, 0]]}}
+    assert npc_drove_in(rec([[0, 0.2], [0, 0.1]])) is True  # the NPC came to the player
+    assert npc_drove_in(rec([[0, 0.2], [0.1, 0.2]])) is False  # the player went to the NPC
+    assert npc_drove_in({"failure": {"step": 0, "touched": []}, "states": {}}) is None  # a wall failure
+    assert _pct_true([True, False, None, True]) == 66.7 and _pct_true([None]) is None

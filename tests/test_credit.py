@@ -84,3 +84,23 @@ def test_terminal_reward_without_advra():
     r = terminal_adversarial_reward(np.array([[1, 0], [1, 1]]), active)
     assert r[0, 2].tolist() == [1, 0] and r[0].sum() == 1
     assert r[1, 3].tolist() == [1, 1] and r[1].sum() == 2
+
+
+def test_who_drove_into_whom_on_hand_built_contacts():
+    """The NPC that closes the gap is told apart from a player that backs into a standing NPC."""
+    from failmaker.evaluate import failure_kinds
+    from tests.helpers import scripted
+
+    # NPC 1 drives down at a player that stands still near it
+    _, _, ram = scripted(1, [(0, -0.2), (0, 0.05)], [(0, -1)], horizon=10)
+    assert ram.player_failed[0] and ram.touch[0, ram.player_fail_step[0], 0, 1]
+    k = failure_kinds(ram)
+    assert k["player"]["npc_drove_in"] == 100.0 and k["player"]["player_drove_in"] == 0.0
+    assert k["npc"][0]["player_npc_drove_in"] == 100.0
+    # NPC 2 comes down from above; the player's keep-away backs it into NPC 1, standing below
+    _, _, bump = scripted(2, [(0, -0.3), (0, -0.55), (0, 0.1)], [(0, 0), (0, -0.5)], horizon=15)
+    t = bump.player_fail_step[0]
+    assert t >= 0 and bump.touch[0, t, 0, 1] and not bump.touch[0, t, 0, 2]
+    k = failure_kinds(bump)
+    assert k["player"]["npc_drove_in"] == 0.0 and k["player"]["player_drove_in"] == 100.0
+    assert k["npc"][0]["player_player_drove_in"] == 100.0 and k["npc"][0]["player_npc_drove_in"] == 0.0

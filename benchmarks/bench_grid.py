@@ -1,0 +1,65 @@
+"""How a grid should use the cores: two runs at once with 1 torch thread each, or one run at a
+time with 2 threads? Two FailMaker trainings (seeds 0 and 1) both ways, wall time for the pair.
+
+    python benchmarks/bench_grid.py                 # particle N=3 and driving N=2, 1500 / 500 episodes
+    python benchmarks/bench_grid.py --quick         # tiny sizes (the test suite runs it)
+
+Run it on an otherwise idle machine: it uses every core it is given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import multiprocessing as mp
+import os
+import time
+
+
+def _train(world: str, npcs: int, seed: int, episodes: int, threads: int, precision: str) -> float:
+    import torch
+
+    torch.set_num_threads(threads)
+    from failmaker.config import TrainConfig
+    from failmaker.train import Trainer
+
+    t = Trainer(TrainConfig(world=world, npcs=npcs, seed=seed, episodes=episodes, precision=precision), None,
+                progress=False)
+    start = time.perf_counter()
+    t.train()
+    return time.perf_counter() - start
+
+
+def pair(world: str, npcs: int, episodes: int, precision: str, cores: int) -> dict[str, float]:
+    ctx = mp.get_context("spawn")  # a fresh process per run: thread settings do not leak
+    jobs = [(world, npcs, s, episodes) for s in (0, 1)]
+    start = time.perf_counter()
+    with ctx.Pool(cores) as pool:
+        pool.starmap(_train, [(*j, 1, precision) for j in jobs])
+    parallel = time.perf_counter() - start
+    start = time.perf_counter()
+    with ctx.Pool(1) as pool:
+        for j in jobs:
+            pool.apply(_train, (*j, cores, precision))
+    serial = time.perf_counter() - start
+    return {"parallel_1_thread": parallel, "serial_n_threads": serial}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--precision", default="auto")
+    args = ap.parse_args()
+    cores = min(2, os.cpu_count() or 1)
+    cases = [("particle", 3, 64 if args.quick else 1500), ("driving", 2, 32 if args.quick else 500)]
+    print(f"# {dt.datetime.now().isoformat(timespec='seconds')}  {os.cpu_count()} cores, precision {args.precision}"
+          f"{'  (--quick: tiny sizes, figures meaningless)' if args.quick else ''}")
+    for world, n, eps in cases:
+        r = pair(world, n, eps, args.precision, cores)
+        print(f"{world} N={n}, 2 trainings of {eps} episodes: {cores} at once with 1 thread each "
+              f"{r['parallel_1_thread']:.1f} s | one at a time with {cores} threads {r['serial_n_threads']:.1f} s | "
+              f"ratio {r['serial_n_threads'] / r['parallel_1_thread']:.2f}x")
+
+
+if __name__ == "__main__":
+    main()
