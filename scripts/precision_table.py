@@ -24,12 +24,26 @@ from failmaker.io import read_json, write_text
 from failmaker.precision import describe
 
 CASES = [("particle", 1), ("driving", 1), ("driving", 2)]
+# control: the same fp32 training with 2 torch threads (another summation order in the matmuls,
+# nothing else changed) shows how far numerics alone move a run
+CONTROL = ("driving", 1, "fp32-2threads")
 
 
 def sweep_cmd(world: str, n: int, precision: str, seeds: list[int], root: Path, workers: int) -> list[str]:
     return ["failmaker", "sweep", "--world", world, "--npcs", str(n), "--methods", "failmaker",
             "--seeds", *map(str, seeds), "--precision", precision, "--workers", str(workers), "--quiet",
             "--out", str(root / f"{world}-n{n}-{precision}")]
+
+
+def control_cmds(seeds: list[int], root: Path) -> list[list[str]]:
+    world, n, tag = CONTROL
+    out = []
+    for s in seeds:
+        run = root / f"{world}-n{n}-{tag}" / "runs" / f"{world}-failmaker-n{n}-s{s}"
+        out.append(["failmaker", "train", "--world", world, "--npcs", str(n), "--seed", str(s), "--precision", "fp32",
+                    "--threads", "2", "--quiet", "--out", str(run)])
+        out.append(["failmaker", "evaluate", str(run), "--episodes", "1000", "--json"])
+    return out
 
 
 def rows(world: str, n: int, precision: str, seeds: list[int], root: Path) -> dict:
@@ -71,11 +85,14 @@ def main() -> None:
     ap.add_argument("--table-only", action="store_true", help="only rebuild the table from finished sweeps")
     args = ap.parse_args()
     cmds = [sweep_cmd(w, n, p, args.seeds, args.runs, args.workers) for w, n in CASES for p in ("fp32", "bf16")]
-    if not args.table_only:
-        for c in cmds:
-            print("+", shlex.join(c), flush=True)
-            subprocess.run(c, check=True)
+    cmds += control_cmds(args.seeds, args.runs)
+    for c in cmds if not args.table_only else []:
+        if c[1] == "train" and (Path(c[-1]) / "checkpoints" / "final.pt").exists():
+            continue  # finished earlier
+        print("+", shlex.join(c), flush=True)
+        subprocess.run(c, check=True, stdout=subprocess.DEVNULL if c[1] == "evaluate" else None)
     results = [rows(w, n, p, args.seeds, args.runs) for w, n in CASES for p in ("fp32", "bf16")]
+    results.insert(3, rows(*CONTROL, args.seeds, args.runs))
     me = shlex.join(["python", *sys.argv])
     text = "\n".join([
         "# FailMaker in fp32 and in bf16 (mixed precision)", "",
@@ -83,7 +100,8 @@ def main() -> None:
         f"- date: {dt.date.today().isoformat()}; {platform.machine()}, {os.cpu_count()} cores; {describe()}",
         f"- {args.workers} worker(s), 1 torch thread each; 1000 test episodes per run (test seed 2019); "
         "mean ± std over seeds (min–max); wall time is the training's, from train_summary.json",
-        "- sweeps:", *[f"  - `{shlex.join(c)}`" for c in cmds], "",
+        "- sweeps and the control runs (fp32, 2 torch threads: wall time not comparable):",
+        *[f"  - `{shlex.join(c)}`" for c in cmds], "",
         table(results), "",
     ])
     write_text(args.out, text)
