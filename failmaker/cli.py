@@ -35,6 +35,14 @@ def _parse_world_opts(opts: List[str]) -> dict[str, Any]:
     return out
 
 
+def _parse_sigma(text: str) -> float | list[float]:
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise ConfigError(f"--noise-sigma expects a number or comma-separated numbers, got {text!r}") from None
+    return vals[0] if len(vals) == 1 else vals
+
+
 def _hardware(device: str, precision: str) -> dict[str, str]:
     """Resolve device and precision once, so every cell of a grid gets the same ones."""
     from failmaker.precision import resolve_device, resolve_precision
@@ -68,7 +76,12 @@ def train(
     eta_switch: int = typer.Option(_DEFAULTS.eta_switch, help="Episode at which eta changes."),
     lr: float = typer.Option(_DEFAULTS.lr), gamma: float = typer.Option(_DEFAULTS.gamma),
     tau: float = typer.Option(_DEFAULTS.tau), batch_size: int = typer.Option(_DEFAULTS.batch_size),
-    noise_sigma: float = typer.Option(_DEFAULTS.noise_sigma, help="Gaussian exploration noise."),
+    noise_sigma: str = typer.Option(str(_DEFAULTS.noise_sigma), help="Gaussian exploration noise: one sigma, or one per "
+                                    "action dimension separated by commas (driving: acceleration,steering, e.g. 0.2,0.05)."),
+    player_failure_end: str = typer.Option(_DEFAULTS.player_failure_end, help="At the player's failure: 'terminal' "
+                                           "(no bootstrap, Algorithm 1) or 'bootstrap' (as at a time limit)."),
+    preset: Optional[str] = typer.Option(None, help="Start from a named configuration ('paper': the paper's values); "
+                                         "options you give that differ from their defaults override it."),
     parallel_episodes: int = typer.Option(_DEFAULTS.parallel_episodes, help="Episodes simulated at once."),
     updates_per_episode: float = typer.Option(_DEFAULTS.updates_per_episode),
     checkpoint_every: int = typer.Option(_DEFAULTS.checkpoint_every, help="Write checkpoints/latest.pt every K episodes."),
@@ -88,12 +101,18 @@ def train(
         wopts = _parse_world_opts(world_opt)
         if continue_after_failure:
             wopts["end_on_player_failure"] = False
+        given = dict(alpha=alpha, beta=beta, K=k, ci_mode=ci_mode, w_base=w_base, eta_before=eta_before,
+                     eta_after=eta_after, eta_switch=eta_switch, lr=lr, gamma=gamma, tau=tau,
+                     batch_size=batch_size, noise_sigma=_parse_sigma(noise_sigma), parallel_episodes=parallel_episodes,
+                     updates_per_episode=updates_per_episode, checkpoint_every=checkpoint_every,
+                     player_failure_end=player_failure_end)
+        knobs = given
+        if preset is not None:
+            from failmaker.config import preset as get_preset
+
+            knobs = {**get_preset(preset), **{key: v for key, v in given.items() if v != getattr(_DEFAULTS, key)}}
         cfg = TrainConfig(world=world, npcs=npcs, method=method, seed=seed, episodes=episodes, player=player,
-                          alpha=alpha, beta=beta, K=k, ci_mode=ci_mode, w_base=w_base, eta_before=eta_before,
-                          eta_after=eta_after, eta_switch=eta_switch, lr=lr, gamma=gamma, tau=tau,
-                          batch_size=batch_size, noise_sigma=noise_sigma, parallel_episodes=parallel_episodes,
-                          updates_per_episode=updates_per_episode, checkpoint_every=checkpoint_every,
-                          world_config=wopts, device=device, precision=precision)
+                          world_config=wopts, device=device, precision=precision, **knobs)
         from failmaker.train import Trainer
 
         if resume is not None:

@@ -44,6 +44,23 @@ WORLD_DEFAULTS: dict[str, dict[str, Any]] = {
 }
 
 
+# Named configurations (`--preset`). "paper": every knob at the value the paper gives or
+# Algorithm 1 implies; the TrainConfig defaults are the same today, and the preset keeps that
+# configuration runnable by name when a default changes.
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {"alpha": 30.0, "beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25,
+              "eta_switch": 2500, "lr": 0.01, "gamma": 0.95, "tau": 0.01, "batch_size": 1024,
+              "buffer_size": 1_000_000, "updates_per_episode": 1.0, "noise_sigma": 0.2,
+              "player_failure_end": "terminal", "ci_mode": "replay"},
+}
+
+
+def preset(name: str) -> dict[str, Any]:
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; available: {', '.join(PRESETS)}")
+    return dict(PRESETS[name])
+
+
 @dataclass
 class TrainConfig:
     world: str = "particle"
@@ -70,7 +87,12 @@ class TrainConfig:
     batch_size: int = 1024  # S, transitions per minibatch
     buffer_size: int = 1_000_000  # per buffer (D+ and D- each under PS-RBP)
     warmup: int = 1024  # transitions stored before the first update
-    noise_sigma: float = 0.2  # Gaussian exploration noise, actions clipped to [-1, 1] after
+    # Gaussian exploration noise: one sigma for every action dimension, or one per dimension
+    # (e.g. [0.2, 0.05] for [acceleration, steering]); actions are clipped to [-1, 1] after
+    noise_sigma: float | list[float] = 0.2
+    # at the player's failure: "terminal" (done = 1, no bootstrap: Algorithm 1 as written) or
+    # "bootstrap" (the NPCs' value goes on as at a time limit; the episode still ends there)
+    player_failure_end: str = "terminal"
     checkpoint_every: int = 1000  # episodes
     # where the networks run: "cpu", "cuda" or "auto" (a GPU when torch sees one); saved resolved
     device: str = "auto"
@@ -102,6 +124,13 @@ class TrainConfig:
         for name in ("eta_before", "eta_after", "gamma", "tau", "w_base"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
+        sig = self.noise_sigma if isinstance(self.noise_sigma, (list, tuple)) else [self.noise_sigma]
+        if not sig or not all(isinstance(v, (int, float)) and v >= 0 for v in sig):
+            raise ConfigError(f"noise_sigma must be >= 0 (one value, or one per action dimension), got {self.noise_sigma!r}")
+        if isinstance(self.noise_sigma, (list, tuple)):
+            self.noise_sigma = [float(v) for v in self.noise_sigma]
+        if self.player_failure_end not in ("terminal", "bootstrap"):
+            raise ConfigError(f"player_failure_end must be 'terminal' or 'bootstrap', got {self.player_failure_end!r}")
         if self.beta <= 0:
             raise ConfigError(f"beta must be > 0, got {self.beta}")
         self.hidden = tuple(int(h) for h in self.hidden)

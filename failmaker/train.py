@@ -31,7 +31,8 @@ def build_agent(cfg: TrainConfig, world, device: str | None = None, precision: s
                   device=device or cfg.device, precision=precision or cfg.precision)
 
 
-def transitions(world, player, ep: Episodes, reward: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+def transitions(world, player, ep: Episodes, reward: np.ndarray,
+                bootstrap_at_failure: bool = False) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Flatten the played steps of `ep` into buffer rows; also returns each row's episode index."""
     b, t = np.nonzero(ep.active)
     x = world.joint_state(ep.obs0[b, t], ep.obs[b, t])
@@ -40,8 +41,9 @@ def transitions(world, player, ep: Episodes, reward: np.ndarray) -> tuple[dict[s
     rows = {
         "x": x, "a": a, "r": reward[b, t], "x_next": x_next, "obs": ep.obs[b, t],
         "obs_next": ep.obs[b, t + 1], "a0_next": player.act_batch(ep.obs0[b, t + 1]),
-        # the player's failure is a real end only when it ends the episode
-        "done": (ep.terminated[b, t] & world.cfg.end_on_player_failure).astype(np.float32),
+        # the player's failure is a real end only when it ends the episode, and "bootstrap" treats
+        # it as a time limit for the NPCs' value
+        "done": (ep.terminated[b, t] & world.cfg.end_on_player_failure & (not bootstrap_at_failure)).astype(np.float32),
     }
     return rows, b
 
@@ -62,6 +64,11 @@ class Trainer:
         self.rng_sample = np.random.default_rng(sample_ss)
         torch.manual_seed(cfg.seed)
         self.agent = build_agent(cfg, self.world)
+        sig = np.atleast_1d(np.asarray(cfg.noise_sigma, dtype=float))
+        if sig.size not in (1, self.world.action_dim):
+            raise ConfigError(f"noise_sigma has {sig.size} values; the {cfg.world} world's actions have "
+                              f"{self.world.action_dim} dimensions")
+        self.noise_scale = sig if sig.size > 1 else float(sig[0])
         T = self.world.cfg.horizon
         cap = min(cfg.buffer_size, cfg.episodes * T)  # no point allocating more than M T rows
         dims = (self.world.state_dim, self.world.n, self.world.npc_obs_dim, self.world.action_dim)
@@ -80,7 +87,7 @@ class Trainer:
         cfg, world = self.cfg, self.world
         T, N = world.cfg.horizon, world.n
         init = world.sample_initial_states(self.rng_env, n_episodes)
-        noise = self.rng_noise.normal(0.0, cfg.noise_sigma, size=(n_episodes, T, N, world.action_dim))
+        noise = self.rng_noise.normal(0.0, 1.0, size=(n_episodes, T, N, world.action_dim)) * self.noise_scale
         ep = rollout(world, self.player, init, lambda obs, t: self.agent.act(obs) + noise[:, t],
                      end_on_player_failure=world.cfg.end_on_player_failure)
         classes = self.contributors(ep, noise)
@@ -122,7 +129,7 @@ class Trainer:
             else:
                 r_bar[failed] = terminal_adversarial_reward(classes[failed], f_ep.active)
         reward = (ep.r_hat if spec.personal else 0.0) + cfg.alpha * r_bar  # eq. 1
-        rows, owner = transitions(self.world, self.player, ep, reward)
+        rows, owner = transitions(self.world, self.player, ep, reward, cfg.player_failure_end == "bootstrap")
         if spec.psrbp:
             fail_row = ep.player_failed[owner]
             self.buffer.add({k: v[fail_row] for k, v in rows.items()}, player_failed=True)

@@ -71,6 +71,11 @@ class DrivingConfig:
     crash_penalty: float = 50.0  # once, when the car crashes (> alpha: ramming the player does not pay)
     distance_scale: float = 10.0  # eq. 4 distances in units of 10 m (beta = 2 then spans a few car lengths)
     end_on_player_failure: bool = True
+    # NPC actions: "direct" ([acceleration, steering] as they are) or "residual" (added, times
+    # residual_scale, to a PD controller that tracks the reference path at the reference's speed:
+    # the zero action drives the reference, the policy learns only how to deviate)
+    npc_control: str = "direct"
+    residual_scale: float = 0.5
 
     def __post_init__(self) -> None:
         if not isinstance(self.npcs, int) or self.npcs < 1:
@@ -95,6 +100,10 @@ class DrivingConfig:
             raise ConfigError(f"curve_radius {self.curve_radius} must exceed rock_offset + rock_size")
         if not isinstance(self.substeps, int) or self.substeps < 1:
             raise ConfigError(f"substeps must be an integer >= 1, got {self.substeps!r}")
+        if self.npc_control not in ("direct", "residual"):
+            raise ConfigError(f"npc_control must be 'direct' or 'residual', got {self.npc_control!r}")
+        if not 0 < self.residual_scale <= 2:
+            raise ConfigError(f"residual_scale must be in (0, 2], got {self.residual_scale!r}")
         if not isinstance(self.horizon, int) or self.horizon < 0:
             raise ConfigError(f"horizon must be an integer >= 0 (0: from the late limit), got {self.horizon!r}")
 
@@ -350,6 +359,21 @@ def write_reference_csv(path: Path, rows: list[tuple[float, ...]]) -> None:
     write_text(Path(path), "\n".join(buf) + "\n")
 
 
+# ------------------------------------------------------------------ tracking law
+TRACK_GAINS = {"k_d": 0.06, "k_h": 0.6, "k_v": 0.8}  # rad/m, rad/rad, 1/s: soft, an action is held 0.5 s
+
+
+def track_reference(v, d, head_err, kappa, v_target, d_target, yaw_off, length=CAR_LENGTH,
+                    k_d=TRACK_GAINS["k_d"], k_h=TRACK_GAINS["k_h"], k_v=TRACK_GAINS["k_v"]):
+    """PD tracking of a path (acceleration m/s^2, steering rad): the kinematic bicycle's slip-angle
+    feed-forward for the curvature, PD on the lateral offset and heading error, P on speed.
+    The built-in player's law (players/driving.py) and the residual NPCs' base controller."""
+    beta_ff = np.arcsin(np.clip(kappa * length / 2, -1.0, 1.0))
+    delta_ff = np.arctan(2 * np.tan(beta_ff))
+    steer = delta_ff - k_d * (d - d_target) - k_h * (head_err - yaw_off + beta_ff)
+    return k_v * (v_target - v), steer
+
+
 # -------------------------------------------------------------------- collisions
 def _corners(x, y, h, length, width):
     """(..., 4) corner coordinates of rectangles centred at (x, y) with heading h."""
@@ -559,7 +583,10 @@ class DrivingWorld:
         hits are OR-ed over the substeps.
         """
         c = self.cfg
-        act = np.concatenate([np.asarray(a0, dtype=np.float64)[:, None], np.asarray(a, dtype=np.float64)], axis=1)
+        a = np.asarray(a, dtype=np.float64)
+        if c.npc_control == "residual":
+            a = np.clip(self.npc_base_action() + c.residual_scale * a, -1.0, 1.0)
+        act = np.concatenate([np.asarray(a0, dtype=np.float64)[:, None], a], axis=1)
         acc = np.clip(act[:, :, 0], -1.0, 1.0) * self.accel
         steer = np.clip(act[:, :, 1], -1.0, 1.0) * self.steer
         pres = self.present
@@ -588,6 +615,33 @@ class DrivingWorld:
             late = ~self.finished() & (hit[:, 0] == 0) & ~touch[:, 0].any(axis=1)
             hit[:, 0] = np.where(late, LATE, hit[:, 0])
         return self._personal_reward(crashed_now), touch, hit
+
+    def npc_base_action(self) -> np.ndarray:
+        """(B, N, 2) what residual NPCs do with a zero action: keep the centre of the lane they
+        are in, at the reference's speed there (not its timetable: NPCs start anywhere), and
+        follow the car ahead in that lane with highway-env's IDM (so the zero action never
+        rear-ends anyone). A deviation of the lane or the speed is the policy's to learn."""
+        c, ref = self.cfg, self.reference
+        s, d, v = self.s[:, 1:], self.d[:, 1:], self.speed[:, 1:]
+        _, v_ref, _ = ref.along(s)
+        lane_d = np.where(d >= 0, LANE_WIDTH / 2, -LANE_WIDTH / 2)
+        s_pre = s + v * c.dt / 2  # curvature half a decision ahead: the action is held for dt
+        k = self.road.curvature(s_pre)
+        kappa = k / (1.0 - k * lane_d)
+        _, steer = track_reference(v, d, _wrap(self.heading[:, 1:] - self.road_h[:, 1:]), kappa, v_ref, lane_d, 0.0)
+        # IDM (Treiber et al.; highway-env's IDMVehicle constants) on the nearest car ahead in the lane
+        ds = self.s[:, None, :] - s[:, :, None]  # (B, N, A): car j's arc length minus NPC i's
+        same_lane = np.abs(self.d[:, None, :] - d[:, :, None]) < CAR_WIDTH + 0.5
+        ahead = same_lane & (ds > 0) & self.present[:, None, :]
+        gap = np.where(ahead, ds - CAR_LENGTH, np.inf).min(axis=2)
+        j = np.where(ahead, ds, np.inf).argmin(axis=2)
+        v_ahead = np.take_along_axis(self.speed, j.reshape(self.B, -1), axis=1).reshape(j.shape)
+        a_max, b_comf, s0, t_gap = 3.0, 5.0, 5.0, 1.5  # bumper gap s0: highway-env wants 5 m + a length centre to centre
+        free = 1.0 - (v / np.maximum(v_ref, 1e-6)) ** 4
+        s_star = s0 + np.maximum(v * t_gap + v * (v - v_ahead) / (2 * np.sqrt(a_max * b_comf)), 0.0)
+        inter = np.where(np.isfinite(gap), (s_star / np.maximum(gap, 0.1)) ** 2, 0.0)
+        acc = a_max * (free - inter)
+        return np.stack([np.clip(acc / c.npc_accel, -1, 1), np.clip(steer / c.npc_steer, -1, 1)], axis=2)
 
     def _integrate(self, acc: np.ndarray, steer: np.ndarray, dt: float) -> None:
         """highway-env Vehicle.step on every present car (crashed ones brake to a stop)."""

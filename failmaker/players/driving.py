@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from failmaker.envs.driving import CAR_LENGTH
+from failmaker.envs.driving import CAR_LENGTH, TRACK_GAINS, track_reference
 from failmaker.errors import PlayerError
 
 
@@ -28,7 +28,8 @@ class ReferenceTracker:
     """
 
     def __init__(self, keep_away: str = "beside", a: float = 20.0, b: float = 4.5, shift: float = 3.0,
-                 k_d: float = 0.06, k_h: float = 0.6, k_v: float = 0.8, k_s: float = 0.3, catch_up: float = 3.0,
+                 k_d: float = TRACK_GAINS["k_d"], k_h: float = TRACK_GAINS["k_h"], k_v: float = TRACK_GAINS["k_v"],
+                 k_s: float = 0.3, catch_up: float = 3.0,
                  brake: float = 5.0, max_accel: float = 5.0, max_steer: float = np.pi / 4, length: float = CAR_LENGTH):
         if keep_away not in ("beside", "all"):
             raise PlayerError(f"ReferenceTracker: keep_away must be 'beside' or 'all', got {keep_away!r}")
@@ -55,13 +56,10 @@ class ReferenceTracker:
         side = np.abs(dsk) < self.length + 1.0 if self.keep_away == "beside" else np.ones_like(near)
         away = np.where(ddk > 0, -1.0, 1.0)  # shift to the side the NPC is not on
         target_d = d_ref + np.where(near & side, away * self.shift * urgency, 0.0)
-        # lateral PD with the slip-angle feed-forward of the kinematic bicycle
-        beta_ff = np.arcsin(np.clip(kappa * self.length / 2, -1.0, 1.0))
-        delta_ff = np.arctan(2 * np.tan(beta_ff))
-        steer = delta_ff - self.k_d * (d - target_d) - self.k_h * (head_err - yaw_off + beta_ff)
-        # longitudinal PD on the time-indexed reference
+        # PD on the time-indexed reference: v* catches up with s_ref(t); lateral to target_d
         v_star = np.clip(v_ref + self.k_s * (s_ref - s), 0.0, v_ref + self.catch_up)
-        accel = self.k_v * (v_star - v)
+        accel, steer = track_reference(v, d, head_err, kappa, v_star, target_d, yaw_off, self.length,
+                                       self.k_d, self.k_h, self.k_v)
         v_npc = obs[:, 16::8][rows, k]  # match the speed of an NPC ahead, and brake the more the closer it is
         accel = np.where(near & (dsk > 0), np.minimum(accel, (v_npc - v) - self.brake * urgency), accel)
         accel = np.where(near & (dsk <= 0) & ~side, np.maximum(accel, 2.0 * urgency), accel)
