@@ -22,17 +22,33 @@ _PRECISION_HELP = ("fp32, bf16 (bf16 matmuls, float32 weights and optimizer) or 
 _RAY_HELP = "Run the grid as Ray tasks: --ray alone starts a local Ray instance, --ray ADDRESS joins a cluster."
 
 
-def _parse_world_opts(opts: List[str]) -> dict[str, Any]:
+def _parse_world_opts(opts: List[str], flag: str = "--world-opt") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for o in opts:
         if "=" not in o:
-            raise ConfigError(f"--world-opt expects KEY=VALUE, got {o!r}")
+            raise ConfigError(f"{flag} expects KEY=VALUE, got {o!r}")
         k, v = o.split("=", 1)
         try:
             out[k] = json.loads(v)
         except json.JSONDecodeError:
-            raise ConfigError(f"--world-opt {k}: value {v!r} is not JSON (e.g. 1.5, true, [0, 0.7])") from None
+            if v.isidentifier():  # a bare word: a string option (npc_control=residual)
+                out[k] = v
+                continue
+            raise ConfigError(f"{flag} {k}: value {v!r} is not JSON (e.g. 1.5, true, [0, 0.7])") from None
+    if flag == "--config":
+        from dataclasses import fields
+
+        known = {f.name for f in fields(TrainConfig)} - {"world", "npcs", "method", "seed", "world_config"}
+        bad = sorted(set(out) - known)
+        if bad:
+            raise ConfigError(f"--config: unknown training option(s) {', '.join(bad)}; known: {', '.join(sorted(known))}")
     return out
+
+
+def _preset(name: str) -> dict[str, Any]:
+    from failmaker.config import preset
+
+    return preset(name)
 
 
 def _parse_sigma(text: str) -> float | list[float]:
@@ -300,7 +316,8 @@ def tradeoff(
 
 def _grid(world: str, methods: List[str], npcs: List[int], seeds: List[int], episodes: Optional[int], out: Path,
           runs: Optional[Path], workers: int, ray: Optional[str], test_episodes: int, quiet: bool,
-          device: str = "auto", precision: str = "auto") -> None:
+          device: str = "auto", precision: str = "auto", world_opt: Optional[List[str]] = None,
+          config: Optional[List[str]] = None, preset: Optional[str] = None) -> None:
     from failmaker.reproduce import sweep
 
     try:
@@ -308,7 +325,12 @@ def _grid(world: str, methods: List[str], npcs: List[int], seeds: List[int], epi
         bad = [m for m in methods if m not in METHODS]
         if bad:
             raise ConfigError(f"unknown method(s) {', '.join(bad)}; choose from {', '.join(METHODS)} or all")
-        overrides = {"episodes": episodes} if episodes else {}
+        overrides = {} if preset is None else _preset(preset)
+        overrides.update(_parse_world_opts(config or [], "--config"))
+        if episodes:
+            overrides["episodes"] = episodes
+        if world_opt:
+            overrides["world_config"] = _parse_world_opts(world_opt)
         overrides.update(_hardware(device, precision))
         for n in npcs:  # validate before spawning workers
             TrainConfig(world=world, npcs=n, **overrides)
@@ -334,12 +356,16 @@ def reproduce(
     test_episodes: int = typer.Option(1000),
     device: str = typer.Option("auto", help="cpu, cuda or auto, for every cell."),
     precision: str = typer.Option("auto", help="fp32, bf16 or auto, for every cell (see train --help)."),
+    world_opt: List[str] = typer.Option([], help="World option KEY=JSON for every cell."),
+    config: List[str] = typer.Option([], help="Training option KEY=JSON for every cell, e.g. --config lr=0.001."),
+    preset: Optional[str] = typer.Option(None, help="Start every cell from a named configuration ('paper')."),
     quiet: bool = typer.Option(False),
 ) -> None:
     """Table 1 and Figure 3: all seven methods over seeds (a preset of `sweep`)."""
     npcs = npcs or WORLD_DEFAULTS.get(world, {}).get("npcs", [1])  # an unknown world is reported by _grid
     _grid(world, list(METHODS), npcs, seeds, episodes, out or Path("results") / world,
-          runs or Path("runs") / f"reproduce-{world}", workers, ray, test_episodes, quiet, device, precision)
+          runs or Path("runs") / f"reproduce-{world}", workers, ray, test_episodes, quiet, device, precision,
+          world_opt, config, preset)
 
 
 @app.command()
@@ -355,13 +381,17 @@ def sweep(
     test_episodes: int = typer.Option(1000),
     device: str = typer.Option("auto", help="cpu, cuda or auto, for every cell."),
     precision: str = typer.Option("auto", help="fp32, bf16 or auto, for every cell (see train --help)."),
+    world_opt: List[str] = typer.Option([], help="World option KEY=JSON for every cell."),
+    config: List[str] = typer.Option([], help="Training option KEY=JSON for every cell, e.g. --config lr=0.001."),
+    preset: Optional[str] = typer.Option(None, help="Start every cell from a named configuration ('paper')."),
     quiet: bool = typer.Option(False),
 ) -> None:
     """Train and evaluate any grid of methods x NPC counts x seeds; re-runs skip finished cells and resume broken ones."""
-    _grid(world, methods, npcs, seeds, episodes, out, None, workers, ray, test_episodes, quiet, device, precision)
+    _grid(world, methods, npcs, seeds, episodes, out, None, workers, ray, test_episodes, quiet, device, precision,
+          world_opt, config, preset)
 
 
-MULTI_VALUE_OPTIONS = {"--seeds", "--npcs", "--methods", "--alphas"}
+MULTI_VALUE_OPTIONS = {"--seeds", "--npcs", "--methods", "--alphas", "--world-opt", "--config"}
 
 
 def expand_multi_values(argv: list[str]) -> list[str]:

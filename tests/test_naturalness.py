@@ -92,3 +92,23 @@ def test_paper_preset_resolves_to_the_documented_values():
     assert set(documented) <= set(PRESETS["paper"])
     with pytest.raises(ConfigError, match="unknown preset"):
         preset("fast")
+
+
+def test_grid_options_reach_every_cell_and_bad_keys_are_named(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    out = tmp_path / "g"
+    r = subprocess.run([sys.executable, "-m", "failmaker.cli", "sweep", "--world", "driving", "--methods", "good",
+                        "--seeds", "0", "--episodes", "32", "--test-episodes", "8", "--quiet", "--out", str(out),
+                        "--world-opt", "npc_control=residual", "horizon=20", "--config", "noise_sigma=[0.2,0.05]",
+                        "player_failure_end=bootstrap", "batch_size=64", "warmup=64"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    meta = json.loads((out / "runs" / "driving-good-n1-s0" / "config.json").read_text())
+    assert meta["world"]["npc_control"] == "residual" and meta["world"]["horizon"] == 20
+    assert meta["train"]["noise_sigma"] == [0.2, 0.05] and meta["train"]["player_failure_end"] == "bootstrap"
+    bad = subprocess.run([sys.executable, "-m", "failmaker.cli", "sweep", "--out", str(tmp_path / "b"),
+                          "--config", "learning_rate=0.1"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "learning_rate" in bad.stderr and "Traceback" not in bad.stderr
