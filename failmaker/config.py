@@ -93,6 +93,9 @@ class TrainConfig:
     # at the player's failure: "terminal" (done = 1, no bootstrap: Algorithm 1 as written) or
     # "bootstrap" (the NPCs' value goes on as at a time limit; the episode still ends there)
     player_failure_end: str = "terminal"
+    # actors' last layer starts at zero: every NPC begins with the zero action (with the driving
+    # world's npc_control=residual: the lane-keeping base controller), learning only deviations
+    actor_zero_init: bool = False
     checkpoint_every: int = 1000  # episodes
     # where the networks run: "cpu", "cuda" or "auto" (a GPU when torch sees one); saved resolved
     device: str = "auto"

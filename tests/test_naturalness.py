@@ -112,3 +112,16 @@ def test_grid_options_reach_every_cell_and_bad_keys_are_named(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "failmaker.cli", "sweep", "--out", str(tmp_path / "b"),
                           "--config", "learning_rate=0.1"], capture_output=True, text=True)
     assert bad.returncode == 2 and "learning_rate" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_actor_zero_init_starts_at_the_zero_action():
+    t = Trainer(TrainConfig(world="driving", npcs=2, actor_zero_init=True, **TINY), None, progress=False)
+    obs = np.random.default_rng(0).normal(size=(16, 2, t.world.npc_obs_dim))
+    assert np.array_equal(t.agent.act(obs), np.zeros((16, 2, 2)))
+    assert np.array_equal(t.agent.target_actors(torch_obs(obs)).numpy(), np.zeros((2, 16, 2)))
+
+
+def torch_obs(obs):
+    import torch
+
+    return torch.as_tensor(obs, dtype=torch.float32).transpose(0, 1)

@@ -71,6 +71,7 @@ class MADDPGConfig:
     tau: float = 0.01
     grad_clip: float = 0.5
     action_reg: float = 1e-3  # openai/maddpg's penalty on the actor's pre-activation output
+    actor_zero_last: bool = False  # actors start at the zero action (an anchor for residual control)
 
 
 class MADDPG:
@@ -82,7 +83,12 @@ class MADDPG:
         self.n, self.obs_dim, self.x_dim, self.act_dim, self.cfg = n, obs_dim, x_dim, act_dim, cfg
         self.dtype, self.device, self.precision = dtype, torch.device(device), precision
         gen = torch.Generator().manual_seed(seed)  # weights drawn on the CPU: the same on every device
-        self.actors = StackedMLP(n, obs_dim, cfg.hidden, act_dim, "tanh", gen, dtype).to(self.device)
+        self.actors = StackedMLP(n, obs_dim, cfg.hidden, act_dim, "tanh", gen, dtype)
+        if cfg.actor_zero_last:
+            with torch.no_grad():
+                self.actors.weights[-1].zero_()
+                self.actors.biases[-1].zero_()
+        self.actors = self.actors.to(self.device)
         self.critics = StackedMLP(n, x_dim + act_dim * (n + 1), cfg.hidden, 1, None, gen, dtype).to(self.device)
         self.target_actors = copy.deepcopy(self.actors)
         self.target_critics = copy.deepcopy(self.critics)
