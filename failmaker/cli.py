@@ -96,6 +96,7 @@ def train(
                                     "action dimension separated by commas (driving: acceleration,steering, e.g. 0.2,0.05)."),
     player_failure_end: str = typer.Option(_DEFAULTS.player_failure_end, help="At the player's failure: 'terminal' "
                                            "(no bootstrap, Algorithm 1) or 'bootstrap' (as at a time limit)."),
+    actor_zero_init: bool = typer.Option(False, help="Actors start at the zero action (with npc_control=residual: the base driver)."),
     preset: Optional[str] = typer.Option(None, help="Start from a named configuration ('paper': the paper's values); "
                                          "options you give that differ from their defaults override it."),
     parallel_episodes: int = typer.Option(_DEFAULTS.parallel_episodes, help="Episodes simulated at once."),
@@ -121,7 +122,7 @@ def train(
                      eta_after=eta_after, eta_switch=eta_switch, lr=lr, gamma=gamma, tau=tau,
                      batch_size=batch_size, noise_sigma=_parse_sigma(noise_sigma), parallel_episodes=parallel_episodes,
                      updates_per_episode=updates_per_episode, checkpoint_every=checkpoint_every,
-                     player_failure_end=player_failure_end)
+                     player_failure_end=player_failure_end, actor_zero_init=actor_zero_init)
         knobs = given
         if preset is not None:
             from failmaker.config import preset as get_preset
