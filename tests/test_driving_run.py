@@ -26,7 +26,8 @@ def driving_run(tmp_path_factory):
 def test_driving_run_evaluates_with_failure_types_and_exact_replays(driving_run):
     out, m = driving_run
     kinds = m["failure_kinds"]["player"]
-    assert set(kinds) == {"rock", "offroad", "late", "npc"}
+    assert set(kinds) == {"rock", "offroad", "late", "npc", "npc_drove_in", "player_drove_in"}
+    assert abs(kinds["npc_drove_in"] + kinds["player_drove_in"] - kinds["npc"]) < 0.02  # the split adds up
     files = scenario_files(out)
     assert len(files) == round(m["player_failure_pct"] * m["episodes"] / 100)
     assert files, "an untrained attacker should foil the player at least once in 60 episodes"
