@@ -18,7 +18,8 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
 _DEFAULTS_DEVICE, _DEFAULTS_PRECISION = "auto", "auto"
 _DEFAULTS = TrainConfig(device="cpu", precision="fp32")  # numeric defaults only; no hardware probe at import
 _PRECISION_HELP = ("fp32, bf16 (bf16 matmuls, float32 weights and optimizer) or auto (bf16 where the CPU has AMX / "
-                   "AVX-512-bf16 units or the GPU supports it). Saved resolved in config.json.")
+                   "AVX-512-bf16 units or the GPU supports it and the networks are >= 128 wide, else fp32). "
+                   "Saved resolved in config.json.")
 _RAY_HELP = "Run the grid as Ray tasks: --ray alone starts a local Ray instance, --ray ADDRESS joins a cluster."
 
 
@@ -60,11 +61,13 @@ def _parse_sigma(text: str) -> float | list[float]:
 
 
 def _hardware(device: str, precision: str) -> dict[str, str]:
-    """Resolve device and precision once, so every cell of a grid gets the same ones."""
+    """The device, resolved once for every cell of a grid; precision checked here and resolved
+    by each cell's config (auto depends on the network width)."""
     from failmaker.precision import resolve_device, resolve_precision
 
     dev = resolve_device(device)
-    return {"device": dev, "precision": resolve_precision(precision, dev)}
+    resolve_precision(precision, dev, ())  # validates the name without probing
+    return {"device": dev, "precision": precision}
 
 
 def _fail(exc: FailMakerError) -> None:

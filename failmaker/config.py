@@ -100,7 +100,8 @@ class TrainConfig:
     # where the networks run: "cpu", "cuda" or "auto" (a GPU when torch sees one); saved resolved
     device: str = "auto"
     # "fp32", "bf16" (mixed: bf16 matmuls, fp32 weights/optimizer/targets) or "auto" (bf16 where
-    # the CPU has AMX or AVX-512-bf16 units, or the GPU supports bf16); saved resolved
+    # the CPU has AMX or AVX-512-bf16 units, or the GPU supports bf16, and the networks are at
+    # least 128 wide; else fp32); saved resolved
     precision: str = "auto"
     world_config: dict[str, Any] = field(default_factory=dict)  # overrides of the world's defaults
 
@@ -140,7 +141,7 @@ class TrainConfig:
         from failmaker.precision import resolve_device, resolve_precision
 
         self.device = resolve_device(self.device)
-        self.precision = resolve_precision(self.precision, self.device)
+        self.precision = resolve_precision(self.precision, self.device, self.hidden)
 
     @property
     def spec(self) -> Method:

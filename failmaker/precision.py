@@ -58,12 +58,18 @@ def resolve_device(name: str) -> str:
     return name
 
 
-def resolve_precision(name: str, device: str) -> str:
-    """'auto': bf16 where the hardware has bf16 matmul units (AMX / AVX-512-bf16 CPU, bf16 GPU), else fp32."""
+AUTO_MIN_WIDTH = 128  # narrower networks stay fp32 under auto: 2 x 64 gains <= 1.2x (docs/benchmarks.md)
+
+
+def resolve_precision(name: str, device: str, hidden: tuple[int, ...] | None = None) -> str:
+    """'auto': bf16 where the hardware has bf16 matmul units (AMX / AVX-512-bf16 CPU, bf16 GPU)
+    and the networks are wide enough for them to pay (`hidden` at least AUTO_MIN_WIDTH), else fp32."""
     if name not in PRECISIONS:
         raise ConfigError(f"precision must be one of {', '.join(PRECISIONS)}, got {name!r}")
     if name != "auto":
         return name
+    if hidden is not None and max(hidden, default=0) < AUTO_MIN_WIDTH:
+        return "fp32"
     import torch
 
     if device == "cuda":
@@ -88,4 +94,4 @@ def describe() -> str:
     feats = cpu_bf16_features()
     gpu = torch.cuda.get_device_name(0) if dev == "cuda" else "no GPU"
     return (f"torch {torch.__version__}, {gpu}, CPU bf16 units: {', '.join(feats) or 'none'}; "
-            f"auto -> {dev}/{resolve_precision('auto', dev)}")
+            f"auto -> {dev}, {resolve_precision('auto', dev)} for networks >= {AUTO_MIN_WIDTH} wide, fp32 below")

@@ -22,6 +22,10 @@ def test_auto_resolves_from_the_hardware_and_bad_names_are_named():
     assert dev == ("cuda" if torch.cuda.is_available() else "cpu")
     if dev == "cpu":
         assert resolve_precision("auto", "cpu") == ("bf16" if cpu_bf16_features() else "fp32")
+        # narrow networks stay fp32 under auto: the matmul units do not pay for 2 x 64 layers
+        assert resolve_precision("auto", "cpu", (64, 64)) == "fp32"
+        assert resolve_precision("auto", "cpu", (256, 256, 256)) == resolve_precision("auto", "cpu")
+        assert TrainConfig(world="particle").precision == "fp32"
     assert resolve_precision("fp32", dev) == "fp32" and resolve_precision("bf16", dev) == "bf16"
     with pytest.raises(ConfigError, match="precision must be one of"):
         TrainConfig(precision="fp16")
@@ -33,7 +37,7 @@ def test_auto_resolves_from_the_hardware_and_bad_names_are_named():
 
 
 def test_config_records_the_resolved_precision(tmp_path):
-    cfg = TrainConfig(precision="auto", **TINY)
+    cfg = TrainConfig(precision="auto", **{**TINY, "hidden": (128,)})
     assert cfg.precision in ("fp32", "bf16") and cfg.device in ("cpu", "cuda")
     Trainer(cfg, tmp_path / "run", progress=False).train()
     saved = json.loads((tmp_path / "run" / "config.json").read_text())["train"]
