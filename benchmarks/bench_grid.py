@@ -1,7 +1,7 @@
 """How a grid should use the cores: two runs at once with 1 torch thread each, or one run at a
 time with 2 threads? Two FailMaker trainings (seeds 0 and 1) both ways, wall time for the pair.
 
-    python benchmarks/bench_grid.py                 # particle N=3 and driving N=2, 1500 / 500 episodes
+    python benchmarks/bench_grid.py                 # particle N=3 and driving N=2, 600 / 200 episodes
     python benchmarks/bench_grid.py --quick         # tiny sizes (the test suite runs it)
 
 Run it on an otherwise idle machine: it uses every core it is given.
@@ -51,7 +51,7 @@ def main() -> None:
     ap.add_argument("--precision", default="auto")
     args = ap.parse_args()
     cores = min(2, os.cpu_count() or 1)
-    cases = [("particle", 3, 64 if args.quick else 1500), ("driving", 2, 32 if args.quick else 500)]
+    cases = [("particle", 3, 64 if args.quick else 600), ("driving", 2, 32 if args.quick else 200)]
     print(f"# {dt.datetime.now().isoformat(timespec='seconds')}  {os.cpu_count()} cores, precision {args.precision}"
           f"{'  (--quick: tiny sizes, figures meaningless)' if args.quick else ''}")
     for world, n, eps in cases:

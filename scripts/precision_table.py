@@ -96,7 +96,8 @@ def main() -> None:
     me = shlex.join(["python", *sys.argv])
     text = "\n".join([
         "# FailMaker in fp32 and in bf16 (mixed precision)", "",
-        f"- command: `{me}` (it runs the sweeps below, then reads their eval JSONs)",
+        f"- command: `{me}` " + ("(the table, from the finished runs below; without --table-only it runs them first)"
+                                 if args.table_only else "(it runs the sweeps below, then reads their eval JSONs)"),
         f"- date: {dt.date.today().isoformat()}; {platform.machine()}, {os.cpu_count()} cores; {describe()}",
         f"- {args.workers} worker(s), 1 torch thread each; 1000 test episodes per run (test seed 2019); "
         "mean ± std over seeds (min–max); wall time is the training's, from train_summary.json",
