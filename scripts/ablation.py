@@ -33,9 +33,10 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
 METHODS = ("good", "failmaker")
 
 
-def sweep_cmd(variant: str, n: int, seeds: list[int], root: Path, workers: int, world: str) -> list[str]:
+def sweep_cmd(variant: str, n: int, seeds: list[int], root: Path, workers: int, world: str,
+              methods: tuple[str, ...] = METHODS) -> list[str]:
     _, cfg, wopt = VARIANTS[variant]
-    cmd = ["failmaker", "sweep", "--world", world, "--npcs", str(n), "--methods", *METHODS,
+    cmd = ["failmaker", "sweep", "--world", world, "--npcs", str(n), "--methods", *methods,
            "--seeds", *map(str, seeds), "--workers", str(workers), "--quiet", "--out", str(root / f"{variant}-n{n}")]
     if cfg:
         cmd += ["--config", *cfg]
@@ -48,6 +49,8 @@ def cell(root: Path, variant: str, world: str, method: str, n: int, seeds: list[
     out = []
     for s in seeds:
         f = root / f"{variant}-n{n}" / "runs" / f"{world}-{method}-n{n}-s{s}" / "eval" / "episodes1000-seed2019.json"
+        if variant == "paper" and method == "failmaker" and not f.exists():  # the same runs as the precision table's bf16
+            f = Path("runs/precision") / f"{world}-n{n}-bf16" / "runs" / f"{world}-{method}-n{n}-s{s}" / "eval" / "episodes1000-seed2019.json"
         if not f.exists():
             return None
         out.append(read_json(f))
@@ -89,8 +92,12 @@ def main() -> None:
     ap.add_argument("--runs", type=Path, default=Path("runs/ablation"))
     ap.add_argument("--out", type=Path, default=Path("results/driving/ablation.md"))
     ap.add_argument("--table-only", action="store_true")
+    ap.add_argument("--paper-methods", nargs="+", default=list(METHODS), choices=list(METHODS),
+                    help="methods of the 'paper' variant (FailMaker's paper rows may come from results/precision.md)")
     args = ap.parse_args()
-    cmds = [sweep_cmd(v, n, args.seeds, args.runs, args.workers, args.world) for v in args.variants for n in (1, 2)]
+    cmds = [sweep_cmd(v, n, args.seeds, args.runs, args.workers, args.world,
+                      tuple(args.paper_methods) if v == "paper" else METHODS)
+            for v in args.variants for n in (1, 2)]
     if not args.table_only:
         for c in cmds:
             print("+", shlex.join(c), flush=True)
