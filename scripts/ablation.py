@@ -27,6 +27,9 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
     "residual": ("NPC action = 0.5 x residual on a lane-keeping IDM driver; actors start at the zero action",
                  ["actor_zero_init=true"], ["npc_control=residual"]),
     "residual-lr": ("residual, and lr 1e-3", ["actor_zero_init=true", "lr=0.001"], ["npc_control=residual"]),
+    "residual-explore": ("residual, and exploration noise per dimension in physical units: sigma 0.6 on "
+                         "acceleration (1.2 m/s^2 after the 0.5 scale), 0.1 on steering (0.0125 rad, which a car survives)",
+                         ["actor_zero_init=true", "noise_sigma=[0.6,0.1]"], ["npc_control=residual"]),
     "residual-bootstrap": ("residual, and bootstrap at the player's failure",
                            ["actor_zero_init=true", "player_failure_end=bootstrap"], ["npc_control=residual"]),
 }
