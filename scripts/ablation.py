@@ -30,6 +30,10 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
     "residual-explore": ("residual, and exploration noise per dimension in physical units: sigma 0.6 on "
                          "acceleration (1.2 m/s^2 after the 0.5 scale), 0.1 on steering (0.0125 rad, which a car survives)",
                          ["actor_zero_init=true", "noise_sigma=[0.6,0.1]"], ["npc_control=residual"]),
+    "direct-steer-noise": ("direct actions, exploration noise per dimension: sigma 0.2 on acceleration, 0.05 on "
+                           "steering (0.0125 rad)", ["noise_sigma=[0.2,0.05]"], []),
+    "residual-full": ("residual-explore with residual_scale 1 (the policy can undo the base driver entirely)",
+                      ["actor_zero_init=true", "noise_sigma=[0.6,0.1]"], ["npc_control=residual", "residual_scale=1.0"]),
     "residual-bootstrap": ("residual, and bootstrap at the player's failure",
                            ["actor_zero_init=true", "player_failure_end=bootstrap"], ["npc_control=residual"]),
 }
