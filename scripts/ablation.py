@@ -115,6 +115,8 @@ def main() -> None:
         f"- date: {dt.date.today().isoformat()}; {describe()}; {args.workers} workers, 1 torch thread each",
         f"- seeds {args.seeds}, 1000 test episodes per run (test seed 2019); cells: mean (worst–best seed)",
         "- variants:", *[f"  - `{v}`: {VARIANTS[v][0]}" for v in args.variants],
+        *(["- rows of `paper` methods not run here (--paper-methods) are the same configuration's bf16 runs of "
+            "results/precision.md (runs/precision)"] if set(args.paper_methods) != set(METHODS) else []),
         "- sweeps:", *[f"  - `{shlex.join(c)}`" for c in cmds], "",
         table(args.runs, args.variants, args.world, args.seeds), "",
     ])
