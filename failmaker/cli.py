@@ -9,13 +9,12 @@ from typing import Any, List, Optional
 
 import typer
 
-from failmaker.config import METHODS, WORLD_DEFAULTS, TrainConfig
+from failmaker.config import METHODS, WORLD_DEFAULTS, TrainConfig, preset as get_preset
 from failmaker.errors import ConfigError, FailMakerError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Find natural failure scenarios of a rule-based player (FailMaker-AdvRL).")
 
-_DEFAULTS_DEVICE, _DEFAULTS_PRECISION = "auto", "auto"
 _DEFAULTS = TrainConfig(device="cpu", precision="fp32")  # numeric defaults only; no hardware probe at import
 _PRECISION_HELP = ("fp32, bf16 (bf16 matmuls, float32 weights and optimizer) or auto (bf16 where the CPU has AMX / "
                    "AVX-512-bf16 units or the GPU supports it and the networks are >= 128 wide, else fp32). "
@@ -23,7 +22,7 @@ _PRECISION_HELP = ("fp32, bf16 (bf16 matmuls, float32 weights and optimizer) or 
 _RAY_HELP = "Run the grid as Ray tasks: --ray alone starts a local Ray instance, --ray ADDRESS joins a cluster."
 
 
-def _parse_world_opts(opts: List[str], flag: str = "--world-opt") -> dict[str, Any]:
+def _parse_key_values(opts: List[str], flag: str = "--world-opt") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for o in opts:
         if "=" not in o:
@@ -44,12 +43,6 @@ def _parse_world_opts(opts: List[str], flag: str = "--world-opt") -> dict[str, A
         if bad:
             raise ConfigError(f"--config: unknown training option(s) {', '.join(bad)}; known: {', '.join(sorted(known))}")
     return out
-
-
-def _preset(name: str) -> dict[str, Any]:
-    from failmaker.config import preset
-
-    return preset(name)
 
 
 def _parse_sigma(text: str) -> float | list[float]:
@@ -109,8 +102,8 @@ def train(
     world_opt: List[str] = typer.Option([], help="World option KEY=JSON, e.g. --world-opt horizon=30."),
     resume: Optional[Path] = typer.Option(None, help="Continue this run folder from its last checkpoint (its saved config is used)."),
     threads: int = typer.Option(1, help="torch threads (1 is fastest for these small networks when runs share cores)."),
-    device: str = typer.Option(_DEFAULTS_DEVICE, help="Where the networks run: cpu, cuda or auto (a GPU when there is one)."),
-    precision: str = typer.Option(_DEFAULTS_PRECISION, help=_PRECISION_HELP),
+    device: str = typer.Option("auto", help="Where the networks run: cpu, cuda or auto (a GPU when there is one)."),
+    precision: str = typer.Option("auto", help=_PRECISION_HELP),
     quiet: bool = typer.Option(False, help="No progress bar."),
 ) -> None:
     """Train adversarial NPCs against the player (Algorithm 1)."""
@@ -118,7 +111,7 @@ def train(
 
     torch.set_num_threads(max(1, threads))
     try:
-        wopts = _parse_world_opts(world_opt)
+        wopts = _parse_key_values(world_opt)
         if continue_after_failure:
             wopts["end_on_player_failure"] = False
         given = dict(alpha=alpha, beta=beta, K=k, ci_mode=ci_mode, w_base=w_base, eta_before=eta_before,
@@ -128,8 +121,6 @@ def train(
                      player_failure_end=player_failure_end, actor_zero_init=actor_zero_init)
         knobs = given
         if preset is not None:
-            from failmaker.config import preset as get_preset
-
             knobs = {**get_preset(preset), **{key: v for key, v in given.items() if v != getattr(_DEFAULTS, key)}}
         cfg = TrainConfig(world=world, npcs=npcs, method=method, seed=seed, episodes=episodes, player=player,
                           world_config=wopts, device=device, precision=precision, **knobs)
@@ -329,15 +320,18 @@ def _grid(world: str, methods: List[str], npcs: List[int], seeds: List[int], epi
         bad = [m for m in methods if m not in METHODS]
         if bad:
             raise ConfigError(f"unknown method(s) {', '.join(bad)}; choose from {', '.join(METHODS)} or all")
-        overrides = {} if preset is None else _preset(preset)
-        overrides.update(_parse_world_opts(config or [], "--config"))
+        overrides = {} if preset is None else get_preset(preset)
+        overrides.update(_parse_key_values(config or [], "--config"))
         if episodes:
             overrides["episodes"] = episodes
         if world_opt:
-            overrides["world_config"] = _parse_world_opts(world_opt)
+            overrides["world_config"] = _parse_key_values(world_opt)
         overrides.update(_hardware(device, precision))
-        for n in npcs:  # validate before spawning workers
+        from failmaker.envs import make_world
+
+        for n in npcs:  # validate before spawning workers: the training config and the world's options
             TrainConfig(world=world, npcs=n, **overrides)
+            make_world(world, n, overrides.get("world_config"))
         res = sweep(world, methods, list(npcs), list(seeds), out, runs, workers, overrides,
                     progress=not quiet, test_episodes=test_episodes, ray_address=ray)
     except FailMakerError as exc:

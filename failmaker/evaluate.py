@@ -52,7 +52,7 @@ class Run:
         if device is None:
             device = "cpu" if cfg.device == "cuda" and not torch.cuda.is_available() else cfg.device
         device = resolve_device(device)
-        precision = cfg.precision if precision is None else resolve_precision(precision, device)
+        precision = cfg.precision if precision is None else resolve_precision(precision, device, cfg.hidden)
         agent = build_agent(cfg, world, device, precision)
         try:
             agent.load_state_dict(ckpt["maddpg"])

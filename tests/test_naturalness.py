@@ -112,6 +112,9 @@ def test_grid_options_reach_every_cell_and_bad_keys_are_named(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "failmaker.cli", "sweep", "--out", str(tmp_path / "b"),
                           "--config", "learning_rate=0.1"], capture_output=True, text=True)
     assert bad.returncode == 2 and "learning_rate" in bad.stderr and "Traceback" not in bad.stderr
+    bad_world = subprocess.run([sys.executable, "-m", "failmaker.cli", "sweep", "--world", "driving", "--out",
+                                str(tmp_path / "w"), "--world-opt", "npc_control=idm"], capture_output=True, text=True)
+    assert bad_world.returncode == 2 and "npc_control" in bad_world.stderr and not (tmp_path / "w").exists()
 
 
 def test_actor_zero_init_starts_at_the_zero_action():

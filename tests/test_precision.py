@@ -95,6 +95,8 @@ def test_bf16_run_replays_its_scenarios_exactly_and_other_precision_is_not_saved
     m32 = evaluate(out, 40, precision="fp32")
     assert m32["precision"] == "fp32"
     assert (out / "eval" / "episodes40-seed2019.json").read_text() == saved  # the run's own numbers stay
+    # auto at evaluation follows the same width rule as at training (these 16-wide nets: fp32)
+    assert evaluate(out, 8, precision="auto", save=False)["precision"] == "fp32"
 
 
 def test_cli_bad_precision_exits_2_without_traceback(tmp_path):

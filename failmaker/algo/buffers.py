@@ -51,11 +51,15 @@ class ReplayBuffer:
         self.pos = (self.pos + m) % self.capacity
         self.size = min(self.size + m, self.capacity)
 
-    def sample(self, rng: np.random.Generator, m: int, batches: int | None = None) -> dict[str, np.ndarray]:
-        """m rows drawn uniformly with replacement; with `batches`, that many independent
-        minibatches at once, every field shaped (batches, m, ...)."""
+    def draw(self, rng: np.random.Generator, m: int, batches: int | None = None) -> np.ndarray:
+        """m whole rows drawn uniformly with replacement, (m, width) or (batches, m, width)."""
         shape = (m,) if batches is None else (batches, m)
-        return self._fields(self.rows[rng.integers(0, self.size, size=shape)])
+        return self.rows[rng.integers(0, self.size, size=shape)]
+
+    def sample(self, rng: np.random.Generator, m: int, batches: int | None = None) -> dict[str, np.ndarray]:
+        """m transitions; with `batches`, that many independent minibatches at once, every field
+        shaped (batches, m, ...)."""
+        return self._fields(self.draw(rng, m, batches))
 
     def state_dict(self) -> dict[str, np.ndarray]:
         return {**{k: v[: self.size] for k, v in self.data.items()}, "pos": np.array(self.pos)}
@@ -94,10 +98,9 @@ class PartitionedBuffer:
     def sample(self, rng: np.random.Generator, m: int, share_plus: float,
                batches: int | None = None) -> dict[str, np.ndarray]:
         n_plus, n_minus = self.split(m, share_plus)
-        shape = lambda k: (k,) if batches is None else (batches, k)
         parts = []
         if n_plus:
-            parts.append(self.plus.rows[rng.integers(0, len(self.plus), size=shape(n_plus))])
+            parts.append(self.plus.draw(rng, n_plus, batches))
         if n_minus:
-            parts.append(self.minus.rows[rng.integers(0, len(self.minus), size=shape(n_minus))])
+            parts.append(self.minus.draw(rng, n_minus, batches))
         return self.plus._fields(parts[0] if len(parts) == 1 else np.concatenate(parts, axis=-2))

@@ -72,8 +72,8 @@ class DrivingConfig:
     distance_scale: float = 10.0  # eq. 4 distances in units of 10 m (beta = 2 then spans a few car lengths)
     end_on_player_failure: bool = True
     # NPC actions: "direct" ([acceleration, steering] as they are) or "residual" (added, times
-    # residual_scale, to a PD controller that tracks the reference path at the reference's speed:
-    # the zero action drives the reference, the policy learns only how to deviate)
+    # residual_scale, to a lane-keeping IDM driver, `npc_base_action`: the zero action drives
+    # its lane at the reference's speed, the policy learns only how to deviate)
     npc_control: str = "direct"
     residual_scale: float = 0.5
 
