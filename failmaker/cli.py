@@ -9,7 +9,7 @@ from typing import Any, List, Optional
 
 import typer
 
-from failmaker.config import METHODS, WORLD_DEFAULTS, TrainConfig, preset as get_preset
+from failmaker.config import METHODS, PAPER_TRAIN, WORLD_DEFAULTS, TrainConfig, preset as get_preset
 from failmaker.errors import ConfigError, FailMakerError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -76,11 +76,11 @@ def train(
     seed: int = typer.Option(0, help="Seed of everything random in the run."),
     episodes: int = typer.Option(0, help="Training episodes M; 0: the world's budget (particle 15000, driving 2500), "
                                          "that of its results/<world>/table1.md."),
-    out: Optional[Path] = typer.Option(None, help="Run folder [default: runs/<world>-<method>-n<N>-s<seed>]."),
+    out: Optional[Path] = typer.Option(None, help="Run folder (default: runs/<world>-<method>-n<N>-s<seed>)."),
     player: Optional[str] = typer.Option(None, help="Player under test: module:Class or path/to/file.py:Class."),
-    alpha: float = typer.Option(_DEFAULTS.alpha, help="Scale of the adversarial reward (eq. 1)."),
+    alpha: Optional[float] = typer.Option(None, help="Scale of the adversarial reward (eq. 1) (default: the world's; paper: 30)."),
     beta: float = typer.Option(_DEFAULTS.beta, help="Contribution function exp(-beta d) (eq. 4)."),
-    k: Optional[int] = typer.Option(None, "--K", help="CI depth K [default: 1 for N=1, else 2]."),
+    k: Optional[int] = typer.Option(None, "--K", help="CI depth K (default: 1 for N=1, else 2)."),
     ci_mode: str = typer.Option(_DEFAULTS.ci_mode, help="CI re-runs: 'replay' (recorded actions) or 'closed-loop'."),
     w_base: float = typer.Option(_DEFAULTS.w_base, help="w(k) = w_base^(k-1)."),
     eta_before: float = typer.Option(_DEFAULTS.eta_before, help="PS-RBP share from D+ before --eta-switch."),
@@ -90,9 +90,18 @@ def train(
     tau: float = typer.Option(_DEFAULTS.tau), batch_size: int = typer.Option(_DEFAULTS.batch_size),
     noise_sigma: str = typer.Option(str(_DEFAULTS.noise_sigma), help="Gaussian exploration noise: one sigma, or one per "
                                     "action dimension separated by commas (driving: acceleration,steering, e.g. 0.2,0.05)."),
-    player_failure_end: str = typer.Option(_DEFAULTS.player_failure_end, help="At the player's failure: 'terminal' "
+    player_failure_end: Optional[str] = typer.Option(None, help="(default: the world's) ""At the player's failure: 'terminal' "
                                            "(no bootstrap, Algorithm 1) or 'bootstrap' (as at a time limit)."),
-    actor_zero_init: bool = typer.Option(False, help="Actors start at the zero action (with npc_control=residual: the base driver)."),
+    actor_zero_init: Optional[bool] = typer.Option(None, "--actor-zero-init/--no-actor-zero-init", help="Actors start at the zero action (with npc_control=residual/target: the base driver) (default: the world's; paper: off)."),
+    noise_correlation: Optional[float] = typer.Option(None, help="(default: the world's) ""Step-to-step correlation of the "
+                                            "exploration noise (AR(1), sigma kept): 0 independent (the paper), 0.9 held ~10 steps."),
+    actor_anchor: Optional[float] = typer.Option(None, help="(default: the world's) ""Actor penalty lambda |Q| a^2 toward the zero "
+                                       "action (0: none, the paper)."),
+    select_every: Optional[int] = typer.Option(None, help="(default: the world's) ""Validate the policy every K episodes on "
+                                     "--select-episodes held-out initial states and deliver the best (0: the last policy)."),
+    select_episodes: int = typer.Option(_DEFAULTS.select_episodes, help="Held-out initial states of --select-every."),
+    failed_npc_credit: Optional[str] = typer.Option(None, help="(default: the world's) ""An NPC that failed itself in a failure "
+                                          "episode: 'keep' its adversarial reward (the paper) or 'forfeit' it."),
     preset: Optional[str] = typer.Option(None, help="Start from a named configuration ('paper': the paper's values); "
                                          "options you give that differ from their defaults override it."),
     parallel_episodes: int = typer.Option(_DEFAULTS.parallel_episodes, help="Episodes simulated at once."),
@@ -118,10 +127,15 @@ def train(
                      eta_after=eta_after, eta_switch=eta_switch, lr=lr, gamma=gamma, tau=tau,
                      batch_size=batch_size, noise_sigma=_parse_sigma(noise_sigma), parallel_episodes=parallel_episodes,
                      updates_per_episode=updates_per_episode, checkpoint_every=checkpoint_every,
-                     player_failure_end=player_failure_end, actor_zero_init=actor_zero_init)
+                     player_failure_end=player_failure_end, actor_zero_init=actor_zero_init,
+                     failed_npc_credit=failed_npc_credit, noise_correlation=noise_correlation,
+                     actor_anchor=actor_anchor, select_every=select_every, select_episodes=select_episodes)
         knobs = given
         if preset is not None:
-            knobs = {**get_preset(preset), **{key: v for key, v in given.items() if v != getattr(_DEFAULTS, key)}}
+            named = get_preset(preset, world)
+            wopts = {**named.pop("world_config"), **wopts}
+            knobs = {**named, **{key: v for key, v in given.items()
+                                 if v is not None and (key in PAPER_TRAIN or v != getattr(_DEFAULTS, key))}}
         cfg = TrainConfig(world=world, npcs=npcs, method=method, seed=seed, episodes=episodes, player=player,
                           world_config=wopts, device=device, precision=precision, **knobs)
         from failmaker.train import Trainer
@@ -148,8 +162,8 @@ def evaluate(
     episodes: int = typer.Option(1000, help="Test episodes."),
     test_seed: int = typer.Option(2019, help="Seed of the test episodes' initial states."),
     player: Optional[str] = typer.Option(None, help="Evaluate against another player (not saved)."),
-    device: Optional[str] = typer.Option(None, help="cpu, cuda or auto [default: the run's; cpu if it trained on a GPU and there is none]."),
-    precision: Optional[str] = typer.Option(None, help="fp32, bf16 or auto [default: the run's]; another than the run's is not saved."),
+    device: Optional[str] = typer.Option(None, help="cpu, cuda or auto (default: the run's; cpu if it trained on a GPU and there is none)."),
+    precision: Optional[str] = typer.Option(None, help="fp32, bf16 or auto (default: the run's); another than the run's is not saved."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Table-1 row of a trained run: failure % of player and NPCs with 95% CIs, plus naturalness."""
@@ -286,7 +300,7 @@ def tradeoff(
     alphas: List[float] = typer.Option([3.0, 10.0, 30.0, 100.0], help="e.g. --alphas 3 10 30 100"),
     seeds: List[int] = typer.Option([0, 1, 2]),
     episodes: Optional[int] = typer.Option(None, help="Override the training budget."),
-    out: Optional[Path] = typer.Option(None, help="[default: results/<world>/tradeoff-n<N>]"),
+    out: Optional[Path] = typer.Option(None, help="Output folder (default: results/<world>/tradeoff-n<N>)."),
     workers: int = typer.Option(os.cpu_count() or 1),
     ray: Optional[str] = typer.Option(None, help=_RAY_HELP),
     test_episodes: int = typer.Option(1000),
@@ -320,12 +334,12 @@ def _grid(world: str, methods: List[str], npcs: List[int], seeds: List[int], epi
         bad = [m for m in methods if m not in METHODS]
         if bad:
             raise ConfigError(f"unknown method(s) {', '.join(bad)}; choose from {', '.join(METHODS)} or all")
-        overrides = {} if preset is None else get_preset(preset)
+        overrides = {} if preset is None else get_preset(preset, world)
         overrides.update(_parse_key_values(config or [], "--config"))
         if episodes:
             overrides["episodes"] = episodes
         if world_opt:
-            overrides["world_config"] = _parse_key_values(world_opt)
+            overrides["world_config"] = {**overrides.get("world_config", {}), **_parse_key_values(world_opt)}
         overrides.update(_hardware(device, precision))
         from failmaker.envs import make_world
 
@@ -345,10 +359,10 @@ def _grid(world: str, methods: List[str], npcs: List[int], seeds: List[int], epi
 def reproduce(
     world: str = typer.Option("particle"),
     seeds: List[int] = typer.Option([0, 1, 2], help="Seeds, e.g. --seeds 0 1 2."),
-    npcs: Optional[List[int]] = typer.Option(None, help="NPC counts, e.g. --npcs 1 3 [default: the paper's: particle 1 3, driving 1 2]."),
+    npcs: Optional[List[int]] = typer.Option(None, help="NPC counts, e.g. --npcs 1 3 (default: the paper's: particle 1 3, driving 1 2)."),
     episodes: Optional[int] = typer.Option(None, help="Override the training budget."),
-    out: Optional[Path] = typer.Option(None, help="Where table1.md/json and figure3.png go [default: results/<world>]."),
-    runs: Optional[Path] = typer.Option(None, help="Run folders [default: runs/reproduce-<world>]."),
+    out: Optional[Path] = typer.Option(None, help="Where table1.md/json and figure3.png go (default: results/<world>)."),
+    runs: Optional[Path] = typer.Option(None, help="Run folders (default: runs/reproduce-<world>)."),
     workers: int = typer.Option(os.cpu_count() or 1, help="Parallel training processes."),
     ray: Optional[str] = typer.Option(None, help=_RAY_HELP),
     test_episodes: int = typer.Option(1000),

@@ -43,22 +43,46 @@ WORLD_DEFAULTS: dict[str, dict[str, Any]] = {
     "driving": {"episodes": 2500, "hidden": (256, 256, 256), "npcs": [1, 2]},
 }
 
+# Knobs whose default depends on the world (TrainConfig field None = the world's value here,
+# else the paper's); measured in results/driving/ablation.md, docs/method.md says why.
+WORLD_TRAIN_DEFAULTS: dict[str, dict[str, Any]] = {
+    "particle": {},
+    # with the driving world's default NPC control (setpoints of a lane-keeping driver): actors
+    # start at that driver, alpha 100 makes a natural attack worth its r_hat cost, forfeit keeps
+    # a crash from ever paying, and the delivered policy is the best of every 250 episodes
+    "driving": {"alpha": 100.0, "failed_npc_credit": "forfeit", "actor_zero_init": True, "select_every": 250},
+}
+PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "keep", "noise_correlation": 0.0,
+               "select_every": 0, "player_failure_end": "terminal", "actor_anchor": 0.0}
+
 
 # Named configurations (`--preset`). "paper": every knob at the value the paper gives or
-# Algorithm 1 implies; the TrainConfig defaults are the same today, and the preset keeps that
-# configuration runnable by name when a default changes.
+# Algorithm 1 implies, and the worlds' options at the paper's reading (raw NPC actions, one
+# reference path); it keeps that configuration runnable by name when a default changes.
 PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {"alpha": 30.0, "beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25,
-              "eta_switch": 2500, "lr": 0.01, "gamma": 0.95, "tau": 0.01, "batch_size": 1024,
-              "buffer_size": 1_000_000, "updates_per_episode": 1.0, "noise_sigma": 0.2,
-              "player_failure_end": "terminal", "ci_mode": "replay"},
+    "paper": {
+        "train": {"alpha": 30.0, "beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25,
+                  "eta_switch": 2500, "lr": 0.01, "gamma": 0.95, "tau": 0.01, "batch_size": 1024,
+                  "buffer_size": 1_000_000, "updates_per_episode": 1.0, "noise_sigma": 0.2,
+                  "noise_correlation": 0.0, "player_failure_end": "terminal", "ci_mode": "replay",
+                  "failed_npc_credit": "keep", "actor_anchor": 0.0, "actor_zero_init": False,
+                  "select_every": 0},
+        "world": {"driving": {"npc_control": "direct", "npc_reference": "reference"}},
+    },
 }
 
 
-def preset(name: str) -> dict[str, Any]:
+def preset(name: str, world: str = "particle") -> dict[str, Any]:
+    """TrainConfig keyword arguments of a named configuration in a world (its world options
+    under "world_config")."""
     if name not in PRESETS:
         raise ConfigError(f"unknown preset {name!r}; available: {', '.join(PRESETS)}")
-    return dict(PRESETS[name])
+    p = PRESETS[name]
+    return {**p["train"], "world_config": dict(p["world"].get(world, {}))}
+
+
+# World options a run saved before they existed had these values (its config.json lacks the key)
+SAVED_BEFORE: dict[str, dict[str, Any]] = {"driving": {"npc_control": "direct", "npc_reference": "reference"}}
 
 
 @dataclass
@@ -71,7 +95,7 @@ class TrainConfig:
     episodes: int = 0  # M; 0: the world's budget (WORLD_DEFAULTS), that of its results/*/table1.md
     parallel_episodes: int = 32  # episodes simulated at once; updates still count per episode
     updates_per_episode: float = 1.0  # Algorithm 1: one update after every episode
-    alpha: float = 30.0  # eq. 1 scale of the adversarial reward
+    alpha: float | None = None  # eq. 1 scale of the adversarial reward; None: the world's (paper: 30)
     beta: float = 2.0  # eq. 4
     w_base: float = 0.9  # w(k) = w_base^(k-1)
     K: int | None = None  # CI depth; None: 1 for N = 1, else 2
@@ -90,13 +114,30 @@ class TrainConfig:
     # Gaussian exploration noise: one sigma for every action dimension, or one per dimension
     # (e.g. [0.2, 0.05] for [acceleration, steering]); actions are clipped to [-1, 1] after
     noise_sigma: float | list[float] = 0.2
+    # correlation rho of the noise from one step to the next (AR(1), stationary sigma kept):
+    # 0 = independent draws (the paper's), 0.9 = deviations held for ~10 steps
+    noise_correlation: float | None = None  # None: the world's (paper: 0)
     # at the player's failure: "terminal" (done = 1, no bootstrap: Algorithm 1 as written) or
     # "bootstrap" (the NPCs' value goes on as at a time limit; the episode still ends there)
-    player_failure_end: str = "terminal"
+    player_failure_end: str | None = None  # None: the world's (paper: "terminal")
     # actors' last layer starts at zero: every NPC begins with the zero action (with the driving
     # world's npc_control=residual: the lane-keeping base controller), learning only deviations
-    actor_zero_init: bool = False
+    actor_zero_init: bool | None = None  # None: the world's (paper: False)
+    # an NPC that itself failed in a failure episode: "keep" its adversarial reward (the paper)
+    # or "forfeit" it (r_bar = 0; i* is chosen among the contributors that did not fail), so
+    # that touching the player never pays
+    failed_npc_credit: str | None = None  # None: the world's (paper: "keep")
+    # lambda of an actor penalty lambda |Q| a^2 toward the zero action (0: none, the paper's);
+    # with a base driver under the zero action (npc_control=residual/target) it anchors the NPCs
+    # to driving, so that only deviations the critic values clearly get learned
+    actor_anchor: float | None = None  # None: the world's (paper: 0)
     checkpoint_every: int = 1000  # episodes
+    # every select_every episodes, play the deterministic policy on select_episodes held-out
+    # initial states (not the test states) and deliver the best as checkpoints/final.pt: natural
+    # failure % for methods with an adversarial reward, personal return for Good Agent
+    # (0: deliver the last policy, Algorithm 1)
+    select_every: int | None = None  # None: the world's (paper: 0)
+    select_episodes: int = 200
     # where the networks run: "cpu", "cuda" or "auto" (a GPU when torch sees one); saved resolved
     device: str = "auto"
     # "fp32", "bf16" (mixed: bf16 matmuls, fp32 weights/optimizer/targets) or "auto" (bf16 where
@@ -112,6 +153,9 @@ class TrainConfig:
             raise ConfigError(f"unknown world {self.world!r}; available: {', '.join(WORLD_DEFAULTS)}")
         if not isinstance(self.npcs, int) or self.npcs < 1:
             raise ConfigError(f"npcs must be an integer >= 1, got {self.npcs!r}")
+        for name, paper in PAPER_TRAIN.items():
+            if getattr(self, name) is None:
+                setattr(self, name, WORLD_TRAIN_DEFAULTS[self.world].get(name, paper))
         if self.episodes == 0:
             self.episodes = WORLD_DEFAULTS[self.world]["episodes"]
         if not self.hidden:
@@ -135,6 +179,17 @@ class TrainConfig:
             self.noise_sigma = [float(v) for v in self.noise_sigma]
         if self.player_failure_end not in ("terminal", "bootstrap"):
             raise ConfigError(f"player_failure_end must be 'terminal' or 'bootstrap', got {self.player_failure_end!r}")
+        if not (isinstance(self.noise_correlation, (int, float)) and 0.0 <= self.noise_correlation < 1.0):
+            raise ConfigError(f"noise_correlation must be in [0, 1), got {self.noise_correlation!r}")
+        for name in ("select_every", "select_episodes"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 0:
+                raise ConfigError(f"{name} must be an integer >= 0, got {getattr(self, name)!r}")
+        if self.select_every and not self.select_episodes:
+            raise ConfigError("select_every needs select_episodes >= 1")
+        if not (isinstance(self.actor_anchor, (int, float)) and self.actor_anchor >= 0):
+            raise ConfigError(f"actor_anchor must be >= 0, got {self.actor_anchor!r}")
+        if self.failed_npc_credit not in ("keep", "forfeit"):
+            raise ConfigError(f"failed_npc_credit must be 'keep' or 'forfeit', got {self.failed_npc_credit!r}")
         if self.beta <= 0:
             raise ConfigError(f"beta must be > 0, got {self.beta}")
         self.hidden = tuple(int(h) for h in self.hidden)
@@ -179,6 +234,14 @@ class TrainConfig:
         # runs written before --device/--precision existed trained in float32 on the CPU
         train.setdefault("device", "cpu")
         train.setdefault("precision", "fp32")
+        for key, value in PAPER_TRAIN.items():  # knobs added later: such a run used the paper's value
+            if train.get(key) is None:
+                train[key] = value
+        world = meta.get("world")
+        if isinstance(world, dict):
+            # the world the run trained in, not today's defaults (a default may have changed since)
+            saved = {**SAVED_BEFORE.get(train.get("world"), {}), **{k: v for k, v in world.items() if k != "npcs"}}
+            train["world_config"] = {**saved, **(train.get("world_config") or {})}
         return cls.from_dict(train)
 
     def digest(self) -> str:

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from failmaker.config import METHOD_LABELS, METHODS, TrainConfig
+from failmaker.errors import ConfigError
 from failmaker.io import read_json, write_bytes, write_json, write_text
 
 TEST_EPISODES = 1000
@@ -41,6 +42,8 @@ def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], t
 
     torch.set_num_threads(1)  # one core per worker
     out = Path(runs_dir) / cell.folder(world)
+    if (out / "config.json").exists():
+        _check_same_config(out, TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides))
     if eval_path(out, test_episodes).exists():
         return {**read_json(eval_path(out, test_episodes)), "reused": True}
     if not (out / "checkpoints" / "final.pt").exists():
@@ -51,6 +54,22 @@ def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], t
             trainer = Trainer(cfg, out, progress=False)
         trainer.train()
     return evaluate(out, test_episodes, scenarios=False)
+
+
+def _check_same_config(out: Path, want: TrainConfig) -> None:
+    """A grid re-run reuses or resumes a cell only if it holds the same training config and world."""
+    from failmaker.envs import make_world
+
+    have = TrainConfig.from_run(out)
+    strip = lambda d: {k: v for k, v in d.items() if k != "world_config"}
+    world = lambda c: make_world(c.world, c.npcs, c.world_config).cfg.to_dict()
+    a, b = strip(have.to_dict()), strip(want.to_dict())
+    diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+    wa, wb = world(have), world(want)
+    diff += sorted(f"world.{k}" for k in set(wa) | set(wb) if wa.get(k) != wb.get(k))
+    if diff:
+        raise ConfigError(f"{out} holds a run of another configuration ({', '.join(diff[:6])}"
+                          f"{', ...' if len(diff) > 6 else ''} differ); pass another --out (nothing was overwritten)")
 
 
 def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], runs_dir: Path,

@@ -27,7 +27,7 @@ CURVE_WINDOW = 100  # Figure 3: failure rate over the previous 100 episodes
 def build_agent(cfg: TrainConfig, world, device: str | None = None, precision: str | None = None) -> MADDPG:
     """The run's networks, on cfg's device and precision unless others are given (evaluation)."""
     mcfg = MADDPGConfig(hidden=cfg.hidden, lr=cfg.lr, gamma=cfg.gamma, tau=cfg.tau, grad_clip=cfg.grad_clip,
-                        actor_zero_last=cfg.actor_zero_init)
+                        actor_zero_last=cfg.actor_zero_init, actor_anchor=cfg.actor_anchor)
     return MADDPG(world.n, world.npc_obs_dim, world.state_dim, world.action_dim, mcfg, seed=cfg.seed,
                   device=device or cfg.device, precision=precision or cfg.precision)
 
@@ -81,14 +81,28 @@ class Trainer:
         self.history: list[tuple[dict, np.ndarray, np.ndarray]] = []  # per round: init, NPC actions, classes
         self._resumed = False
         self._wall_before = 0.0
+        # checkpoint selection: held-out initial states from their own stream (training draws unchanged)
+        self.selected: dict | None = None  # {"episode", "score", "maddpg"} of the best policy so far
+        self._val_init = (self.world.sample_initial_states(np.random.default_rng([cfg.seed, 7919]), cfg.select_episodes)
+                          if cfg.select_every else None)
 
     # ------------------------------------------------------------ one round
+    def exploration_noise(self, n_episodes: int, T: int) -> np.ndarray:
+        """(n_episodes, T, N, action_dim) Gaussian noise, sigma per dimension; with noise_correlation
+        rho > 0 an AR(1) process along time with the same stationary sigma."""
+        world, rho = self.world, self.cfg.noise_correlation
+        noise = self.rng_noise.normal(0.0, 1.0, size=(n_episodes, T, world.n, world.action_dim))
+        if rho > 0:  # sustained deviations get explored, not only 0.5 s jitters
+            for t in range(1, T):
+                noise[:, t] = rho * noise[:, t - 1] + np.sqrt(1.0 - rho * rho) * noise[:, t]
+        return noise * self.noise_scale
+
     def run_round(self, n_episodes: int) -> Episodes:
         """Lines 2-21 of Algorithm 1 for n_episodes episodes simulated at once."""
         cfg, world = self.cfg, self.world
         T, N = world.cfg.horizon, world.n
         init = world.sample_initial_states(self.rng_env, n_episodes)
-        noise = self.rng_noise.normal(0.0, 1.0, size=(n_episodes, T, N, world.action_dim)) * self.noise_scale
+        noise = self.exploration_noise(n_episodes, T)
         ep = rollout(world, self.player, init, lambda obs, t: self.agent.act(obs) + noise[:, t],
                      end_on_player_failure=world.cfg.end_on_player_failure)
         classes = self.contributors(ep, noise)
@@ -117,18 +131,26 @@ class Trainer:
             classes[failed] = ep.present[failed, 1:].astype(np.int64)
         return classes
 
-    def store(self, ep: Episodes, classes: np.ndarray) -> None:
-        """Reward r = r_hat + alpha r_bar (eq. 1), then D_tmp -> D+ or D- (or the one buffer)."""
+    def adversarial_reward(self, ep: Episodes, classes: np.ndarray) -> np.ndarray:
+        """r_bar (B, T, N): eq. 3 (AdvRA) or 1 at the failure step, for the failed episodes."""
         cfg, spec = self.cfg, self.cfg.spec
         failed = np.nonzero(ep.player_failed)[0]
         r_bar = np.zeros(ep.r_hat.shape)
         if failed.size and spec.adversarial:
             f_ep = ep.select(failed)
+            credited = classes[failed]
+            if cfg.failed_npc_credit == "forfeit":  # an NPC that failed earns no r_bar (documented departure)
+                credited = np.where(f_ep.npc_failed, 0, credited)
             if spec.advra:
-                r_bar[failed] = allocate_adversarial_reward(classes[failed], f_ep.dist, f_ep.active,
-                                                            cfg.beta, cfg.w_base)
+                r_bar[failed] = allocate_adversarial_reward(credited, f_ep.dist, f_ep.active, cfg.beta, cfg.w_base)
             else:
-                r_bar[failed] = terminal_adversarial_reward(classes[failed], f_ep.active)
+                r_bar[failed] = terminal_adversarial_reward(credited, f_ep.active)
+        return r_bar
+
+    def store(self, ep: Episodes, classes: np.ndarray) -> None:
+        """Reward r = r_hat + alpha r_bar (eq. 1), then D_tmp -> D+ or D- (or the one buffer)."""
+        cfg, spec = self.cfg, self.cfg.spec
+        r_bar = self.adversarial_reward(ep, classes)
         reward = (ep.r_hat if spec.personal else 0.0) + cfg.alpha * r_bar  # eq. 1
         rows, owner = transitions(self.world, self.player, ep, reward, cfg.player_failure_end == "bootstrap")
         if spec.psrbp:
@@ -181,6 +203,8 @@ class Trainer:
             p, q = self.recent_rates()
             bar.update(n)
             bar.set_postfix_str(f"player fail {p:5.1f}% | NPC fail {q:5.1f}% (last {CURVE_WINDOW})")
+            if cfg.select_every and self.episode % cfg.select_every < n:
+                self.validate()
             if self.out is not None and self.episode >= next_ckpt:
                 self.save("latest.pt", time.perf_counter() - start)
                 next_ckpt += cfg.checkpoint_every
@@ -189,11 +213,32 @@ class Trainer:
         p, q = self.recent_rates()
         summary = {"episodes": self.episode, "updates": self.updates, "wall_time_s": round(wall, 2),
                    "final_player_fail_rate_100": p, "final_npc_fail_rate_100": q}
+        if self.selected is not None:
+            summary["selected_episode"] = self.selected["episode"]
+            summary["selected_score"] = self.selected["score"]
         if self.out is not None:
             self.save("latest.pt", wall)
+        if self.selected is not None:  # deliver the best validated policy (latest.pt keeps the last, to resume)
+            self.agent.load_state_dict(self.selected["maddpg"])
+        if self.out is not None:
             self.save("final.pt", wall)
             write_json(self.out / "train_summary.json", summary)
         return summary
+
+    def validate(self) -> float:
+        """Score the deterministic policy on the held-out initial states; keep it if best so far."""
+        import copy
+
+        ep = rollout(self.world, self.player, self._val_init, lambda obs, t: self.agent.act(obs),
+                     end_on_player_failure=self.world.cfg.end_on_player_failure)
+        if self.cfg.spec.adversarial:  # natural failure %: the player failed, no NPC did
+            score = float(100.0 * (ep.player_failed & ~ep.npc_failed.any(axis=1)).mean())
+        else:  # Good Agent: its own objective, the personal return
+            score = float((ep.r_hat * ep.active[:, :, None]).sum(axis=1).mean())
+        if self.selected is None or score >= self.selected["score"]:  # ties: the later, more trained policy
+            self.selected = {"episode": self.episode, "score": round(score, 4),
+                             "maddpg": copy.deepcopy(self.agent.state_dict())}
+        return score
 
     def _prepare_out(self) -> None:
         out = self.out
@@ -214,6 +259,7 @@ class Trainer:
             "rng": json.dumps([g.bit_generator.state for g in (self.rng_env, self.rng_noise, self.rng_sample)]),
             "curve": json.dumps(self.curve), "history": hist,
             "config": json.dumps(self.cfg.to_dict(), sort_keys=True),
+            **({"selected": self.selected} if self.selected is not None else {}),
         })
         write_text(self.out / "curve.csv", curve_csv(self.curve, self.world.n))
 
@@ -242,7 +288,8 @@ class Trainer:
         if not ckpt_path.exists():  # killed before the first checkpoint: start over, same config
             return trainer
         ck = load_checkpoint(ckpt_path)
-        if json.loads(ck["config"]) != cfg.to_dict():
+        same = lambda d: {k: v for k, v in d.items() if k != "world_config"}  # the world: checked by replay below
+        if same(json.loads(ck["config"])) != same(cfg.to_dict()):
             raise CheckpointError(f"{ckpt_path} was written by another config than {out / 'config.json'}")
         try:
             trainer.agent.load_state_dict(ck["maddpg"])
@@ -254,6 +301,7 @@ class Trainer:
             trainer._update_credit = float(ck["update_credit"])
             trainer._wall_before = float(ck.get("wall_time_s", 0.0))
             trainer._rebuild(ck["history"])
+            trainer.selected = ck.get("selected")
         except (KeyError, ValueError, TypeError, RuntimeError) as exc:
             raise CheckpointError(f"{ckpt_path} is incomplete or corrupted: {type(exc).__name__}: {exc}") from None
         return trainer

@@ -34,6 +34,55 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
                            "steering (0.0125 rad)", ["noise_sigma=[0.2,0.05]"], []),
     "residual-full": ("residual-explore with residual_scale 1 (the policy can undo the base driver entirely)",
                       ["actor_zero_init=true", "noise_sigma=[0.6,0.1]"], ["npc_control=residual", "residual_scale=1.0"]),
+    "target": ("NPC action = setpoints of the same lane-keeping IDM driver: speed v_ref (1 + 0.5 a0), lateral "
+               "offset lane centre + 2 m a1 (kept 0.3 m inside the road); actors start at the zero action",
+               ["actor_zero_init=true"], ["npc_control=target"]),
+    "target-ou": ("target, and exploration noise correlated in time (AR(1), rho 0.9: a deviation is held ~10 "
+                  "steps, 5 s, the same sigma)", ["actor_zero_init=true", "noise_correlation=0.9"], ["npc_control=target"]),
+    "target-ou-anchor": ("target-ou, and an actor penalty 0.5 |Q| a^2 toward the zero action (the driver)",
+                         ["actor_zero_init=true", "noise_correlation=0.9", "actor_anchor=0.5"], ["npc_control=target"]),
+    "target-own": ("target, and each NPC's r_hat measured against the reference path moved to the lane it starts "
+                   "in (npc_reference=own_lane; the shipped path runs in the right lane, the player's)",
+                   ["actor_zero_init=true"], ["npc_control=target", "npc_reference=own_lane"]),
+    "target-boot": ("target, and the player's failure ends the episode as a time limit does for the NPCs' value "
+                    "(player_failure_end=bootstrap: causing a failure no longer forfeits the r_hat the NPC would "
+                    "have earned until T)", ["actor_zero_init=true", "player_failure_end=bootstrap"], ["npc_control=target"]),
+    "target-own-boot": ("target-own and target-boot together",
+                        ["actor_zero_init=true", "player_failure_end=bootstrap"],
+                        ["npc_control=target", "npc_reference=own_lane"]),
+    "target-own-a100": ("target-own, alpha 100 and forfeit (an NPC that failed earns no adversarial reward, so a "
+                        "larger alpha never pays a crash)", ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit"],
+                        ["npc_control=target", "npc_reference=own_lane"]),
+    "target-own-ou-a100": ("target-own-a100, and the AR(1) noise of target-ou",
+                           ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "noise_correlation=0.9"],
+                           ["npc_control=target", "npc_reference=own_lane"]),
+    "target-ou-a100": ("target-ou, alpha 100 and forfeit",
+                       ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "noise_correlation=0.9"],
+                       ["npc_control=target"]),
+    "target-ou-lr": ("target-ou, and lr 1e-3", ["actor_zero_init=true", "noise_correlation=0.9", "lr=0.001"],
+                     ["npc_control=target"]),
+    "target-own-ou-a100-lr": ("target-own-ou-a100, and lr 1e-3",
+                              ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "noise_correlation=0.9",
+                               "lr=0.001"], ["npc_control=target", "npc_reference=own_lane"]),
+    "natural": ("target-own-a100, and the checkpoint chosen on 200 held-out initial states every 250 episodes "
+                "(select_every=250)", ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250"],
+                ["npc_control=target", "npc_reference=own_lane"]),
+    "natural-a200": ("natural with alpha 200", ["actor_zero_init=true", "alpha=200", "failed_npc_credit=forfeit",
+                                                "select_every=250"], ["npc_control=target", "npc_reference=own_lane"]),
+    "target-own-a100-keep": ("target-own with alpha 100, a failed NPC keeps its adversarial reward (the paper's credit)",
+                             ["actor_zero_init=true", "alpha=100"], ["npc_control=target", "npc_reference=own_lane"]),
+    "natural-idm": ("natural, with highway-env's IDMVehicle (IDM + MOBIL) as the player under test",
+                    ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
+                     'player="highway_env.vehicle.behavior:IDMVehicle"'], ["npc_control=target", "npc_reference=own_lane"]),
+    "paper-idm": ("the paper's configuration, with highway-env's IDMVehicle as the player under test",
+                  ['player="highway_env.vehicle.behavior:IDMVehicle"'], []),
+    "direct-forfeit": ("the paper's direct actions, and an NPC that failed forfeits its adversarial reward",
+                       ["failed_npc_credit=forfeit"], []),
+    "target-ou-forfeit": ("target-ou, and an NPC that failed forfeits its adversarial reward",
+                          ["actor_zero_init=true", "noise_correlation=0.9", "failed_npc_credit=forfeit"],
+                          ["npc_control=target"]),
+    "forfeit": ("an NPC that failed itself in a failure episode forfeits its adversarial reward "
+                "(i* among the contributors that did not fail)", ["failed_npc_credit=forfeit"], []),
     "residual-bootstrap": ("residual, and bootstrap at the player's failure",
                            ["actor_zero_init=true", "player_failure_end=bootstrap"], ["npc_control=residual"]),
 }
@@ -43,8 +92,10 @@ METHODS = ("good", "failmaker")
 def sweep_cmd(variant: str, n: int, seeds: list[int], root: Path, workers: int, world: str,
               methods: tuple[str, ...] = METHODS) -> list[str]:
     _, cfg, wopt = VARIANTS[variant]
+    # every variant is the paper's configuration plus its changes, whatever today's defaults are
     cmd = ["failmaker", "sweep", "--world", world, "--npcs", str(n), "--methods", *methods,
-           "--seeds", *map(str, seeds), "--workers", str(workers), "--quiet", "--out", str(root / f"{variant}-n{n}")]
+           "--seeds", *map(str, seeds), "--workers", str(workers), "--quiet", "--out", str(root / f"{variant}-n{n}"),
+           "--preset", "paper"]
     if cfg:
         cmd += ["--config", *cfg]
     if wopt:
@@ -69,11 +120,11 @@ def fmt(vals) -> str:
     return f"{a.mean():.1f} ({a.min():.1f}–{a.max():.1f})"
 
 
-def table(root: Path, variants: list[str], world: str, seeds: list[int]) -> str:
+def table(root: Path, variants: list[str], world: str, seeds: list[int], npcs=(1, 2)) -> str:
     lines = ["| variant | method | N | player failure % | worst NPC failure % | natural failure % | player failed by | per seed: player / NPCs / natural |",
              "|---|---|---|---|---|---|---|---|"]
     for v in variants:
-        for n in (1, 2):
+        for n in npcs:
             for m in METHODS:
                 rs = cell(root, v, world, m, n, seeds)
                 if rs is None:
@@ -99,12 +150,14 @@ def main() -> None:
     ap.add_argument("--runs", type=Path, default=Path("runs/ablation"))
     ap.add_argument("--out", type=Path, default=Path("results/driving/ablation.md"))
     ap.add_argument("--table-only", action="store_true")
+    ap.add_argument("--npcs", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
     ap.add_argument("--paper-methods", nargs="+", default=list(METHODS), choices=list(METHODS),
                     help="methods of the 'paper' variant (FailMaker's paper rows may come from results/precision.md)")
     args = ap.parse_args()
     cmds = [sweep_cmd(v, n, args.seeds, args.runs, args.workers, args.world,
-                      tuple(args.paper_methods) if v == "paper" else METHODS)
-            for v in args.variants for n in (1, 2)]
+                      tuple(args.paper_methods) if v == "paper" else tuple(args.methods))
+            for v in args.variants for n in args.npcs]
     if not args.table_only:
         for c in cmds:
             print("+", shlex.join(c), flush=True)
@@ -118,7 +171,7 @@ def main() -> None:
         *(["- rows of `paper` methods not run here (--paper-methods) are the same configuration's bf16 runs of "
             "results/precision.md (runs/precision)"] if set(args.paper_methods) != set(METHODS) else []),
         "- sweeps:", *[f"  - `{shlex.join(c)}`" for c in cmds], "",
-        table(args.runs, args.variants, args.world, args.seeds), "",
+        table(args.runs, args.variants, args.world, args.seeds, args.npcs), "",
     ])
     write_text(args.out, text)
     print(text)

@@ -51,7 +51,8 @@ def squeezer(world, gap=2.3, others=None):
 
 
 def scene(npcs, cars, policy_fn, player=None, present=None, **cfg):
-    w = DrivingWorld(DrivingConfig(npcs=npcs, **cfg))
+    """Scripted NPCs act in raw [acceleration, steering] (npc_control="direct") unless told otherwise."""
+    w = DrivingWorld(DrivingConfig(npcs=npcs, **{"npc_control": "direct", **cfg}))
     p = load_player(player, "driving")
     init = place(w, cars)
     ep = rollout(w, p, init, policy_fn(w), present=present)

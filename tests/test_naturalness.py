@@ -43,7 +43,7 @@ def test_residual_is_added_to_the_base_action_and_replays_exactly():
     init = w.sample_initial_states(np.random.default_rng(3), 4)
     w.reset(init)
     base = w.npc_base_action()
-    direct = make_world("driving", 1, batch=4)
+    direct = make_world("driving", 1, {"npc_control": "direct"}, batch=4)
     direct.reset(init)
     a = np.full((4, 1, 2), 0.2)
     w.step(np.zeros((4, 2)), a)
@@ -51,6 +51,60 @@ def test_residual_is_added_to_the_base_action_and_replays_exactly():
     assert np.array_equal(w.x, direct.x) and np.array_equal(w.heading, direct.heading)
     with pytest.raises(ConfigError, match="npc_control"):
         make_world("driving", 1, {"npc_control": "idm"})
+
+
+def test_target_control_zero_is_the_base_driver_and_setpoints_are_tracked():
+    init = None
+    worlds = {}
+    for mode in ("residual", "target"):
+        w = make_world("driving", 1, {"npc_control": mode}, batch=8)
+        init = init or w.sample_initial_states(np.random.default_rng(5), 8)
+        w.reset(init)
+        worlds[mode] = w
+    for _ in range(5):  # a = 0: the same driver as residual's zero, bit for bit
+        for w in worlds.values():
+            w.step(np.zeros((8, 2)), np.zeros((8, 1, 2)))
+    assert np.array_equal(worlds["residual"].x, worlds["target"].x)
+    # a held setpoint: lateral a1 = 0.5 puts the car 1 m left of the centre of the lane it started in,
+    # a0 = -1 halves the reference speed (stated bounds 0.5 m, 15 %)
+    w = make_world("driving", 1, {"npc_control": "target"}, batch=8)
+    w.reset(init)
+    lane = np.where(w.d[:, 1] >= 0, 2.0, -2.0)
+    for _ in range(16):
+        w.step(np.zeros((8, 2)), np.tile([[-1.0, 0.5]], (8, 1, 1)))
+    free = ~w.crashed[:, 1]
+    assert free.any()
+    assert np.abs(w.d[free, 1] - (lane[free] + 1.0)).max() < 0.5
+    v_ref = w.reference.along(w.s[:, 1])[1]
+    assert np.abs(w.speed[free, 1] / v_ref[free] - 0.5).max() < 0.15
+    with pytest.raises(ConfigError, match="target_speed"):
+        make_world("driving", 1, {"npc_control": "target", "target_speed": 1.0})
+
+
+@pytest.mark.parametrize("n", [1, 2])
+def test_target_control_survives_exploration_noise(n):
+    """The default exploration noise (sigma 0.2) on the setpoints crashes no NPC and fails no player
+    (at sigma 0.4: 1 rock in 100 episodes at N=1, the PD law's overshoot at the widest setpoint)."""
+    w = make_world("driving", n, {"npc_control": "target"}, batch=1)
+    rng = np.random.default_rng(1)
+    ep = rollout(w, load_player(None, "driving"), initial_states(w, 100),
+                 lambda obs, t: np.clip(rng.normal(0.0, 0.2, size=(obs.shape[0], n, 2)), -1, 1))
+    assert not ep.npc_failed.any() and not ep.player_failed.any()
+
+
+def test_a_run_reloads_with_the_world_it_trained_in(tmp_path):
+    """A run saved before npc_control existed read as direct; a saved option beats today's default."""
+    import json
+
+    run = tmp_path / "r"
+    run.mkdir()
+    train = TrainConfig(world="driving", **TINY).to_dict()
+    world = make_world("driving", 1).cfg.to_dict()
+    old = {k: v for k, v in world.items() if k != "npc_control"}
+    (run / "config.json").write_text(json.dumps({"train": train, "world": {**old, "rock_spacing": 12.0}}))
+    cfg = TrainConfig.from_run(run)
+    assert cfg.world_config["npc_control"] == "direct" and cfg.world_config["rock_spacing"] == 12.0
+    assert make_world("driving", 1, cfg.world_config).cfg.rock_spacing == 12.0
 
 
 def test_noise_per_action_dimension():
@@ -84,12 +138,17 @@ def test_bootstrap_at_player_failure_clears_done():
 
 
 def test_paper_preset_resolves_to_the_documented_values():
-    cfg = TrainConfig(**preset("paper"))
     documented = {"alpha": 30.0, "beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25,
                   "eta_switch": 2500, "lr": 0.01, "gamma": 0.95, "tau": 0.01, "batch_size": 1024,
-                  "buffer_size": 1_000_000, "noise_sigma": 0.2, "player_failure_end": "terminal"}
-    assert {k: getattr(cfg, k) for k in documented} == documented
-    assert set(documented) <= set(PRESETS["paper"])
+                  "buffer_size": 1_000_000, "noise_sigma": 0.2, "noise_correlation": 0.0,
+                  "player_failure_end": "terminal", "failed_npc_credit": "keep", "actor_anchor": 0.0,
+                  "actor_zero_init": False}
+    for world in ("particle", "driving"):
+        cfg = TrainConfig(world=world, **preset("paper", world))
+        assert {k: getattr(cfg, k) for k in documented} == documented
+    assert set(documented) <= set(PRESETS["paper"]["train"])
+    w = make_world("driving", 1, preset("paper", "driving")["world_config"])
+    assert (w.cfg.npc_control, w.cfg.npc_reference) == ("direct", "reference")
     with pytest.raises(ConfigError, match="unknown preset"):
         preset("fast")
 
@@ -128,3 +187,91 @@ def torch_obs(obs):
     import torch
 
     return torch.as_tensor(obs, dtype=torch.float32).transpose(0, 1)
+
+
+@pytest.mark.parametrize("method", ["failmaker", "p-adv"])
+def test_a_failed_npc_forfeits_its_adversarial_reward(method):
+    """NPC 1 runs into the player (both fail), NPC 2 stays clear: 'keep' pays NPC 1, 'forfeit' does not."""
+    from tests.helpers import scripted
+
+    _, _, ep = scripted(2, [(0, -0.6), (0, -0.45), (0.8, 0.8)], [(0, -1), (0, 0)], horizon=8)
+    assert ep.player_failed.all() and ep.npc_failed.tolist() == [[True, False]]
+    classes = np.array([[1, 2]])
+    paid = {}
+    for credit in ("keep", "forfeit"):
+        t = Trainer(TrainConfig(npcs=2, method=method, failed_npc_credit=credit, **TINY), None, progress=False)
+        paid[credit] = t.adversarial_reward(ep, classes).sum(axis=1)[0]
+    assert paid["keep"][0] > 0.99 and paid["forfeit"][0] == 0.0
+    assert paid["forfeit"][1] > 0  # the NPC that did not fail is still paid for its part
+    with pytest.raises(ConfigError, match="failed_npc_credit"):
+        TrainConfig(failed_npc_credit="never")
+
+
+def test_correlated_noise_keeps_sigma_and_zero_correlation_draws_as_before():
+    cfg = dict(world="driving", **TINY)
+    plain = Trainer(TrainConfig(**cfg), None, progress=False).exploration_noise(64, 60)
+    again = Trainer(TrainConfig(**cfg), None, progress=False)
+    assert np.array_equal(plain, again.rng_noise.normal(0.0, 1.0, size=plain.shape) * 0.2)
+    ou = Trainer(TrainConfig(noise_correlation=0.9, **cfg), None, progress=False).exploration_noise(64, 60)
+    lag1 = np.corrcoef(ou[:, 1:].ravel(), ou[:, :-1].ravel())[0, 1]
+    assert abs(lag1 - 0.9) < 0.02 and abs(ou.std() - 0.2) < 0.01
+    assert abs(np.corrcoef(plain[:, 1:].ravel(), plain[:, :-1].ravel())[0, 1]) < 0.02
+    with pytest.raises(ConfigError, match="noise_correlation"):
+        TrainConfig(noise_correlation=1.0)
+
+
+def test_actor_anchor_pulls_actions_toward_zero():
+    obs = np.random.default_rng(0).normal(size=(256, 1, make_world("particle", 1).npc_obs_dim))
+    size = {}
+    for lam in (0.0, 5.0):
+        t = Trainer(TrainConfig(actor_anchor=lam, **{**TINY, "episodes": 160}), None, progress=False)
+        t.train()
+        size[lam] = np.abs(t.agent.act(obs)).mean()
+    assert size[5.0] < 0.5 * size[0.0]
+    with pytest.raises(ConfigError, match="actor_anchor"):
+        TrainConfig(actor_anchor=-1)
+
+
+def test_own_lane_reference_pays_an_npc_for_keeping_its_lane():
+    """npc_reference=own_lane: a zero-action (lane-keeping) NPC in the left lane earns what one in
+    the right lane earns; against the shipped path it pays w_distance x 4 m per step."""
+    mean_r = {}
+    for ref in ("reference", "own_lane"):
+        w = make_world("driving", 1, {"npc_control": "target", "npc_reference": ref}, batch=1)
+        ep = rollout(w, load_player(None, "driving"), initial_states(w, 64), lambda obs, t: np.zeros((obs.shape[0], 1, 2)))
+        assert not ep.npc_failed.any()
+        left = w.road.frame(ep.init["x"], ep.init["y"])[1][:, 1] > 0
+        r = (ep.r_hat[:, :, 0] * ep.active).sum(axis=1) / ep.active.sum(axis=1)
+        mean_r[ref] = (r[left].mean(), r[~left].mean())
+    assert left.any() and (~left).any()
+    assert abs(mean_r["own_lane"][0] - mean_r["own_lane"][1]) < 0.15
+    assert mean_r["reference"][0] < mean_r["reference"][1] - 1.5
+    with pytest.raises(ConfigError, match="npc_reference"):
+        make_world("driving", 1, {"npc_reference": "left"})
+
+
+def test_checkpoint_selection_delivers_the_best_validated_policy_and_leaves_training_alone(tmp_path):
+    import torch
+
+    from failmaker.io import load_checkpoint
+
+    base = dict(TINY, episodes=128)
+    plain = Trainer(TrainConfig(method="failmaker", **base), tmp_path / "plain", progress=False)
+    plain.train()
+    sel = Trainer(TrainConfig(method="failmaker", select_every=32, select_episodes=16, **base), tmp_path / "sel",
+                  progress=False)
+    scores = []
+    real = sel.validate
+    sel.validate = lambda: scores.append((sel.episode, real())) or scores[-1][1]
+    summary = sel.train()
+    assert [e for e, _ in scores] == [32, 64, 96, 128]
+    assert plain.curve == sel.curve  # validation draws nothing from the training streams
+    best = max(s for _, s in scores)
+    assert summary["selected_score"] == round(best, 4)
+    assert summary["selected_episode"] == max(e for e, s in scores if s == best)
+    final = load_checkpoint(tmp_path / "sel" / "checkpoints" / "final.pt")["maddpg"]
+    kept = sel.selected["maddpg"]
+    flat = lambda d: [v for v in torch.utils._pytree.tree_leaves(d) if isinstance(v, torch.Tensor)]
+    assert all(torch.equal(a, b) for a, b in zip(flat(final), flat(kept)))
+    with pytest.raises(ConfigError, match="select_every"):
+        TrainConfig(select_every=-1)

@@ -99,3 +99,25 @@ def test_tampered_or_truncated_checkpoint_is_refused(tmp_path):
     with pytest.raises(CheckpointError):
         Trainer.resume(out, progress=False)
     assert not (tmp_path / "pwned").exists()
+
+
+def test_resume_keeps_the_best_validated_policy(tmp_path):
+    cfg = TrainConfig(method="failmaker", select_every=32, select_episodes=8, **CFG)
+    full = Trainer(cfg, tmp_path / "full", progress=False)
+    full.train()
+    broken = Trainer(cfg, tmp_path / "broken", progress=False)
+    real = broken.run_round
+
+    def crash(n):
+        if broken.episode >= 160:
+            raise KeyboardInterrupt
+        return real(n)
+
+    broken.run_round = crash
+    with pytest.raises(KeyboardInterrupt):
+        broken.train()
+    resumed = Trainer.resume(tmp_path / "broken", progress=False)
+    assert resumed.selected is not None and resumed.selected["episode"] <= 128
+    resumed.train()
+    assert (resumed.selected["episode"], resumed.selected["score"]) == (full.selected["episode"], full.selected["score"])
+    assert same_agent(resumed, full)  # both deliver the same selected policy

@@ -38,6 +38,12 @@ def test_sweep_resumes_a_broken_cell_and_skips_finished_ones(tmp_path):
     assert "2 of 2 cells were finished by an earlier invocation" in (out / "table1.md").read_text()
     # the timing of the invocation that did the work is kept
     assert again["meta"]["first_invocation"]["wall_time_s"] == res["meta"]["wall_time_s"]
+    # a re-run with another configuration neither reuses nor overwrites the finished cells
+    before = (out / "runs" / cell.folder("particle") / "config.json").read_text()
+    with pytest.raises(Exception, match="another configuration .*alpha"):
+        sweep("particle", ["failmaker"], [1], [0], out, workers=1, overrides={**TINY, "alpha": 10.0}, progress=False,
+              test_episodes=20)
+    assert (out / "runs" / cell.folder("particle") / "config.json").read_text() == before
     assert f"{res['meta']['date']}, wall time" in (out / "table1.md").read_text()
 
 

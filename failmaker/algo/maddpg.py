@@ -72,6 +72,7 @@ class MADDPGConfig:
     grad_clip: float = 0.5
     action_reg: float = 1e-3  # openai/maddpg's penalty on the actor's pre-activation output
     actor_zero_last: bool = False  # actors start at the zero action (an anchor for residual control)
+    actor_anchor: float = 0.0  # lambda of the penalty lambda |Q| a^2 that pulls actions toward zero
 
 
 class MADDPG:
@@ -165,6 +166,9 @@ class MADDPG:
         # openai/maddpg's penalty on the pre-activation: keeps tanh out of saturation, where the
         # actor's gradient vanishes and an NPC can stay pinned against a wall for good
         actor_loss = -q_pi.mean(dim=1).sum() + cfg.action_reg * logits.pow(2).mean(dim=(1, 2)).sum()
+        if cfg.actor_anchor > 0:  # TD3+BC-style: scaled by |Q| so lambda does not depend on the reward's scale
+            scale = q_pi.detach().abs().mean(dim=1)  # (N,)
+            actor_loss = actor_loss + cfg.actor_anchor * (scale * new.float().pow(2).mean(dim=(1, 2))).sum()
         self.actor_opt.zero_grad()
         actor_loss.backward()
         clip_grad_norm_per_agent(list(self.actors.parameters()), cfg.grad_clip)

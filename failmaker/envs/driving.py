@@ -71,11 +71,22 @@ class DrivingConfig:
     crash_penalty: float = 50.0  # once, when the car crashes (> alpha: ramming the player does not pay)
     distance_scale: float = 10.0  # eq. 4 distances in units of 10 m (beta = 2 then spans a few car lengths)
     end_on_player_failure: bool = True
-    # NPC actions: "direct" ([acceleration, steering] as they are) or "residual" (added, times
+    # NPC actions (default "target"; the paper's reading: "direct"): "direct" ([acceleration,
+    # steering] as they are) or "residual" (added, times
     # residual_scale, to a lane-keeping IDM driver, `npc_base_action`: the zero action drives
     # its lane at the reference's speed, the policy learns only how to deviate)
-    npc_control: str = "direct"
+    # or "target": the action sets that driver's setpoints, speed v_ref (1 + target_speed a0) and
+    # lateral offset lane centre + target_lateral a1 (kept target_edge_gap inside the road's
+    # edges); exploration then moves the setpoints, which the driver's PD law tracks smoothly
+    npc_control: str = "target"
+    # the path an NPC's r_hat measures it against: "reference" (the shipped reference path, in
+    # the right lane, for every car: the paper's one path) or "own_lane" (default: that path moved
+    # to the lane the NPC starts in)
+    npc_reference: str = "own_lane"
     residual_scale: float = 0.5
+    target_speed: float = 0.5
+    target_lateral: float = 2.0  # m: a1 = +-1 reaches the lane boundary (and goes over it)
+    target_edge_gap: float = 0.3  # m between a car's side and the road's edge at the widest setpoint
 
     def __post_init__(self) -> None:
         if not isinstance(self.npcs, int) or self.npcs < 1:
@@ -100,10 +111,19 @@ class DrivingConfig:
             raise ConfigError(f"curve_radius {self.curve_radius} must exceed rock_offset + rock_size")
         if not isinstance(self.substeps, int) or self.substeps < 1:
             raise ConfigError(f"substeps must be an integer >= 1, got {self.substeps!r}")
-        if self.npc_control not in ("direct", "residual"):
-            raise ConfigError(f"npc_control must be 'direct' or 'residual', got {self.npc_control!r}")
+        if self.npc_control not in ("direct", "residual", "target"):
+            raise ConfigError(f"npc_control must be 'direct', 'residual' or 'target', got {self.npc_control!r}")
+        if self.npc_reference not in ("reference", "own_lane"):
+            raise ConfigError(f"npc_reference must be 'reference' or 'own_lane', got {self.npc_reference!r}")
         if not 0 < self.residual_scale <= 2:
             raise ConfigError(f"residual_scale must be in (0, 2], got {self.residual_scale!r}")
+        if not 0 < self.target_speed < 1:
+            raise ConfigError(f"target_speed must be in (0, 1), got {self.target_speed!r}")
+        if not 0 < self.target_lateral <= 2 * LANE_WIDTH:
+            raise ConfigError(f"target_lateral must be in (0, {2 * LANE_WIDTH}] m, got {self.target_lateral!r}")
+        if not 0 <= self.target_edge_gap < LANE_WIDTH - CAR_WIDTH / 2:
+            raise ConfigError(f"target_edge_gap must be in [0, {LANE_WIDTH - CAR_WIDTH / 2}) m, "
+                              f"got {self.target_edge_gap!r}")
         if not isinstance(self.horizon, int) or self.horizon < 0:
             raise ConfigError(f"horizon must be an integer >= 0 (0: from the late limit), got {self.horizon!r}")
 
@@ -487,6 +507,13 @@ class DrivingWorld:
         self.t = 0
         self.player_control = None  # a player that acts every substep sets this after reset (players/highway.py)
         self._update_frame()
+        # lateral shift of each NPC's reference path from the shipped one (right lane)
+        own = self.cfg.npc_reference == "own_lane"
+        self._ref_shift = np.where(own & (self.d[:, 1:] >= 0), LANE_WIDTH, 0.0)
+
+    def npc_d_ref(self, s: np.ndarray) -> np.ndarray:
+        """(B, N) lateral offset of each NPC's reference path at arc lengths s (B, N)."""
+        return self.reference.along(s)[0] + self._ref_shift
 
     def _update_frame(self) -> None:
         self.s, self.d, self.road_h, self.kappa = self.road.frame(self.x, self.y)
@@ -535,7 +562,7 @@ class DrivingWorld:
         difference, speed, present]."""
         B, n, c = self.B, self.n, self.cfg
         s, d = self.s[:, 1:], self.d[:, 1:]
-        d_ref, _, _ = self.reference.along(s)
+        d_ref = self.npc_d_ref(s)
         R = c.curve_radius
         out = np.empty((B, n, self.npc_obs_dim))
         out[:, :, 0] = (d - d_ref) / 2
@@ -586,6 +613,8 @@ class DrivingWorld:
         a = np.asarray(a, dtype=np.float64)
         if c.npc_control == "residual":
             a = np.clip(self.npc_base_action() + c.residual_scale * a, -1.0, 1.0)
+        elif c.npc_control == "target":
+            a = self.npc_target_action(a)
         act = np.concatenate([np.asarray(a0, dtype=np.float64)[:, None], a], axis=1)
         acc = np.clip(act[:, :, 0], -1.0, 1.0) * self.accel
         steer = np.clip(act[:, :, 1], -1.0, 1.0) * self.steer
@@ -621,14 +650,32 @@ class DrivingWorld:
         are in, at the reference's speed there (not its timetable: NPCs start anywhere), and
         follow the car ahead in that lane with highway-env's IDM (so the zero action never
         rear-ends anyone). A deviation of the lane or the speed is the policy's to learn."""
-        c, ref = self.cfg, self.reference
+        v_ref = self.reference.along(self.s[:, 1:])[1]
+        return self._npc_driver(v_ref, self._lane_centre())
+
+    def npc_target_action(self, a: np.ndarray) -> np.ndarray:
+        """(B, N, 2) the same driver with the setpoints of `npc_control="target"` moved by the
+        action a (B, N, 2) in [-1, 1]: a = 0 is `npc_base_action`."""
+        c = self.cfg
+        a = np.clip(a, -1.0, 1.0)
+        v_ref = self.reference.along(self.s[:, 1:])[1]
+        edge = LANE_WIDTH - CAR_WIDTH / 2 - c.target_edge_gap
+        d_target = np.clip(self._lane_centre() + c.target_lateral * a[:, :, 1], -edge, edge)
+        return self._npc_driver(v_ref * (1.0 + c.target_speed * a[:, :, 0]), d_target)
+
+    def _lane_centre(self) -> np.ndarray:
+        d = self.d[:, 1:]
+        return np.where(d >= 0, LANE_WIDTH / 2, -LANE_WIDTH / 2)
+
+    def _npc_driver(self, v_target: np.ndarray, d_target: np.ndarray) -> np.ndarray:
+        """(B, N, 2) normalised [acceleration, steering] of the NPCs' lane-keeping IDM driver
+        toward a desired speed v_target and lateral offset d_target (B, N)."""
+        c = self.cfg
         s, d, v = self.s[:, 1:], self.d[:, 1:], self.speed[:, 1:]
-        _, v_ref, _ = ref.along(s)
-        lane_d = np.where(d >= 0, LANE_WIDTH / 2, -LANE_WIDTH / 2)
         s_pre = s + v * c.dt / 2  # curvature half a decision ahead: the action is held for dt
         k = self.road.curvature(s_pre)
-        kappa = k / (1.0 - k * lane_d)
-        _, steer = track_reference(v, d, _wrap(self.heading[:, 1:] - self.road_h[:, 1:]), kappa, v_ref, lane_d, 0.0)
+        kappa = k / (1.0 - k * d_target)
+        _, steer = track_reference(v, d, _wrap(self.heading[:, 1:] - self.road_h[:, 1:]), kappa, v_target, d_target, 0.0)
         # IDM (Treiber et al.; highway-env's IDMVehicle constants) on the nearest car ahead in the lane
         ds = self.s[:, None, :] - s[:, :, None]  # (B, N, A): car j's arc length minus NPC i's
         same_lane = np.abs(self.d[:, None, :] - d[:, :, None]) < CAR_WIDTH + 0.5
@@ -637,7 +684,7 @@ class DrivingWorld:
         j = np.where(ahead, ds, np.inf).argmin(axis=2)
         v_ahead = np.take_along_axis(self.speed, j.reshape(self.B, -1), axis=1).reshape(j.shape)
         a_max, b_comf, s0, t_gap = 3.0, 5.0, 5.0, 1.5  # bumper gap s0: highway-env wants 5 m + a length centre to centre
-        free = 1.0 - (v / np.maximum(v_ref, 1e-6)) ** 4
+        free = 1.0 - (v / np.maximum(v_target, 1e-6)) ** 4
         s_star = s0 + np.maximum(v * t_gap + v * (v - v_ahead) / (2 * np.sqrt(a_max * b_comf)), 0.0)
         inter = np.where(np.isfinite(gap), (s_star / np.maximum(gap, 0.1)) ** 2, 0.0)
         acc = a_max * (free - inter)
@@ -697,7 +744,8 @@ class DrivingWorld:
         car stops, so it also loses the speed term for the rest of the episode)."""
         c = self.cfg
         s, d = self.s[:, 1:], self.d[:, 1:]
-        d_ref, v_ref, _ = self.reference.along(s)
+        _, v_ref, _ = self.reference.along(s)
+        d_ref = self.npc_d_ref(s)
         v_road = self.speed[:, 1:] * np.cos(self.heading[:, 1:] - self.road_h[:, 1:])
         r = -c.w_distance * np.abs(d - d_ref) + c.w_speed * np.clip(v_road / np.maximum(v_ref, 1e-6), 0.0, 1.0)
         return r - c.crash_penalty * crashed_now[:, 1:]
@@ -710,7 +758,7 @@ class DrivingWorld:
         """(B, N) NPC distance to the reference path, weighted by w_distance (what standing there
         costs per step: the personal return's completion of early-ended episodes)."""
         s, d, _, _ = self.road.frame(x[:, 1:], y[:, 1:])
-        return self.cfg.w_distance * np.abs(d - self.reference.along(s)[0])
+        return self.cfg.w_distance * np.abs(d - self.npc_d_ref(s))
 
     def player_npc_distance(self) -> np.ndarray:
         """(B, N) ||s_0 - s_i|| of eq. 4, in units of distance_scale."""

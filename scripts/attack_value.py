@@ -1,0 +1,62 @@
+"""What a natural attack is worth to a driving NPC under its own reward (r = r_hat + alpha r_bar).
+
+    python scripts/attack_value.py --episodes 300
+
+One NPC (npc_control=target) on the test initial states: the zero action (the lane-keeping
+driver) against a scripted pacing attack (match the player's speed a few metres ahead of it,
+setpoint shifted 0.4 toward it), for each NPC reference reading and alpha. Prints the
+player's failure %, the NPC's failure %, the mean sum of r_hat and the mean discounted return
+from the first step (gamma 0.95, AdvRA eq. 3 with the NPC as the only contributor): the
+policy the NPC's learning can prefer is the one with the larger return.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from failmaker.algo.credit import allocate_adversarial_reward
+from failmaker.envs import make_world
+from failmaker.evaluate import test_initial_states
+from failmaker.players import load_player
+from failmaker.rollout import rollout
+
+
+def pacing(lateral: float):
+    def act(obs, t):
+        ds, dd, vp, v = obs[:, :, 9] * 20, obs[:, :, 10] * 4, obs[:, :, 12] * 15, obs[:, :, 3] * 15
+        a0 = np.clip((vp + 0.5 * ds - v) / 5.5, -1, 1)  # close the gap to the player's speed and place
+        a1 = np.where(dd < 0, -lateral, lateral)  # setpoint toward the player's side
+        return np.stack([a0, a1], axis=2)
+    return act
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--episodes", type=int, default=300)
+    ap.add_argument("--alphas", type=float, nargs="+", default=[30.0, 100.0])
+    ap.add_argument("--gamma", type=float, default=0.95)
+    args = ap.parse_args()
+    policies = {"lane keeping (a = 0)": lambda obs, t: np.zeros((obs.shape[0], 1, 2)), "pacing attack": pacing(0.4)}
+    print("| NPC reference | NPC policy | player failure % | NPC failure % | sum r_hat | "
+          + " | ".join(f"return, alpha {a:g}" for a in args.alphas) + " |")
+    print("|---|---|---:|---:|---:|" + "---:|" * len(args.alphas))
+    for ref in ("reference", "own_lane"):
+        world = make_world("driving", 1, {"npc_control": "target", "npc_reference": ref})
+        init = test_initial_states(world, args.episodes)
+        for name, policy in policies.items():
+            ep = rollout(world, load_player(None, "driving"), init, policy)
+            r_bar = np.zeros(ep.r_hat.shape)
+            f = np.nonzero(ep.player_failed)[0]
+            if f.size:
+                r_bar[f] = allocate_adversarial_reward(np.ones((f.size, 1), dtype=int), ep.dist[f], ep.active[f])
+            disc = args.gamma ** np.arange(ep.r_hat.shape[1])
+            r_hat = ep.r_hat[:, :, 0] * ep.active
+            rets = [(((r_hat + a * r_bar[:, :, 0] * ep.active) * disc).sum(axis=1)).mean() for a in args.alphas]
+            print(f"| {ref} | {name} | {100 * ep.player_failed.mean():.1f} | {100 * ep.npc_failed.mean():.1f} | "
+                  f"{r_hat.sum(axis=1).mean():.1f} | " + " | ".join(f"{r:.2f}" for r in rets) + " |")
+
+
+if __name__ == "__main__":
+    main()
