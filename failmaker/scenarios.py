@@ -240,7 +240,10 @@ def replay(record: dict, player_spec: str | None = None) -> ReplayResult:
     from failmaker.envs import make_world
     from failmaker.players import load_player
 
-    cfg = dict(record["world"]["config"])
+    from failmaker.config import SAVED_BEFORE
+
+    # a record written before a world option existed ran with that option's old value
+    cfg = {**SAVED_BEFORE.get(record["world"]["name"], {}), **record["world"]["config"]}
     n = cfg.pop("npcs")
     world = make_world(record["world"]["name"], n, cfg)
     player = load_player(player_spec or record["player"], record["world"]["name"])

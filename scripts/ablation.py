@@ -158,6 +158,14 @@ def main() -> None:
     cmds = [sweep_cmd(v, n, args.seeds, args.runs, args.workers, args.world,
                       tuple(args.paper_methods) if v == "paper" else tuple(args.methods))
             for v in args.variants for n in args.npcs]
+    if args.table_only:  # list the sweeps that made the rows present, with the methods they ran
+        cmds = []
+        for v in args.variants:
+            for n in args.npcs:
+                ran = tuple(m for m in METHODS
+                            if (args.runs / f"{v}-n{n}" / "runs" / f"{args.world}-{m}-n{n}-s{args.seeds[0]}").exists())
+                if ran:
+                    cmds.append(sweep_cmd(v, n, args.seeds, args.runs, args.workers, args.world, ran))
     if not args.table_only:
         for c in cmds:
             print("+", shlex.join(c), flush=True)

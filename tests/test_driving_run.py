@@ -58,3 +58,19 @@ def test_render_driving_episode_gif_and_mp4(driving_run, tmp_path):
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     assert mp4.stat().st_size > 1000
+
+
+def test_a_record_from_before_npc_control_existed_replays_as_direct(tmp_path):
+    """Records written before the target/own-lane defaults lack those keys: they replay as the
+    raw-action, one-reference world they were recorded in, not as today's defaults."""
+    out = tmp_path / "run"
+    train(TrainConfig(method="attacker", npcs=1, world_config={"npc_control": "direct", "npc_reference": "reference"},
+                      **TINY), out, progress=False)
+    evaluate(out, 60)
+    files = scenario_files(out)
+    assert files
+    rec = load_scenario(files[0])
+    for key in ("npc_control", "npc_reference"):
+        del rec["world"]["config"][key]
+    res = replay(rec)
+    assert res.same and res.positions_equal
