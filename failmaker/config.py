@@ -52,6 +52,7 @@ WORLD_TRAIN_DEFAULTS: dict[str, dict[str, Any]] = {
     # a crash from ever paying, and the delivered policy is the best of every 250 episodes
     "driving": {"alpha": 100.0, "failed_npc_credit": "forfeit", "actor_zero_init": True, "select_every": 250},
 }
+# the paper's values of those knobs (and Algorithm 1's: no selection, terminal failures)
 PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "keep", "noise_correlation": 0.0,
                "select_every": 0, "player_failure_end": "terminal", "actor_anchor": 0.0}
 
@@ -61,12 +62,9 @@ PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "ke
 # reference path); it keeps that configuration runnable by name when a default changes.
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {
-        "train": {"alpha": 30.0, "beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25,
-                  "eta_switch": 2500, "lr": 0.01, "gamma": 0.95, "tau": 0.01, "batch_size": 1024,
-                  "buffer_size": 1_000_000, "updates_per_episode": 1.0, "noise_sigma": 0.2,
-                  "noise_correlation": 0.0, "player_failure_end": "terminal", "ci_mode": "replay",
-                  "failed_npc_credit": "keep", "actor_anchor": 0.0, "actor_zero_init": False,
-                  "select_every": 0},
+        "train": {"beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25, "eta_switch": 2500,
+                  "lr": 0.01, "gamma": 0.95, "tau": 0.01, "batch_size": 1024, "buffer_size": 1_000_000,
+                  "updates_per_episode": 1.0, "noise_sigma": 0.2, "ci_mode": "replay", **PAPER_TRAIN},
         "world": {"driving": {"npc_control": "direct", "npc_reference": "reference"}},
     },
 }
@@ -121,7 +119,7 @@ class TrainConfig:
     # "bootstrap" (the NPCs' value goes on as at a time limit; the episode still ends there)
     player_failure_end: str | None = None  # None: the world's (paper: "terminal")
     # actors' last layer starts at zero: every NPC begins with the zero action (with the driving
-    # world's npc_control=residual: the lane-keeping base controller), learning only deviations
+    # world's npc_control=target/residual: the lane-keeping driver), learning only deviations
     actor_zero_init: bool | None = None  # None: the world's (paper: False)
     # an NPC that itself failed in a failure episode: "keep" its adversarial reward (the paper)
     # or "forfeit" it (r_bar = 0; i* is chosen among the contributors that did not fail), so
@@ -190,6 +188,8 @@ class TrainConfig:
             raise ConfigError(f"actor_anchor must be >= 0, got {self.actor_anchor!r}")
         if self.failed_npc_credit not in ("keep", "forfeit"):
             raise ConfigError(f"failed_npc_credit must be 'keep' or 'forfeit', got {self.failed_npc_credit!r}")
+        if not self.alpha >= 0:
+            raise ConfigError(f"alpha must be >= 0, got {self.alpha!r}")
         if self.beta <= 0:
             raise ConfigError(f"beta must be > 0, got {self.beta}")
         self.hidden = tuple(int(h) for h in self.hidden)

@@ -24,6 +24,8 @@ from failmaker.precision import describe
 # name: (what changes, --config options, --world-opt options)
 VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
     "paper": ("the paper's configuration (direct [acceleration, steering] actions)", [], []),
+    "default": ("today's defaults: the runs of `failmaker reproduce --world driving --seeds 0 1 2` "
+                "(runs/reproduce-driving; not run by this script)", [], []),
     "residual": ("NPC action = 0.5 x residual on a lane-keeping IDM driver; actors start at the zero action",
                  ["actor_zero_init=true"], ["npc_control=residual"]),
     "residual-lr": ("residual, and lr 1e-3", ["actor_zero_init=true", "lr=0.001"], ["npc_control=residual"]),
@@ -107,6 +109,8 @@ def cell(root: Path, variant: str, world: str, method: str, n: int, seeds: list[
     out = []
     for s in seeds:
         f = root / f"{variant}-n{n}" / "runs" / f"{world}-{method}-n{n}-s{s}" / "eval" / "episodes1000-seed2019.json"
+        if variant == "default":
+            f = Path(f"runs/reproduce-{world}") / f"{world}-{method}-n{n}-s{s}" / "eval" / "episodes1000-seed2019.json"
         if variant == "paper" and method == "failmaker" and not f.exists():  # the same runs as the precision table's bf16
             f = Path("runs/precision") / f"{world}-n{n}-bf16" / "runs" / f"{world}-{method}-n{n}-s{s}" / "eval" / "episodes1000-seed2019.json"
         if not f.exists():
@@ -155,13 +159,17 @@ def main() -> None:
     ap.add_argument("--paper-methods", nargs="+", default=list(METHODS), choices=list(METHODS),
                     help="methods of the 'paper' variant (FailMaker's paper rows may come from results/precision.md)")
     args = ap.parse_args()
+    if "default" in args.variants and not args.table_only:
+        ap.error("the 'default' rows come from `failmaker reproduce`; use --table-only")
     cmds = [sweep_cmd(v, n, args.seeds, args.runs, args.workers, args.world,
                       tuple(args.paper_methods) if v == "paper" else tuple(args.methods))
-            for v in args.variants for n in args.npcs]
+            for v in args.variants for n in args.npcs if v != "default"]
     if args.table_only:  # list the sweeps that made the rows present, with the methods they ran
         cmds = []
         for v in args.variants:
             for n in args.npcs:
+                if v == "default":
+                    continue
                 ran = tuple(m for m in METHODS
                             if (args.runs / f"{v}-n{n}" / "runs" / f"{args.world}-{m}-n{n}-s{args.seeds[0]}").exists())
                 if ran:
