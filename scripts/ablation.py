@@ -186,7 +186,9 @@ def main() -> None:
         "- variants:", *[f"  - `{v}`: {VARIANTS[v][0]}" for v in args.variants],
         *(["- rows of `paper` methods not run here (--paper-methods) are the same configuration's bf16 runs of "
             "results/precision.md (runs/precision)"] if set(args.paper_methods) != set(METHODS) else []),
-        "- sweeps:", *[f"  - `{shlex.join(c)}`" for c in cmds], "",
+        "- sweeps (every variant is `--preset paper` plus its changes; cells trained before the "
+        "driving defaults changed resolve to the same configuration, and a re-run reuses a cell only "
+        "if it does, `failmaker sweep` checks):", *[f"  - `{shlex.join(c)}`" for c in cmds], "",
         table(args.runs, args.variants, args.world, args.seeds, args.npcs), "",
     ])
     write_text(args.out, text)
