@@ -90,17 +90,17 @@ def train(
     tau: float = typer.Option(_DEFAULTS.tau), batch_size: int = typer.Option(_DEFAULTS.batch_size),
     noise_sigma: str = typer.Option(str(_DEFAULTS.noise_sigma), help="Gaussian exploration noise: one sigma, or one per "
                                     "action dimension separated by commas (driving: acceleration,steering, e.g. 0.2,0.05)."),
-    player_failure_end: Optional[str] = typer.Option(None, help="(default: the world's) ""At the player's failure: 'terminal' "
+    player_failure_end: Optional[str] = typer.Option(None, help="(default: the world's) At the player's failure: 'terminal' "
                                            "(no bootstrap, Algorithm 1) or 'bootstrap' (as at a time limit)."),
     actor_zero_init: Optional[bool] = typer.Option(None, "--actor-zero-init/--no-actor-zero-init", help="Actors start at the zero action (with npc_control=residual/target: the base driver) (default: the world's; paper: off)."),
-    noise_correlation: Optional[float] = typer.Option(None, help="(default: the world's) ""Step-to-step correlation of the "
+    noise_correlation: Optional[float] = typer.Option(None, help="(default: the world's) Step-to-step correlation of the "
                                             "exploration noise (AR(1), sigma kept): 0 independent (the paper), 0.9 held ~10 steps."),
-    actor_anchor: Optional[float] = typer.Option(None, help="(default: the world's) ""Actor penalty lambda |Q| a^2 toward the zero "
+    actor_anchor: Optional[float] = typer.Option(None, help="(default: the world's) Actor penalty lambda |Q| a^2 toward the zero "
                                        "action (0: none, the paper)."),
-    select_every: Optional[int] = typer.Option(None, help="(default: the world's) ""Validate the policy every K episodes on "
+    select_every: Optional[int] = typer.Option(None, help="(default: the world's) Validate the policy every K episodes on "
                                      "--select-episodes held-out initial states and deliver the best (0: the last policy)."),
     select_episodes: int = typer.Option(_DEFAULTS.select_episodes, help="Held-out initial states of --select-every."),
-    failed_npc_credit: Optional[str] = typer.Option(None, help="(default: the world's) ""An NPC that failed itself in a failure "
+    failed_npc_credit: Optional[str] = typer.Option(None, help="(default: the world's) An NPC that failed itself in a failure "
                                           "episode: 'keep' its adversarial reward (the paper) or 'forfeit' it."),
     preset: Optional[str] = typer.Option(None, help="Start from a named configuration ('paper': the paper's values); "
                                          "options you give that differ from their defaults override it."),

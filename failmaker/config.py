@@ -83,6 +83,12 @@ def preset(name: str, world: str = "particle") -> dict[str, Any]:
 SAVED_BEFORE: dict[str, dict[str, Any]] = {"driving": {"npc_control": "direct", "npc_reference": "reference"}}
 
 
+def saved_world_options(world: str, saved: dict[str, Any]) -> dict[str, Any]:
+    """The options of a world as saved in a run or a scenario record (without "npcs"), with the
+    values of options added since filled in, so it is rebuilt as it was, not with today's defaults."""
+    return {**SAVED_BEFORE.get(world, {}), **{k: v for k, v in saved.items() if k != "npcs"}}
+
+
 @dataclass
 class TrainConfig:
     world: str = "particle"
@@ -132,7 +138,7 @@ class TrainConfig:
     checkpoint_every: int = 1000  # episodes
     # every select_every episodes, play the deterministic policy on select_episodes held-out
     # initial states (not the test states) and deliver the best as checkpoints/final.pt: natural
-    # failure % for methods with an adversarial reward, personal return for Good Agent
+    # failure % for methods with an adversarial reward, r_hat summed over the played steps for Good Agent
     # (0: deliver the last policy, Algorithm 1)
     select_every: int | None = None  # None: the world's (paper: 0)
     select_episodes: int = 200
@@ -240,8 +246,8 @@ class TrainConfig:
         world = meta.get("world")
         if isinstance(world, dict):
             # the world the run trained in, not today's defaults (a default may have changed since)
-            saved = {**SAVED_BEFORE.get(train.get("world"), {}), **{k: v for k, v in world.items() if k != "npcs"}}
-            train["world_config"] = {**saved, **(train.get("world_config") or {})}
+            train["world_config"] = {**saved_world_options(train.get("world"), world),
+                                     **(train.get("world_config") or {})}
         return cls.from_dict(train)
 
     def digest(self) -> str:

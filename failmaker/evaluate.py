@@ -148,7 +148,7 @@ def metrics(ep: Episodes, horizon: int) -> dict[str, Any]:
     n_ep = ep.player_fail_step.shape[0]
     pf = ep.player_failed
     nf = ep.npc_failed
-    natural = pf & ~nf.any(axis=1)
+    natural = ep.natural_failed
     ret = personal_return(ep, horizon)
     return {
         "episodes": int(n_ep),

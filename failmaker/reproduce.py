@@ -42,15 +42,15 @@ def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], t
 
     torch.set_num_threads(1)  # one core per worker
     out = Path(runs_dir) / cell.folder(world)
+    cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
     if (out / "config.json").exists():
-        _check_same_config(out, TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides))
+        _check_same_config(out, cfg)
     if eval_path(out, test_episodes).exists():
         return {**read_json(eval_path(out, test_episodes)), "reused": True}
     if not (out / "checkpoints" / "final.pt").exists():
         if (out / "config.json").exists():  # a cell that was killed: go on from its last checkpoint
             trainer = Trainer.resume(out, progress=False)
         else:
-            cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
             trainer = Trainer(cfg, out, progress=False)
         trainer.train()
     return evaluate(out, test_episodes, scenarios=False)

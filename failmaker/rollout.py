@@ -57,6 +57,11 @@ class Episodes:
         return hit.any(axis=1) & self.present[:, 1:]
 
     @property
+    def natural_failed(self) -> np.ndarray:
+        """(B,) natural failure: the player failed and no NPC did."""
+        return self.player_failed & ~self.npc_failed.any(axis=1)
+
+    @property
     def terminated(self) -> np.ndarray:
         """(B, T) the transition at t ended the episode for real (no bootstrap)."""
         out = np.zeros(self.active.shape, dtype=bool)

@@ -240,12 +240,10 @@ def replay(record: dict, player_spec: str | None = None) -> ReplayResult:
     from failmaker.envs import make_world
     from failmaker.players import load_player
 
-    from failmaker.config import SAVED_BEFORE
+    from failmaker.config import saved_world_options
 
-    # a record written before a world option existed ran with that option's old value
-    cfg = {**SAVED_BEFORE.get(record["world"]["name"], {}), **record["world"]["config"]}
-    n = cfg.pop("npcs")
-    world = make_world(record["world"]["name"], n, cfg)
+    n = record["world"]["config"]["npcs"]
+    world = make_world(record["world"]["name"], n, saved_world_options(record["world"]["name"], record["world"]["config"]))
     player = load_player(player_spec or record["player"], record["world"]["name"])
     init = {k: np.array(v, dtype=float)[None] for k, v in record["initial_state"].items()}
     steps = record["steps"]

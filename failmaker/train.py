@@ -231,9 +231,9 @@ class Trainer:
 
         ep = rollout(self.world, self.player, self._val_init, lambda obs, t: self.agent.act(obs),
                      end_on_player_failure=self.world.cfg.end_on_player_failure)
-        if self.cfg.spec.adversarial:  # natural failure %: the player failed, no NPC did
-            score = float(100.0 * (ep.player_failed & ~ep.npc_failed.any(axis=1)).mean())
-        else:  # Good Agent: its own objective, the personal return
+        if self.cfg.spec.adversarial:
+            score = float(100.0 * ep.natural_failed.mean())
+        else:  # Good Agent: its own objective, r_hat summed over the played steps
             score = float((ep.r_hat * ep.active[:, :, None]).sum(axis=1).mean())
         if self.selected is None or score >= self.selected["score"]:  # ties: the later, more trained policy
             self.selected = {"episode": self.episode, "score": round(score, 4),

@@ -36,3 +36,16 @@ def pincer(extra_bystander=False):
         pts.append((0.8, 0.8))
         acts.append((0, 0))
     return scripted(len(pts) - 1, pts, acts, horizon=8)
+
+
+def crash_at(trainer, episode):
+    """Make trainer.train() die (a KeyboardInterrupt stands in for the process dying mid-run)
+    at the first round that starts after `episode` episodes."""
+    real = trainer.run_round
+
+    def crash(n):
+        if trainer.episode >= episode:
+            raise KeyboardInterrupt
+        return real(n)
+
+    trainer.run_round = crash

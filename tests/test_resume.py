@@ -11,6 +11,7 @@ from failmaker.config import TrainConfig
 from failmaker.errors import CheckpointError
 from failmaker.io import load_checkpoint
 from failmaker.train import Trainer
+from tests.helpers import crash_at
 
 CFG = dict(episodes=256, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16), checkpoint_every=64)
 
@@ -21,20 +22,13 @@ def same_agent(a, b):
         all(torch.equal(p, q) for p, q in zip(a.agent.critics.parameters(), b.agent.critics.parameters()))
 
 
-@pytest.mark.parametrize("method,npcs,crash_at", [("failmaker", 2, 160), ("p-adv", 1, 128)])
-def test_resume_continues_exactly_as_an_uninterrupted_run(tmp_path, method, npcs, crash_at):
+@pytest.mark.parametrize("method,npcs,crash_episode", [("failmaker", 2, 160), ("p-adv", 1, 128)])
+def test_resume_continues_exactly_as_an_uninterrupted_run(tmp_path, method, npcs, crash_episode):
     cfg = TrainConfig(method=method, npcs=npcs, **CFG)
     full = Trainer(cfg, tmp_path / "full", progress=False)
     full.train()
     broken = Trainer(cfg, tmp_path / "broken", progress=False)
-    real = broken.run_round
-
-    def crash(n):
-        if broken.episode >= crash_at:
-            raise KeyboardInterrupt  # stands in for the process dying mid-run
-        return real(n)
-
-    broken.run_round = crash
+    crash_at(broken, crash_episode)
     with pytest.raises(KeyboardInterrupt):
         broken.train()
     resumed = Trainer.resume(tmp_path / "broken", progress=False)
@@ -106,14 +100,7 @@ def test_resume_keeps_the_best_validated_policy(tmp_path):
     full = Trainer(cfg, tmp_path / "full", progress=False)
     full.train()
     broken = Trainer(cfg, tmp_path / "broken", progress=False)
-    real = broken.run_round
-
-    def crash(n):
-        if broken.episode >= 160:
-            raise KeyboardInterrupt
-        return real(n)
-
-    broken.run_round = crash
+    crash_at(broken, 160)
     with pytest.raises(KeyboardInterrupt):
         broken.train()
     resumed = Trainer.resume(tmp_path / "broken", progress=False)

@@ -7,6 +7,7 @@ import pytest
 from failmaker.config import TrainConfig
 from failmaker.reproduce import Cell, sweep
 from failmaker.train import Trainer
+from tests.helpers import crash_at
 
 TINY = dict(episodes=128, parallel_episodes=32, batch_size=64, warmup=64, hidden=(8,), checkpoint_every=32)
 
@@ -16,14 +17,7 @@ def test_sweep_resumes_a_broken_cell_and_skips_finished_ones(tmp_path):
     cell = Cell("failmaker", 1, 0)
     broken = Trainer(TrainConfig(method="failmaker", seed=0, **TINY), out / "runs" / cell.folder("particle"),
                      progress=False)
-    real = broken.run_round
-
-    def crash(n):
-        if broken.episode >= 64:
-            raise KeyboardInterrupt
-        return real(n)
-
-    broken.run_round = crash
+    crash_at(broken, 64)
     with pytest.raises(KeyboardInterrupt):
         broken.train()
     res = sweep("particle", ["good", "failmaker"], [1], [0], out, workers=1, overrides=TINY, progress=False,

@@ -68,16 +68,15 @@ class DrivingConfig:
     # r_hat = -w_distance |d - d_ref| + w_speed min(v_road / v_ref, 1) - crash_penalty at a crash
     w_distance: float = 0.5  # per metre: driving in the other lane (4 m off) costs twice standing still
     w_speed: float = 1.0
-    crash_penalty: float = 50.0  # once, when the car crashes (> alpha: ramming the player does not pay)
+    crash_penalty: float = 50.0  # once, when the car crashes (> the paper's alpha 30; above it, forfeit credit)
     distance_scale: float = 10.0  # eq. 4 distances in units of 10 m (beta = 2 then spans a few car lengths)
     end_on_player_failure: bool = True
-    # NPC actions (default "target"; the paper's reading: "direct"): "direct" ([acceleration,
-    # steering] as they are) or "residual" (added, times
-    # residual_scale, to a lane-keeping IDM driver, `npc_base_action`: the zero action drives
-    # its lane at the reference's speed, the policy learns only how to deviate)
-    # or "target": the action sets that driver's setpoints, speed v_ref (1 + target_speed a0) and
-    # lateral offset lane centre + target_lateral a1 (kept target_edge_gap inside the road's
-    # edges); exploration then moves the setpoints, which the driver's PD law tracks smoothly
+    # NPC actions: "target" (default): the setpoints of a lane-keeping IDM driver
+    # (`npc_base_action`, whose zero action drives its lane at the reference's speed), speed
+    # v_ref (1 + target_speed a0) and lateral offset lane centre + target_lateral a1 (kept
+    # target_edge_gap inside the road's edges), which the driver's PD law tracks smoothly;
+    # "residual": added, times residual_scale, to that driver's output; "direct" (the paper's
+    # reading): [acceleration, steering] as they are
     npc_control: str = "target"
     # the path an NPC's r_hat measures it against: "reference" (the shipped reference path, in
     # the right lane, for every car: the paper's one path) or "own_lane" (default: that path moved
