@@ -85,6 +85,8 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
                           ["npc_control=target"]),
     "forfeit": ("an NPC that failed itself in a failure episode forfeits its adversarial reward "
                 "(i* among the contributors that did not fail)", ["failed_npc_credit=forfeit"], []),
+    "forfeit-select": ("forfeit, and the checkpoint chosen on 200 held-out initial states every 1000 episodes "
+                       "(select_every=1000)", ["failed_npc_credit=forfeit", "select_every=1000"], []),
     "residual-bootstrap": ("residual, and bootstrap at the player's failure",
                            ["actor_zero_init=true", "player_failure_end=bootstrap"], ["npc_control=residual"]),
 }
