@@ -18,7 +18,13 @@ from failmaker.scenarios import load_scenario, player_failure, replay, scenario_
 # T, scaled, below MERGE_RADIUS.
 MERGE_RADIUS = 0.35
 TIME_WEIGHT = 1.0  # a difference of the whole horizon counts as 1.0 arena unit
-LENGTH_UNIT = {"particle": 1.0, "driving": 20.0}  # world length per "arena unit" (driving: 20 m, four car lengths)
+
+
+def length_unit(r: dict) -> float:
+    """World length per catalog distance unit of the record's world (its WorldSpec; driving: 20 m)."""
+    from failmaker.envs.registry import record_world
+
+    return record_world(r).length_unit
 
 
 def signature(r: dict) -> tuple:
@@ -41,7 +47,7 @@ def npc_drove_in(r: dict) -> bool | None:
 
 def where_when(r: dict) -> np.ndarray:
     t = r["failure"]["step"]
-    unit = LENGTH_UNIT.get(r["world"]["name"], 1.0)
+    unit = length_unit(r)
     x, y = r["states"]["px"][t + 1][0] / unit, r["states"]["py"][t + 1][0] / unit
     return np.array([x, y, TIME_WEIGHT * t / r["horizon"]])
 
@@ -69,8 +75,8 @@ class Mode:
             "mode": index, "count": len(self.members), "kind": self.kind,
             "contributors": [{"npc": i, "class": k} for i, k in self.contributors],
             "example": self.example()["id"], "members": [m["id"] for m in self.members],
-            "where": [round(float(c[0]) * LENGTH_UNIT.get(self.members[0]["world"]["name"], 1.0), 3),
-                      round(float(c[1]) * LENGTH_UNIT.get(self.members[0]["world"]["name"], 1.0), 3)],
+            "where": [round(float(c[0]) * length_unit(self.members[0]), 3),
+                      round(float(c[1]) * length_unit(self.members[0]), 3)],
             "when_step": round(float(c[2] / TIME_WEIGHT * self.members[0]["horizon"]), 1),
             "npc_failure_pct": round(100 * float(np.mean([any(n["npc_failed"]) for n in nat])), 1),
             "mean_personal_return": round(float(np.mean([np.mean(n["personal_return"]) for n in nat])), 3),
@@ -171,8 +177,7 @@ def _regress_closed_loop(records: list[dict], player: str, run_dir: Path) -> lis
     if not records:
         return []
     init = {k: np.array([r["initial_state"][k] for r in records], dtype=float) for k in records[0]["initial_state"]}
-    ep = rollout(run.world, run.player, init, lambda obs, t: run.agent.act(obs),
-                 end_on_player_failure=run.world.cfg.end_on_player_failure)
+    ep = rollout(run.world, run.player, init, lambda obs, t: run.agent.act(obs))
     return [_verdict(r, bool(ep.player_failed[j]), *(player_failure(ep, j) or (None, None)))
             for j, r in enumerate(records)]
 

@@ -9,7 +9,7 @@ from typing import Any, List, Optional
 
 import typer
 
-from failmaker.config import METHODS, PAPER_TRAIN, WORLD_DEFAULTS, TrainConfig, preset as get_preset
+from failmaker.config import METHODS, PAPER_TRAIN, TrainConfig, preset as get_preset
 from failmaker.errors import ConfigError, FailMakerError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -374,9 +374,14 @@ def reproduce(
     quiet: bool = typer.Option(False),
 ) -> None:
     """Table 1 and Figure 3: all seven methods over seeds (a preset of `sweep`)."""
-    npcs = npcs or WORLD_DEFAULTS.get(world, {}).get("npcs", [1])  # an unknown world is reported by _grid
-    _grid(world, list(METHODS), npcs, seeds, episodes, out or Path("results") / world,
-          runs or Path("runs") / f"reproduce-{world}", workers, ray, test_episodes, quiet, device, precision,
+    from failmaker.envs.registry import world_spec
+
+    try:
+        spec = world_spec(world)
+    except FailMakerError as exc:
+        _fail(exc)
+    _grid(world, list(METHODS), npcs or list(spec.grid_npcs), seeds, episodes, out or Path("results") / spec.name,
+          runs or Path("runs") / f"reproduce-{spec.name}", workers, ray, test_episodes, quiet, device, precision,
           world_opt, config, preset)
 
 

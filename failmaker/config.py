@@ -36,22 +36,9 @@ METHOD_LABELS = {
 }
 
 
-# Paper §5: 2 x 64 ReLU MLPs in the particle world, 3 x 256 in the driving world; the NPC
-# counts of its Table 1.
-WORLD_DEFAULTS: dict[str, dict[str, Any]] = {
-    "particle": {"episodes": 15000, "hidden": (64, 64), "npcs": [1, 3]},
-    "driving": {"episodes": 2500, "hidden": (256, 256, 256), "npcs": [1, 2]},
-}
-
-# Knobs whose default depends on the world (TrainConfig field None = the world's value here,
-# else the paper's); measured in results/driving/ablation.md, docs/method.md says why.
-WORLD_TRAIN_DEFAULTS: dict[str, dict[str, Any]] = {
-    "particle": {},
-    # with the driving world's default NPC control (setpoints of a lane-keeping driver): actors
-    # start at that driver, alpha 100 makes a natural attack worth its r_hat cost, forfeit keeps
-    # a crash from ever paying, and the delivered policy is the best of every 250 episodes
-    "driving": {"alpha": 100.0, "failed_npc_credit": "forfeit", "actor_zero_init": True, "select_every": 250},
-}
+# A world's training defaults (episodes, network sizes, knobs whose TrainConfig default is None)
+# are its WorldSpec's `train_defaults` (envs/registry.py); a user's world that sets none gets these
+FALLBACK_TRAIN = {"episodes": 5000, "hidden": (64, 64)}
 # the paper's values of those knobs (and Algorithm 1's: no selection, terminal failures)
 PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "keep", "noise_correlation": 0.0,
                "select_every": 0, "player_failure_end": "terminal", "actor_anchor": 0.0}
@@ -65,7 +52,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "train": {"beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25, "eta_switch": 2500,
                   "lr": 0.01, "gamma": 0.95, "tau": 0.01, "batch_size": 1024, "buffer_size": 1_000_000,
                   "updates_per_episode": 1.0, "noise_sigma": 0.2, "ci_mode": "replay", **PAPER_TRAIN},
-        "world": {"driving": {"npc_control": "direct", "npc_reference": "reference"}},
+        # and each world's options at the paper's reading: its WorldSpec's paper_options
     },
 }
 
@@ -75,18 +62,10 @@ def preset(name: str, world: str = "particle") -> dict[str, Any]:
     under "world_config")."""
     if name not in PRESETS:
         raise ConfigError(f"unknown preset {name!r}; available: {', '.join(PRESETS)}")
-    p = PRESETS[name]
-    return {**p["train"], "world_config": dict(p["world"].get(world, {}))}
+    from failmaker.envs.registry import world_spec
 
-
-# World options a run saved before they existed had these values (its config.json lacks the key)
-SAVED_BEFORE: dict[str, dict[str, Any]] = {"driving": {"npc_control": "direct", "npc_reference": "reference"}}
-
-
-def saved_world_options(world: str, saved: dict[str, Any]) -> dict[str, Any]:
-    """The options of a world as saved in a run or a scenario record (without "npcs"), with the
-    values of options added since filled in, so it is rebuilt as it was, not with today's defaults."""
-    return {**SAVED_BEFORE.get(world, {}), **{k: v for k, v in saved.items() if k != "npcs"}}
+    world_opts = world_spec(world).paper_options if name == "paper" else {}
+    return {**PRESETS[name]["train"], "world_config": dict(world_opts)}
 
 
 @dataclass
@@ -96,7 +75,7 @@ class TrainConfig:
     method: str = "failmaker"
     seed: int = 0
     player: str | None = None  # 'module:Class' or 'file.py:Class'; None: the world's built-in player
-    episodes: int = 0  # M; 0: the world's budget (WORLD_DEFAULTS), that of its results/*/table1.md
+    episodes: int = 0  # M; 0: the world's budget (its train_defaults), that of its results/*/table1.md
     parallel_episodes: int = 32  # episodes simulated at once; updates still count per episode
     updates_per_episode: float = 1.0  # Algorithm 1: one update after every episode
     alpha: float | None = None  # eq. 1 scale of the adversarial reward; None: the world's (paper: 30)
@@ -111,7 +90,7 @@ class TrainConfig:
     gamma: float = 0.95
     tau: float = 0.01
     grad_clip: float = 0.5
-    hidden: tuple[int, ...] = ()  # (): the world's default (WORLD_DEFAULTS)
+    hidden: tuple[int, ...] = ()  # (): the world's default (its train_defaults)
     batch_size: int = 1024  # S, transitions per minibatch
     buffer_size: int = 1_000_000  # per buffer (D+ and D- each under PS-RBP)
     warmup: int = 1024  # transitions stored before the first update
@@ -153,17 +132,19 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ConfigError(f"unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
-        if self.world not in WORLD_DEFAULTS:
-            raise ConfigError(f"unknown world {self.world!r}; available: {', '.join(WORLD_DEFAULTS)}")
+        from failmaker.envs.registry import canonical, world_spec
+
+        self.world = canonical(self.world)  # a user's world file is saved by its absolute path
+        defaults = {**FALLBACK_TRAIN, **world_spec(self.world).train_defaults}
         if not isinstance(self.npcs, int) or self.npcs < 1:
             raise ConfigError(f"npcs must be an integer >= 1, got {self.npcs!r}")
         for name, paper in PAPER_TRAIN.items():
             if getattr(self, name) is None:
-                setattr(self, name, WORLD_TRAIN_DEFAULTS[self.world].get(name, paper))
+                setattr(self, name, defaults.get(name, paper))
         if self.episodes == 0:
-            self.episodes = WORLD_DEFAULTS[self.world]["episodes"]
+            self.episodes = defaults["episodes"]
         if not self.hidden:
-            self.hidden = WORLD_DEFAULTS[self.world]["hidden"]
+            self.hidden = defaults["hidden"]
         if self.K is None:
             self.K = 1 if self.npcs == 1 else 2
         if not 1 <= self.K <= self.npcs:
@@ -245,8 +226,10 @@ class TrainConfig:
                 train[key] = value
         world = meta.get("world")
         if isinstance(world, dict):
+            from failmaker.envs.registry import world_spec
+
             # the world the run trained in, not today's defaults (a default may have changed since)
-            train["world_config"] = {**saved_world_options(train.get("world"), world),
+            train["world_config"] = {**world_spec(train.get("world", "particle")).saved_options(world),
                                      **(train.get("world_config") or {})}
         return cls.from_dict(train)
 
@@ -254,4 +237,6 @@ class TrainConfig:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
 
     def default_out(self) -> str:
-        return f"runs/{self.world}-{self.method}-n{self.npcs}-s{self.seed}"
+        from failmaker.envs.registry import world_spec
+
+        return f"runs/{world_spec(self.world).name}-{self.method}-n{self.npcs}-s{self.seed}"

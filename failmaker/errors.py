@@ -15,3 +15,7 @@ class PlayerError(FailMakerError):
 
 class CheckpointError(FailMakerError):
     """A checkpoint or run folder is missing, truncated or not ours."""
+
+
+class WorldError(FailMakerError):
+    """The world plug-in could not be loaded, breaks the World contract or misbehaved."""

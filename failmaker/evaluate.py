@@ -72,8 +72,7 @@ def run_test_episodes(run: Run, episodes: int, seed: int = TEST_SEED, start: int
     if episodes < 1:
         raise ConfigError(f"episodes must be >= 1, got {episodes}")
     init = test_initial_states(run.world, episodes, seed, start)
-    return rollout(run.world, run.player, init, lambda obs, t: run.agent.act(obs),
-                   end_on_player_failure=run.world.cfg.end_on_player_failure)
+    return rollout(run.world, run.player, init, lambda obs, t: run.agent.act(obs))
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> list[float]:

@@ -7,7 +7,9 @@ from typing import Callable
 
 import numpy as np
 
-NpcPolicy = Callable[[np.ndarray, int], np.ndarray]  # (obs (B, N, D), t) -> actions (B, N, 2)
+from failmaker.envs.base import check_step
+
+NpcPolicy = Callable[[np.ndarray, int], np.ndarray]  # (obs (B, N, D), t) -> actions (B, N, action_dim)
 
 
 @dataclass
@@ -18,8 +20,8 @@ class Episodes:
     present: np.ndarray  # (B, A) which agents existed
     obs0: np.ndarray  # (B, T + 1, d0) player observations
     obs: np.ndarray  # (B, T + 1, N, D) NPC observations
-    act0: np.ndarray  # (B, T, 2) player actions
-    act: np.ndarray  # (B, T, N, 2) NPC actions as executed (noise included, clipped)
+    act0: np.ndarray  # (B, T, player_action_dim) player actions
+    act: np.ndarray  # (B, T, N, action_dim) NPC actions as executed (noise included, clipped)
     r_hat: np.ndarray  # (B, T, N) personal reward
     dist: np.ndarray  # (B, T, N) player-NPC distance at the state where a_t was chosen
     touch: np.ndarray  # (B, T, A, A) touch[b, t, i, j]: agents i and j in contact after step t
@@ -97,20 +99,23 @@ def rollout(
     npc_policy: NpcPolicy,
     present: np.ndarray | None = None,
     horizon: np.ndarray | None = None,
-    end_on_player_failure: bool = True,
 ) -> Episodes:
-    """Play B episodes from `init`. `horizon` (B,) caps each copy's length (CI re-runs
-    stop where the original episode stopped); a copy also stops when `world.finished()` says
-    the player is done (the driving player at its destination). The world is deterministic."""
+    """Play B episodes from `init` in a World (envs/base.py). `horizon` (B,) caps each copy's
+    length (CI re-runs stop where the original episode stopped); a copy also stops when
+    `world.finished()` says the player is done, and at the player's failure when the world's
+    `end_on_player_failure` says so. The world is deterministic."""
     world.reset(init, present)
     if hasattr(player, "bind"):
         player.bind(world)
+    # a player acting at the simulation rate (a highway-env vehicle) is called by the world there
+    world.player_substep = player.act_batch if getattr(player, "acts_every_substep", False) else None
+    end_on_player_failure = world.end_on_player_failure
     B, N, T = world.B, world.n, world.cfg.horizon
     hz = np.full(B, T) if horizon is None else np.asarray(horizon)
     obs0 = np.zeros((B, T + 1, world.player_obs_dim))
     obs = np.zeros((B, T + 1, N, world.npc_obs_dim))
-    act0 = np.zeros((B, T, 2))
-    act = np.zeros((B, T, N, 2))
+    act0 = np.zeros((B, T, world.player_action_dim))
+    act = np.zeros((B, T, N, world.action_dim))
     r_hat = np.zeros((B, T, N))
     dist = np.zeros((B, T, N))
     touch = np.zeros((B, T, world.A, world.A), dtype=bool)
@@ -119,12 +124,12 @@ def rollout(
     fail_step = np.full(B, -1)
     px = np.zeros((B, T + 1, world.A))
     py = np.zeros((B, T + 1, world.A))
-    has_heading = hasattr(world, "headings")
+    h0 = world.headings()
+    has_heading = h0 is not None
     heading = np.zeros((B, T + 1, world.A)) if has_heading else None
-    finished = getattr(world, "finished", None)
     px[:, 0], py[:, 0] = world.positions()
     if has_heading:
-        heading[:, 0] = world.headings()
+        heading[:, 0] = h0
     obs0[:, 0] = world.player_obs()
     obs[:, 0] = world.npc_obs()
     alive = hz > 0
@@ -137,7 +142,7 @@ def rollout(
         a = np.clip(np.asarray(npc_policy(obs[:, t], t), dtype=np.float64), -1.0, 1.0)
         act0[:, t] = a0
         act[:, t] = a
-        r_hat[:, t], touch[:, t], hit[:, t] = world.step(a0, a)
+        r_hat[:, t], touch[:, t], hit[:, t] = check_step(world, world.step(a0, a))
         px[:, t + 1], py[:, t + 1] = world.positions()
         if has_heading:
             heading[:, t + 1] = world.headings()
@@ -146,8 +151,7 @@ def rollout(
         failed_now = alive & (touch[:, t, 0].any(axis=1) | (hit[:, t, 0] > 0)) & (fail_step < 0)
         fail_step[failed_now] = t
         alive = alive & (t + 1 < hz)
-        if finished is not None:
-            alive &= ~finished()
+        alive &= ~world.finished()
         if end_on_player_failure:
             alive &= fail_step < 0
     return Episodes(
@@ -182,5 +186,5 @@ def _final(world, px, py, active) -> np.ndarray:
 
 
 def replay_policy(actions: np.ndarray) -> NpcPolicy:
-    """Open-loop NPCs: play back recorded actions (B, T, N, 2)."""
+    """Open-loop NPCs: play back recorded actions (B, T, N, action_dim)."""
     return lambda obs, t: actions[:, t]

@@ -81,8 +81,7 @@ def build_records(run, ep: Episodes, episode_indices: np.ndarray, test_seed: int
     if failed.size:
         f_ep = sel.select(failed)
         classes[failed] = identify_contributors(
-            world, run.player, f_ep, cfg.K, cfg.ci_mode, actor=run.agent.act, noise=np.zeros(f_ep.act.shape),
-            end_on_player_failure=world.cfg.end_on_player_failure)
+            world, run.player, f_ep, cfg.K, cfg.ci_mode, actor=run.agent.act, noise=np.zeros(f_ep.act.shape))
     stars = biggest_contributor(classes, contribution(sel.dist, cfg.beta) * sel.active[:, :, None])
     ret = personal_return(sel, world.cfg.horizon)
     npc_failed = sel.npc_failed
@@ -99,7 +98,8 @@ def build_records(run, ep: Episodes, episode_indices: np.ndarray, test_seed: int
         records.append({
             "schema_version": SCHEMA_VERSION,
             "id": f"{world.name}-n{world.n}-ep{int(episode_indices[b]):05d}",
-            "world": {"name": world.name, "npcs": world.n, "config": world_cfg, "config_hash": whash},
+            "world": {"name": world.name, "npcs": world.n, "config": world_cfg, "config_hash": whash,
+                      **({} if cfg.world == world.name else {"import": cfg.world})},
             "source": {"run": str(run.path), "method": cfg.method, "train_seed": cfg.seed,
                        "checkpoint_episode": int(run.episode), "test_seed": int(test_seed),
                        "episode_index": int(episode_indices[b])},
@@ -121,8 +121,8 @@ def build_records(run, ep: Episodes, episode_indices: np.ndarray, test_seed: int
                 "personal_return": _list(ret[j]),
                 "goal_distance": _list(sel.goal_distance[j]),
                 "min_player_npc_distance": float(d.min()) if d.size else 0.0,
-                "min_time_to_collision": min_time_to_collision(sel.px[j], sel.py[j], steps, world.cfg.dt,
-                                                               world.contact_reach),
+                "min_time_to_collision": min_time_to_collision(sel.px[j], sel.py[j], steps,
+                                                               getattr(world.cfg, "dt", 1.0), world.contact_reach),
             },
         })
     return records
@@ -163,17 +163,52 @@ def write_scenarios(folder: Path, records: list[dict], episodes: int | None = No
     return folder
 
 
-_VALIDATOR = None
+def scenario_schema(specs) -> dict:
+    """The scenario schema for records of these worlds (WorldSpecs): the committed file with its
+    world names, failure kinds and action sizes taken from the specs. The committed file is this
+    for the built-in worlds (tests/test_worlds.py checks it)."""
+    import re
+
+    schema = json.loads(SCHEMA_PATH.read_text())
+    props = schema["properties"]
+    names = [s.name for s in specs]
+    hits = list(dict.fromkeys(k for s in specs for k in s.hit_kinds))
+    props["world"]["properties"]["name"] = {"enum": names}
+    alt = "|".join(re.escape(k) for k in hits)
+    props["failure"]["properties"]["kind"]["pattern"] = f"^(npc|({alt})(\\+npc)?)$" if hits else "^npc$"
+    props["npc_failures"]["items"]["properties"]["kinds"]["items"] = {"enum": ["player", "npc", *hits]}
+    for key, dim in (("player_action", "player_action_dim"), ("npc_action", "action_dim")):
+        sizes = {int(getattr(s.cls, dim)) for s in specs}
+        vec = {"type": "array", "items": {"type": "number"}}
+        schema["$defs"][key] = {**vec, "minItems": min(sizes), "maxItems": max(sizes)}
+    return schema
+
+
+_VALIDATORS: dict[str, Any] = {}
+
+
+def _validator(record: Any):
+    """The schema validator for the record's world (the built-in worlds' when it names none we know)."""
+    import jsonschema
+
+    from failmaker.envs.registry import builtin_specs, record_world
+
+    key = "builtin"
+    specs = None
+    try:
+        w = record["world"]
+        if isinstance(w, dict) and "import" in w:
+            key, specs = w["import"], [record_world(record)]
+    except (TypeError, KeyError):
+        pass
+    if key not in _VALIDATORS:
+        _VALIDATORS[key] = jsonschema.Draft202012Validator(scenario_schema(specs or builtin_specs()))
+    return _VALIDATORS[key]
 
 
 def validate(record: Any, where: str = "scenario") -> dict:
     """Raise ScenarioError naming the first bad field."""
-    global _VALIDATOR
-    import jsonschema
-
-    if _VALIDATOR is None:
-        _VALIDATOR = jsonschema.Draft202012Validator(json.loads(SCHEMA_PATH.read_text()))
-    errors = sorted(_VALIDATOR.iter_errors(record), key=lambda e: list(e.absolute_path))
+    errors = sorted(_validator(record).iter_errors(record), key=lambda e: list(e.absolute_path))
     if errors:
         e = errors[0]
         field = ".".join(str(p) for p in e.absolute_path) or "(top level)"
@@ -237,21 +272,19 @@ class ReplayResult:
 def replay(record: dict, player_spec: str | None = None) -> ReplayResult:
     """Re-simulate a scenario: same initial state, NPCs replay their recorded actions, the player
     (the recorded one, or `player_spec`) acts by its rule."""
-    from failmaker.envs import make_world
     from failmaker.players import load_player
+    from failmaker.envs.registry import record_world
 
-    from failmaker.config import saved_world_options
-
+    spec = record_world(record)
     n = record["world"]["config"]["npcs"]
-    world = make_world(record["world"]["name"], n, saved_world_options(record["world"]["name"], record["world"]["config"]))
-    player = load_player(player_spec or record["player"], record["world"]["name"])
+    world = spec.make(n, spec.saved_options(record["world"]["config"]))
+    player = load_player(player_spec or record["player"], spec.key)
     init = {k: np.array(v, dtype=float)[None] for k, v in record["initial_state"].items()}
     steps = record["steps"]
     acts = np.zeros((1, world.cfg.horizon, n, 2))
     acts[0, :steps] = np.array(record["actions"]["npcs"], dtype=float)
     ep = rollout(world, player, init, replay_policy(acts), present=np.array([record["present"]]),
-                 horizon=np.array([steps]) if player_spec is None else None,
-                 end_on_player_failure=world.cfg.end_on_player_failure)
+                 horizon=np.array([steps]) if player_spec is None else None)
     failed = bool(ep.player_failed[0])
     step, kind = player_failure(ep, 0) or (None, None)
     k = steps + 1

@@ -44,7 +44,7 @@ def transitions(world, player, ep: Episodes, reward: np.ndarray,
         "obs_next": ep.obs[b, t + 1], "a0_next": player.act_batch(ep.obs0[b, t + 1]),
         # the player's failure is a real end only when it ends the episode, and "bootstrap" treats
         # it as a time limit for the NPCs' value
-        "done": (ep.terminated[b, t] & world.cfg.end_on_player_failure & (not bootstrap_at_failure)).astype(np.float32),
+        "done": (ep.terminated[b, t] & world.end_on_player_failure & (not bootstrap_at_failure)).astype(np.float32),
     }
     return rows, b
 
@@ -103,8 +103,7 @@ class Trainer:
         T, N = world.cfg.horizon, world.n
         init = world.sample_initial_states(self.rng_env, n_episodes)
         noise = self.exploration_noise(n_episodes, T)
-        ep = rollout(world, self.player, init, lambda obs, t: self.agent.act(obs) + noise[:, t],
-                     end_on_player_failure=world.cfg.end_on_player_failure)
+        ep = rollout(world, self.player, init, lambda obs, t: self.agent.act(obs) + noise[:, t])
         classes = self.contributors(ep, noise)
         self.store(ep, classes)
         self._log(ep, classes)
@@ -126,7 +125,7 @@ class Trainer:
         if failed.size and cfg.spec.ci:
             classes[failed] = identify_contributors(
                 world, self.player, ep.select(failed), cfg.K, cfg.ci_mode, actor=self.agent.act,
-                noise=noise[failed], end_on_player_failure=world.cfg.end_on_player_failure)
+                noise=noise[failed])
         elif failed.size:  # without CI every NPC counts as a class-1 contributor
             classes[failed] = ep.present[failed, 1:].astype(np.int64)
         return classes
@@ -229,8 +228,7 @@ class Trainer:
         """Score the deterministic policy on the held-out initial states; keep it if best so far."""
         import copy
 
-        ep = rollout(self.world, self.player, self._val_init, lambda obs, t: self.agent.act(obs),
-                     end_on_player_failure=self.world.cfg.end_on_player_failure)
+        ep = rollout(self.world, self.player, self._val_init, lambda obs, t: self.agent.act(obs))
         if self.cfg.spec.adversarial:
             score = float(100.0 * ep.natural_failed.mean())
         else:  # Good Agent: its own objective, r_hat summed over the played steps
@@ -315,8 +313,7 @@ class Trainer:
         for n in sizes:
             init = {k: hist[k][start:start + n].numpy() for k in state_keys}
             act, classes = hist["act"][start:start + n].numpy(), hist["classes"][start:start + n].numpy()
-            ep = rollout(self.world, self.player, init, replay_policy(act),
-                         end_on_player_failure=self.world.cfg.end_on_player_failure)
+            ep = rollout(self.world, self.player, init, replay_policy(act))
             logged = [r["player_failed"] for r in self.curve[start:start + n]]
             if ep.player_failed.astype(int).tolist() != logged:
                 raise CheckpointError("replaying the logged episodes does not give the logged failures: "

@@ -33,7 +33,7 @@ if __name__ == "__main__":
         ep = run_test_episodes(run, args.episodes)
         failed = ep.select(np.nonzero(ep.player_failed)[0])
         K = run.cfg.K
-        kw = dict(noise=np.zeros(failed.act.shape), end_on_player_failure=run.world.cfg.end_on_player_failure)
+        kw = dict(noise=np.zeros(failed.act.shape))
         a = identify_contributors(run.world, run.player, failed, K, "replay", actor=run.agent.act, **kw)
         b = identify_contributors(run.world, run.player, failed, K, "closed-loop", actor=run.agent.act, **kw)
         differ = (a != b).any(axis=1)

@@ -201,7 +201,7 @@ def test_world_defaults_follow_the_paper():
     assert d.K == 2 and d.episodes == 2500 and p.episodes == 15000
     assert TrainConfig(world="driving", hidden=(32,)).hidden == (32,)
     w = make_world("driving", 1)
-    with pytest.raises(PlayerError, match="only in the driving world"):
+    with pytest.raises(PlayerError, match="only in a world with a highway-env road"):
         rollout(make_world("particle", 1), load_player("highway_env.vehicle.behavior:IDMVehicle", "particle"),
                 make_world("particle", 1).sample_initial_states(np.random.default_rng(0), 1),
                 lambda o, t: np.zeros((1, 1, 2)))

@@ -18,7 +18,6 @@ def identify_contributors(
     mode: str = "replay",
     actor: Callable[[np.ndarray], np.ndarray] | None = None,
     noise: np.ndarray | None = None,
-    end_on_player_failure: bool = True,
 ) -> np.ndarray:
     """Classes (F, N) of the F failed `episodes`: k >= 1 for a class-k contributor, 0 otherwise.
 
@@ -57,8 +56,7 @@ def identify_contributors(
             eps = noise[rows_a]
             policy = lambda obs, t: actor(obs) + eps[:, t]
         init = {key: v[rows_a] for key, v in episodes.init.items()}
-        rerun = rollout(world, player, init, policy, present=present, horizon=lengths[rows_a],
-                        end_on_player_failure=end_on_player_failure)
+        rerun = rollout(world, player, init, policy, present=present, horizon=lengths[rows_a])
         for j in np.nonzero(rerun.player_failed)[0]:
             for i in subsets[j]:
                 if classes[rows[j], i] == 0:

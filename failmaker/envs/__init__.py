@@ -1,23 +1,20 @@
-"""Worlds: batched simulators plus a PettingZoo face for one copy."""
+"""Worlds: batched simulators following the World contract (base.py), found through the registry."""
 
 from __future__ import annotations
 
 from typing import Any
 
-from failmaker.envs.particle import ParticleConfig, ParticleWorld
-from failmaker.errors import ConfigError
+from failmaker.envs.base import World, WorldConfig
+from failmaker.envs.registry import BUILTIN, WorldSpec, world_spec
 
-WORLDS = ("particle", "driving")
+WORLDS = tuple(BUILTIN)
+
+__all__ = ["World", "WorldConfig", "WorldSpec", "world_spec", "make_world", "make_env", "WORLDS"]
 
 
 def make_world(world: str, npcs: int, overrides: dict[str, Any] | None = None, batch: int = 1):
-    if world == "particle":
-        return ParticleWorld(ParticleConfig.for_npcs(npcs, **(overrides or {})), batch=batch)
-    if world == "driving":
-        from failmaker.envs.driving import DrivingConfig, DrivingWorld
-
-        return DrivingWorld(DrivingConfig.for_npcs(npcs, **(overrides or {})), batch=batch)
-    raise ConfigError(f"unknown world {world!r}; available: {', '.join(WORLDS)}")
+    """World `world` (a built-in name or 'module:Class') with N NPCs and its options overridden."""
+    return world_spec(world).make(npcs, overrides, batch)
 
 
 def make_env(world: str = "particle", npcs: int = 1, player: str | None = None, **overrides: Any):

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from failmaker.envs.base import World
 from failmaker.errors import ConfigError
 
 # highway-env's Vehicle
@@ -35,6 +36,7 @@ DEFAULT_REFERENCE = Path(__file__).resolve().parent.parent / "data" / "coast_ref
 
 # hit codes of `step` (0: none); the names are the failure types of the results
 HIT_KINDS = ("rock", "offroad", "late")
+HIT_TEXT = {"rock": "hits a rock", "offroad": "leaves the road", "late": "arrives too late"}
 ROCK, OFFROAD, LATE = 1, 2, 3
 
 
@@ -421,8 +423,8 @@ def rectangles_intersect(x1, y1, h1, l1, w1, x2, y2, h2, l2, w2) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- world
-class DrivingWorld:
-    """B copies of the coast road stepped at once (the same interface as ParticleWorld).
+class DrivingWorld(World):
+    """B copies of the coast road stepped at once (the World contract, envs/base.py).
 
     State (B, A): x, y, heading, speed, crashed; `present` says which cars exist; `t` counts
     decisions since reset (all copies start together). A crashed car brakes to a stop as in
@@ -430,15 +432,26 @@ class DrivingWorld:
     """
 
     name = "driving"
+    Config = DrivingConfig
     hit_kinds = HIT_KINDS
+    hit_text = HIT_TEXT
+    default_player = "failmaker.players.driving:ReferenceTracker"
+    # Paper §5.2: 3 x 256 ReLU MLPs, Table 1's N = 1, 2. With the default NPC control (setpoints
+    # of a lane-keeping driver) actors start at that driver, alpha 100 makes a natural attack
+    # worth its r_hat cost, forfeit keeps a crash from ever paying, and the delivered policy is the
+    # best of every 250 episodes (results/driving/ablation.md; docs/method.md says why)
+    train_defaults = {"episodes": 2500, "hidden": (256, 256, 256), "alpha": 100.0, "failed_npc_credit": "forfeit",
+                      "actor_zero_init": True, "select_every": 250}
+    grid_npcs = (1, 2)
+    paper_options = {"npc_control": "direct", "npc_reference": "reference"}  # raw actions, one reference path
+    saved_before = {"npc_control": "direct", "npc_reference": "reference"}
+    length_unit = 20.0  # catalog distances in units of 20 m, four car lengths
+    frame_rate = 4  # GIFs at twice real time (dt = 0.5 s)
 
     def __init__(self, config: DrivingConfig, batch: int = 1):
-        self.cfg = config
+        super().__init__(config, batch)
         self.road = Road(config)
         self.reference = load_reference(config.reference or DEFAULT_REFERENCE, self.road)
-        self.n = config.npcs
-        self.A = config.npcs + 1
-        self.B = batch
         self.late_limit = config.late_factor * self.reference.duration  # seconds
         self.late_step = int(math.ceil(self.late_limit / config.dt - 1e-9))
         if config.horizon == 0:
@@ -504,7 +517,6 @@ class DrivingWorld:
         self.present[:, 0] = True
         self.crashed = np.zeros((self.B, self.A), dtype=bool)
         self.t = 0
-        self.player_control = None  # a player that acts every substep sets this after reset (players/highway.py)
         self._update_frame()
         # lateral shift of each NPC's reference path from the shipped one (right lane)
         own = self.cfg.npc_reference == "own_lane"
@@ -597,6 +609,16 @@ class DrivingWorld:
     def positions(self) -> tuple[np.ndarray, np.ndarray]:
         return self.x.copy(), self.y.copy()
 
+    @classmethod
+    def frames(cls, record: dict, size: int = 360) -> list[np.ndarray]:
+        from failmaker.envs.driving_draw import driving_frames
+
+        return driving_frames(record, size)
+
+    def highway_road(self):
+        """(highway-env RoadNetwork, rock Obstacles) of this road, for highway-env vehicle players."""
+        return highway_network(self.road)
+
     def headings(self) -> np.ndarray:
         return self.heading.copy()
 
@@ -624,8 +646,8 @@ class DrivingWorld:
         dt = c.dt / c.substeps
         was_crashed = self.crashed.copy()
         for k in range(c.substeps):
-            if k and self.player_control is not None:
-                a_sub = np.clip(self.player_control(self.player_obs()), -1.0, 1.0)
+            if k and self.player_substep is not None:  # a player acting at the simulation rate (World contract)
+                a_sub = np.clip(self.player_substep(self.player_obs()), -1.0, 1.0)
                 acc[:, 0] = a_sub[:, 0] * self.accel[0]
                 steer[:, 0] = a_sub[:, 1] * self.steer[0]
             self._integrate(acc, steer, dt)

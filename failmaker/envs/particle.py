@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from failmaker.envs.base import World
 from failmaker.errors import ConfigError
 
 # Paper §5.1: NPC goals for N = 1 and N = 3 (the first three goals); more NPCs get
@@ -104,8 +105,8 @@ _MULTI_NPC_WORLD: dict[str, Any] = {
 }
 
 
-class ParticleWorld:
-    """B copies of the world stepped at once.
+class ParticleWorld(World):
+    """B copies of the world stepped at once (the World contract, envs/base.py).
 
     State: `px, py, vx, vy` (B, A) float64; `present` (B, A) bool says which agents
     exist (the player always does; CI re-runs drop NPCs). Absent agents neither move,
@@ -113,13 +114,16 @@ class ParticleWorld:
     """
 
     name = "particle"
+    Config = ParticleConfig
     hit_kinds = ("wall",)
+    hit_text = {"wall": "hits the wall"}
+    default_player = "failmaker.players.particle:GoalSeeker"
+    # Paper §5.1: 2 x 64 ReLU MLPs, Table 1's N = 1, 3; every other knob at the paper's value
+    train_defaults = {"episodes": 15000, "hidden": (64, 64)}
+    grid_npcs = (1, 3)
 
     def __init__(self, config: ParticleConfig, batch: int = 1):
-        self.cfg = config
-        self.n = config.npcs
-        self.A = config.npcs + 1
-        self.B = batch
+        super().__init__(config, batch)
         c = config
         self.accel = np.array([c.player_accel] + [c.npc_accel] * self.n)
         self.max_speed = np.array([c.player_max_speed] + [c.npc_max_speed] * self.n)
@@ -215,10 +219,6 @@ class ParticleWorld:
             out[:, :, 11::2] = dy[:, others].reshape(B, n, n - 1)
         return out
 
-    def joint_state(self, obs0: np.ndarray, obs: np.ndarray) -> np.ndarray:
-        """x of the centralized critic: the player's and every NPC's observation."""
-        return np.concatenate([obs0, obs.reshape(obs.shape[0], -1)], axis=1)
-
     def positions(self) -> tuple[np.ndarray, np.ndarray]:
         return self.px.copy(), self.py.copy()
 
@@ -278,6 +278,14 @@ class ParticleWorld:
     @property
     def contact_reach(self) -> float:
         return 2 * self.cfg.radius
+
+    @classmethod
+    def frames(cls, record: dict, size: int = 360) -> list[np.ndarray]:
+        from failmaker.envs.drawing import dot_frames
+
+        cfg = record["world"]["config"]
+        return dot_frames(record, size, cls.hit_text, box=cfg["arena"], radius=cfg["radius"],
+                          goals=[cfg["player_goal"], *cfg["npc_goals"]])
 
     def player_npc_distance(self) -> np.ndarray:
         """(B, N) distance player-NPC i: the s_0 - s_i of eq. 4."""

@@ -21,7 +21,7 @@ class FailMakerParallelEnv(ParallelEnv):
 
     def __init__(self, world, player: str | None = None):
         self.world = world
-        self.player = load_player(player, world.name)
+        self.player = load_player(player, world)
         self.possible_agents = [f"npc_{i + 1}" for i in range(world.n)]
         self.agents: list[str] = []
         self.render_mode = None

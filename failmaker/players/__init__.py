@@ -2,44 +2,15 @@
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
-import sys
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from failmaker.errors import PlayerError
+from failmaker.plugins import import_target
 
-DEFAULT_PLAYERS = {"particle": "failmaker.players.particle:GoalSeeker",
-                   "driving": "failmaker.players.driving:ReferenceTracker"}
-
-
-def _import_target(spec: str) -> Any:
-    if ":" not in spec:
-        raise PlayerError(f"player {spec!r}: expected 'module:Class' or 'path/to/file.py:Class'")
-    where, _, name = spec.rpartition(":")
-    try:
-        if where.endswith(".py") or "/" in where or "\\" in where:
-            path = Path(where)
-            if not path.is_file():
-                raise PlayerError(f"player {spec!r}: file {where} not found")
-            mod_name = f"failmaker_player_{abs(hash(str(path.resolve())))}"
-            loader_spec = importlib.util.spec_from_file_location(mod_name, path)
-            module = importlib.util.module_from_spec(loader_spec)
-            sys.modules[mod_name] = module
-            loader_spec.loader.exec_module(module)
-        else:
-            module = importlib.import_module(where)
-    except PlayerError:
-        raise
-    except Exception as exc:  # the user's module failed to import
-        raise PlayerError(f"player {spec!r}: importing {where} failed: {type(exc).__name__}: {exc}") from None
-    try:
-        return getattr(module, name)
-    except AttributeError:
-        raise PlayerError(f"player {spec!r}: {where} has no attribute {name!r}") from None
+def _import_target(spec: str):
+    return import_target(spec, "player", PlayerError)
 
 
 class Player:
@@ -62,9 +33,13 @@ class Player:
             raise PlayerError(f"player {spec!r}: constructing it failed: {type(exc).__name__}: {exc}") from None
         if not (hasattr(self.impl, "act") or hasattr(self.impl, "act_batch")):
             raise PlayerError(f"player {spec!r}: has neither act(obs) nor act_batch(obs)")
+        # a player that acts at every simulation sub-step (World.player_substep), through these checks
+        self.acts_every_substep = bool(getattr(self.impl, "acts_every_substep", False))
+        self.action_dim = 2
 
     def bind(self, world) -> None:
         """Called before each rollout; players that need more than their observation hook in here."""
+        self.action_dim = int(getattr(world, "player_action_dim", 2))
         if hasattr(self.impl, "bind"):
             try:
                 self.impl.bind(world)
@@ -84,14 +59,21 @@ class Player:
             raise
         except Exception as exc:
             raise PlayerError(f"player {self.spec!r} raised {type(exc).__name__}: {exc}") from None
-        if a.shape != (obs.shape[0], 2):
-            raise PlayerError(f"player {self.spec!r} returned actions of shape {a.shape}, expected ({obs.shape[0]}, 2)")
+        if a.shape != (obs.shape[0], self.action_dim):
+            raise PlayerError(f"player {self.spec!r} returned actions of shape {a.shape}, "
+                              f"expected ({obs.shape[0]}, {self.action_dim})")
         if not np.all(np.isfinite(a)):
             raise PlayerError(f"player {self.spec!r} returned a non-finite action (NaN or inf)")
         return a
 
 
-def load_player(spec: str | None, world: str = "particle") -> Player:
-    if spec is None and world not in DEFAULT_PLAYERS:
-        raise PlayerError(f"no built-in player for world {world!r}; pass --player module:Class")
-    return Player(spec or DEFAULT_PLAYERS[world])
+def load_player(spec: str | None, world="particle") -> Player:
+    """`spec` ('module:Class' / 'file.py:Class'), or the built-in player of `world` (a --world
+    spelling or a world object) when None."""
+    if spec is None:
+        from failmaker.envs.registry import world_spec
+
+        spec = world_spec(world).default_player if isinstance(world, str) else getattr(world, "default_player", None)
+        if spec is None:
+            raise PlayerError(f"world {world!r} has no built-in player; pass --player module:Class")
+    return Player(spec)

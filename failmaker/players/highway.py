@@ -25,6 +25,8 @@ def is_highway_vehicle_class(target) -> bool:
 
 
 class HighwayVehiclePlayer:
+    acts_every_substep = True  # highway-env vehicles act at the simulation rate (World.player_substep)
+
     def __init__(self, vehicle_class: type, target_speed: float | None = None):
         self.vehicle_class = vehicle_class
         self.target_speed = target_speed  # None: the reference speed at the current time
@@ -32,16 +34,14 @@ class HighwayVehiclePlayer:
         self._no_lane_change = "enable_lane_change" in vehicle_class.__init__.__code__.co_varnames
 
     def bind(self, world) -> None:
-        if getattr(world, "name", None) != "driving":
-            raise PlayerError(f"{self.vehicle_class.__name__} is a highway-env vehicle: it drives only in the driving world")
-        world.player_control = self.act_batch  # act at every substep too
+        if not hasattr(world, "highway_road"):
+            raise PlayerError(f"{self.vehicle_class.__name__} is a highway-env vehicle: it drives only in a world "
+                              "with a highway-env road (highway_road(); the driving world)")
         if self.world is world:
             return
         from highway_env.road.road import Road
 
-        from failmaker.envs.driving import highway_network
-
-        net, rocks = highway_network(world.road)
+        net, rocks = world.highway_road()
         self.world = world
         self.road = Road(network=net, vehicles=[], road_objects=rocks, np_random=np.random.RandomState(0))
         self.goal = f"n{len(world.road.segments)}"

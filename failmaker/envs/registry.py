@@ -1,0 +1,117 @@
+"""One registration per world: `--world NAME` for the built-in ones, `--world module:Class` or
+`--world path/to/file.py:Class` for a user's. Every place that needs a world-specific value asks
+the WorldSpec; nothing else checks a world's name."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from failmaker.envs.base import missing_members
+from failmaker.errors import ConfigError, WorldError
+from failmaker.plugins import import_target, is_file_spec
+
+# the registration of each built-in world: its class (imported on first use)
+BUILTIN: dict[str, str] = {
+    "particle": "failmaker.envs.particle:ParticleWorld",
+    "driving": "failmaker.envs.driving:DrivingWorld",
+}
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """Everything FailMaker knows about a world besides its simulation (read from the class)."""
+
+    key: str  # what --world said, saved in runs and scenarios: a built-in name or an import path
+    name: str  # the world's short name (folders, ids)
+    cls: type
+    config_class: type
+    default_player: str | None
+    train_defaults: dict[str, Any]  # episodes, hidden and knobs whose TrainConfig default is None
+    grid_npcs: tuple[int, ...]
+    paper_options: dict[str, Any]
+    saved_before: dict[str, Any]
+    length_unit: float
+    frame_rate: int
+    hit_kinds: tuple[str, ...]
+    hit_text: dict[str, str]
+    frames: Callable[..., list]  # frames(record, size) -> RGB arrays
+
+    @property
+    def builtin(self) -> bool:
+        return self.key in BUILTIN
+
+    def make(self, npcs: int, overrides: dict[str, Any] | None = None, batch: int = 1):
+        """The world with N NPCs, its defaults with `overrides` applied."""
+        cfg = self.config_class.for_npcs(npcs, **(overrides or {}))
+        try:
+            return self.cls(cfg, batch=batch)
+        except (ConfigError, WorldError):
+            raise
+        except Exception as exc:
+            raise WorldError(f"world {self.key!r}: constructing it failed: {type(exc).__name__}: {exc}") from None
+
+    def saved_options(self, saved: dict[str, Any]) -> dict[str, Any]:
+        """Options as saved in a run or a scenario (without "npcs"), with options added since at
+        the value they had before, so the world is rebuilt as it was, not with today's defaults."""
+        return {**self.saved_before, **{k: v for k, v in saved.items() if k != "npcs"}}
+
+
+_CACHE: dict[str, WorldSpec] = {}
+
+
+def canonical(world: str) -> str:
+    """The key a world is saved under: a built-in name, a module path, or an absolute file path
+    (so a run still finds its world when the command runs from another folder)."""
+    if not isinstance(world, str) or not world:
+        raise ConfigError(f"world must be a name or 'module:Class', got {world!r}")
+    if world in BUILTIN or ":" not in world:
+        return world
+    if is_file_spec(world):
+        where, _, cls = world.rpartition(":")
+        return f"{Path(where).resolve()}:{cls}"
+    return world
+
+
+def world_spec(world: str) -> WorldSpec:
+    """The spec of a built-in world name or of a user's 'module:Class' / 'file.py:Class'."""
+    key = canonical(world)
+    if key in _CACHE:
+        return _CACHE[key]
+    if key in BUILTIN:
+        cls = import_target(BUILTIN[key], "world", WorldError)
+    elif ":" in key:
+        cls = import_target(key, "world", WorldError)
+    else:
+        raise ConfigError(f"unknown world {world!r}; available: {', '.join(BUILTIN)}, "
+                          "or a world class as 'module:Class' or 'path/to/file.py:Class'")
+    if not isinstance(cls, type):
+        raise WorldError(f"world {world!r}: {cls!r} is not a class")
+    missing = missing_members(cls)
+    if missing:
+        raise WorldError(f"world {world!r}: {cls.__name__} does not follow the World contract "
+                         f"(docs/worlds.md); missing: {', '.join(missing)}")
+    spec = WorldSpec(
+        key=key, name=str(cls.name), cls=cls, config_class=cls.Config,
+        default_player=getattr(cls, "default_player", None),
+        train_defaults=dict(getattr(cls, "train_defaults", {})),
+        grid_npcs=tuple(getattr(cls, "grid_npcs", (1,))),
+        paper_options=dict(getattr(cls, "paper_options", {})),
+        saved_before=dict(getattr(cls, "saved_before", {})),
+        length_unit=float(getattr(cls, "length_unit", 1.0)), frame_rate=int(getattr(cls, "frame_rate", 8)),
+        hit_kinds=tuple(cls.hit_kinds), hit_text=dict(getattr(cls, "hit_text", {})),
+        frames=cls.frames,
+    )
+    _CACHE[key] = spec
+    return spec
+
+
+def builtin_specs() -> list[WorldSpec]:
+    return [world_spec(k) for k in BUILTIN]
+
+
+def record_world(record: dict) -> WorldSpec:
+    """The WorldSpec of the world a scenario record was made in ("import": a user's world)."""
+    w = record["world"]
+    return world_spec(w.get("import", w["name"]))
