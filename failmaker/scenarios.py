@@ -16,6 +16,7 @@ import numpy as np
 from failmaker.algo.credit import biggest_contributor, contribution, identify_contributors
 from failmaker.errors import FailMakerError
 from failmaker.io import write_json
+from failmaker.metrics import personal_return
 from failmaker.rollout import Episodes, replay_policy, rollout
 
 SCHEMA_VERSION = 1
@@ -69,8 +70,6 @@ def build_records(run, ep: Episodes, episode_indices: np.ndarray, test_seed: int
     """One record per failed episode of `ep` (test episodes `episode_indices`), with CI run on each.
     With include_successes, episodes the player survived get a record too (failure None; for
     rendering only, they are not scenarios)."""
-    from failmaker.evaluate import personal_return
-
     world, cfg = run.world, run.cfg
     keep = np.arange(ep.player_fail_step.shape[0]) if include_successes else np.nonzero(ep.player_failed)[0]
     if keep.size == 0:
