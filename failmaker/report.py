@@ -74,7 +74,7 @@ def _pct(v: float, ci: list[float]) -> str:
 
 def _run_section(run: Path, m: dict, good_return: float | None) -> str:
     from failmaker.catalog import catalog
-    from failmaker.render import write_animation
+    from failmaker.render import write_animation, write_still
     from failmaker.scenarios import load_scenario
 
     n = m["npcs"]
@@ -111,15 +111,21 @@ def _run_section(run: Path, m: dict, good_return: float | None) -> str:
                           f"{s['mean_min_distance']:.3f}", html.escape(s["example"])])
         parts.append(_table(["mode", "count", "player hit", "contributors", "where", "step", "NPC failed %",
                              "personal return", "min distance", "example"], mrows, "modes"))
-        parts.append("<h3>Gallery: the example of each of the largest modes</h3><div class=gallery>")
+        parts.append("<h3>Gallery: the example of each of the largest modes, at its failure</h3>"
+                     "<p class=meta>Each picture is the failure step with every agent's path up to it; "
+                     "open the animation under it to watch the episode.</p><div class=gallery>")
         tmp = run / ".report-tmp"
         for s in modes[:GALLERY_MODES]:
             record = load_scenario(run / "scenarios" / f"{s['example']}.json")
+            still = write_still(record, tmp / f"{s['example']}.png")
             gif = write_animation(record, tmp / f"{s['example']}.gif")
-            parts.append(f'<figure><img class="gif" alt="{html.escape(s["example"])}" '
-                         f'src="{_data_uri(gif.read_bytes(), "image/gif")}"><figcaption>mode {s["mode"]}: '
-                         f'{s["count"]} × {s["kind"]}</figcaption></figure>')
+            parts.append(f'<figure><img class="still" alt="{html.escape(s["example"])} at its failure" '
+                         f'src="{_data_uri(still.read_bytes(), "image/png")}"><figcaption>mode {s["mode"]}: '
+                         f'{s["count"]} × {html.escape(s["kind"])}</figcaption>'
+                         f'<details><summary>animation</summary><img class="gif" alt="{html.escape(s["example"])}" '
+                         f'src="{_data_uri(gif.read_bytes(), "image/gif")}"></details></figure>')
             gif.unlink()
+            still.unlink()
         if tmp.exists():
             tmp.rmdir()
         parts.append("</div>")

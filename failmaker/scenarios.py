@@ -280,7 +280,7 @@ def replay(record: dict, player_spec: str | None = None) -> ReplayResult:
     player = load_player(player_spec or record["player"], spec.key)
     init = {k: np.array(v, dtype=float)[None] for k, v in record["initial_state"].items()}
     steps = record["steps"]
-    acts = np.zeros((1, world.cfg.horizon, n, 2))
+    acts = np.zeros((1, world.cfg.horizon, n, world.action_dim))
     acts[0, :steps] = np.array(record["actions"]["npcs"], dtype=float)
     ep = rollout(world, player, init, replay_policy(acts), present=np.array([record["present"]]),
                  horizon=np.array([steps]) if player_spec is None else None)

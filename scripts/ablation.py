@@ -87,6 +87,12 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
                 "(i* among the contributors that did not fail)", ["failed_npc_credit=forfeit"], []),
     "forfeit-select": ("forfeit, and the checkpoint chosen on 200 held-out initial states every 1000 episodes "
                        "(select_every=1000)", ["failed_npc_credit=forfeit", "select_every=1000"], []),
+    "forfeit-boot": ("forfeit, and the player's failure ends the episode as a time limit does for the NPCs' value "
+                     "(player_failure_end=bootstrap: with r_hat <= 0, a terminal failure would spare the NPCs the "
+                     "rest of the episode's negative r_hat, a bonus for contacts)",
+                     ["failed_npc_credit=forfeit", "player_failure_end=bootstrap"], []),
+    "forfeit-boot-select": ("forfeit-boot and forfeit-select together",
+                            ["failed_npc_credit=forfeit", "player_failure_end=bootstrap", "select_every=1000"], []),
     "residual-bootstrap": ("residual, and bootstrap at the player's failure",
                            ["actor_zero_init=true", "player_failure_end=bootstrap"], ["npc_control=residual"]),
 }

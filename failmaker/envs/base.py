@@ -80,7 +80,7 @@ class World(ABC):
     saved_before: ClassVar[dict[str, Any]] = {}  # values of options added later, for runs saved before
     length_unit: ClassVar[float] = 1.0  # world length per catalog distance unit (driving: 20 m)
     frame_rate: ClassVar[int] = 8  # GIF/MP4 frames per second
-    player_action_dim: ClassVar[int] = 2  # size of the player's action
+    player_action_dim: ClassVar[int] = 2  # size of the player's action, <= action_dim (the critic pads it)
     action_dim: int = 2  # size of an NPC's action, each entry in [-1, 1]
 
     # ---- set by __init__ -----------------------------------------------------------------------
@@ -170,7 +170,7 @@ class World(ABC):
     def frames(cls, record: dict, size: int = 360) -> list[np.ndarray]:
         """RGB frames (size, size, 3) of a scenario record, one per state. The default draws every
         agent as a dot with its trajectory, the player blue, NPCs red, the failure marked."""
-        from failmaker.render import dot_frames
+        from failmaker.envs.drawing import dot_frames
 
         return dot_frames(record, size, cls.hit_text)
 
@@ -187,6 +187,9 @@ def missing_members(cls: type) -> list[str]:
     """Contract members a world class lacks (a World subclass inherits the optional ones)."""
     out = [m for m in CONTRACT["class attributes"] + CONTRACT["methods"] if not hasattr(cls, m)]
     out += [f"{m} (abstract, not implemented)" for m in sorted(getattr(cls, "__abstractmethods__", ()))]
+    if isinstance(getattr(cls, "player_action_dim", 0), int) and isinstance(getattr(cls, "action_dim", 0), int) \
+            and cls.player_action_dim > cls.action_dim:
+        out.append(f"player_action_dim <= action_dim (got {cls.player_action_dim} > {cls.action_dim})")
     if hasattr(cls, "Config"):
         out += [f"Config.{m}" for m in ("for_npcs", "to_dict") if not hasattr(cls.Config, m)]
     return out

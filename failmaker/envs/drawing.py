@@ -38,9 +38,10 @@ def failure_text(kind: str, hit_text: dict[str, str]) -> str:
 
 
 def dot_frames(record: dict, size: int, hit_text: dict[str, str], *, box: float | None = None,
-               radius: float | None = None, goals: list | None = None) -> list[np.ndarray]:
+               radius: float | None = None, goals: list | None = None, background=None) -> list[np.ndarray]:
     """One frame per state. box: walls at |x|, |y| = box (None: bounds fitted to the trajectories);
-    radius: agents' disc radius in world units (None: a fixed marker); goals[j]: agent j's goal."""
+    radius: agents' disc radius in world units (None: a fixed marker); goals[j]: agent j's goal;
+    background(ax): draws the static scene (roads, obstacles) under the agents."""
     from matplotlib.patches import Circle, Rectangle
 
     px, py = np.array(record["states"]["px"]), np.array(record["states"]["py"])
@@ -66,6 +67,8 @@ def dot_frames(record: dict, size: int, hit_text: dict[str, str], *, box: float 
         ax.axis("off")
         if box is not None:
             ax.add_patch(Rectangle((-box, -box), 2 * box, 2 * box, fill=False, lw=2, ec="0.3"))
+        if background is not None:
+            background(ax)
         for j, g in enumerate(goals or []):
             if g is not None and (j == 0 or present[j]):
                 ax.plot(*g, marker="x", ms=8, mew=2, color="tab:blue" if j == 0 else "tab:red", alpha=0.5)
@@ -84,7 +87,7 @@ def dot_frames(record: dict, size: int, hit_text: dict[str, str], *, box: float 
         if fail is not None and t >= fail["step"] + 1:
             ax.plot(px[fail["step"] + 1, 0], py[fail["step"] + 1, 0], marker="X", ms=16, color="black")
             title = f"player {failure_text(fail['kind'], hit_text)} at step {fail['step']}"
-        ax.set_title(title, fontsize=8)
+        ax.set_title(title, fontsize=7, wrap=True)
         out.append(grab(fig))
     plt.close(fig)
     return out
