@@ -6,12 +6,13 @@ import csv
 import io
 import json
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from failmaker.algo.buffers import PartitionedBuffer, ReplayBuffer, eta
+from failmaker.algo.buffers import BaseBuffer, PartitionedBuffer, ReplayBuffer, eta
 from failmaker.algo.credit import allocate_adversarial_reward, identify_contributors, terminal_adversarial_reward
 from failmaker.algo.maddpg import MADDPG, MADDPGConfig
 from failmaker.config import TrainConfig
@@ -73,7 +74,11 @@ class Trainer:
         T = self.world.cfg.horizon
         cap = min(cfg.buffer_size, cfg.episodes * T)  # no point allocating more than M T rows
         dims = (self.world.state_dim, self.world.n, self.world.npc_obs_dim, self.world.action_dim)
-        self.buffer = PartitionedBuffer(cap, *dims) if cfg.spec.psrbp else ReplayBuffer(cap, *dims)
+        # the one place that knows which buffer the method uses; the rest calls BaseBuffer
+        self.buffer: BaseBuffer = (
+            PartitionedBuffer(cap, *dims, share_plus=partial(eta, before=cfg.eta_before, after=cfg.eta_after,
+                                                             switch=cfg.eta_switch))
+            if cfg.spec.psrbp else ReplayBuffer(cap, *dims))
         self.episode = 0
         self.updates = 0
         self._update_credit = 0.0
@@ -147,25 +152,19 @@ class Trainer:
         return r_bar
 
     def store(self, ep: Episodes, classes: np.ndarray) -> None:
-        """Reward r = r_hat + alpha r_bar (eq. 1), then D_tmp -> D+ or D- (or the one buffer)."""
+        """Reward r = r_hat + alpha r_bar (eq. 1), then D_tmp -> the buffer (PS-RBP: rows of the
+        episodes the player failed to D-, the others to D+)."""
         cfg, spec = self.cfg, self.cfg.spec
         r_bar = self.adversarial_reward(ep, classes)
         reward = (ep.r_hat if spec.personal else 0.0) + cfg.alpha * r_bar  # eq. 1
         rows, owner = transitions(self.world, self.player, ep, reward, cfg.player_failure_end == "bootstrap")
-        if spec.psrbp:
-            fail_row = ep.player_failed[owner]
-            self.buffer.add({k: v[fail_row] for k, v in rows.items()}, player_failed=True)
-            self.buffer.add({k: v[~fail_row] for k, v in rows.items()}, player_failed=False)
-        else:
-            self.buffer.add(rows)
+        self.buffer.add(rows, failed=ep.player_failed[owner])
 
     def sample(self) -> dict[str, np.ndarray]:
-        """One minibatch of S per NPC (Algorithm 1 samples inside the loop over NPCs)."""
+        """One minibatch of S per NPC (Algorithm 1 samples inside the loop over NPCs); PS-RBP's
+        eta(e) follows the episodes trained so far."""
         S, N = self.cfg.batch_size, self.world.n
-        if self.cfg.spec.psrbp:
-            share = eta(self.episode, self.cfg.eta_before, self.cfg.eta_after, self.cfg.eta_switch)
-            return self.buffer.sample(self.rng_sample, S, share, batches=N)
-        return self.buffer.sample(self.rng_sample, S, batches=N)
+        return self.buffer.sample(self.rng_sample, S, batches=N, episode=self.episode)
 
     def _log(self, ep: Episodes, classes: np.ndarray) -> None:
         npc_failed = ep.npc_failed
