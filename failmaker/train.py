@@ -33,16 +33,23 @@ def build_agent(cfg: TrainConfig, world, device: str | None = None, precision: s
                   device=device or cfg.device, precision=precision or cfg.precision)
 
 
+def _as_npc_action(world, a0: np.ndarray) -> np.ndarray:
+    """The player's action zero-padded to the NPCs' action size: the critic sees every agent's
+    action in one (N + 1, action_dim) block (World contract: player_action_dim <= action_dim)."""
+    pad = world.action_dim - a0.shape[-1]
+    return a0 if pad == 0 else np.concatenate([a0, np.zeros(a0.shape[:-1] + (pad,))], axis=-1)
+
+
 def transitions(world, player, ep: Episodes, reward: np.ndarray,
                 bootstrap_at_failure: bool = False) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Flatten the played steps of `ep` into buffer rows; also returns each row's episode index."""
     b, t = np.nonzero(ep.active)
     x = world.joint_state(ep.obs0[b, t], ep.obs[b, t])
     x_next = world.joint_state(ep.obs0[b, t + 1], ep.obs[b, t + 1])
-    a = np.concatenate([ep.act0[b, t][:, None], ep.act[b, t]], axis=1)
+    a = np.concatenate([_as_npc_action(world, ep.act0[b, t])[:, None], ep.act[b, t]], axis=1)
     rows = {
         "x": x, "a": a, "r": reward[b, t], "x_next": x_next, "obs": ep.obs[b, t],
-        "obs_next": ep.obs[b, t + 1], "a0_next": player.act_batch(ep.obs0[b, t + 1]),
+        "obs_next": ep.obs[b, t + 1], "a0_next": _as_npc_action(world, player.act_batch(ep.obs0[b, t + 1])),
         # the player's failure is a real end only when it ends the episode, and "bootstrap" treats
         # it as a time limit for the NPCs' value
         "done": (ep.terminated[b, t] & world.end_on_player_failure & (not bootstrap_at_failure)).astype(np.float32),
