@@ -2,23 +2,21 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
+from dataclasses import Field, fields
 from pathlib import Path
 from typing import Any, List, Optional
 
 import typer
 
-from failmaker.config import METHODS, PAPER_TRAIN, TrainConfig, preset as get_preset
+from failmaker.config import METHODS, TrainConfig, knob_type, preset as get_preset
 from failmaker.errors import ConfigError, FailMakerError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Find natural failure scenarios of a rule-based player (FailMaker-AdvRL).")
 
-_DEFAULTS = TrainConfig(device="cpu", precision="fp32")  # numeric defaults only; no hardware probe at import
-_PRECISION_HELP = ("fp32, bf16 (bf16 matmuls, float32 weights and optimizer) or auto (bf16 where the CPU has AMX / "
-                   "AVX-512-bf16 units or the GPU supports it and the networks are >= 128 wide, else fp32). "
-                   "Saved resolved in config.json.")
 _RAY_HELP = "Run the grid as Ray tasks: --ray alone starts a local Ray instance, --ray ADDRESS joins a cluster."
 
 
@@ -45,11 +43,11 @@ def _parse_key_values(opts: List[str], flag: str = "--world-opt") -> dict[str, A
     return out
 
 
-def _parse_sigma(text: str) -> float | list[float]:
+def _parse_sigma(text: str, flag: str = "--noise-sigma") -> float | list[float]:
     try:
         vals = [float(v) for v in text.split(",")]
     except ValueError:
-        raise ConfigError(f"--noise-sigma expects a number or comma-separated numbers, got {text!r}") from None
+        raise ConfigError(f"{flag} expects a number or comma-separated numbers, got {text!r}") from None
     return vals[0] if len(vals) == 1 else vals
 
 
@@ -68,52 +66,64 @@ def _fail(exc: FailMakerError) -> None:
     raise typer.Exit(2)
 
 
+def _parse_ints(text: str, flag: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(f"{flag} expects an integer or comma-separated integers (e.g. 256,256,256), got {text!r}") from None
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _config_option(f: Field) -> inspect.Parameter:
+    """The `train` option of a TrainConfig field: --field-name, the field's help and default. A list
+    field takes comma-separated values (--hidden 256,256,256, --noise-sigma 0.2,0.05)."""
+    kind, shape = knob_type(f.name)
+    decls, annotation, metavar = [_flag(f.name)], Optional[kind], None
+    default = None if f.default in (None, ()) else f.default  # None / (): the world's, as the help says
+    if kind is bool:
+        decls = [f"{_flag(f.name)}/--no-{_flag(f.name)[2:]}"]
+    elif shape != "one":
+        annotation, metavar = Optional[str], f"<{kind.__name__},...>"
+        default = None if default is None else str(default)
+    option = typer.Option(default, *decls, help=f.metadata.get("help"), metavar=metavar,
+                          rich_help_panel="Training configuration (each option overrides --preset)")
+    return inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=option, annotation=annotation)
+
+
+def _config_value(name: str, value: Any) -> Any:
+    """A TrainConfig value from its option's: comma-separated text split for a list field."""
+    kind, shape = knob_type(name)
+    if shape == "one" or value is None:
+        return value
+    return _parse_ints(value, _flag(name)) if kind is int else _parse_sigma(value, _flag(name))
+
+
+def _with_config_options(command):
+    """Replace the command's **options by one option per TrainConfig field (but world_config, which
+    is --world-opt): the dataclass is the one place that declares them, with their help texts."""
+    sig = inspect.signature(command, eval_str=True)
+    own = [p for p in sig.parameters.values() if p.kind is not inspect.Parameter.VAR_KEYWORD]
+    generated = [_config_option(f) for f in fields(TrainConfig) if f.metadata.get("flag", True)]
+    command.__signature__ = sig.replace(parameters=own + generated)
+    return command
+
+
 @app.command()
+@_with_config_options
 def train(
-    world: str = typer.Option("particle", help="World to train in."),
-    npcs: int = typer.Option(1, help="Number of NPCs N."),
-    method: str = typer.Option("failmaker", help=f"One of: {', '.join(METHODS)}."),
-    seed: int = typer.Option(0, help="Seed of everything random in the run."),
-    episodes: int = typer.Option(0, help="Training episodes M; 0: the world's budget (particle 15000, driving 2500), "
-                                         "that of its results/<world>/table1.md."),
+    ctx: typer.Context,
     out: Optional[Path] = typer.Option(None, help="Run folder (default: runs/<world>-<method>-n<N>-s<seed>)."),
-    player: Optional[str] = typer.Option(None, help="Player under test: module:Class or path/to/file.py:Class."),
-    alpha: Optional[float] = typer.Option(None, help="Scale of the adversarial reward (eq. 1) (default: the world's; paper: 30)."),
-    beta: float = typer.Option(_DEFAULTS.beta, help="Contribution function exp(-beta d) (eq. 4)."),
-    k: Optional[int] = typer.Option(None, "--K", help="CI depth K (default: 1 for N=1, else 2)."),
-    ci_mode: str = typer.Option(_DEFAULTS.ci_mode, help="CI re-runs: 'replay' (recorded actions) or 'closed-loop'."),
-    w_base: float = typer.Option(_DEFAULTS.w_base, help="w(k) = w_base^(k-1)."),
-    eta_before: float = typer.Option(_DEFAULTS.eta_before, help="PS-RBP share from D+ before --eta-switch."),
-    eta_after: float = typer.Option(_DEFAULTS.eta_after, help="PS-RBP share from D+ after --eta-switch."),
-    eta_switch: int = typer.Option(_DEFAULTS.eta_switch, help="Episode at which eta changes."),
-    lr: float = typer.Option(_DEFAULTS.lr), gamma: float = typer.Option(_DEFAULTS.gamma),
-    tau: float = typer.Option(_DEFAULTS.tau), batch_size: int = typer.Option(_DEFAULTS.batch_size),
-    noise_sigma: str = typer.Option(str(_DEFAULTS.noise_sigma), help="Gaussian exploration noise: one sigma, or one per "
-                                    "action dimension separated by commas (driving: acceleration,steering, e.g. 0.2,0.05)."),
-    player_failure_end: Optional[str] = typer.Option(None, help="(default: the world's) At the player's failure: 'terminal' "
-                                           "(no bootstrap, Algorithm 1) or 'bootstrap' (as at a time limit)."),
-    actor_zero_init: Optional[bool] = typer.Option(None, "--actor-zero-init/--no-actor-zero-init", help="Actors start at the zero action (with npc_control=residual/target: the base driver) (default: the world's; paper: off)."),
-    noise_correlation: Optional[float] = typer.Option(None, help="(default: the world's) Step-to-step correlation of the "
-                                            "exploration noise (AR(1), sigma kept): 0 independent (the paper), 0.9 held ~10 steps."),
-    actor_anchor: Optional[float] = typer.Option(None, help="(default: the world's) Actor penalty lambda |Q| a^2 toward the zero "
-                                       "action (0: none, the paper)."),
-    select_every: Optional[int] = typer.Option(None, help="(default: the world's) Validate the policy every K episodes on "
-                                     "--select-episodes held-out initial states and deliver the best (0: the last policy)."),
-    select_episodes: int = typer.Option(_DEFAULTS.select_episodes, help="Held-out initial states of --select-every."),
-    failed_npc_credit: Optional[str] = typer.Option(None, help="(default: the world's) An NPC that failed itself in a failure "
-                                          "episode: 'keep' its adversarial reward (the paper) or 'forfeit' it."),
-    preset: Optional[str] = typer.Option(None, help="Start from a named configuration ('paper': the paper's values); "
-                                         "options you give that differ from their defaults override it."),
-    parallel_episodes: int = typer.Option(_DEFAULTS.parallel_episodes, help="Episodes simulated at once."),
-    updates_per_episode: float = typer.Option(_DEFAULTS.updates_per_episode),
-    checkpoint_every: int = typer.Option(_DEFAULTS.checkpoint_every, help="Write checkpoints/latest.pt every K episodes."),
-    continue_after_failure: bool = typer.Option(False, help="Keep the episode running after the player fails."),
-    world_opt: List[str] = typer.Option([], help="World option KEY=JSON, e.g. --world-opt horizon=30."),
     resume: Optional[Path] = typer.Option(None, help="Continue this run folder from its last checkpoint (its saved config is used)."),
+    preset: Optional[str] = typer.Option(None, help="Start from a named configuration ('paper': the paper's values); "
+                                         "the training options you give override it."),
+    world_opt: List[str] = typer.Option([], help="World option KEY=JSON, e.g. --world-opt horizon=30."),
+    continue_after_failure: bool = typer.Option(False, help="Keep the episode running after the player fails."),
     threads: int = typer.Option(1, help="torch threads (1 is fastest for these small networks when runs share cores)."),
-    device: str = typer.Option("auto", help="Where the networks run: cpu, cuda or auto (a GPU when there is one)."),
-    precision: str = typer.Option("auto", help=_PRECISION_HELP),
     quiet: bool = typer.Option(False, help="No progress bar."),
+    **options: Any,
 ) -> None:
     """Train adversarial NPCs against the player (Algorithm 1)."""
     import torch
@@ -123,21 +133,14 @@ def train(
         wopts = _parse_key_values(world_opt)
         if continue_after_failure:
             wopts["end_on_player_failure"] = False
-        given = dict(alpha=alpha, beta=beta, K=k, ci_mode=ci_mode, w_base=w_base, eta_before=eta_before,
-                     eta_after=eta_after, eta_switch=eta_switch, lr=lr, gamma=gamma, tau=tau,
-                     batch_size=batch_size, noise_sigma=_parse_sigma(noise_sigma), parallel_episodes=parallel_episodes,
-                     updates_per_episode=updates_per_episode, checkpoint_every=checkpoint_every,
-                     player_failure_end=player_failure_end, actor_zero_init=actor_zero_init,
-                     failed_npc_credit=failed_npc_credit, noise_correlation=noise_correlation,
-                     actor_anchor=actor_anchor, select_every=select_every, select_episodes=select_episodes)
-        knobs = given
+        # the options given on the command line (not those left at their defaults) override the preset
+        given = {name: _config_value(name, value) for name, value in options.items()
+                 if ctx.get_parameter_source(name).name != "DEFAULT"}  # click's or typer's own ParameterSource
+        knobs: dict[str, Any] = {}
         if preset is not None:
-            named = get_preset(preset, world)
-            wopts = {**named.pop("world_config"), **wopts}
-            knobs = {**named, **{key: v for key, v in given.items()
-                                 if v is not None and (key in PAPER_TRAIN or v != getattr(_DEFAULTS, key))}}
-        cfg = TrainConfig(world=world, npcs=npcs, method=method, seed=seed, episodes=episodes, player=player,
-                          world_config=wopts, device=device, precision=precision, **knobs)
+            knobs = get_preset(preset, options["world"])
+            wopts = {**knobs.pop("world_config"), **wopts}
+        cfg = TrainConfig(**{**knobs, **given}, world_config=wopts)
         from failmaker.train import Trainer
 
         if resume is not None:

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
-from dataclasses import asdict, dataclass, field, fields
+import numbers
+import types
+import typing
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from typing import Any
 
 from failmaker.errors import ConfigError
@@ -68,76 +72,152 @@ def preset(name: str, world: str = "particle") -> dict[str, Any]:
     return {**PRESETS[name]["train"], "world_config": dict(world_opts)}
 
 
+@dataclass(frozen=True)
+class Range:
+    """The valid values of a numeric TrainConfig field (of each entry, for a list field)."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False  # lo itself is not valid
+    hi_open: bool = False
+
+    def __contains__(self, v: float) -> bool:  # written so that NaN is outside
+        return ((self.lo is None or (v > self.lo if self.lo_open else v >= self.lo))
+                and (self.hi is None or (v < self.hi if self.hi_open else v <= self.hi)))
+
+    def __str__(self) -> str:
+        if self.hi is None:
+            return f"{'>' if self.lo_open else '>='} {self.lo:g}"
+        return f"in {'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}{')' if self.hi_open else ']'}"
+
+
+POSITIVE, NON_NEGATIVE, AT_LEAST_1, UNIT = Range(0, lo_open=True), Range(0), Range(1), Range(0, 1)
+
+
+def knob(default: Any = MISSING, *, help: str, range: Range | None = None, choices: tuple[str, ...] | None = None,
+         flag: bool = True, **kw: Any) -> Any:
+    """A TrainConfig field with its help text (the `train` flag's, generated from it), the valid range
+    of a numeric field, the valid values of a string field; flag=False: no `train` flag of its own."""
+    return field(default=default, metadata={"help": help, "range": range, "choices": choices, "flag": flag}, **kw)
+
+
+@functools.lru_cache(maxsize=None)
+def knob_type(name: str) -> tuple[type, str]:
+    """A TrainConfig field's value type (int, float, str, bool, dict) and shape: "one" (one value),
+    "many" (a tuple of them: hidden) or "one-or-many" (one value or a list: noise_sigma)."""
+    hint = typing.get_type_hints(TrainConfig)[name]
+    union = typing.get_origin(hint) in (typing.Union, types.UnionType)
+    options = [t for t in (typing.get_args(hint) if union else (hint,)) if t is not type(None)]
+    if typing.get_origin(options[0]) is dict:
+        return dict, "one"
+    one = [t for t in options if typing.get_origin(t) is None]
+    many = [typing.get_args(t)[0] for t in options if typing.get_origin(t) in (list, tuple)]
+    return (one or many)[0], "one" if not many else "many" if not one else "one-or-many"
+
+
+def _check_knob(name: str, value: Any, rng: Range) -> None:
+    """ConfigError unless the numeric field `name` holds a number in rng (a list field: one or more)."""
+    kind, shape = knob_type(name)
+    number = numbers.Integral if kind is int else numbers.Real
+    listed = isinstance(value, (list, tuple))
+    values = list(value) if listed else [value]
+    if (shape == "one" and listed) or (shape == "many" and not listed) or not values or not all(
+            isinstance(v, number) and not isinstance(v, bool) and v in rng for v in values):
+        one, some = ("an integer", "integers") if kind is int else ("a number", "numbers")
+        want = {"one": f"{one} {rng}", "many": f"one or more {some} {rng}",
+                "one-or-many": f"{one} {rng} or a list of such {some}"}[shape]
+        raise ConfigError(f"{name} must be {want}, got {value!r}")
+
+
+_THE_WORLDS = "(default: the world's; paper: {})"
+
+
 @dataclass
 class TrainConfig:
-    world: str = "particle"
-    npcs: int = 1
-    method: str = "failmaker"
-    seed: int = 0
-    player: str | None = None  # 'module:Class' or 'file.py:Class'; None: the world's built-in player
-    episodes: int = 0  # M; 0: the world's budget (its train_defaults), that of its results/*/table1.md
-    parallel_episodes: int = 32  # episodes simulated at once; updates still count per episode
-    updates_per_episode: float = 1.0  # Algorithm 1: one update after every episode
-    alpha: float | None = None  # eq. 1 scale of the adversarial reward; None: the world's (paper: 30)
-    beta: float = 2.0  # eq. 4
-    w_base: float = 0.9  # w(k) = w_base^(k-1)
-    K: int | None = None  # CI depth; None: 1 for N = 1, else 2
-    ci_mode: str = "replay"  # "replay" (open-loop) or "closed-loop"
-    eta_before: float = 0.5  # PS-RBP share from D+ before eta_switch episodes
-    eta_after: float = 0.25
-    eta_switch: int = 2500
-    lr: float = 0.01
-    gamma: float = 0.95
-    tau: float = 0.01
-    grad_clip: float = 0.5
-    hidden: tuple[int, ...] = ()  # (): the world's default (its train_defaults)
-    batch_size: int = 1024  # S, transitions per minibatch
-    buffer_size: int = 1_000_000  # per buffer (D+ and D- each under PS-RBP)
-    warmup: int = 1024  # transitions stored before the first update
-    # Gaussian exploration noise: one sigma for every action dimension, or one per dimension
-    # (e.g. [0.2, 0.05] for [acceleration, steering]); actions are clipped to [-1, 1] after
-    noise_sigma: float | list[float] = 0.2
-    # correlation rho of the noise from one step to the next (AR(1), stationary sigma kept):
-    # 0 = independent draws (the paper's), 0.9 = deviations held for ~10 steps
-    noise_correlation: float | None = None  # None: the world's (paper: 0)
-    # at the player's failure: "terminal" (done = 1, no bootstrap: Algorithm 1 as written) or
-    # "bootstrap" (the NPCs' value goes on as at a time limit; the episode still ends there)
-    player_failure_end: str | None = None  # None: the world's (paper: "terminal")
-    # actors' last layer starts at zero: every NPC begins with the zero action (with the driving
-    # world's npc_control=target/residual: the lane-keeping driver), learning only deviations
-    actor_zero_init: bool | None = None  # None: the world's (paper: False)
-    # an NPC that itself failed in a failure episode: "keep" its adversarial reward (the paper)
-    # or "forfeit" it (r_bar = 0; i* is chosen among the contributors that did not fail), so
-    # that touching the player never pays
-    failed_npc_credit: str | None = None  # None: the world's (paper: "keep")
-    # lambda of an actor penalty lambda |Q| a^2 toward the zero action (0: none, the paper's);
-    # with a base driver under the zero action (npc_control=residual/target) it anchors the NPCs
-    # to driving, so that only deviations the critic values clearly get learned
-    actor_anchor: float | None = None  # None: the world's (paper: 0)
-    checkpoint_every: int = 1000  # episodes
-    # every select_every episodes, play the deterministic policy on select_episodes held-out
-    # initial states (not the test states) and deliver the best as checkpoints/final.pt: natural
-    # failure % for methods with an adversarial reward, r_hat summed over the played steps for Good Agent
-    # (0: deliver the last policy, Algorithm 1)
-    select_every: int | None = None  # None: the world's (paper: 0)
-    select_episodes: int = 200
-    # where the networks run: "cpu", "cuda" or "auto" (a GPU when torch sees one); saved resolved
-    device: str = "auto"
-    # "fp32", "bf16" (mixed: bf16 matmuls, fp32 weights/optimizer/targets) or "auto" (bf16 where
-    # the CPU has AMX or AVX-512-bf16 units, or the GPU supports bf16, and the networks are at
-    # least 128 wide; else fp32); saved resolved
-    precision: str = "auto"
-    world_config: dict[str, Any] = field(default_factory=dict)  # overrides of the world's defaults
+    """Every option of a training run; each field's help text is also its `failmaker train` flag's."""
+
+    world: str = knob("particle", help="World to train in: particle, driving, or a user's world as "
+                      "module:Class or path/to/world.py:Class.")
+    npcs: int = knob(1, help="Number of NPCs N.", range=AT_LEAST_1)
+    method: str = knob("failmaker", help=f"Method (a Table 1 row), one of: {', '.join(METHODS)}.",
+                       choices=tuple(METHODS))
+    seed: int = knob(0, help="Seed of everything random in the run.", range=NON_NEGATIVE)
+    player: str | None = knob(None, help="Player under test: module:Class or path/to/file.py:Class "
+                              "(default: the world's built-in player).")
+    episodes: int = knob(0, help="Training episodes M; 0: the world's budget (particle 15000, driving 2500), "
+                         "that of its results/<world>/table1.md.", range=NON_NEGATIVE)
+    parallel_episodes: int = knob(32, help="Episodes simulated at once; updates still count per episode.",
+                                  range=AT_LEAST_1)
+    updates_per_episode: float = knob(1.0, help="Network updates per training episode (Algorithm 1: one "
+                                      "after every episode).", range=NON_NEGATIVE)
+    alpha: float | None = knob(None, help="Scale of the adversarial reward (eq. 1) " + _THE_WORLDS.format(30) + ".",
+                               range=NON_NEGATIVE)
+    beta: float = knob(2.0, help="Contribution function exp(-beta d) (eq. 4).", range=POSITIVE)
+    w_base: float = knob(0.9, help="w(k) = w_base^(k-1).", range=UNIT)
+    K: int | None = knob(None, help="CI depth K, at most N (default: 1 for N=1, else 2).", range=AT_LEAST_1)
+    ci_mode: str = knob("replay", help="CI re-runs: 'replay' (the recorded actions, open-loop) or 'closed-loop'.",
+                        choices=("replay", "closed-loop"))
+    eta_before: float = knob(0.5, help="PS-RBP share of a minibatch from D+ before eta_switch episodes.", range=UNIT)
+    eta_after: float = knob(0.25, help="PS-RBP share of a minibatch from D+ from eta_switch episodes on.", range=UNIT)
+    eta_switch: int = knob(2500, help="Episode at which the PS-RBP share changes from eta_before to eta_after.",
+                           range=NON_NEGATIVE)
+    lr: float = knob(0.01, help="Learning rate (Adam) of actors and critics.", range=POSITIVE)
+    gamma: float = knob(0.95, help="Discount factor.", range=UNIT)
+    tau: float = knob(0.01, help="Soft update of the target networks: theta' <- tau theta + (1 - tau) theta'.",
+                      range=UNIT)
+    grad_clip: float = knob(0.5, help="Gradient norm limit of each NPC's actor and critic per update (0: no clipping).",
+                            range=NON_NEGATIVE)
+    hidden: tuple[int, ...] = knob((), help="Hidden layer widths of actors and critics, e.g. 256,256,256 (default: "
+                                   "the world's: particle 64,64, driving 256,256,256).", range=AT_LEAST_1)
+    batch_size: int = knob(1024, help="Transitions per minibatch S.", range=AT_LEAST_1)
+    buffer_size: int = knob(1_000_000, help="Replay buffer capacity in transitions, per buffer (D+ and D- each "
+                            "under PS-RBP).", range=AT_LEAST_1)
+    warmup: int = knob(1024, help="Transitions stored before the first update.", range=NON_NEGATIVE)
+    noise_sigma: float | list[float] = knob(
+        0.2, help="Gaussian exploration noise: one sigma for every action dimension, or one per dimension "
+        "separated by commas (driving: acceleration,steering, e.g. 0.2,0.05); actions are clipped to [-1, 1] after.",
+        range=NON_NEGATIVE)
+    noise_correlation: float | None = knob(
+        None, help="Step-to-step correlation rho of the exploration noise (AR(1), stationary sigma kept): 0 "
+        "independent draws, 0.9 deviations held for ~10 steps " + _THE_WORLDS.format(0) + ".",
+        range=Range(0, 1, hi_open=True))
+    player_failure_end: str | None = knob(
+        None, help="At the player's failure: 'terminal' (done = 1, no bootstrap: Algorithm 1 as written) or "
+        "'bootstrap' (the NPCs' value goes on as at a time limit; the episode still ends there) "
+        + _THE_WORLDS.format("terminal") + ".", choices=("terminal", "bootstrap"))
+    actor_zero_init: bool | None = knob(
+        None, help="Actors' last layer starts at zero: every NPC begins with the zero action (with the driving "
+        "world's npc_control=target/residual: the lane-keeping driver), learning only deviations "
+        + _THE_WORLDS.format("off") + ".")
+    failed_npc_credit: str | None = knob(
+        None, help="An NPC that itself failed in a failure episode: 'keep' its adversarial reward or 'forfeit' it "
+        "(r_bar = 0; i* is chosen among the contributors that did not fail), so that touching the player never "
+        "pays " + _THE_WORLDS.format("keep") + ".", choices=("keep", "forfeit"))
+    actor_anchor: float | None = knob(
+        None, help="lambda of an actor penalty lambda |Q| a^2 toward the zero action (0: none); with a base "
+        "driver under the zero action (npc_control=residual/target) it anchors the NPCs to driving, so that only "
+        "deviations the critic values clearly get learned " + _THE_WORLDS.format(0) + ".", range=NON_NEGATIVE)
+    checkpoint_every: int = knob(1000, help="Write checkpoints/latest.pt every this many episodes.", range=AT_LEAST_1)
+    select_every: int | None = knob(
+        None, help="Every this many episodes, play the deterministic policy on select_episodes held-out initial "
+        "states (not the test states) and deliver the best as checkpoints/final.pt: natural failure % for "
+        "methods with an adversarial reward, r_hat summed over the played steps for Good Agent; 0: deliver the "
+        "last policy (Algorithm 1) " + _THE_WORLDS.format(0) + ".", range=NON_NEGATIVE)
+    select_episodes: int = knob(200, help="Held-out initial states of each select_every validation.",
+                                range=NON_NEGATIVE)
+    device: str = knob("auto", help="Where the networks run: cpu, cuda or auto (a GPU when torch sees one); saved "
+                       "resolved in config.json.")
+    precision: str = knob("auto", help="fp32, bf16 (mixed: bf16 matmuls, float32 weights, optimizer and TD "
+                          "targets) or auto (bf16 where the CPU has AMX / AVX-512-bf16 units or the GPU supports "
+                          "bf16, and the networks are >= 128 wide; else fp32); saved resolved in config.json.")
+    world_config: dict[str, Any] = knob(help="Overrides of the world's options (train: --world-opt KEY=VALUE).",
+                                        flag=False, default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ConfigError(f"unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
         from failmaker.envs.registry import canonical, world_spec
 
         self.world = canonical(self.world)  # a user's world file is saved by its absolute path
         defaults = {**FALLBACK_TRAIN, **world_spec(self.world).train_defaults}
-        if not isinstance(self.npcs, int) or self.npcs < 1:
-            raise ConfigError(f"npcs must be an integer >= 1, got {self.npcs!r}")
         for name, paper in PAPER_TRAIN.items():
             if getattr(self, name) is None:
                 setattr(self, name, defaults.get(name, paper))
@@ -147,38 +227,18 @@ class TrainConfig:
             self.hidden = defaults["hidden"]
         if self.K is None:
             self.K = 1 if self.npcs == 1 else 2
-        if not 1 <= self.K <= self.npcs:
+        for f in fields(self):  # every choice and every number against its field's metadata
+            value, choices, rng = getattr(self, f.name), f.metadata.get("choices"), f.metadata.get("range")
+            if choices is not None and value not in choices:
+                raise ConfigError(f"unknown {f.name} {value!r}; choose one of {', '.join(choices)}")
+            if rng is not None:
+                _check_knob(f.name, value, rng)
+        if self.K > self.npcs:
             raise ConfigError(f"K must be in [1, npcs={self.npcs}], got {self.K}")
-        if self.ci_mode not in ("replay", "closed-loop"):
-            raise ConfigError(f"ci_mode must be 'replay' or 'closed-loop', got {self.ci_mode!r}")
-        for name in ("episodes", "parallel_episodes", "batch_size", "buffer_size"):
-            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
-                raise ConfigError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
-        for name in ("eta_before", "eta_after", "gamma", "tau", "w_base"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ConfigError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
-        sig = self.noise_sigma if isinstance(self.noise_sigma, (list, tuple)) else [self.noise_sigma]
-        if not sig or not all(isinstance(v, (int, float)) and v >= 0 for v in sig):
-            raise ConfigError(f"noise_sigma must be >= 0 (one value, or one per action dimension), got {self.noise_sigma!r}")
         if isinstance(self.noise_sigma, (list, tuple)):
             self.noise_sigma = [float(v) for v in self.noise_sigma]
-        if self.player_failure_end not in ("terminal", "bootstrap"):
-            raise ConfigError(f"player_failure_end must be 'terminal' or 'bootstrap', got {self.player_failure_end!r}")
-        if not (isinstance(self.noise_correlation, (int, float)) and 0.0 <= self.noise_correlation < 1.0):
-            raise ConfigError(f"noise_correlation must be in [0, 1), got {self.noise_correlation!r}")
-        for name in ("select_every", "select_episodes"):
-            if not isinstance(getattr(self, name), int) or getattr(self, name) < 0:
-                raise ConfigError(f"{name} must be an integer >= 0, got {getattr(self, name)!r}")
         if self.select_every and not self.select_episodes:
             raise ConfigError("select_every needs select_episodes >= 1")
-        if not (isinstance(self.actor_anchor, (int, float)) and self.actor_anchor >= 0):
-            raise ConfigError(f"actor_anchor must be >= 0, got {self.actor_anchor!r}")
-        if self.failed_npc_credit not in ("keep", "forfeit"):
-            raise ConfigError(f"failed_npc_credit must be 'keep' or 'forfeit', got {self.failed_npc_credit!r}")
-        if not self.alpha >= 0:
-            raise ConfigError(f"alpha must be >= 0, got {self.alpha!r}")
-        if self.beta <= 0:
-            raise ConfigError(f"beta must be > 0, got {self.beta}")
         self.hidden = tuple(int(h) for h in self.hidden)
         from failmaker.precision import resolve_device, resolve_precision
 

@@ -1,0 +1,130 @@
+"""`failmaker train`'s options are generated from TrainConfig's fields: one flag per field, its help
+the field's, bad values refused with exit 2, given flags reach config.json, and a preset's values
+are kept unless a flag is given."""
+
+import json
+from dataclasses import fields
+
+import pytest
+import torch
+import typer
+from typer.testing import CliRunner
+
+from failmaker import cli
+from failmaker.config import TrainConfig, knob_type
+from failmaker.train import Trainer
+
+NOT_FLAGS = {"world_config"}  # given as --world-opt KEY=VALUE
+# every flag `train` had before its options were generated (besides --help): they keep working
+OLD_FLAGS = {
+    "--world", "--npcs", "--method", "--seed", "--episodes", "--out", "--player", "--alpha", "--beta", "--K",
+    "--ci-mode", "--w-base", "--eta-before", "--eta-after", "--eta-switch", "--lr", "--gamma", "--tau",
+    "--batch-size", "--noise-sigma", "--player-failure-end", "--actor-zero-init", "--no-actor-zero-init",
+    "--noise-correlation", "--actor-anchor", "--select-every", "--select-episodes", "--failed-npc-credit",
+    "--preset", "--parallel-episodes", "--updates-per-episode", "--checkpoint-every", "--continue-after-failure",
+    "--world-opt", "--resume", "--threads", "--device", "--precision", "--quiet",
+}
+
+
+@pytest.fixture(autouse=True)
+def _keep_torch_threads():
+    n = torch.get_num_threads()  # the command sets torch's thread count (--threads)
+    yield
+    torch.set_num_threads(n)
+
+
+def _train_params():
+    command = typer.main.get_command(cli.app).commands["train"]
+    return {p.name: p for p in command.params}
+
+
+def _flag(name):
+    return "--" + name.replace("_", "-")
+
+
+def test_every_field_has_a_flag_with_the_fields_help():
+    params = _train_params()
+    missing = [f.name for f in fields(TrainConfig) if f.name not in NOT_FLAGS and f.name not in params]
+    assert not missing, f"TrainConfig fields without a `failmaker train` flag: {missing}"
+    for f in fields(TrainConfig):
+        assert f.metadata.get("help"), f"TrainConfig.{f.name} has no help text"
+        if f.name in NOT_FLAGS:
+            assert f.name not in params and not f.metadata["flag"]
+            continue
+        assert _flag(f.name) in params[f.name].opts
+        assert params[f.name].help == f.metadata["help"]
+    opts = {o for p in params.values() for o in (*p.opts, *p.secondary_opts)}
+    assert OLD_FLAGS <= opts, sorted(OLD_FLAGS - opts)
+    assert {"--hidden", "--warmup", "--buffer-size", "--grad-clip"} <= opts
+
+
+def test_every_numeric_field_has_a_range():
+    for f in fields(TrainConfig):
+        if knob_type(f.name)[0] in (int, float):
+            assert f.metadata["range"] is not None, f"TrainConfig.{f.name} declares no valid range"
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--lr", "-1"], "lr"), (["--gamma", "2"], "gamma"), (["--hidden", "0"], "hidden"),
+    (["--hidden", "64,x"], "hidden"), (["--warmup", "-5"], "warmup"), (["--batch-size", "0"], "batch_size"),
+    (["--method", "nope"], "method"), (["--grad-clip", "-0.5"], "grad_clip"), (["--buffer-size", "0"], "buffer_size"),
+    (["--tau", "1.5"], "tau"), (["--noise-sigma", "0.2,-1"], "noise_sigma"), (["--checkpoint-every", "0"], "checkpoint_every"),
+])
+def test_bad_values_exit_2_with_one_line_naming_the_field(tmp_path, args, field):
+    res = CliRunner().invoke(cli.app, ["train", *args, "--out", str(tmp_path / "r"), "--quiet"])
+    assert res.exit_code == 2, res.output
+    assert field in res.output and "Traceback" not in res.output
+    assert len(res.output.strip().splitlines()) == 1, res.output
+    assert not (tmp_path / "r").exists()
+
+
+def test_given_flags_reach_the_saved_config(tmp_path):
+    out = tmp_path / "run"
+    args = ["--world", "particle", "--episodes", "64", "--parallel-episodes", "32", "--warmup", "64",
+            "--batch-size", "64", "--hidden", "16,16", "--buffer-size", "5000", "--grad-clip", "1.0",
+            "--noise-sigma", "0.3,0.1", "--K", "1", "--no-actor-zero-init", "--checkpoint-every", "32"]
+    res = CliRunner().invoke(cli.app, ["train", *args, "--out", str(out), "--quiet"])
+    assert res.exit_code == 0, res.output
+    saved = json.loads((out / "config.json").read_text())["train"]
+    assert {k: saved[k] for k in ("episodes", "parallel_episodes", "warmup", "batch_size", "hidden", "buffer_size",
+                                  "grad_clip", "noise_sigma", "K", "actor_zero_init", "checkpoint_every")} == {
+        "episodes": 64, "parallel_episodes": 32, "warmup": 64, "batch_size": 64, "hidden": [16, 16],
+        "buffer_size": 5000, "grad_clip": 1.0, "noise_sigma": [0.3, 0.1], "K": 1, "actor_zero_init": False,
+        "checkpoint_every": 32}
+    # the same entry (keys and values) as the config built directly
+    direct = TrainConfig(world="particle", episodes=64, warmup=64, batch_size=64, hidden=(16, 16), buffer_size=5000,
+                         grad_clip=1.0, noise_sigma=[0.3, 0.1], K=1, actor_zero_init=False, checkpoint_every=32)
+    assert saved == direct.to_dict()
+
+
+@pytest.fixture
+def seen_config(monkeypatch):
+    """Run `train` without training: the config it builds."""
+    seen = {}
+
+    def fake_train(self):
+        seen["cfg"] = self.cfg
+        self.episode = 0
+
+    monkeypatch.setattr(Trainer, "train", fake_train)
+    monkeypatch.setattr(Trainer, "recent_rates", lambda self: (0.0, 0.0))
+
+    def run(*args):
+        res = CliRunner().invoke(cli.app, ["train", *args])
+        assert res.exit_code == 0, res.output
+        return seen.pop("cfg")
+
+    return run
+
+
+def test_a_preset_is_kept_unless_a_flag_is_given(seen_config, tmp_path):
+    base = ["--world", "driving", "--out", str(tmp_path / "r")]
+    assert seen_config(*base).alpha == 100.0  # the driving world's default
+    cfg = seen_config(*base, "--preset", "paper")
+    assert (cfg.alpha, cfg.failed_npc_credit, cfg.actor_zero_init, cfg.select_every) == (30.0, "keep", False, 0)
+    assert cfg.world_config["npc_control"] == "direct"
+    cfg = seen_config(*base, "--preset", "paper", "--alpha", "7", "--lr", "0.001", "--world-opt", "npc_control=target")
+    assert (cfg.alpha, cfg.lr, cfg.failed_npc_credit, cfg.select_every) == (7.0, 0.001, "keep", 0)
+    assert cfg.world_config["npc_control"] == "target" and cfg.world_config["npc_reference"] == "reference"
+    # a flag given at the world's default value still overrides the preset
+    assert seen_config(*base, "--preset", "paper", "--select-every", "250").select_every == 250
