@@ -126,9 +126,10 @@ def check_world(world: str, npcs: int = 1, world_opts: dict | None = None, playe
 
 
 def format_results(results: list[CheckResult]) -> str:
-    """One line per point: PASS or FAIL, the point, its detail."""
+    """One line per point: PASS, FAIL or SKIP (a point it depends on failed), the point, its detail."""
     width = max((len(r.name) for r in results), default=0)
-    return "\n".join(f"{'PASS' if r.ok else 'FAIL'}  {r.name:<{width}}  {r.detail}" for r in results)
+    label = lambda r: "PASS" if r.ok else "SKIP" if r.detail.startswith("skipped:") else "FAIL"
+    return "\n".join(f"{label(r)}  {r.name:<{width}}  {r.detail}" for r in results)
 
 
 def _run(fn: Callable[[_Ctx], str], ctx: _Ctx) -> tuple[bool, str]:

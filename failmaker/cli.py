@@ -159,6 +159,31 @@ def train(
     typer.echo(f"next: failmaker evaluate {out} --episodes 1000")
 
 
+@app.command("check-world")
+def check_world(
+    world: str = typer.Argument(..., help="A built-in world name, module:Class or path/to/world.py:Class."),
+    npcs: int = typer.Option(1, help="Number of NPCs N."),
+    world_opt: List[str] = typer.Option([], help="World option KEY=VALUE (JSON values), repeatable."),
+    player: Optional[str] = typer.Option(None, help="Player under test (default: the world's built-in player)."),
+    episodes: int = typer.Option(8, help="Episodes per check (the batch size B)."),
+    seed: int = typer.Option(0, help="Seed of the initial states and random NPC actions."),
+) -> None:
+    """Check a world against the World contract (docs/worlds.md): loads, shapes, determinism, batch
+    independence, presence mask, exact replay. Exit 0 when every point holds, 1 otherwise."""
+    from failmaker.check import check_world as run_checks, format_results
+
+    try:
+        results = run_checks(world, npcs, _parse_key_values(world_opt), player, episodes, seed)
+    except FailMakerError as exc:
+        _fail(exc)
+    typer.echo(format_results(results))
+    ok = all(r.ok for r in results)
+    typer.echo(f"{world}: " + ("every point holds" if ok else
+                               "FAILS " + ", ".join(r.name for r in results
+                                                    if not r.ok and not r.detail.startswith("skipped:"))))
+    raise typer.Exit(0 if ok else 1)
+
+
 @app.command()
 def evaluate(
     run: Path = typer.Argument(..., help="Run folder written by `failmaker train`."),

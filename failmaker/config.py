@@ -144,7 +144,7 @@ class TrainConfig:
     seed: int = knob(0, help="Seed of everything random in the run.", range=NON_NEGATIVE)
     player: str | None = knob(None, help="Player under test: module:Class or path/to/file.py:Class "
                               "(default: the world's built-in player).")
-    episodes: int = knob(0, help="Training episodes M; 0: the world's budget (particle 15000, driving 2500), "
+    episodes: int = knob(0, help="Training episodes M; 0: the world's budget (its train_defaults), "
                          "that of its results/<world>/table1.md.", range=NON_NEGATIVE)
     parallel_episodes: int = knob(32, help="Episodes simulated at once; updates still count per episode.",
                                   range=AT_LEAST_1)
@@ -168,7 +168,7 @@ class TrainConfig:
     grad_clip: float = knob(0.5, help="Gradient norm limit of each NPC's actor and critic per update (0: no clipping).",
                             range=NON_NEGATIVE)
     hidden: tuple[int, ...] = knob((), help="Hidden layer widths of actors and critics, e.g. 256,256,256 (default: "
-                                   "the world's: particle 64,64, driving 256,256,256).", range=AT_LEAST_1)
+                                   "the world's train_defaults; the paper's: 64,64 particle, 256,256,256 driving).", range=AT_LEAST_1)
     batch_size: int = knob(1024, help="Transitions per minibatch S.", range=AT_LEAST_1)
     buffer_size: int = knob(1_000_000, help="Replay buffer capacity in transitions, per buffer (D+ and D- each "
                             "under PS-RBP).", range=AT_LEAST_1)

@@ -249,3 +249,5 @@ def test_bad_episodes_is_a_config_error():
 def test_format_results():
     text = format_results([CheckResult("loads", True, "ok"), CheckResult("shapes", False, "npc_obs: shape")])
     assert text.splitlines() == ["PASS  loads   ok", "FAIL  shapes  npc_obs: shape"]
+    skipped = format_results([CheckResult("shapes", False, "skipped: loads failed")])
+    assert skipped.startswith("SKIP")
