@@ -17,6 +17,8 @@ BUILTIN: dict[str, str] = {
     "particle": "failmaker.envs.particle:ParticleWorld",
     "driving": "failmaker.envs.driving:DrivingWorld",
 }
+# a PettingZoo ParallelEnv through the adapter: 'pettingzoo:module:Class' or 'pettingzoo:file.py:Class'
+PETTINGZOO = "pettingzoo:"
 
 
 @dataclass(frozen=True)
@@ -66,6 +68,8 @@ def canonical(world: str) -> str:
     (so a run still finds its world when the command runs from another folder)."""
     if not isinstance(world, str) or not world:
         raise ConfigError(f"world must be a name or 'module:Class', got {world!r}")
+    if world.startswith(PETTINGZOO):
+        return PETTINGZOO + canonical(world[len(PETTINGZOO):])
     if world in BUILTIN or ":" not in world:
         return world
     if is_file_spec(world):
@@ -81,11 +85,16 @@ def world_spec(world: str) -> WorldSpec:
         return _CACHE[key]
     if key in BUILTIN:
         cls = import_target(BUILTIN[key], "world", WorldError)
+    elif key.startswith(PETTINGZOO):
+        from failmaker.envs.pettingzoo_world import world_class
+
+        cls = world_class(key[len(PETTINGZOO):])
     elif ":" in key:
         cls = import_target(key, "world", WorldError)
     else:
         raise ConfigError(f"unknown world {world!r}; available: {', '.join(BUILTIN)}, "
-                          "or a world class as 'module:Class' or 'path/to/file.py:Class'")
+                          "or a world class as 'module:Class' or 'path/to/file.py:Class' "
+                          "(a PettingZoo ParallelEnv: 'pettingzoo:module:Class')")
     if not isinstance(cls, type):
         raise WorldError(f"world {world!r}: {cls!r} is not a class")
     missing = missing_members(cls)

@@ -1,0 +1,543 @@
+"""A PettingZoo `ParallelEnv` as a FailMaker world: `--world pettingzoo:my_pkg.my_env:MyEnv`.
+
+The env follows the contract of docs/worlds.md ("A PettingZoo environment as a world"): built as
+`Class(npcs=N, **world_opts)`, its `possible_agents` are the NPCs, the player under test lives
+inside it, `reset(seed=, options={"npcs_present": [...]})` starts an episode with some NPCs,
+`step(actions)` returns the five PettingZoo dicts and each NPC's info says who failed.
+
+`world_class("module:Class")` builds (once per env class) a subclass of `PettingZooWorld` whose
+class attributes (name, Config, hit_kinds, action_dim, ...) are read from the env class, so the
+registry (envs/registry.py) treats it like any other world. `PettingZooWorld` holds B copies of
+the env and steps them one after the other in this process.
+
+- Initial state: a PettingZoo episode is named by its reset seed, so `sample_initial_states`
+  returns {"seed": (B, A)}: one integer seed per copy (a float array, the seed repeated in
+  every agent's column; the adapter reads column 0, the player's, which is always present).
+- The player's action `a0` is ignored: `EnvPlayer` (the default player) returns zeros of
+  shape (B, 1). Scenarios record those zeros as the player's actions.
+- NPC actions in [-1, 1] are scaled to each NPC's Box [low, high] (unbounded entries pass as is).
+- A copy whose env has no agents left (all terminated or truncated), or whose player failed
+  while `end_on_player_failure` is on, is not stepped again: it returns zero rewards and no
+  contacts or hits, its observations stay as they were, and `finished()` says True for it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import json
+import math
+import re
+from typing import Any, ClassVar
+
+import numpy as np
+
+from failmaker.envs.base import World, WorldConfig
+from failmaker.errors import FailMakerError, WorldError
+from failmaker.plugins import import_target
+
+PREFIX = "pettingzoo:"
+CONTRACT_DOC = 'docs/worlds.md, "A PettingZoo environment as a world"'
+REQUIRED_INFO = ("player_failed", "npc_failed", "player_distance")
+ABSENT_DISTANCE = 1e6  # player_npc_distance of an absent NPC: far away (eq. 4's g is 0)
+SEED_HIGH = 2**31 - 1  # seeds are drawn in [0, SEED_HIGH): exact as floats, valid for every RNG
+_SKIP_PARAMS = ("self", "npcs", "render_mode")  # constructor parameters that are not world options
+
+
+class EnvPlayer:
+    """The player of a PettingZoo world. It lives inside the env and acts there by its own rule;
+    FailMaker's rollout still asks a player for an action, and this one answers zeros (B, 1)."""
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        return np.zeros((np.asarray(obs).shape[0], 1))
+
+
+class PettingZooWorld(World):
+    """B copies of a PettingZoo ParallelEnv; agent 0 the env's own player, 1..N its possible_agents.
+    Use `world_class(target)` (or `--world pettingzoo:target`), which fills the class attributes."""
+
+    env_class: ClassVar[type | None] = None  # the ParallelEnv class
+    env_target: ClassVar[str] = ""  # its 'module:Class' or '/abs/file.py:Class'
+    env_options: ClassVar[tuple[str, ...]] = ()  # Config fields passed to the env's constructor
+    name = "pettingzoo"
+    Config = WorldConfig
+    hit_kinds = ("failure",)
+    default_player = f"{__name__}:EnvPlayer"
+    player_action_dim = 1  # EnvPlayer's zeros: the env's player acts inside the env
+    action_dim = 1  # set from the env's action space by world_class
+
+    def __init__(self, config: Any, batch: int = 1):
+        super().__init__(config, batch)
+        if self.env_class is None:
+            raise WorldError("PettingZooWorld needs an env class: use --world pettingzoo:module:Class "
+                             "(failmaker.envs.pettingzoo_world.world_class)")
+        self._envs: list[Any] = []
+        env = self._env(0)
+        ids = [str(a) for a in _possible_agents(env, self.label)]
+        if len(ids) != self.n:
+            raise WorldError(f"{self.label}: built with npcs={self.n} it has {len(ids)} possible_agents "
+                             f"({', '.join(ids) or 'none'}); the contract wants one per NPC ({CONTRACT_DOC})")
+        self.agent_ids = list(env.possible_agents)
+        self.index = {a: i for i, a in enumerate(self.agent_ids)}
+        self._obs_spaces = [_space(env, "observation_space", a, self.label) for a in self.agent_ids]
+        self._obs_dims = [_flatdim(s, a, self.label) for s, a in zip(self._obs_spaces, self.agent_ids)]
+        self.npc_obs_dim = max(self._obs_dims)  # smaller observations are zero-padded
+        self._act_spaces = [_space(env, "action_space", a, self.label) for a in self.agent_ids]
+        self._low, self._high, self._bounded = _action_scaling(self._act_spaces, self.agent_ids, self.label)
+        if self._low.shape[1] != type(self).action_dim:
+            raise WorldError(f"{self.label}: NPC actions have {self._low.shape[1]} entries with these options "
+                             f"but {type(self).action_dim} with npcs=1 and the defaults; the action size may "
+                             f"not depend on npcs or the world options ({CONTRACT_DOC})")
+        self.action_dim = self._low.shape[1]
+        # one probe episode: does the env report the player's observation (its size)?
+        _, infos = self._reset_copy(env, 0, list(self.agent_ids))
+        po = next((i["player_obs"] for i in infos.values() if isinstance(i, dict) and "player_obs" in i), None)
+        self.has_player_obs = po is not None
+        self.player_obs_dim = int(np.asarray(po, dtype=np.float64).size) if self.has_player_obs else 1
+        if self.has_player_obs and self.player_obs_dim < 1:
+            raise WorldError(f"{self.label}: reset() infos' player_obs is empty")
+        self.state_dim = (self.player_obs_dim if self.has_player_obs else 0) + self.n * self.npc_obs_dim
+        self.contact_reach = float(getattr(self.env_class, "contact_reach", World.contact_reach))
+        self._alloc(batch)
+
+    # ---- the env copies ----------------------------------------------------------------------
+    @property
+    def label(self) -> str:
+        return f"PettingZoo env {self.env_class.__name__} ({self.env_target})"
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """What the env's constructor gets: npcs and the world options it declares."""
+        return {"npcs": self.n, **{k: getattr(self.cfg, k) for k in self.env_options}}
+
+    def _env(self, b: int):
+        while len(self._envs) <= b:
+            self._envs.append(_construct(self.env_class, self.env_kwargs(), self.label))
+        return self._envs[b]
+
+    def _alloc(self, B: int) -> None:
+        N, A = self.n, self.A
+        self.B = B
+        self.present = np.ones((B, A), dtype=bool)
+        self._obs = np.zeros((B, N, self.npc_obs_dim))
+        self._obs0 = np.zeros((B, self.player_obs_dim))
+        self._px, self._py = np.zeros((B, A)), np.zeros((B, A))
+        self._dist = np.full((B, N), ABSENT_DISTANCE)
+        self._gd = np.zeros((B, N))
+        self._done = np.zeros(B, dtype=bool)
+        self._hist: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.last_player_action: np.ndarray | None = None  # (B, k) the env's player_action infos, if any
+        self.t = 0
+
+    def _reset_copy(self, env, seed: int, ids: list) -> tuple[dict, dict]:
+        """Reset one env and check that it honours npcs_present."""
+        try:
+            out = env.reset(seed=seed, options={"npcs_present": list(ids)})
+        except FailMakerError:
+            raise
+        except Exception as exc:
+            raise WorldError(f"{self.label}: reset(seed={seed}, options={{'npcs_present': {list(ids)}}}) raised "
+                             f"{type(exc).__name__}: {exc}") from None
+        if not (isinstance(out, tuple) and len(out) == 2 and isinstance(out[0], dict) and isinstance(out[1], dict)):
+            raise WorldError(f"{self.label}: reset() must return (observations, infos), two dicts ({CONTRACT_DOC})")
+        obs, infos = out
+        agents = list(getattr(env, "agents", []))
+        if set(agents) != set(ids):
+            extra = [a for a in agents if a not in ids]
+            raise WorldError(
+                f"{self.label}: reset(options={{'npcs_present': {list(ids)}}}) left env.agents = {agents}; "
+                + (f"the absent NPC(s) {extra} still take part: " if extra else "")
+                + f"the env must start exactly the NPCs in options['npcs_present'] ({CONTRACT_DOC}, reset)")
+        stray = [a for a in obs if a not in ids]
+        if stray:
+            raise WorldError(f"{self.label}: reset() returned observations of absent NPC(s) {stray} "
+                             f"(npcs_present {list(ids)}; {CONTRACT_DOC}, reset)")
+        return obs, infos
+
+    # ---- episodes ----------------------------------------------------------------------------
+    def sample_initial_states(self, rng: np.random.Generator, batch: int) -> dict[str, np.ndarray]:
+        seeds = rng.integers(0, SEED_HIGH, size=batch).astype(np.float64)
+        return {"seed": np.repeat(seeds[:, None], self.A, axis=1)}
+
+    def reset(self, init: dict[str, np.ndarray], present: np.ndarray | None = None) -> None:
+        if "seed" not in init:
+            raise WorldError(f"{self.label}: the initial state must be {{'seed': (B, A)}}, got keys {sorted(init)}")
+        col = np.asarray(init["seed"], dtype=np.float64)
+        if col.ndim != 2 or col.shape[1] != self.A:
+            raise WorldError(f"{self.label}: initial state 'seed' has shape {col.shape}, expected (B, {self.A})")
+        col = col[:, 0]
+        if not np.all(np.isfinite(col)) or np.any(col != np.floor(col)) or np.any(col < 0):
+            raise WorldError(f"{self.label}: initial-state seeds must be non-negative integers")
+        B = col.shape[0]
+        self._alloc(B)
+        if present is not None:
+            self.present = np.array(present, dtype=bool).reshape(B, self.A)
+            self.present[:, 0] = True
+        for b in range(B):
+            env = self._env(b)
+            ids = [a for i, a in enumerate(self.agent_ids) if self.present[b, i + 1]]
+            obs, infos = self._reset_copy(env, int(col[b]), ids)
+            for a in ids:
+                if a not in obs:
+                    raise WorldError(f"{self.label}: reset() returned no observation for present NPC {a!r}")
+                i = self.index[a]
+                self._obs[b, i] = self._flat_obs(i, obs[a])
+            self._absorb_infos(b, ids, infos, where="reset()")
+            if not ids:
+                self._done[b] = True  # nothing to step: the player alone
+        self._record()
+
+    def step(self, a0: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        B, N, A = self.B, self.n, self.A
+        a = np.asarray(a, dtype=np.float64)
+        r_hat = np.zeros((B, N))
+        touch = np.zeros((B, A, A), dtype=bool)
+        hit = np.zeros((B, A), dtype=np.int8)
+        self.t += 1
+        where = f"step() at step {self.t - 1}"
+        for b in range(B):
+            if self._done[b]:
+                continue
+            env = self._envs[b]
+            live = [x for x in env.agents]
+            actions = {x: self._env_action(self.index[x], a[b, self.index[x]]) for x in live}
+            try:
+                out = env.step(actions)
+            except FailMakerError:
+                raise
+            except Exception as exc:
+                raise WorldError(f"{self.label}: {where} raised {type(exc).__name__}: {exc}") from None
+            if not (isinstance(out, tuple) and len(out) == 5 and all(isinstance(d, dict) for d in out)):
+                raise WorldError(f"{self.label}: step() must return (observations, rewards, terminations, "
+                                 f"truncations, infos), five dicts ({CONTRACT_DOC})")
+            obs, rewards, _, _, infos = out
+            for x in live:
+                i = self.index[x]
+                if x in obs:
+                    self._obs[b, i] = self._flat_obs(i, obs[x])
+                r_hat[b, i] = float(rewards.get(x, 0.0))
+            player_failed, contact, kind, npc_kinds = self._absorb_infos(b, live, infos, where=where)
+            for i in np.nonzero(contact)[0]:
+                touch[b, 0, i + 1] = touch[b, i + 1, 0] = True
+            if player_failed and not contact.any():
+                hit[b, 0] = self._code(kind, "failure_kind", where)
+            for i, k in npc_kinds.items():
+                if not contact[i]:
+                    hit[b, i + 1] = self._code(k, "npc_failure_kind", where)
+            if not env.agents or (player_failed and self.end_on_player_failure):
+                self._done[b] = True
+        self._record()
+        return r_hat, touch, hit
+
+    def _absorb_infos(self, b: int, ids: list, infos: dict, where: str):
+        """Read the present NPCs' infos of copy b into the world's arrays; after a step also who
+        failed: (player_failed, contact (N,) bool, the player's failure kind, {NPC: its kind})."""
+        at_step = where != "reset()"
+        contact = np.zeros(self.n, dtype=bool)
+        player_failed, kind, npc_kinds = False, None, {}
+        player_obs = player_pos = None
+        for x in ids:
+            info = infos.get(x)
+            if not isinstance(info, dict):
+                raise WorldError(f"{self.label}: {where} returned no info dict for present NPC {x!r}; "
+                                 f"each holds {', '.join(REQUIRED_INFO)} ({CONTRACT_DOC}, infos)")
+            need = REQUIRED_INFO if at_step else ("player_distance",)
+            lacks = [k for k in need if k not in info]
+            if lacks:
+                raise WorldError(f"{self.label}: {where} infos[{x!r}] lacks {', '.join(repr(k) for k in lacks)}; "
+                                 f"every info of a present NPC holds {', '.join(need)} ({CONTRACT_DOC}, infos)")
+            i = self.index[x]
+            d = float(info["player_distance"])
+            if not math.isfinite(d):
+                raise WorldError(f"{self.label}: {where} infos[{x!r}]['player_distance'] is {d} (not finite)")
+            self._dist[b, i] = d
+            if "position" in info:
+                self._px[b, i + 1], self._py[b, i + 1] = _xy(info["position"], f"{where} infos[{x!r}]['position']",
+                                                             self.label)
+            if "goal_distance" in info:
+                self._gd[b, i] = float(info["goal_distance"])
+            if player_obs is None and "player_obs" in info:
+                player_obs = info["player_obs"]
+            if player_pos is None and "player_position" in info:
+                player_pos = info["player_position"]
+            if at_step:
+                if bool(info["player_failed"]):
+                    player_failed = True
+                    if kind is None and info.get("failure_kind") is not None:
+                        kind = info["failure_kind"]
+                contact[i] = bool(info.get("contact", False))
+                if bool(info["npc_failed"]):
+                    npc_kinds[i] = info.get("npc_failure_kind")
+                if "player_action" in info:
+                    pa = np.asarray(info["player_action"], dtype=np.float64).reshape(-1)
+                    if self.last_player_action is None or self.last_player_action.shape != (self.B, pa.size):
+                        self.last_player_action = np.zeros((self.B, pa.size))
+                    self.last_player_action[b] = pa
+        if at_step and contact.any() and not player_failed:
+            who = [self.agent_ids[i] for i in np.nonzero(contact)[0]]
+            raise WorldError(f"{self.label}: {where} reports a contact of {who} with the player but player_failed "
+                             f"is False; a contact is a failure of the player ({CONTRACT_DOC}, infos)")
+        if self.has_player_obs:
+            if player_obs is None and ids:
+                raise WorldError(f"{self.label}: {where} infos carry no 'player_obs' (reset's did: then every "
+                                 f"reset and step info must; {CONTRACT_DOC}, infos)")
+            if player_obs is not None:
+                po = np.asarray(player_obs, dtype=np.float64).reshape(-1)
+                if po.size != self.player_obs_dim:
+                    raise WorldError(f"{self.label}: {where} player_obs has {po.size} entries, "
+                                     f"expected {self.player_obs_dim}")
+                self._obs0[b] = po
+        if player_pos is not None:
+            self._px[b, 0], self._py[b, 0] = _xy(player_pos, f"{where} infos' player_position", self.label)
+        return player_failed, contact, kind, npc_kinds
+
+    def _code(self, kind: Any, key: str, where: str) -> int:
+        if kind is None:
+            return 1
+        try:
+            return self.hit_kinds.index(str(kind)) + 1
+        except ValueError:
+            raise WorldError(f"{self.label}: {where} reports {key} {kind!r}, not one of the env's failure_kinds "
+                             f"{list(self.hit_kinds)} ({CONTRACT_DOC})") from None
+
+    def _flat_obs(self, i: int, o: Any) -> np.ndarray:
+        from gymnasium import spaces
+
+        space = self._obs_spaces[i]
+        try:
+            flat = (np.asarray(o, dtype=np.float64).reshape(-1) if isinstance(space, spaces.Box)
+                    else np.asarray(spaces.flatten(space, o), dtype=np.float64))
+        except Exception as exc:
+            raise WorldError(f"{self.label}: observation of {self.agent_ids[i]!r} does not fit its "
+                             f"observation_space: {type(exc).__name__}: {exc}") from None
+        if flat.size != self._obs_dims[i]:
+            raise WorldError(f"{self.label}: observation of {self.agent_ids[i]!r} has {flat.size} entries, "
+                             f"its observation_space {self._obs_dims[i]}")
+        out = np.zeros(self.npc_obs_dim)
+        out[:flat.size] = flat
+        return out
+
+    def _env_action(self, i: int, a: np.ndarray) -> np.ndarray:
+        space = self._act_spaces[i]
+        a = np.clip(a, -1.0, 1.0)
+        lo, hi, ok = self._low[i], self._high[i], self._bounded[i]
+        scaled = np.where(ok, lo + (a + 1.0) * 0.5 * (np.where(ok, hi, 1.0) - np.where(ok, lo, 0.0)), a)
+        return scaled.reshape(space.shape).astype(space.dtype)
+
+    def _record(self) -> None:
+        self._hist.append((self._px.copy(), self._py.copy(), self._gd.copy()))
+
+    def finished(self) -> np.ndarray:
+        return self._done.copy()
+
+    # ---- observations --------------------------------------------------------------------------
+    def player_obs(self) -> np.ndarray:
+        return self._obs0.copy()
+
+    def npc_obs(self) -> np.ndarray:
+        return self._obs * self.present[:, 1:, None]
+
+    def joint_state(self, obs0: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        flat = obs.reshape(obs.shape[0], -1)
+        return np.concatenate([obs0, flat], axis=1) if self.has_player_obs else flat
+
+    # ---- geometry ------------------------------------------------------------------------------
+    def positions(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._px.copy(), self._py.copy()
+
+    def player_npc_distance(self) -> np.ndarray:
+        return np.where(self.present[:, 1:], self._dist, ABSENT_DISTANCE)
+
+    def goal_distance_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The env's `goal_distance` infos at the latest state of this episode whose positions are
+        (x, y) (zeros when the env reports none; the current state's when no state matches)."""
+        out = self._gd.copy()
+        found = np.zeros(self.B, dtype=bool)
+        for px, py, gd in reversed(self._hist):
+            if px.shape != np.shape(x):
+                break
+            hit = ~found & np.all(px == x, axis=1) & np.all(py == y, axis=1)
+            out[hit] = gd[hit]
+            found |= hit
+            if found.all():
+                break
+        return out
+
+
+# ------------------------------------------------------------------------------ the class builder
+_CLASSES: dict[str, type] = {}
+
+
+def world_class(target: str) -> type:
+    """The PettingZooWorld subclass for the ParallelEnv `target` ('module:Class' or
+    '/abs/path/file.py:Class'); built once per target. Its Config has a field for each
+    constructor parameter of the env with a JSON-able default (besides npcs, render_mode)."""
+    if target in _CLASSES:
+        return _CLASSES[target]
+    env_cls = import_target(target, "PettingZoo env", WorldError)
+    if not isinstance(env_cls, type):
+        raise WorldError(f"PettingZoo env {target!r}: {env_cls!r} is not a class")
+    label = f"PettingZoo env {env_cls.__name__} ({target})"
+    for m in ("reset", "step", "observation_space", "action_space"):
+        if not callable(getattr(env_cls, m, None)):
+            raise WorldError(f"{label}: has no {m}(); it must be a PettingZoo ParallelEnv ({CONTRACT_DOC})")
+    config_cls, options = _config_class(env_cls, label)
+    kinds = _failure_kinds(env_cls, label)
+    # the NPC action size, a class attribute of a world: from one env built with npcs=1 and the defaults
+    probe = _construct(env_cls, {"npcs": 1, **{k: getattr(config_cls(npcs=1), k) for k in options}}, label)
+    ids = _possible_agents(probe, label)
+    if not ids:
+        raise WorldError(f"{label}: built with npcs=1 it has no possible_agents ({CONTRACT_DOC})")
+    low, _, _ = _action_scaling([_space(probe, "action_space", a, label) for a in ids], ids, label)
+    _close(probe)
+    attrs = {
+        "env_class": env_cls, "env_target": target, "env_options": options,
+        "name": _short_name(env_cls), "Config": config_cls,
+        "hit_kinds": kinds, "hit_text": dict(getattr(env_cls, "failure_text", {}) or {}),
+        "action_dim": int(low.shape[1]),
+        "train_defaults": dict(getattr(env_cls, "train_defaults", {}) or {}),
+        "grid_npcs": tuple(getattr(env_cls, "grid_npcs", (1,))),
+        "__module__": __name__,
+        "__doc__": f"FailMaker world of the PettingZoo env {env_cls.__module__}.{env_cls.__qualname__}.",
+    }
+    for key in ("length_unit", "frame_rate"):
+        if hasattr(env_cls, key):
+            attrs[key] = getattr(env_cls, key)
+    cls = type(f"PettingZooWorld_{env_cls.__name__}", (PettingZooWorld,), attrs)
+    _CLASSES[target] = cls
+    return cls
+
+
+def _config_class(env_cls: type, label: str) -> tuple[type, tuple[str, ...]]:
+    try:
+        params = inspect.signature(env_cls).parameters
+    except (TypeError, ValueError) as exc:
+        raise WorldError(f"{label}: cannot read its constructor's parameters: {exc}") from None
+    if "npcs" not in params and not any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        raise WorldError(f"{label}: its constructor takes no npcs= ({CONTRACT_DOC}: built as Class(npcs=N, ...))")
+    fields, options = [], []
+    for name, p in params.items():
+        if name in _SKIP_PARAMS or name.startswith("_") or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+            continue
+        if p.default is p.empty:
+            raise WorldError(f"{label}: constructor parameter {name!r} has no default; FailMaker builds the env "
+                             f"as Class(npcs=N, **world_opts), so every other parameter needs one")
+        if not _jsonable(p.default):
+            continue  # not a world option (an object): the env keeps its own default
+        options.append(name)
+        d = p.default
+        f = dataclasses.field(default_factory=lambda d=d: json.loads(json.dumps(d))) if isinstance(d, (list, dict)) \
+            else dataclasses.field(default=d)
+        fields.append((name, Any, f))
+    if "horizon" not in params and isinstance(getattr(env_cls, "horizon", None), int):
+        fields.append(("horizon", int, dataclasses.field(default=env_cls.horizon)))
+    cfg = dataclasses.make_dataclass(f"{env_cls.__name__}Config", fields, bases=(WorldConfig,))
+    cfg.__module__ = __name__
+    cfg.__doc__ = f"Options of {label}: WorldConfig's and its constructor's (each a --world-opt)."
+    try:
+        cfg(npcs=1)
+    except FailMakerError as exc:
+        raise WorldError(f"{label}: its default options are invalid: {exc}") from None
+    return cfg, tuple(options)
+
+
+def _failure_kinds(env_cls: type, label: str) -> tuple[str, ...]:
+    kinds = getattr(env_cls, "failure_kinds", None)
+    if kinds is None:
+        return ("failure",)
+    if isinstance(kinds, str) or not all(isinstance(k, str) and k for k in kinds) or not kinds:
+        raise WorldError(f"{label}: failure_kinds must be a non-empty tuple of names, got {kinds!r}")
+    kinds = tuple(kinds)
+    bad = [k for k in kinds if k in ("npc", "player") or "+" in k]
+    if bad or len(set(kinds)) != len(kinds) or len(kinds) > 127:
+        raise WorldError(f"{label}: failure_kinds {kinds!r}: names must be unique, at most 127, and not "
+                         f"'npc', 'player' or contain '+' (FailMaker's own failure names)")
+    return kinds
+
+
+def _short_name(env_cls: type) -> str:
+    meta = getattr(env_cls, "metadata", None)
+    raw = meta.get("name") if isinstance(meta, dict) and isinstance(meta.get("name"), str) else env_cls.__name__
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", raw).strip("._-") or "pettingzoo"
+
+
+def _jsonable(v: Any) -> bool:
+    try:
+        json.dumps(v, allow_nan=False)
+        return True
+    except (TypeError, ValueError):
+        return False
+
+
+def _construct(env_cls: type, kwargs: dict[str, Any], label: str):
+    try:
+        return env_cls(**kwargs)
+    except FailMakerError:
+        raise
+    except Exception as exc:
+        args = ", ".join(f"{k}={v!r}" for k, v in kwargs.items())
+        raise WorldError(f"{label}: {env_cls.__name__}({args}) raised {type(exc).__name__}: {exc}") from None
+
+
+def _close(env) -> None:
+    try:
+        env.close()
+    except Exception:
+        pass
+
+
+def _possible_agents(env, label: str) -> list:
+    ids = getattr(env, "possible_agents", None)
+    if not isinstance(ids, (list, tuple)):
+        raise WorldError(f"{label}: possible_agents is {ids!r}, expected a list of NPC ids ({CONTRACT_DOC})")
+    return list(ids)
+
+
+def _space(env, which: str, agent: Any, label: str):
+    from gymnasium import spaces
+
+    try:
+        s = getattr(env, which)(agent)
+    except Exception as exc:
+        raise WorldError(f"{label}: {which}({agent!r}) raised {type(exc).__name__}: {exc}") from None
+    if not isinstance(s, spaces.Space):
+        raise WorldError(f"{label}: {which}({agent!r}) is {s!r}, not a gymnasium space")
+    return s
+
+
+def _flatdim(space, agent: Any, label: str) -> int:
+    from gymnasium import spaces
+
+    try:
+        d = int(spaces.flatdim(space))
+    except Exception as exc:
+        raise WorldError(f"{label}: observation_space({agent!r}) {space} cannot be flattened: {exc}") from None
+    if d < 1:
+        raise WorldError(f"{label}: observation_space({agent!r}) is empty")
+    return d
+
+
+def _action_scaling(act_spaces: list, ids: list, label: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(N, action_dim) low, high and where both are finite, from each NPC's Box action space."""
+    from gymnasium import spaces
+
+    lows, highs = [], []
+    for s, a in zip(act_spaces, ids):
+        if not isinstance(s, spaces.Box):
+            raise WorldError(f"{label}: action_space({a!r}) is {s}; FailMaker's NPCs act in a Box "
+                             f"(continuous actions, {CONTRACT_DOC})")
+        lows.append(np.asarray(s.low, dtype=np.float64).reshape(-1))
+        highs.append(np.asarray(s.high, dtype=np.float64).reshape(-1))
+    sizes = {x.size for x in lows}
+    if len(sizes) != 1 or 0 in sizes:
+        raise WorldError(f"{label}: every NPC's action_space needs the same non-zero size, got "
+                         f"{[x.size for x in lows]} ({CONTRACT_DOC})")
+    low, high = np.stack(lows), np.stack(highs)
+    return low, high, np.isfinite(low) & np.isfinite(high)
+
+
+def _xy(v: Any, where: str, label: str) -> tuple[float, float]:
+    try:
+        x, y = (float(c) for c in np.asarray(v, dtype=np.float64).reshape(-1)[:2])
+    except Exception:
+        raise WorldError(f"{label}: {where} is {v!r}, expected (x, y)") from None
+    return x, y
