@@ -160,3 +160,11 @@ class Unseeded(ToyEnv):
     def step(self, actions):
         self.q = self.q + 1e-3 * np.random.standard_normal(self.q.shape)
         return super().step(actions)
+
+
+class Chatty(ToyEnv):
+    """Follows the contract but prints while it steps (a worker's answers must survive that)."""
+
+    def step(self, actions):
+        print("stepping", self.t)
+        return super().step(actions)

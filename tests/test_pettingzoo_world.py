@@ -152,7 +152,8 @@ def test_nondeterministic_env_fails_determinism():
 
 def test_not_a_parallel_env_and_bad_kinds(tmp_path):
     f = tmp_path / "bad.py"
-    f.write_text("class NoStep:\n    def __init__(self, npcs=1): pass\n    def reset(self, seed=None, options=None): pass\n"
+    f.write_text("class NoStep:\n    def __init__(self, npcs=1): pass\n"
+                 "    def reset(self, seed=None, options=None): pass\n"
                  "from tests.pz_toy import ToyEnv\n"
                  "class BadKinds(ToyEnv):\n    failure_kinds = ('npc',)\n"
                  "class NeedsArg(ToyEnv):\n    def __init__(self, npcs=1, size=None, *, level):\n"
@@ -165,6 +166,41 @@ def test_not_a_parallel_env_and_bad_kinds(tmp_path):
         world_spec(f"pettingzoo:{f}:NeedsArg")
     with pytest.raises(WorldError, match="PettingZoo env.*no attribute 'Nope'"):
         world_spec(f"pettingzoo:{f}:Nope")
+
+
+# ------------------------------------------------------------------------- worker processes
+def test_worker_processes_give_the_in_process_episodes():
+    res = check_world(broken("Chatty"), npcs=2, world_opts={"env_workers": 2}, episodes=6)
+    assert all(r.ok for r in res), format_results(res)
+    B = 10
+    init = make_world(WORLD, 3).sample_initial_states(np.random.default_rng(2), B)
+    present = np.ones((B, 4), dtype=bool)
+    present[::3, 2] = False
+    acts = np.random.default_rng(3).uniform(-1.2, 1.2, (B, 25, 3, 2))
+    eps = []
+    for workers in (0, 3):
+        w = make_world(WORLD, 3, {"env_workers": workers})
+        assert w.cfg.to_dict() == make_world(WORLD, 3).cfg.to_dict()  # not a world option that is saved
+        eps.append(rollout(w, load_player(None, WORLD), init, replay_policy(acts), present=present))
+        assert (w._envs == []) == (workers > 0)  # the copies live in the workers
+        w.close()
+    for f in ("px", "py", "obs0", "obs", "r_hat", "dist", "touch", "hit", "active", "player_fail_step",
+              "goal_distance"):
+        assert np.array_equal(getattr(eps[0], f), getattr(eps[1], f)), f
+
+
+def test_worker_errors_name_the_env_and_the_contract_point():
+    w = make_world(broken("NoPlayerFailed"), 2, {"env_workers": 2})
+    w.reset(w.sample_initial_states(np.random.default_rng(0), 4))
+    with pytest.raises(WorldError, match=r"NoPlayerFailed.*lacks 'player_failed'"):
+        w.step(np.zeros((4, 1)), np.zeros((4, 2, 2)))
+    w.close()
+    w = make_world(broken("IgnoresMask"), 2, {"env_workers": 2})
+    with pytest.raises(WorldError, match=r"IgnoresMask.*npcs_present"):
+        w.reset(w.sample_initial_states(np.random.default_rng(0), 4), np.array([[True, False, True]] * 4))
+    w.close()
+    with pytest.raises(WorldError, match="env_workers must be an integer >= 0"):
+        make_world(WORLD, 2, {"env_workers": -1})
 
 
 # ------------------------------------------------------------------- train, evaluate, replay

@@ -8,7 +8,8 @@ inside it, `reset(seed=, options={"npcs_present": [...]})` starts an episode wit
 `world_class("module:Class")` builds (once per env class) a subclass of `PettingZooWorld` whose
 class attributes (name, Config, hit_kinds, action_dim, ...) are read from the env class, so the
 registry (envs/registry.py) treats it like any other world. `PettingZooWorld` holds B copies of
-the env and steps them one after the other in this process.
+the env and steps them one after the other in this process, or, with the world option
+`env_workers=W`, in W worker processes (copy b in worker b % W; same episodes either way).
 
 - Initial state: a PettingZoo episode is named by its reset seed, so `sample_initial_states`
   returns {"seed": (B, A)}: one integer seed per copy (a float array, the seed repeated in
@@ -28,6 +29,7 @@ import inspect
 import json
 import math
 import re
+import weakref
 from typing import Any, ClassVar
 
 import numpy as np
@@ -36,11 +38,11 @@ from failmaker.envs.base import World, WorldConfig
 from failmaker.errors import FailMakerError, WorldError
 from failmaker.plugins import import_target
 
-PREFIX = "pettingzoo:"
 CONTRACT_DOC = 'docs/worlds.md, "A PettingZoo environment as a world"'
 REQUIRED_INFO = ("player_failed", "npc_failed", "player_distance")
 ABSENT_DISTANCE = 1e6  # player_npc_distance of an absent NPC: far away (eq. 4's g is 0)
 SEED_HIGH = 2**31 - 1  # seeds are drawn in [0, SEED_HIGH): exact as floats, valid for every RNG
+WORKERS = "env_workers"  # the adapter's own option: worker processes for the copies (0: in-process)
 _SKIP_PARAMS = ("self", "npcs", "render_mode")  # constructor parameters that are not world options
 
 
@@ -62,7 +64,7 @@ class PettingZooWorld(World):
     name = "pettingzoo"
     Config = WorldConfig
     hit_kinds = ("failure",)
-    default_player = f"{__name__}:EnvPlayer"
+    default_player = "failmaker.envs.pettingzoo_world:EnvPlayer"
     player_action_dim = 1  # EnvPlayer's zeros: the env's player acts inside the env
     action_dim = 1  # set from the env's action space by world_class
 
@@ -71,8 +73,11 @@ class PettingZooWorld(World):
         if self.env_class is None:
             raise WorldError("PettingZooWorld needs an env class: use --world pettingzoo:module:Class "
                              "(failmaker.envs.pettingzoo_world.world_class)")
-        self._envs: list[Any] = []
-        env = self._env(0)
+        workers = getattr(config, WORKERS, 0)
+        if not isinstance(workers, int) or isinstance(workers, bool) or workers < 0:
+            raise WorldError(f"{self.label}: {WORKERS} must be an integer >= 0, got {workers!r}")
+        # this process's env: the spaces, one probe episode, and the copies when stepped in-process
+        env = _construct(self.env_class, self.env_kwargs(), self.label)
         ids = [str(a) for a in _possible_agents(env, self.label)]
         if len(ids) != self.n:
             raise WorldError(f"{self.label}: built with npcs={self.n} it has {len(ids)} possible_agents "
@@ -90,7 +95,8 @@ class PettingZooWorld(World):
                              f"not depend on npcs or the world options ({CONTRACT_DOC})")
         self.action_dim = self._low.shape[1]
         # one probe episode: does the env report the player's observation (its size)?
-        _, infos = self._reset_copy(env, 0, list(self.agent_ids))
+        local = _InProcess(self.env_class, self.env_kwargs(), first=env)
+        _, infos = self._checked_reset(local.run("reset", [(0, 0, list(self.agent_ids))])[0], 0, list(self.agent_ids))
         po = next((i["player_obs"] for i in infos.values() if isinstance(i, dict) and "player_obs" in i), None)
         self.has_player_obs = po is not None
         self.player_obs_dim = int(np.asarray(po, dtype=np.float64).size) if self.has_player_obs else 1
@@ -98,6 +104,9 @@ class PettingZooWorld(World):
             raise WorldError(f"{self.label}: reset() infos' player_obs is empty")
         self.state_dim = (self.player_obs_dim if self.has_player_obs else 0) + self.n * self.npc_obs_dim
         self.contact_reach = float(getattr(self.env_class, "contact_reach", World.contact_reach))
+        self.workers = workers
+        self._runner: _InProcess | _Workers = local  # worker processes start at the first reset
+        self._agents: list[list] = []  # per copy: env.agents after its last reset or step
         self._alloc(batch)
 
     # ---- the env copies ----------------------------------------------------------------------
@@ -109,10 +118,29 @@ class PettingZooWorld(World):
         """What the env's constructor gets: npcs and the world options it declares."""
         return {"npcs": self.n, **{k: getattr(self.cfg, k) for k in self.env_options}}
 
-    def _env(self, b: int):
-        while len(self._envs) <= b:
-            self._envs.append(_construct(self.env_class, self.env_kwargs(), self.label))
-        return self._envs[b]
+    @property
+    def _envs(self) -> list:
+        """The env copies of this process (in-process stepping), copy b at index b."""
+        r = self._runner
+        return [r.envs[b] for b in sorted(r.envs)] if isinstance(r, _InProcess) else []
+
+    def close(self) -> None:
+        """Stop the worker processes (if any); the world steps in-process afterwards."""
+        if isinstance(self._runner, _Workers):
+            self._runner.close()
+            self._runner = _InProcess(self.env_class, self.env_kwargs())
+
+    def _run(self, cmd: str, jobs: list) -> list:
+        if self.workers > 0 and isinstance(self._runner, _InProcess) and len(jobs) > 1:
+            self._runner = _Workers(self.env_target, self.env_kwargs(), self.workers, self.label)
+            weakref.finalize(self, self._runner.close)
+        results = self._runner.run(cmd, jobs)
+        for job, r in zip(jobs, results):
+            if r[0] == "error":
+                what = (f"reset(seed={job[1]}, options={{'npcs_present': {job[2]}}})" if cmd == "reset"
+                        else f"step() at step {self.t - 1}")
+                raise WorldError(f"{self.label}: {what} raised {r[1]}")
+        return results
 
     def _alloc(self, B: int) -> None:
         N, A = self.n, self.A
@@ -128,19 +156,14 @@ class PettingZooWorld(World):
         self.last_player_action: np.ndarray | None = None  # (B, k) the env's player_action infos, if any
         self.t = 0
 
-    def _reset_copy(self, env, seed: int, ids: list) -> tuple[dict, dict]:
-        """Reset one env and check that it honours npcs_present."""
-        try:
-            out = env.reset(seed=seed, options={"npcs_present": list(ids)})
-        except FailMakerError:
-            raise
-        except Exception as exc:
-            raise WorldError(f"{self.label}: reset(seed={seed}, options={{'npcs_present': {list(ids)}}}) raised "
-                             f"{type(exc).__name__}: {exc}") from None
+    def _checked_reset(self, result: tuple, seed: int, ids: list) -> tuple[dict, dict]:
+        """One copy's reset result, checked: two dicts, and the env honoured npcs_present."""
+        if result[0] == "error":
+            raise WorldError(f"{self.label}: reset(seed={seed}, options={{'npcs_present': {ids}}}) raised {result[1]}")
+        _, out, agents = result
         if not (isinstance(out, tuple) and len(out) == 2 and isinstance(out[0], dict) and isinstance(out[1], dict)):
             raise WorldError(f"{self.label}: reset() must return (observations, infos), two dicts ({CONTRACT_DOC})")
         obs, infos = out
-        agents = list(getattr(env, "agents", []))
         if set(agents) != set(ids):
             extra = [a for a in agents if a not in ids]
             raise WorldError(
@@ -151,6 +174,9 @@ class PettingZooWorld(World):
         if stray:
             raise WorldError(f"{self.label}: reset() returned observations of absent NPC(s) {stray} "
                              f"(npcs_present {list(ids)}; {CONTRACT_DOC}, reset)")
+        missing = [a for a in ids if a not in obs]
+        if missing:
+            raise WorldError(f"{self.label}: reset() returned no observation for present NPC(s) {missing}")
         return obs, infos
 
     # ---- episodes ----------------------------------------------------------------------------
@@ -172,13 +198,14 @@ class PettingZooWorld(World):
         if present is not None:
             self.present = np.array(present, dtype=bool).reshape(B, self.A)
             self.present[:, 0] = True
-        for b in range(B):
-            env = self._env(b)
-            ids = [a for i, a in enumerate(self.agent_ids) if self.present[b, i + 1]]
-            obs, infos = self._reset_copy(env, int(col[b]), ids)
+        jobs = [(b, int(col[b]), [a for i, a in enumerate(self.agent_ids) if self.present[b, i + 1]])
+                for b in range(B)]
+        results = self._run("reset", jobs)
+        self._agents = []
+        for (b, seed, ids), res in zip(jobs, results):
+            obs, infos = self._checked_reset(res, seed, ids)
+            self._agents.append(list(res[2]))
             for a in ids:
-                if a not in obs:
-                    raise WorldError(f"{self.label}: reset() returned no observation for present NPC {a!r}")
                 i = self.index[a]
                 self._obs[b, i] = self._flat_obs(i, obs[a])
             self._absorb_infos(b, ids, infos, where="reset()")
@@ -194,18 +221,11 @@ class PettingZooWorld(World):
         hit = np.zeros((B, A), dtype=np.int8)
         self.t += 1
         where = f"step() at step {self.t - 1}"
-        for b in range(B):
-            if self._done[b]:
-                continue
-            env = self._envs[b]
-            live = [x for x in env.agents]
-            actions = {x: self._env_action(self.index[x], a[b, self.index[x]]) for x in live}
-            try:
-                out = env.step(actions)
-            except FailMakerError:
-                raise
-            except Exception as exc:
-                raise WorldError(f"{self.label}: {where} raised {type(exc).__name__}: {exc}") from None
+        jobs = [(b, {x: self._env_action(self.index[x], a[b, self.index[x]]) for x in self._agents[b]})
+                for b in range(B) if not self._done[b]]
+        results = self._run("step", jobs) if jobs else []
+        for (b, actions), (_, out, agents) in zip(jobs, results):
+            live = list(actions)
             if not (isinstance(out, tuple) and len(out) == 5 and all(isinstance(d, dict) for d in out)):
                 raise WorldError(f"{self.label}: step() must return (observations, rewards, terminations, "
                                  f"truncations, infos), five dicts ({CONTRACT_DOC})")
@@ -223,7 +243,11 @@ class PettingZooWorld(World):
             for i, k in npc_kinds.items():
                 if not contact[i]:
                     hit[b, i + 1] = self._code(k, "npc_failure_kind", where)
-            if not env.agents or (player_failed and self.end_on_player_failure):
+            stray = [x for x in agents if x not in self.index]
+            if stray:
+                raise WorldError(f"{self.label}: after {where} env.agents holds {stray}, not in possible_agents")
+            self._agents[b] = list(agents)
+            if not agents or (player_failed and self.end_on_player_failure):
                 self._done[b] = True
         self._record()
         return r_hat, touch, hit
@@ -363,6 +387,144 @@ class PettingZooWorld(World):
         return out
 
 
+# ------------------------------------------------------------------------------ running the copies
+def _run_jobs(envs: dict, make, cmd: str, jobs: list) -> list:
+    """Reset or step the env copies named by `jobs` ((b, seed, ids) or (b, actions)); per job
+    ("ok", what the env returned, env.agents after) or ("error", text), stopping at an error."""
+    out = []
+    for job in jobs:
+        b = job[0]
+        try:
+            if b not in envs:
+                envs[b] = make()
+            env = envs[b]
+            res = (env.reset(seed=job[1], options={"npcs_present": list(job[2])}) if cmd == "reset"
+                   else env.step(job[1]))
+            out.append(("ok", res, list(getattr(env, "agents", []))))
+        except Exception as exc:
+            out.append(("error", f"{type(exc).__name__}: {exc}"))
+            break
+    return out
+
+
+class _InProcess:
+    """The copies stepped one after the other in this process (copy b: envs[b])."""
+
+    def __init__(self, env_class: type, kwargs: dict, first: Any = None):
+        self.envs: dict[int, Any] = {} if first is None else {0: first}
+        self.make = lambda: env_class(**kwargs)
+
+    def run(self, cmd: str, jobs: list) -> list:
+        return _run_jobs(self.envs, self.make, cmd, jobs)
+
+    def close(self) -> None:
+        pass
+
+
+def _worker_main() -> None:
+    """A worker process (`python -m failmaker.envs.pettingzoo_world`): reads pickled messages on
+    stdin (first (target, kwargs), then (cmd, jobs); None ends it), answers on stdout. Whatever the
+    env prints goes to stderr, so it cannot corrupt the answers."""
+    import os
+    import pickle
+    import sys
+
+    answers = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)
+    sys.stdout = sys.stderr
+    requests = sys.stdin.buffer
+    target, kwargs = pickle.load(requests)
+    envs: dict[int, Any] = {}
+    try:
+        env_class = import_target(target, "PettingZoo env", WorldError)
+        make, err = (lambda: env_class(**kwargs)), None
+    except Exception as exc:
+        make, err = None, f"{type(exc).__name__}: {exc}"
+    while True:
+        try:
+            msg = pickle.load(requests)
+        except EOFError:
+            return
+        if msg is None:
+            return
+        cmd, jobs = msg
+        pickle.dump(_run_jobs(envs, make, cmd, jobs) if make is not None else [("error", err)] * len(jobs),
+                    answers, protocol=pickle.HIGHEST_PROTOCOL)
+        answers.flush()
+
+
+class _Workers:
+    """The copies in `workers` worker processes: copy b lives in worker b % workers for the
+    world's lifetime. Each call sends one message per worker, then reads the answers in worker
+    order, so results come back in copy order whatever finishes first. The workers are plain
+    `python -m` subprocesses talking pickle over pipes (not multiprocessing's spawn, which
+    re-imports the caller's main script: scripts without a __main__ guard would break), with this
+    process's sys.path, so they import the env by its 'module:Class' / file path themselves."""
+
+    def __init__(self, target: str, kwargs: dict, workers: int, label: str):
+        import os
+        import pickle
+        import subprocess
+        import sys
+
+        self.label, self.procs = label, []
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+        try:
+            for _ in range(workers):
+                proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
+                                        stdout=subprocess.PIPE, env=env)
+                self.procs.append(proc)
+                pickle.dump((target, kwargs), proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+                proc.stdin.flush()
+        except Exception as exc:
+            self.close()
+            raise WorldError(f"{label}: starting {workers} worker processes failed: "
+                             f"{type(exc).__name__}: {exc}") from None
+
+    def run(self, cmd: str, jobs: list) -> list:
+        import pickle
+
+        W = len(self.procs)
+        parts = [[j for j in jobs if j[0] % W == w] for w in range(W)]
+        answers = {}
+        try:
+            for proc, part in zip(self.procs, parts):
+                if part:
+                    pickle.dump((cmd, part), proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+                    proc.stdin.flush()
+            for w, proc in enumerate(self.procs):
+                if parts[w]:
+                    answers[w] = pickle.load(proc.stdout)
+        except (EOFError, OSError, pickle.UnpicklingError) as exc:
+            codes = [p.poll() for p in self.procs]
+            self.close()
+            raise WorldError(f"{self.label}: a worker process died ({type(exc).__name__}: {exc}; exit codes "
+                             f"{codes}); its stderr above says why") from None
+        by_copy = {}
+        for w, ans in answers.items():
+            for job, r in zip(parts[w], ans):
+                by_copy[job[0]] = r
+        # a worker stops at its first error: the copies it did not run report that error
+        first_error = next((r for w in sorted(answers) for r in answers[w] if r[0] == "error"), None)
+        return [by_copy.get(j[0], first_error) for j in jobs]
+
+    def close(self) -> None:
+        for proc in self.procs:
+            try:
+                proc.stdin.close()  # EOF: the worker returns
+            except Exception:
+                pass
+        for proc in self.procs:
+            try:
+                proc.wait(timeout=5)
+            except Exception:
+                proc.kill()
+                proc.wait()
+            if proc.stdout is not None:
+                proc.stdout.close()
+        self.procs = []
+
+
 # ------------------------------------------------------------------------------ the class builder
 _CLASSES: dict[str, type] = {}
 
@@ -430,7 +592,15 @@ def _config_class(env_cls: type, label: str) -> tuple[type, tuple[str, ...]]:
         fields.append((name, Any, f))
     if "horizon" not in params and isinstance(getattr(env_cls, "horizon", None), int):
         fields.append(("horizon", int, dataclasses.field(default=env_cls.horizon)))
-    cfg = dataclasses.make_dataclass(f"{env_cls.__name__}Config", fields, bases=(WorldConfig,))
+    if WORKERS in params:
+        raise WorldError(f"{label}: constructor parameter {WORKERS!r} clashes with the adapter's own option")
+    fields.append((WORKERS, int, dataclasses.field(default=0)))
+
+    def to_dict(self) -> dict[str, Any]:  # env_workers changes how the copies run, never what they do
+        return {k: v for k, v in WorldConfig.to_dict(self).items() if k != WORKERS}
+
+    cfg = dataclasses.make_dataclass(f"{env_cls.__name__}Config", fields, bases=(WorldConfig,),
+                                     namespace={"to_dict": to_dict})
     cfg.__module__ = __name__
     cfg.__doc__ = f"Options of {label}: WorldConfig's and its constructor's (each a --world-opt)."
     try:
@@ -541,3 +711,7 @@ def _xy(v: Any, where: str, label: str) -> tuple[float, float]:
     except Exception:
         raise WorldError(f"{label}: {where} is {v!r}, expected (x, y)") from None
     return x, y
+
+
+if __name__ == "__main__":
+    _worker_main()
