@@ -43,7 +43,8 @@ def test_resume_continues_exactly_as_an_uninterrupted_run(tmp_path, method, npcs
 def test_sigkilled_training_resumes_from_its_last_checkpoint(tmp_path):
     out = tmp_path / "run"
     base = [sys.executable, "-m", "failmaker.cli", "train"]
-    args = ["--episodes", "1600", "--batch-size", "64", "--checkpoint-every", "64", "--quiet"]
+    # no checkpoint selection: after train() the reference holds its last weights, as resume does
+    args = ["--episodes", "1600", "--batch-size", "64", "--checkpoint-every", "64", "--select-every", "0", "--quiet"]
     proc = subprocess.Popen(base + args + ["--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     ckpt = out / "checkpoints" / "latest.pt"
@@ -64,7 +65,8 @@ def test_sigkilled_training_resumes_from_its_last_checkpoint(tmp_path):
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as the CLI: results are bit-exact for a given thread count
     try:
-        ref = Trainer(TrainConfig(episodes=1600, batch_size=64, checkpoint_every=64), None, progress=False)
+        ref = Trainer(TrainConfig(episodes=1600, batch_size=64, checkpoint_every=64, select_every=0), None,
+                      progress=False)
         ref.train()
     finally:
         torch.set_num_threads(threads)

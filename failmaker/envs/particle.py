@@ -118,8 +118,10 @@ class ParticleWorld(World):
     hit_kinds = ("wall",)
     hit_text = {"wall": "hits the wall"}
     default_player = "failmaker.players.particle:GoalSeeker"
-    # Paper §5.1: 2 x 64 ReLU MLPs, Table 1's N = 1, 3; every other knob at the paper's value
-    train_defaults = {"episodes": 15000, "hidden": (64, 64)}
+    # Paper §5.1: 2 x 64 ReLU MLPs, Table 1's N = 1, 3. Departures, measured on 2 seeds at N = 3
+    # (results/particle/ablation.md): an NPC that failed forfeits its adversarial reward, and the
+    # delivered policy is the best of every 1000 episodes on held-out states
+    train_defaults = {"episodes": 15000, "hidden": (64, 64), "failed_npc_credit": "forfeit", "select_every": 1000}
     grid_npcs = (1, 3)
 
     def __init__(self, config: ParticleConfig, batch: int = 1):
