@@ -30,7 +30,15 @@ class Cell:
     seed: int
 
     def folder(self, world: str) -> str:
-        return f"{world}-{self.method}-n{self.npcs}-s{self.seed}"
+        from failmaker.envs.registry import world_spec
+
+        return f"{world_spec(world).name}-{self.method}-n{self.npcs}-s{self.seed}"  # a user's world: its short name
+
+
+def _short(world: str) -> str:
+    from failmaker.envs.registry import world_spec
+
+    return world_spec(world).name
 
 
 def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], test_episodes: int) -> dict:
@@ -84,7 +92,7 @@ def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], 
     order = sorted(cells, key=lambda c: -c.npcs)
     args = lambda c: (world, c, str(Path(runs_dir).resolve()), overrides, test_episodes)
     results: dict[Cell, dict] = {}
-    bar = tqdm(total=len(cells), disable=not progress, unit="run", desc=f"{world} grid")
+    bar = tqdm(total=len(cells), disable=not progress, unit="run", desc=f"{_short(world)} grid")
 
     def done(c: Cell, r: dict) -> None:
         results[c] = r
@@ -246,7 +254,7 @@ def figure3(runs_dir: Path, world: str, methods: list[str], seeds: list[int], np
         ax.plot(np.arange(1, L + 1), y, label=METHOD_LABELS[m], lw=1.4)
     ax.set_xlabel("episode")
     ax.set_ylabel("player failure % (previous 100 episodes)")
-    ax.set_title(f"{world} world, N={npcs} (mean over seeds {', '.join(map(str, seeds))})")
+    ax.set_title(f"{_short(world)} world, N={npcs} (mean over seeds {', '.join(map(str, seeds))})")
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
@@ -303,7 +311,7 @@ def sweep(world: str, methods: list[str], npcs: list[int], seeds: list[int], out
                 timing += (f" (the invocation that trained them: {first['date']}, "
                            f"wall time {first['wall_time_s'] / 60:.1f} min)")
     header = "\n".join([
-        f"# Table 1: {world} world", "",
+        f"# Table 1: {_short(world)} world", "",
         f"- command: `{meta['command']}`",
         f"- date: {meta['date']}; {timing}; training compute {train_s / 60:.1f} min summed over runs",
         f"- seeds: {seeds}; {test_episodes} test episodes per run (deterministic NPC policies, test seed 2019)",

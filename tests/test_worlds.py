@@ -180,3 +180,10 @@ def test_check_world_command_passes_the_example_and_names_a_broken_point(tmp_pat
     res = cli("check-world", f"{tmp_path / 'leaky.py'}:LeakyWorld", "--npcs", "2", "--episodes", "4", ok=False)
     assert res.returncode == 1 and "FAIL  batch independence" in res.stdout, res.stdout
     assert "Traceback" not in res.stdout + res.stderr
+
+
+def test_grid_cells_of_a_user_world_are_named_by_its_short_name():
+    from failmaker.reproduce import Cell
+
+    assert Cell("good", 2, 0).folder(EXAMPLE) == "crossing-good-n2-s0"
+    assert Cell("good", 2, 0).folder("particle") == "particle-good-n2-s0"
