@@ -3,7 +3,8 @@
 The player is a car driving along y = 0 from x = car_start to x = car_goal. Its rule
 (`BrakingDriver`) keeps car_speed and brakes for any pedestrian *inside its lane* ahead, hard
 enough to stop short of them. The NPCs are pedestrians who start on a sidewalk and want to get
-to the opposite one; each wants to reach its goal, without being touched.
+to the opposite one; each wants to reach its goal, without being touched. A pedestrian's
+action is a deviation from walking straight there (the zero action walks straight).
 
 The car fails when it
 - touches a pedestrian (both fail: not a natural failure),
@@ -68,11 +69,11 @@ class CrossingWorld(World):
     hit_kinds = ("hard_brake", "late")
     hit_text = {"hard_brake": "brakes hard (emergency stop)", "late": "arrives too late"}
     default_player = f"{__file__}:BrakingDriver"
-    train_defaults = {"episodes": 3000, "hidden": (64, 64)}
+    train_defaults = {"episodes": 3000, "hidden": (64, 64), "actor_zero_init": True}  # actors start walking straight
     grid_npcs = (1, 2)
     length_unit = 5.0  # catalog distances in units of 5 m
     player_action_dim = 1  # the car's acceleration
-    action_dim = 2  # a pedestrian's walking velocity (x, y)
+    action_dim = 2  # a pedestrian's deviation (x, y) from walking straight to its goal
 
     def __init__(self, config: CrossingConfig, batch: int = 1):
         super().__init__(config, batch)
@@ -110,8 +111,16 @@ class CrossingWorld(World):
         v = np.maximum(self.vx[:, 0] + acc * c.dt, 0.0)
         self.x[:, 0] += v * c.dt
         self.vx[:, 0] = v
-        self.vx[:, 1:] = np.where(pres, a[:, :, 0] * c.ped_speed, 0.0)
-        self.vy[:, 1:] = np.where(pres, a[:, :, 1] * c.ped_speed, 0.0)
+        # a pedestrian's action is a deviation from walking straight to its goal (a = 0 walks
+        # there at ped_speed, slowing within 0.5 m): the NPC starts competent and learns only
+        # how to deviate (docs/worlds.md, "Give NPCs a competent zero action")
+        gx, gy = self.goal_x - self.x[:, 1:], self.goal_y - self.y[:, 1:]
+        dist = np.maximum(np.hypot(gx, gy), 1e-9)
+        walk = np.minimum(dist / 0.5, 1.0) / dist
+        ux, uy = gx * walk + a[:, :, 0], gy * walk + a[:, :, 1]
+        norm = np.maximum(np.hypot(ux, uy), 1.0)
+        self.vx[:, 1:] = np.where(pres, ux / norm * c.ped_speed, 0.0)
+        self.vy[:, 1:] = np.where(pres, uy / norm * c.ped_speed, 0.0)
         self.x[:, 1:] += self.vx[:, 1:] * c.dt
         self.y[:, 1:] = np.clip(self.y[:, 1:] + self.vy[:, 1:] * c.dt, -3 * c.sidewalk[1], 3 * c.sidewalk[1])
         self.t += 1
