@@ -187,3 +187,18 @@ def test_grid_cells_of_a_user_world_are_named_by_its_short_name():
 
     assert Cell("good", 2, 0).folder(EXAMPLE) == "crossing-good-n2-s0"
     assert Cell("good", 2, 0).folder("particle") == "particle-good-n2-s0"
+
+
+def test_make_env_follows_the_pettingzoo_contract_with_a_mask():
+    import failmaker
+
+    env = failmaker.make_env("particle", npcs=3)
+    full, info_full = env.reset(seed=4)
+    part, info = env.reset(seed=4, options={"npcs_present": ["npc_1", "npc_3"]})
+    assert env.agents == ["npc_1", "npc_3"] and set(part) == {"npc_1", "npc_3"}
+    assert info["npc_1"]["player_distance"] == info_full["npc_1"]["player_distance"]  # same start whatever the mask
+    obs, rew, term, trunc, infos = env.step({a: np.zeros(2) for a in env.agents})
+    assert set(infos) == {"npc_1", "npc_3"}
+    assert {"player_failed", "npc_failed", "player_distance", "contact", "position"} <= set(infos["npc_1"])
+    with pytest.raises(ValueError, match="unknown agents"):
+        env.reset(seed=4, options={"npcs_present": ["npc_9"]})
