@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from failmaker.algo.credit import identify_contributors
-from failmaker.envs import make_env, make_world
+from failmaker.envs import make_world
+from failmaker.parallel_env import make_env
 from failmaker.envs.driving import (CAR_LENGTH, CAR_WIDTH, DEFAULT_REFERENCE, DrivingConfig, DrivingWorld, Road,
                                     careful_reference, highway_network, load_reference, rectangles_intersect)
 from failmaker.errors import ConfigError

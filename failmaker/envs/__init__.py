@@ -9,16 +9,9 @@ from failmaker.envs.registry import BUILTIN, WorldSpec, world_spec
 
 WORLDS = tuple(BUILTIN)
 
-__all__ = ["World", "WorldConfig", "WorldSpec", "world_spec", "make_world", "make_env", "WORLDS"]
+__all__ = ["World", "WorldConfig", "WorldSpec", "world_spec", "make_world", "WORLDS"]
 
 
 def make_world(world: str, npcs: int, overrides: dict[str, Any] | None = None, batch: int = 1):
     """World `world` (a built-in name or 'module:Class') with N NPCs and its options overridden."""
     return world_spec(world).make(npcs, overrides, batch)
-
-
-def make_env(world: str = "particle", npcs: int = 1, player: str | None = None, **overrides: Any):
-    """A single-copy PettingZoo ParallelEnv whose agents are the NPCs (the player is part of the world)."""
-    from failmaker.envs.pettingzoo_env import FailMakerParallelEnv
-
-    return FailMakerParallelEnv(make_world(world, npcs, overrides), player=player)

@@ -613,7 +613,12 @@ class DrivingWorld(World):
     def frames(cls, record: dict, size: int = 360) -> list[np.ndarray]:
         from failmaker.envs.driving_draw import driving_frames
 
-        return driving_frames(record, size)
+        cfg = record["world"]["config"]
+        opts = {**cls.saved_before, **{k: v for k, v in cfg.items() if k != "npcs"}}
+        world = cls(cls.Config.for_npcs(cfg["npcs"], **opts))
+        geometry = {"car_length": CAR_LENGTH, "car_width": CAR_WIDTH, "lane_width": LANE_WIDTH,
+                    "corners": _corners, "hit_text": HIT_TEXT}
+        return driving_frames(record, world, geometry, size)
 
     def highway_road(self):
         """(highway-env RoadNetwork, rock Obstacles) of this road, for highway-env vehicle players."""

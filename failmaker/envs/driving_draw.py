@@ -7,17 +7,16 @@ import numpy as np
 from failmaker.envs.drawing import failure_text, figure, grab, label_npc
 
 
-def driving_frames(record: dict, size: int = 360, view: float = 70.0) -> list[np.ndarray]:
-    """Driving frames: the whole road on the left, a view following the player on the right.
-    Road edges grey, rocks brown, the reference trajectory dashed green, cars as rectangles."""
+def driving_frames(record: dict, world, geometry: dict, size: int = 360, view: float = 70.0) -> list[np.ndarray]:
+    """Driving frames of a record made in `world` (rebuilt from it by DrivingWorld.frames): the
+    whole road on the left, a view following the player on the right. Road edges grey, rocks
+    brown, the reference trajectory dashed green, cars as rectangles. `geometry`: the driving
+    module's car_length, car_width, lane_width, corners and hit_text (passed in, so this module
+    does not import the world's)."""
     from matplotlib.patches import Polygon
 
-    from failmaker.envs.driving import CAR_LENGTH, CAR_WIDTH, HIT_TEXT, LANE_WIDTH, _corners
-    from failmaker.envs.registry import world_spec
-
-    spec = world_spec("driving")
-    cfg = record["world"]["config"]
-    world = spec.make(cfg["npcs"], spec.saved_options(cfg))
+    CAR_LENGTH, CAR_WIDTH, LANE_WIDTH = geometry["car_length"], geometry["car_width"], geometry["lane_width"]
+    _corners, HIT_TEXT = geometry["corners"], geometry["hit_text"]
     road, ref = world.road, world.reference
     px, py = np.array(record["states"]["px"]), np.array(record["states"]["py"])
     heading = np.array(record["states"].get("heading", np.zeros_like(px)))

@@ -1,4 +1,4 @@
-"""One copy of a FailMaker world as a PettingZoo ParallelEnv.
+"""One copy of a FailMaker world as a PettingZoo ParallelEnv (`failmaker.make_env`).
 
 The agents are the NPCs ("npc_1".."npc_N"); the rule-based player is part of the
 environment and acts by itself. Rewards are the personal rewards r_hat; `infos`
@@ -107,3 +107,10 @@ class FailMakerParallelEnv(ParallelEnv):
         if end or trunc:
             self.agents = []
         return obs, rewards, terms, truncs, infos
+
+
+def make_env(world: str = "particle", npcs: int = 1, player: str | None = None, **overrides):
+    """A single-copy PettingZoo ParallelEnv whose agents are the NPCs (the player is part of the world)."""
+    from failmaker.envs import make_world
+
+    return FailMakerParallelEnv(make_world(world, npcs, overrides), player=player)
