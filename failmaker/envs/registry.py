@@ -19,6 +19,11 @@ BUILTIN: dict[str, str] = {
 }
 # a PettingZoo ParallelEnv through the adapter: 'pettingzoo:module:Class' or 'pettingzoo:file.py:Class'
 PETTINGZOO = "pettingzoo:"
+# PettingZoo envs shipped with FailMaker: `--world NAME` is short for (and saved as) 'pettingzoo:' + target
+PETTINGZOO_BUILTIN: dict[str, str] = {
+    "highway-intersection": "failmaker.envs.highway_pz:IntersectionEnv",
+    "highway-multilane": "failmaker.envs.highway_pz:MultilaneEnv",
+}
 
 
 @dataclass(frozen=True)
@@ -68,6 +73,8 @@ def canonical(world: str) -> str:
     (so a run still finds its world when the command runs from another folder)."""
     if not isinstance(world, str) or not world:
         raise ConfigError(f"world must be a name or 'module:Class', got {world!r}")
+    if world in PETTINGZOO_BUILTIN:
+        return PETTINGZOO + PETTINGZOO_BUILTIN[world]
     if world.startswith(PETTINGZOO):
         return PETTINGZOO + canonical(world[len(PETTINGZOO):])
     if world in BUILTIN or ":" not in world:
@@ -92,7 +99,7 @@ def world_spec(world: str) -> WorldSpec:
     elif ":" in key:
         cls = import_target(key, "world", WorldError)
     else:
-        raise ConfigError(f"unknown world {world!r}; available: {', '.join(BUILTIN)}, "
+        raise ConfigError(f"unknown world {world!r}; available: {', '.join([*BUILTIN, *PETTINGZOO_BUILTIN])}, "
                           "or a world class as 'module:Class' or 'path/to/file.py:Class' "
                           "(a PettingZoo ParallelEnv: 'pettingzoo:module:Class')")
     if not isinstance(cls, type):

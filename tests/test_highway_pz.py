@@ -1,0 +1,197 @@
+"""highway-env scenes as PettingZoo worlds (failmaker/envs/highway_pz.py): `--world highway-intersection`
+and `--world highway-multilane` resolve through the registry, follow the env contract (check-world),
+remove absent NPCs from the road, report failures consistently, train and replay exactly.
+The tests marked slow (training, evaluation, replay) take most of this file's time."""
+
+import json
+
+import numpy as np
+import pytest
+
+from failmaker.check import check_world, format_results
+from failmaker.config import TrainConfig
+from failmaker.envs.highway_pz import IntersectionEnv, MultilaneEnv
+from failmaker.envs.registry import canonical, world_spec
+from failmaker.scenarios import load_scenario, replay, scenario_files
+from failmaker.train import Trainer
+
+WORLDS = {"highway-intersection": IntersectionEnv, "highway-multilane": MultilaneEnv}
+
+
+@pytest.mark.parametrize("name", sorted(WORLDS))
+def test_names_resolve_to_the_pettingzoo_envs(name):
+    cls = WORLDS[name]
+    key = canonical(name)
+    assert key == f"pettingzoo:failmaker.envs.highway_pz:{cls.__name__}"
+    spec = world_spec(name)
+    assert spec is world_spec(key) and not spec.builtin  # not in the scenario schema's built-in worlds
+    assert spec.name == name and spec.hit_kinds == ("crash", "late")
+    assert spec.cls.action_dim == 2 and spec.default_player == "failmaker.envs.pettingzoo_world:EnvPlayer"
+    opts = spec.cls.default_config(2)
+    assert opts["horizon"] == 30 and opts["dt"] == 0.5 and "render_mode" not in opts
+    json.dumps(opts)
+
+
+@pytest.mark.parametrize("name", sorted(WORLDS))
+def test_check_world_passes_every_point(name):
+    results = check_world(name, npcs=2, episodes=2)
+    assert all(r.ok for r in results), format_results(results)
+
+
+@pytest.mark.parametrize("cls", [IntersectionEnv, MultilaneEnv])
+def test_observations_are_highway_envs_kinematics(cls):
+    """The pandas-free Kinematics gives exactly what highway-env's MultiAgentObservation gives."""
+    env = cls(npcs=3, vehicles_count=3)
+    rng = np.random.default_rng(0)
+    n = 0
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed, options={"npcs_present": env.possible_agents[seed % 2:]})
+        while True:
+            ref = env.hw.observation_type.observe()
+            assert list(obs) == env.possible_agents[seed % 2:] and len(ref) == len(obs)
+            for r, o in zip(ref, obs.values()):
+                assert o.dtype == np.float32 and np.array_equal(r, o)
+                n += 1
+            if not env.agents:
+                break
+            obs, *_ = env.step({a: rng.uniform(-1, 1, 2) for a in env.agents})
+    assert n > 20
+
+
+@pytest.mark.parametrize("cls", [IntersectionEnv, MultilaneEnv])
+def test_absent_npcs_are_off_the_road_and_change_no_initial_state(cls):
+    env = cls(npcs=3, vehicles_count=3)
+    obs_all, info_all = env.reset(seed=7)
+    road_all = [(type(v).__name__, tuple(v.position), v.speed) for v in env.hw.road.vehicles]
+    npc_state = [(tuple(v.position), v.speed, v.heading) for v in env.npcs]
+    obs, infos = env.reset(seed=7, options={"npcs_present": ["npc_1"]})
+    assert env.agents == ["npc_1"] and list(obs) == ["npc_1"] and list(infos) == ["npc_1"]
+    absent = [env.npcs[0], env.npcs[2]]
+    assert not any(v in env.hw.road.vehicles for v in absent)
+    assert env.hw.controlled_vehicles == [env.npcs[1]]
+    # the same scene from the seed, less the absent NPCs
+    kept = [s for s in road_all if s[1] not in (npc_state[0][0], npc_state[2][0])]
+    assert [(type(v).__name__, tuple(v.position), v.speed) for v in env.hw.road.vehicles] == kept
+    assert [(tuple(v.position), v.speed, v.heading) for v in env.npcs] == npc_state
+    assert infos["npc_1"]["player_distance"] == info_all["npc_1"]["player_distance"]
+    # nobody observes them: npc_1 sees fewer vehicles than with everybody present, all of them on the road
+    present_rows = lambda o: int((o[:, 0] > 0).sum())
+    assert present_rows(obs["npc_1"]) <= present_rows(obs_all["npc_1"])
+    assert present_rows(obs["npc_1"]) <= len(env.hw.road.vehicles)
+    for _ in range(3):
+        obs, *_ = env.step({"npc_1": np.array([1.0, 0.0])})
+        assert all(v.position.tolist() == list(s[0]) for v, s in zip(absent, [npc_state[0], npc_state[2]]))
+
+
+def test_episodes_do_not_depend_on_what_ran_before():
+    """No highway-env class attribute or global RNG leaks between scenes, envs or episodes."""
+    def episode(env, seed):
+        env.reset(seed=seed)
+        acts = np.random.default_rng(seed)
+        out = []
+        while env.agents:
+            _, rew, _, _, infos = env.step({a: acts.uniform(-1, 1, 2) for a in env.agents})
+            out.append((env.player.position.tolist(), [v.position.tolist() for v in env.npcs], rew))
+        return out
+
+    fresh = episode(IntersectionEnv(npcs=2, vehicles_count=2), 5)
+    used = IntersectionEnv(npcs=2, vehicles_count=2)
+    episode(used, 6)
+    episode(MultilaneEnv(npcs=3, vehicles_count=4), 5)
+    np.random.seed(123)
+    assert episode(used, 5) == fresh
+
+
+def _scan(env, seeds, horizon):
+    """Zero-action episodes: every step's infos checked against the vehicles; the failures seen."""
+    seen = set()
+    for seed in seeds:
+        env.reset(seed=seed)
+        crashed = {a: False for a in env.possible_agents}
+        while env.agents:
+            obs, rew, terms, truncs, infos = env.step({a: np.zeros(2) for a in env.agents})
+            pf = {i["player_failed"] for i in infos.values()}
+            assert len(pf) == 1  # the same in every NPC's info
+            for i, (a, info) in enumerate(infos.items()):
+                v = env.npcs[env.possible_agents.index(a)]
+                assert info["player_distance"] == pytest.approx(np.hypot(*(v.position - env.player.position)))
+                if info["contact"]:
+                    seen.add("contact")
+                    assert info["player_failed"] and info["npc_failed"] and env.player.crashed and v.crashed
+                    assert info["player_distance"] < 2 * v.diagonal
+                if info["npc_failed"]:
+                    assert v.crashed and info["npc_failure_kind"] == "crash"
+                    # the collision penalty, unless it had crashed before (the player ran into it)
+                    assert rew[a] <= -env.collision_penalty if not crashed[a] else rew[a] == 0.0
+                    if not info["contact"]:
+                        seen.add("npc crash")
+                elif crashed[a]:
+                    assert rew[a] == 0.0  # a crashed NPC stays, stopped, with no reward
+                else:
+                    assert -1.0 <= rew[a] <= 0.0
+                crashed[a] = crashed[a] or info["npc_failed"]
+            info = next(iter(infos.values()))
+            if info["player_failed"] and not any(i["contact"] for i in infos.values()):
+                seen.add(info["failure_kind"])
+                if info["failure_kind"] == "crash":
+                    assert env.player.crashed
+                else:
+                    assert info["failure_kind"] == "late" and env.t == horizon and not env._arrived()
+                    assert not env.player.crashed
+            if info["player_failed"] or env._arrived():
+                assert not env.agents  # the episode ends for everybody
+                assert all(terms.values()) == (env.player.crashed or env._arrived()) and terms
+        if not env.player.crashed and env._arrived():
+            seen.add("arrived")
+    return seen
+
+
+def test_failures_are_the_players_and_the_npcs_own():
+    env = IntersectionEnv(npcs=2, vehicles_count=3)
+    seen = _scan(env, range(16), env.horizon)
+    assert seen >= {"contact", "npc crash", "crash", "late", "arrived"}, seen
+    env = MultilaneEnv(npcs=2)
+    assert "arrived" in _scan(env, range(4), env.horizon)
+
+
+def test_render_gives_rgb_frames():
+    env = IntersectionEnv(npcs=2, render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8 and frame.std() > 0
+    env.close()
+
+
+# ---------------------------------------------------------------- train, evaluate, replay (slow)
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("highway") / "run"
+    cfg = TrainConfig(world="highway-intersection", npcs=2, episodes=64, parallel_episodes=16, batch_size=32,
+                      warmup=32, hidden=(16, 16), checkpoint_every=32)
+    trainer = Trainer(cfg, out, progress=False)
+    trainer.train()
+    return out, trainer
+
+
+@pytest.mark.slow
+def test_training_smoke_run(trained):
+    out, trainer = trained
+    assert trainer.episode == 64 and trainer.updates > 0
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["train"]["world"] == "pettingzoo:failmaker.envs.highway_pz:IntersectionEnv"
+    assert saved["world"]["vehicles_count"] == 0 and "env_workers" not in saved["world"]
+
+
+@pytest.mark.slow
+def test_a_recorded_episode_replays_exactly(trained):
+    from failmaker.evaluate import evaluate
+
+    out, _ = trained
+    m = evaluate(out, episodes=12, seed=3)
+    assert m["episodes"] == 12 and m["player_failure_pct"] > 0
+    files = scenario_files(out / "scenarios")
+    assert files
+    record = load_scenario(files[0])
+    assert record["world"]["import"] == "pettingzoo:failmaker.envs.highway_pz:IntersectionEnv"
+    res = replay(record)
+    assert res.same and res.positions_equal
