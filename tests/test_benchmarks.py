@@ -13,6 +13,7 @@ EXPECT = {  # a line each figure prints
     "bench_driving.py": ["highway-env's own objects", "driving training"],
     "scripted_good_agents.py": ["N>=2 world"],
     "bench_grid.py": ["one at a time with"],
+    "pettingzoo_adapter.py": ["env steps/s", "CI / rollout"],
 }
 
 
