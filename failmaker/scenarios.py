@@ -247,6 +247,8 @@ def scenario_files(target: Path) -> list[Path]:
     if target.is_file():
         return [target]
     folder = target / "scenarios" if (target / "scenarios").is_dir() else target
+    if folder == target and (target / "config.json").is_file():
+        raise ScenarioError(f"{target}: a run folder without scenarios/ (run `failmaker evaluate {target}` first)")
     if not folder.is_dir():
         raise ScenarioError(f"{target}: no scenario file or scenarios/ folder there")
     index = folder / "index.json"
