@@ -202,3 +202,11 @@ def test_make_env_follows_the_pettingzoo_contract_with_a_mask():
     assert {"player_failed", "npc_failed", "player_distance", "contact", "position"} <= set(infos["npc_1"])
     with pytest.raises(ValueError, match="unknown agents"):
         env.reset(seed=4, options={"npcs_present": ["npc_9"]})
+
+
+def test_a_run_folder_without_scenarios_says_to_evaluate_first(tmp_path):
+    from failmaker.scenarios import ScenarioError, scenario_files
+
+    (tmp_path / "config.json").write_text("{}")
+    with pytest.raises(ScenarioError, match="failmaker evaluate"):
+        scenario_files(tmp_path)
