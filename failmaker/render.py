@@ -15,28 +15,28 @@ def frames(record: dict, size: int = 360) -> list[np.ndarray]:
     return record_world(record).frames(record, size)
 
 
-def failure_frame(record: dict, size: int = 360) -> np.ndarray:
+def failure_frame(record: dict, size: int = 360, imgs: list[np.ndarray] | None = None) -> np.ndarray:
     """The frame of the failure (the state after the failing step, every trajectory traced up to
-    it); the last frame where the player survived."""
-    imgs = frames(record, size)
+    it); the last frame where the player survived. imgs: the record's frames, if drawn already."""
+    imgs = frames(record, size) if imgs is None else imgs
     fail = record["failure"]
     return imgs[len(imgs) - 1 if fail is None else min(fail["step"] + 1, len(imgs) - 1)]
 
 
-def write_still(record: dict, path: Path, size: int = 360) -> Path:
-    """PNG of `failure_frame`, written atomically."""
+def write_still(record: dict, path: Path, size: int = 360, imgs: list[np.ndarray] | None = None) -> Path:
+    """PNG of `failure_frame`, written atomically (imgs: the record's frames, if drawn already)."""
     import imageio.v3 as iio
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp.png")
-    iio.imwrite(tmp, failure_frame(record, size))
+    iio.imwrite(tmp, failure_frame(record, size, imgs))
     tmp.replace(path)
     return path
 
 
-def write_animation(record: dict, path: Path, fps: int | None = None) -> Path:
-    """GIF or MP4 of a record; fps None: the world's frame_rate."""
+def write_animation(record: dict, path: Path, fps: int | None = None, imgs: list[np.ndarray] | None = None) -> Path:
+    """GIF or MP4 of a record; fps None: the world's frame_rate; imgs: its frames, if drawn already."""
     import imageio.v3 as iio
 
     path = Path(path)
@@ -46,8 +46,8 @@ def write_animation(record: dict, path: Path, fps: int | None = None) -> Path:
     spec = record_world(record)
     if fps is None:
         fps = spec.frame_rate
-    imgs = spec.frames(record, 360)
-    imgs += [imgs[-1]] * fps  # hold the last frame for a second
+    imgs = spec.frames(record, 360) if imgs is None else imgs
+    imgs = [*imgs, *[imgs[-1]] * fps]  # hold the last frame for a second
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp{suffix}")
     if suffix == ".gif":

@@ -74,7 +74,7 @@ def _pct(v: float, ci: list[float]) -> str:
 
 def _run_section(run: Path, m: dict, good_return: float | None) -> str:
     from failmaker.catalog import catalog
-    from failmaker.render import write_animation, write_still
+    from failmaker.render import frames, write_animation, write_still
     from failmaker.scenarios import load_scenario
 
     n = m["npcs"]
@@ -117,8 +117,9 @@ def _run_section(run: Path, m: dict, good_return: float | None) -> str:
         tmp = run / ".report-tmp"
         for s in modes[:GALLERY_MODES]:
             record = load_scenario(run / "scenarios" / f"{s['example']}.json")
-            still = write_still(record, tmp / f"{s['example']}.png")
-            gif = write_animation(record, tmp / f"{s['example']}.gif")
+            imgs = frames(record)  # drawn once for the still and the animation
+            still = write_still(record, tmp / f"{s['example']}.png", imgs=imgs)
+            gif = write_animation(record, tmp / f"{s['example']}.gif", imgs=imgs)
             parts.append(f'<figure><img class="still" alt="{html.escape(s["example"])} at its failure" '
                          f'src="{_data_uri(still.read_bytes(), "image/png")}"><figcaption>mode {s["mode"]}: '
                          f'{s["count"]} × {html.escape(s["kind"])}</figcaption>'

@@ -55,6 +55,12 @@ class WorldConfig:
         return _jsonable(asdict(self))
 
 
+def restore_options(saved_before: dict[str, Any], saved: dict[str, Any]) -> dict[str, Any]:
+    """A world's options as saved in a run or scenario (without "npcs"), with options added since at
+    the value they had before (`saved_before`), so the world is rebuilt as it was."""
+    return {**saved_before, **{k: v for k, v in saved.items() if k != "npcs"}}
+
+
 def _jsonable(v: Any) -> Any:
     if isinstance(v, dict):
         return {k: _jsonable(x) for k, x in v.items()}

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from failmaker.envs.base import World
+from failmaker.envs.base import World, restore_options
 from failmaker.envs.road import (CAR_LENGTH, CAR_WIDTH, DEFAULT_REFERENCE, LANE_WIDTH, MAX_SPEED, Road, _corners, _wrap,
                                  highway_network, load_reference, rectangles_intersect)
 from failmaker.envs.road import careful_reference, write_reference_csv  # noqa: F401  (re-exported)
@@ -340,8 +340,7 @@ class DrivingWorld(World):
         from failmaker.envs.driving_draw import driving_frames
 
         cfg = record["world"]["config"]
-        opts = {**cls.saved_before, **{k: v for k, v in cfg.items() if k != "npcs"}}
-        world = cls(cls.Config.for_npcs(cfg["npcs"], **opts))
+        world = cls(cls.Config.for_npcs(cfg["npcs"], **restore_options(cls.saved_before, cfg)))
         geometry = {"car_length": CAR_LENGTH, "car_width": CAR_WIDTH, "lane_width": LANE_WIDTH,
                     "corners": _corners, "hit_text": HIT_TEXT}
         return driving_frames(record, world, geometry, size)

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from failmaker.envs.base import missing_members
+from failmaker.envs.base import missing_members, restore_options
 from failmaker.errors import ConfigError, WorldError
 from failmaker.plugins import import_target, is_file_spec
 
@@ -62,7 +62,7 @@ class WorldSpec:
     def saved_options(self, saved: dict[str, Any]) -> dict[str, Any]:
         """Options as saved in a run or a scenario (without "npcs"), with options added since at
         the value they had before, so the world is rebuilt as it was, not with today's defaults."""
-        return {**self.saved_before, **{k: v for k, v in saved.items() if k != "npcs"}}
+        return restore_options(self.saved_before, saved)
 
 
 _CACHE: dict[str, WorldSpec] = {}
