@@ -180,6 +180,10 @@ class CrossingWorld(World):
     def goal_distance_at(self, x, y):
         return np.hypot(x[:, 1:] - self.goal_x, y[:, 1:] - self.goal_y)
 
+    def idle_reward_at(self, x, y):
+        # r_hat of a pedestrian standing there: the personal return's rate after an early end
+        return -self.goal_distance_at(x, y) / (2 * self.cfg.sidewalk[1])
+
     # ---- drawing: the default dots and trajectories, over the lane
     @classmethod
     def frames(cls, record, size=360):

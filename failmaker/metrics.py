@@ -29,11 +29,12 @@ def mean_ci(x: np.ndarray, z: float = 1.96) -> list[float]:
 
 
 def personal_return(ep: Episodes, horizon: int) -> np.ndarray:
-    """(B, N) sum of r_hat over the full horizon T. When the player's failure ended an episode
-    early, the missing steps count as if the NPC stayed where it was (-goal distance each)."""
+    """(B, N) sum of r_hat over the full horizon T. When an episode ended early, each missing
+    step counts the world's idle reward at the last state (World.idle_reward_at: particle, the
+    NPC staying where it was, -goal distance)."""
     played = (ep.r_hat * ep.active[:, :, None]).sum(axis=1)
     missing = horizon - ep.length
-    return played - missing[:, None] * ep.goal_distance
+    return played + missing[:, None] * ep.idle_reward
 
 
 def failure_kinds(ep: Episodes) -> dict[str, Any]:

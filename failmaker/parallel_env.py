@@ -66,13 +66,14 @@ class FailMakerParallelEnv(ParallelEnv):
         x, y = self.world.positions()
         dist = self.world.player_npc_distance()[0]
         goal = self.world.goal_distance_at(x, y)[0]
+        idle = self.world.idle_reward_at(x, y)[0]
         out = {}
         for i, a in enumerate(self.possible_agents):
             if a not in self.agents:
                 continue
             info = {"player_distance": float(dist[i]), "position": (float(x[0, i + 1]), float(y[0, i + 1])),
                     "player_position": (float(x[0, 0]), float(y[0, 0])), "goal_distance": float(goal[i]),
-                    "player_failed": False, "npc_failed": False}
+                    "idle_reward": float(idle[i]), "player_failed": False, "npc_failed": False}
             if failed is not None:
                 info["player_failed"] = bool(failed[0])
                 info["npc_failed"] = bool(failed[i + 1])

@@ -29,6 +29,7 @@ class Episodes:
     active: np.ndarray  # (B, T) step t was played
     player_fail_step: np.ndarray  # (B,) first step the player failed, -1 if never
     goal_distance: np.ndarray  # (B, N) NPC distance to goal at the end
+    idle_reward: np.ndarray  # (B, N) r_hat per step after the end, had the episode gone on (the world's)
     px: np.ndarray  # (B, T + 1, A) positions, for rendering and exact-replay checks
     py: np.ndarray
     heading: np.ndarray | None = None  # (B, T + 1, A) where the world has headings (driving)
@@ -159,7 +160,8 @@ def rollout(
         present=world.present.copy(),
         obs0=obs0, obs=obs, act0=act0, act=act, r_hat=r_hat, dist=dist,
         touch=touch, hit=hit, active=active, player_fail_step=fail_step,
-        goal_distance=_final(world, px, py, active), px=px, py=py, heading=heading,
+        goal_distance=_final(world.goal_distance_at, px, py, active),
+        idle_reward=_final(world.idle_reward_at, px, py, active), px=px, py=py, heading=heading,
         hit_kinds=tuple(world.hit_kinds),
     )
 
@@ -178,11 +180,11 @@ def npc_moved_in(px: np.ndarray, py: np.ndarray, rows: np.ndarray, t: np.ndarray
     return npc_in > player_in
 
 
-def _final(world, px, py, active) -> np.ndarray:
-    """NPC goal distance (driving: distance to the reference path) at each episode's last played state."""
+def _final(at, px, py, active) -> np.ndarray:
+    """A world's (B, N) measure `at(x, y)` (goal distance, idle reward) at each episode's last played state."""
     last = active.sum(axis=1)  # index into T + 1 states
     rows = np.arange(px.shape[0])
-    return world.goal_distance_at(px[rows, last], py[rows, last])
+    return at(px[rows, last], py[rows, last])
 
 
 def replay_policy(actions: np.ndarray) -> NpcPolicy:

@@ -137,6 +137,16 @@ class ToyEnv(ParallelEnv):
         return out
 
 
+class Idles(ToyEnv):
+    """Follows the contract and also reports `idle_reward` (its r_hat standing still: -goal distance)."""
+
+    def _infos(self, step):
+        out = super()._infos(step)
+        for info in out.values():
+            info["idle_reward"] = -info["goal_distance"]
+        return out
+
+
 class IgnoresMask(ToyEnv):
     """Breaks the contract: reset starts every NPC whatever options['npcs_present'] says."""
 

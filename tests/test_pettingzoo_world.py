@@ -17,6 +17,7 @@ from failmaker.envs import make_world
 from failmaker.envs.pettingzoo_world import ABSENT_DISTANCE, EnvPlayer
 from failmaker.envs.registry import canonical, world_spec
 from failmaker.errors import ConfigError, WorldError
+from failmaker.metrics import personal_return
 from failmaker.players import load_player
 from failmaker.rollout import replay_policy, rollout
 from failmaker.train import Trainer
@@ -105,6 +106,22 @@ def test_the_adapter_plays_the_env_as_a_direct_loop_would():
         assert ep.player_failed[b] == any(terms.values())
         assert bool(w.finished()[b]) == (not env.agents)
     assert np.all(ep.goal_distance >= 0) and ep.goal_distance.any()
+
+
+def test_personal_return_counts_the_missing_steps_at_the_envs_idle_reward():
+    """Episodes that end early: without `idle_reward` infos the missing steps count nothing; with
+    them, each counts the env's idle reward of the last state (here -goal distance)."""
+    init = make_world(WORLD, 2).sample_initial_states(np.random.default_rng(5), 24)
+    chase = lambda obs, t: np.clip(10 * obs[:, :, 4:6], -1, 1)
+    plain = rollout(make_world(WORLD, 2), load_player(None, WORLD), init, chase)
+    idles = rollout(make_world(broken("Idles"), 2), load_player(None, WORLD), init, chase)
+    T = make_world(WORLD, 2).cfg.horizon
+    missing = T - plain.length
+    assert missing.any() and np.array_equal(plain.r_hat, idles.r_hat)
+    played = (plain.r_hat * plain.active[:, :, None]).sum(axis=1)
+    assert np.array_equal(personal_return(plain, T), played)
+    assert np.all(idles.idle_reward == -idles.goal_distance)
+    assert np.allclose(personal_return(idles, T), played - missing[:, None] * idles.goal_distance)
 
 
 def test_absent_npcs_are_zero_and_never_fail():

@@ -165,6 +165,12 @@ class World(ABC):
     def goal_distance_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """(B, N) how far each NPC at positions (B, A) is from its own goal (naturalness report)."""
 
+    def idle_reward_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """(B, N) r_hat per step an NPC at positions (B, A) would collect if the episode went on
+        there: how the personal return counts the steps after an early end (metrics.personal_return).
+        Default -goal_distance_at (r_hat = -distance to goal, the particle world's)."""
+        return -self.goal_distance_at(x, y)
+
     contact_reach: float = 0.1  # centre distance at which two agents touch (time-to-collision estimates)
 
     def finished(self) -> np.ndarray:

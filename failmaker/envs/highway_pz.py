@@ -58,7 +58,8 @@ the highway).
   player's own Kinematics observation is the `player_obs` info (the critic sees it).
 - Infos per present NPC (after reset and each step): `player_distance` (centre distance, m, now),
   `position`, `player_position`, `goal_distance` (metres to the NPC's goal: the point 25 m into
-  its exit / the finish line `player_goal` metres ahead of the player's start), `player_obs`,
+  its exit / the finish line `player_goal` metres ahead of the player's start), `idle_reward`
+  (r_hat at the current speed: how the personal return counts steps after an early end), `player_obs`,
   after steps also `player_failed`, `failure_kind`, `contact`, `npc_failed`, `npc_failure_kind`,
   `player_action` (the player's [acceleration, steering] of the last sub-step).
 - `render()` (render_mode "rgb_array"): highway-env's pygame renderer centred on the player
@@ -391,7 +392,7 @@ class _HighwayPZ(ParallelEnv):
             q = self.npcs[i].position
             info = {"player_distance": float(np.hypot(*(q - p))), "position": (float(q[0]), float(q[1])),
                     "player_position": (float(p[0]), float(p[1])), "goal_distance": self._goal_distance(i),
-                    "player_obs": po}
+                    "idle_reward": 0.0 if self._crashed[i] else self._speed_term(self.npcs[i]), "player_obs": po}
             if step is not None:
                 contact = bool(step["contact"][i])
                 failed = bool(step["new_crash"][i]) or contact  # the player may hit an NPC crashed before

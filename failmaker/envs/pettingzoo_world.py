@@ -153,8 +153,9 @@ class PettingZooWorld(World):
         self._px, self._py = np.zeros((B, A)), np.zeros((B, A))
         self._dist = np.full((B, N), ABSENT_DISTANCE)
         self._gd = np.zeros((B, N))
+        self._idle = np.zeros((B, N))
         self._done = np.zeros(B, dtype=bool)
-        self._hist: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._hist: list[tuple[np.ndarray, ...]] = []  # (px, py, goal distance, idle reward) per state
         self.last_player_action: np.ndarray | None = None  # (B, k) the env's player_action infos, if any
         self.t = 0
 
@@ -281,6 +282,8 @@ class PettingZooWorld(World):
                                                              self.label)
             if "goal_distance" in info:
                 self._gd[b, i] = float(info["goal_distance"])
+            if "idle_reward" in info:
+                self._idle[b, i] = float(info["idle_reward"])
             if player_obs is None and "player_obs" in info:
                 player_obs = info["player_obs"]
             if player_pos is None and "player_position" in info:
@@ -350,7 +353,7 @@ class PettingZooWorld(World):
         return scaled.reshape(space.shape).astype(space.dtype)
 
     def _record(self) -> None:
-        self._hist.append((self._px.copy(), self._py.copy(), self._gd.copy()))
+        self._hist.append((self._px.copy(), self._py.copy(), self._gd.copy(), self._idle.copy()))
 
     def finished(self) -> np.ndarray:
         return self._done.copy()
@@ -376,13 +379,22 @@ class PettingZooWorld(World):
     def goal_distance_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """The env's `goal_distance` infos at the latest state of this episode whose positions are
         (x, y) (zeros when the env reports none; the current state's when no state matches)."""
-        out = self._gd.copy()
+        return self._info_at(x, y, 2)
+
+    def idle_reward_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The env's `idle_reward` infos at that state (zeros when the env reports none: the steps
+        after an early end then count nothing in the personal return)."""
+        return self._info_at(x, y, 3)
+
+    def _info_at(self, x: np.ndarray, y: np.ndarray, k: int) -> np.ndarray:
+        out = (self._gd, self._idle)[k - 2].copy()
         found = np.zeros(self.B, dtype=bool)
-        for px, py, gd in reversed(self._hist):
+        for rec in reversed(self._hist):
+            px, py = rec[0], rec[1]
             if px.shape != np.shape(x):
                 break
             hit = ~found & np.all(px == x, axis=1) & np.all(py == y, axis=1)
-            out[hit] = gd[hit]
+            out[hit] = rec[k][hit]
             found |= hit
             if found.all():
                 break
