@@ -213,12 +213,16 @@ def replay(
     scenario: Path = typer.Argument(..., help="A scenario file (RUN/scenarios/<id>.json)."),
     player: Optional[str] = typer.Option(None, help="Replay against another player (module:Class)."),
 ) -> None:
-    """Re-simulate a scenario and check that the same failure happens at the same step (exit 1 if not)."""
-    from failmaker.scenarios import load_scenario, replay as run_replay
+    """Re-simulate a scenario and check that the same failure happens at the same step (exit 1 if
+    not; a replay that leaves the recorded trajectory names the first state where it did)."""
+    from failmaker.scenarios import DivergenceError, load_scenario, replay as run_replay
 
     try:
         record = load_scenario(scenario)
         res = run_replay(record, player)
+    except DivergenceError as exc:
+        typer.secho(f"divergence: {exc}", fg=typer.colors.RED, err=True)
+        raise typer.Exit(1)
     except FailMakerError as exc:
         _fail(exc)
     want = record["failure"]

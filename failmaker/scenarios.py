@@ -27,6 +27,29 @@ class ScenarioError(FailMakerError):
     """A scenario file that is missing, not JSON or does not follow the schema."""
 
 
+class DivergenceError(ScenarioError):
+    """A replay with the recorded player left the recorded trajectory (the world is not
+    deterministic, or its code or options changed since the record was made)."""
+
+
+def step_digests(ep: Episodes, j: int, steps: int) -> list[str]:
+    """Per state 0..steps of episode j: sha256 (16 hex) of everything the world reported there
+    (NPC and player observations, positions, headings; for t >= 1 the step's rewards, contacts
+    and hits). Float64 bytes: a replay matches only if every number is bit-identical."""
+    out = []
+    for t in range(steps + 1):
+        h = hashlib.sha256()
+        parts = [ep.obs[j, t], ep.obs0[j, t], ep.px[j, t], ep.py[j, t]]
+        if ep.heading is not None:
+            parts.append(ep.heading[j, t])
+        if t:
+            parts += [ep.r_hat[j, t - 1], ep.touch[j, t - 1], ep.hit[j, t - 1]]
+        for a in parts:
+            h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+        out.append(h.hexdigest()[:16])
+    return out
+
+
 def _list(a: np.ndarray) -> list:
     return np.asarray(a, dtype=float).tolist()  # Python floats: JSON keeps float64 exactly
 
@@ -109,7 +132,8 @@ def build_records(run, ep: Episodes, episode_indices: np.ndarray, test_seed: int
             "present": [bool(v) for v in sel.present[j]],
             "actions": {"player": _list(sel.act0[j, :steps]), "npcs": _list(sel.act[j, :steps])},
             "states": {"px": _list(sel.px[j, :steps + 1]), "py": _list(sel.py[j, :steps + 1]),
-                       **({} if sel.heading is None else {"heading": _list(sel.heading[j, :steps + 1])})},
+                       **({} if sel.heading is None else {"heading": _list(sel.heading[j, :steps + 1])}),
+                       "digest": step_digests(sel, j, steps)},
             "failure": failure,
             "npc_failures": _npc_failures(sel, j, steps),
             "contributors": {"classes": [int(k) for k in classes[j]],
@@ -291,5 +315,28 @@ def replay(record: dict, player_spec: str | None = None) -> ReplayResult:
     k = steps + 1
     same_pos = (ep.px.shape[1] >= k and np.array_equal(ep.px[0, :k], np.array(record["states"]["px"]))
                 and np.array_equal(ep.py[0, :k], np.array(record["states"]["py"])))
+    if player_spec is None and "digest" in record["states"]:
+        _check_digests(record, ep, same_pos)
     same = failed and step == record["failure"]["step"] and kind == record["failure"]["kind"]
     return ReplayResult(same, failed, step, kind, bool(same_pos), ep)
+
+
+def _check_digests(record: dict, ep: Episodes, same_pos: bool) -> None:
+    """Raise DivergenceError at the first state whose digest differs from the record's."""
+    want = record["states"]["digest"]
+    got = step_digests(ep, 0, min(len(want) - 1, int(ep.length[0])))
+    for t, (a, b) in enumerate(zip(want, got)):
+        if a != b:
+            break
+    else:
+        if len(got) == len(want):
+            return
+        t = len(got)
+    dt = record["world"]["config"].get("dt")
+    when = f"state {t}" + (f" (t = {t * dt:g} s)" if isinstance(dt, (int, float)) else "")
+    what = "positions differ too" if not same_pos else "positions still equal, observations, rewards or contacts differ"
+    raise DivergenceError(
+        f"scenario {record['id']}: replay diverged from the record at {when} ({what}); the world "
+        f"{record['world']['name']!r} did not reproduce it from the same initial state and actions: it is not "
+        f"deterministic, or its code or options changed since the record was made (failmaker check-world "
+        f"tests determinism)")

@@ -20,6 +20,7 @@ from failmaker.errors import ConfigError, WorldError
 from failmaker.metrics import personal_return
 from failmaker.players import load_player
 from failmaker.rollout import replay_policy, rollout
+from failmaker.scenarios import DivergenceError, replay, validate
 from failmaker.train import Trainer
 from tests.helpers import crash_at
 from tests.pz_toy import ToyEnv
@@ -248,6 +249,9 @@ def test_trains_evaluates_and_replays_exactly(run):
     res = subprocess.run(cli + ["replay", str(scenarios[0])], capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stdout + res.stderr
     assert "trajectory identical" in res.stdout
+    record["world"]["import"] = broken("Unseeded")  # the same record played in an env that jitters
+    with pytest.raises(DivergenceError, match=r"replay diverged from the record at state 1 .*not deterministic"):
+        replay(validate(record))
 
 
 def test_resume_after_a_crash_continues_exactly(run, tmp_path):

@@ -9,7 +9,7 @@ import pytest
 
 from failmaker.config import TrainConfig
 from failmaker.evaluate import evaluate
-from failmaker.scenarios import ScenarioError, load_scenario, replay, scenario_files, validate
+from failmaker.scenarios import DivergenceError, ScenarioError, load_scenario, replay, scenario_files, validate
 from failmaker.train import train
 
 TINY = dict(episodes=96, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16))
@@ -54,6 +54,27 @@ def test_replay_cli_exit_codes(run_with_scenarios, tmp_path):
     changed.write_text(json.dumps(r))
     res = subprocess.run([sys.executable, "-m", "failmaker.cli", "replay", str(changed)], capture_output=True, text=True)
     assert res.returncode == 1
+
+
+def test_a_replay_that_drifts_names_the_first_state_that_differs(run_with_scenarios, tmp_path):
+    out, _ = run_with_scenarios
+    r = json.loads(scenario_files(out)[0].read_text())
+    assert len(r["states"]["digest"]) == r["steps"] + 1 and r["steps"] >= 3
+    bad = copy.deepcopy(r)
+    bad["states"]["digest"][2] = "0" * 16  # as if the world had reported something else after step 2
+    with pytest.raises(DivergenceError, match=r"diverged from the record at state 2 \(t = 0.2 s\) \(positions still equal"):
+        replay(bad)
+    drift = copy.deepcopy(r)
+    drift["actions"]["npcs"][1] = [[a + 1e-9 for a in npc] for npc in drift["actions"]["npcs"][1]]
+    with pytest.raises(DivergenceError, match="at state 2 .*positions differ too"):
+        replay(drift)  # a 1e-9 nudge of the second actions: the states after it are not bit-identical
+    f = tmp_path / "drift.json"
+    f.write_text(json.dumps(drift))
+    res = subprocess.run([sys.executable, "-m", "failmaker.cli", "replay", str(f)], capture_output=True, text=True)
+    assert res.returncode == 1 and "divergence:" in res.stderr and "state 2" in res.stderr
+    old = copy.deepcopy(r)
+    del old["states"]["digest"]  # a record from before digests replays by its positions
+    assert replay(validate(old)).positions_equal
 
 
 @pytest.mark.parametrize("mutate,field", [
