@@ -111,6 +111,19 @@ def _with_config_options(command):
     return command
 
 
+def _ray_world_option(address: str, world: str) -> str:
+    """--ray on train: the PettingZoo adapter's env_ray option (other worlds batch in-process)."""
+    from failmaker.envs.pettingzoo_world import PettingZooWorld
+    from failmaker.envs.registry import world_spec
+
+    if not issubclass(world_spec(world).cls, PettingZooWorld):
+        raise ConfigError(f"--ray runs a PettingZoo world's env copies as Ray actors; world {world!r} steps its "
+                          f"copies as one batch in this process (to spread runs over Ray, use sweep --ray)")
+    if not address.strip():
+        raise ConfigError("--ray needs an address: 'local', 'auto' or 'ray://host:10001'")
+    return address
+
+
 @app.command()
 @_with_config_options
 def train(
@@ -122,6 +135,9 @@ def train(
     world_opt: List[str] = typer.Option([], help="World option KEY=JSON, e.g. --world-opt horizon=30."),
     continue_after_failure: bool = typer.Option(False, help="Keep the episode running after the player fails."),
     threads: int = typer.Option(1, help="torch threads (1 is fastest for these small networks when runs share cores)."),
+    ray: Optional[str] = typer.Option(None, help="A PettingZoo world's env copies as Ray actors at this address "
+                                      "('local': this machine; 'auto', 'ray://host:10001'); --world-opt "
+                                      "env_workers=W actors (default: every CPU Ray reports)."),
     quiet: bool = typer.Option(False, help="No progress bar."),
     **options: Any,
 ) -> None:
@@ -131,6 +147,8 @@ def train(
     torch.set_num_threads(max(1, threads))
     try:
         wopts = _parse_key_values(world_opt)
+        if ray is not None:
+            wopts["env_ray"] = _ray_world_option(ray, options["world"])
         if continue_after_failure:
             wopts["end_on_player_failure"] = False
         # the options given on the command line (not those left at their defaults) override the preset

@@ -196,15 +196,24 @@ def test_worker_processes_give_the_in_process_episodes():
     present[::3, 2] = False
     acts = np.random.default_rng(3).uniform(-1.2, 1.2, (B, 25, 3, 2))
     eps = []
-    for workers in (0, 3):
-        w = make_world(WORLD, 3, {"env_workers": workers})
+    # in-process, 3 worker processes, 2 Ray actors (a local Ray instance)
+    for opts in ({}, {"env_workers": 3}, {"env_workers": 2, "env_ray": "local"}):
+        w = make_world(WORLD, 3, opts)
         assert w.cfg.to_dict() == make_world(WORLD, 3).cfg.to_dict()  # not a world option that is saved
         eps.append(rollout(w, load_player(None, WORLD), init, replay_policy(acts), present=present))
-        assert (w._envs == []) == (workers > 0)  # the copies live in the workers
+        assert (w._envs == []) == bool(opts)  # the copies live in the workers or actors
+        if "env_ray" in opts:
+            assert len(w._runner.actors) == 2
+            with pytest.raises(WorldError, match=r"NoPlayerFailed.*lacks 'player_failed'"):
+                bad = make_world(broken("NoPlayerFailed"), 2, opts)
+                bad.reset(bad.sample_initial_states(np.random.default_rng(0), 4))
+                bad.step(np.zeros((4, 1)), np.zeros((4, 2, 2)))
+            bad.close()
         w.close()
-    for f in ("px", "py", "obs0", "obs", "r_hat", "dist", "touch", "hit", "active", "player_fail_step",
-              "goal_distance"):
-        assert np.array_equal(getattr(eps[0], f), getattr(eps[1], f)), f
+    for ep in eps[1:]:
+        for f in ("px", "py", "obs0", "obs", "r_hat", "dist", "touch", "hit", "active", "player_fail_step",
+                  "goal_distance", "idle_reward"):
+            assert np.array_equal(getattr(eps[0], f), getattr(ep, f)), f
 
 
 def test_worker_errors_name_the_env_and_the_contract_point():
@@ -219,6 +228,15 @@ def test_worker_errors_name_the_env_and_the_contract_point():
     w.close()
     with pytest.raises(WorldError, match="env_workers must be an integer >= 0"):
         make_world(WORLD, 2, {"env_workers": -1})
+    with pytest.raises(WorldError, match="env_ray must be a Ray address string"):
+        make_world(WORLD, 2, {"env_ray": 3})
+
+
+def test_ray_on_a_world_that_is_not_pettingzoo_is_a_clear_error():
+    res = subprocess.run([sys.executable, "-m", "failmaker.cli", "train", "--world", "particle", "--ray", "local",
+                          "--episodes", "1"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "--ray runs a PettingZoo world's env copies" in res.stderr
+    assert "Traceback" not in res.stderr
 
 
 # ------------------------------------------------------------------- train, evaluate, replay
@@ -252,6 +270,26 @@ def test_trains_evaluates_and_replays_exactly(run):
     record["world"]["import"] = broken("Unseeded")  # the same record played in an env that jitters
     with pytest.raises(DivergenceError, match=r"replay diverged from the record at state 1 .*not deterministic"):
         replay(validate(record))
+
+
+def test_training_with_the_copies_in_ray_actors_is_the_same_training(run, tmp_path):
+    """`train --ray local`: the same trainer, CI re-runs with masks through the actors, the same networks."""
+    _, plain = run
+    cli = [sys.executable, "-m", "failmaker.cli", "train", "--world", WORLD, "--npcs", "2", "--quiet",
+           "--ray", "local", "--world-opt", "env_workers=2", "--out", str(tmp_path / "ray")]
+    for k, v in CFG.items():
+        if k not in ("world", "npcs"):
+            cli += [f"--{k.replace('_', '-')}", ",".join(map(str, v)) if isinstance(v, tuple) else str(v)]
+    res = subprocess.run(cli, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout + res.stderr
+    saved = json.loads((tmp_path / "ray" / "config.json").read_text())
+    assert saved["train"]["world_config"] == {"env_workers": 2, "env_ray": "local"}
+    ck = torch.load(tmp_path / "ray" / "checkpoints" / "final.pt", weights_only=True)
+    mine = plain.agent.state_dict()
+    assert ck["episode"] == 96
+    assert ck["maddpg"]["actors"].keys() == mine["actors"].keys()
+    for k, v in ck["maddpg"]["actors"].items():
+        assert torch.equal(v, mine["actors"][k]), k
 
 
 def test_resume_after_a_crash_continues_exactly(run, tmp_path):

@@ -1,8 +1,10 @@
 """How a PettingZooWorld (envs/pettingzoo_world.py) runs its B env copies: one after the other
-in this process (`_InProcess`), or in worker processes (`_Workers`, the world option
-`env_workers=W`; copy b in worker b % W). A worker is `python -m failmaker.envs.pettingzoo_workers`
-(`_worker_main`), talking pickle over pipes. Both runners answer `run(cmd, jobs)` with one result
-per job, from `_run_jobs`: ("ok", what the env returned, env.agents after) or ("error", text).
+in this process (`_InProcess`), in worker processes (`_Workers`, the world option
+`env_workers=W`; copy b in worker b % W), or in Ray actors (`_RayActors`, the world option
+`env_ray=ADDRESS`, for simulators that outgrow one machine; copy b in actor b % W). A worker is
+`python -m failmaker.envs.pettingzoo_workers` (`_worker_main`), talking pickle over pipes. Every
+runner answers `run(cmd, jobs)` with one result per job, from `_run_jobs`: ("ok", what the env
+returned, env.agents after) or ("error", text).
 """
 
 from __future__ import annotations
@@ -125,13 +127,7 @@ class _Workers:
             self.close()
             raise WorldError(f"{self.label}: a worker process died ({type(exc).__name__}: {exc}; exit codes "
                              f"{codes}); its stderr above says why") from None
-        by_copy = {}
-        for w, ans in answers.items():
-            for job, r in zip(parts[w], ans):
-                by_copy[job[0]] = r
-        # a worker stops at its first error: the copies it did not run report that error
-        first_error = next((r for w in sorted(answers) for r in answers[w] if r[0] == "error"), None)
-        return [by_copy.get(j[0], first_error) for j in jobs]
+        return _route(jobs, W, answers, parts)
 
     def close(self) -> None:
         for proc in self.procs:
@@ -148,6 +144,98 @@ class _Workers:
             if proc.stdout is not None:
                 proc.stdout.close()
         self.procs = []
+
+
+def _route(jobs: list, W: int, answers: dict, parts: list) -> list:
+    """Results in job order from per-worker answers; a worker stops at its first error, so the
+    copies it did not run report that error."""
+    by_copy = {}
+    for w, ans in answers.items():
+        for job, r in zip(parts[w], ans):
+            by_copy[job[0]] = r
+    first_error = next((r for w in sorted(answers) for r in answers[w] if r[0] == "error"), None)
+    return [by_copy.get(j[0], first_error) for j in jobs]
+
+
+class _EnvHost:
+    """A Ray actor's state: the env copies routed to it (the same `_run_jobs` as the workers)."""
+
+    def __init__(self, target: str, kwargs: dict):
+        env_class = import_target(target, "PettingZoo env", WorldError)
+        self.make = lambda: env_class(**kwargs)
+        self.envs: dict[int, Any] = {}
+
+    def run(self, cmd: str, jobs: list) -> list:
+        return _run_jobs(self.envs, self.make, cmd, jobs)
+
+    def ready(self) -> bool:
+        return True
+
+
+class _RayActors:
+    """The copies in Ray actors: copy b lives in actor b % W for the world's lifetime, as with
+    `_Workers`. `address`: "local" starts Ray on this machine, anything else is
+    `ray.init(address=...)` ("auto", "ray://host:10001"); W = `env_workers`, or every CPU the
+    cluster reports when that is 0. The actors reserve no CPU (a trainer holds several worlds, and
+    reserved CPUs would leave a second world's actors waiting for the first's) and are spread over
+    the nodes. They import the env by its target with this process's sys.path (on a cluster, the
+    env's package must be installed on the nodes)."""
+
+    START_TIMEOUT_S = 300
+
+    def __init__(self, target: str, kwargs: dict, workers: int, address: str, label: str):
+        import os
+        import sys
+
+        try:
+            import ray
+        except ImportError:
+            raise WorldError(f"{label}: env_ray needs Ray: pip install 'failmaker[ray]'") from None
+        self.label, self.ray, self.actors, self.started = label, ray, [], False
+        try:
+            if not ray.is_initialized():
+                path = {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}}
+                if address == "local":
+                    ray.init(include_dashboard=False, log_to_driver=False, runtime_env=path)
+                else:
+                    ray.init(address=address, include_dashboard=False, log_to_driver=False, runtime_env=path)
+                self.started = True
+            W = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+            host = ray.remote(num_cpus=0, scheduling_strategy="SPREAD")(_EnvHost)
+            self.actors = [host.remote(target, kwargs) for _ in range(W)]
+            ray.get([a.ready.remote() for a in self.actors], timeout=self.START_TIMEOUT_S)
+        except WorldError:
+            raise
+        except ray.exceptions.GetTimeoutError:
+            have = ray.cluster_resources()
+            self.close()
+            raise WorldError(f"{label}: Ray at {address!r} did not start {W} actors in {self.START_TIMEOUT_S} s "
+                             f"(cluster resources: {have})") from None
+        except Exception as exc:
+            self.close()
+            raise WorldError(f"{label}: starting Ray actors at {address!r} failed: {type(exc).__name__}: {exc}") from None
+
+    def run(self, cmd: str, jobs: list) -> list:
+        W = len(self.actors)
+        parts = [[j for j in jobs if j[0] % W == w] for w in range(W)]
+        refs = {w: self.actors[w].run.remote(cmd, part) for w, part in enumerate(parts) if part}
+        try:
+            answers = {w: self.ray.get(ref) for w, ref in refs.items()}
+        except Exception as exc:  # an actor that died or could not import the env
+            self.close()
+            raise WorldError(f"{self.label}: a Ray actor failed: {type(exc).__name__}: {exc}") from None
+        return _route(jobs, W, answers, parts)
+
+    def close(self) -> None:
+        for a in self.actors:
+            try:
+                self.ray.kill(a)
+            except Exception:
+                pass
+        self.actors = []
+        if self.started and self.ray.is_initialized():
+            self.ray.shutdown()
+        self.started = False
 
 
 if __name__ == "__main__":

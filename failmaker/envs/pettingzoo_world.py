@@ -9,8 +9,8 @@ inside it, `reset(seed=, options={"npcs_present": [...]})` starts an episode wit
 class attributes (name, Config, hit_kinds, action_dim, ...) are read from the env class, so the
 registry (envs/registry.py) treats it like any other world. `PettingZooWorld` holds B copies of
 the env and steps them one after the other in this process, or, with the world option
-`env_workers=W`, in W worker processes (copy b in worker b % W; same episodes either way);
-the two runners are in envs/pettingzoo_workers.py.
+`env_workers=W`, in W worker processes (copy b in worker b % W; same episodes either way), or
+with `env_ray=ADDRESS` in Ray actors; the runners are in envs/pettingzoo_workers.py.
 
 - Initial state: a PettingZoo episode is named by its reset seed, so `sample_initial_states`
   returns {"seed": (B, A)}: one integer seed per copy (a float array, the seed repeated in
@@ -36,7 +36,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from failmaker.envs.base import World, WorldConfig
-from failmaker.envs.pettingzoo_workers import _InProcess, _Workers
+from failmaker.envs.pettingzoo_workers import _InProcess, _RayActors, _Workers
 from failmaker.errors import FailMakerError, WorldError
 from failmaker.plugins import import_target
 
@@ -45,6 +45,8 @@ REQUIRED_INFO = ("player_failed", "npc_failed", "player_distance")
 ABSENT_DISTANCE = 1e6  # player_npc_distance of an absent NPC: far away (eq. 4's g is 0)
 SEED_HIGH = 2**31 - 1  # seeds are drawn in [0, SEED_HIGH): exact as floats, valid for every RNG
 WORKERS = "env_workers"  # the adapter's own option: worker processes for the copies (0: in-process)
+RAY = "env_ray"  # and: a Ray address ("local", "auto", "ray://..."): the copies in env_workers Ray actors
+RUNTIME = (WORKERS, RAY)  # how the copies run, never what they do: not saved with the world's options
 _SKIP_PARAMS = ("self", "npcs", "render_mode")  # constructor parameters that are not world options
 
 
@@ -78,6 +80,10 @@ class PettingZooWorld(World):
         workers = getattr(config, WORKERS, 0)
         if not isinstance(workers, int) or isinstance(workers, bool) or workers < 0:
             raise WorldError(f"{self.label}: {WORKERS} must be an integer >= 0, got {workers!r}")
+        self.ray_address = getattr(config, RAY, "") or ""
+        if not isinstance(self.ray_address, str):
+            raise WorldError(f"{self.label}: {RAY} must be a Ray address string ('local', 'auto', "
+                             f"'ray://host:10001'), got {self.ray_address!r}")
         # this process's env: the spaces, one probe episode, and the copies when stepped in-process
         env = _construct(self.env_class, self.env_kwargs(), self.label)
         ids = [str(a) for a in _possible_agents(env, self.label)]
@@ -107,7 +113,7 @@ class PettingZooWorld(World):
         self.state_dim = (self.player_obs_dim if self.has_player_obs else 0) + self.n * self.npc_obs_dim
         self.contact_reach = float(getattr(self.env_class, "contact_reach", World.contact_reach))
         self.workers = workers
-        self._runner: _InProcess | _Workers = local  # worker processes start at the first reset
+        self._runner: _InProcess | _Workers | _RayActors = local  # workers start at the first reset
         self._agents: list[list] = []  # per copy: env.agents after its last reset or step
         self._alloc(batch)
 
@@ -127,14 +133,16 @@ class PettingZooWorld(World):
         return [r.envs[b] for b in sorted(r.envs)] if isinstance(r, _InProcess) else []
 
     def close(self) -> None:
-        """Stop the worker processes (if any); the world steps in-process afterwards."""
-        if isinstance(self._runner, _Workers):
+        """Stop the worker processes or Ray actors (if any); the world steps in-process afterwards."""
+        if not isinstance(self._runner, _InProcess):
             self._runner.close()
             self._runner = _InProcess(self.env_class, self.env_kwargs())
 
     def _run(self, cmd: str, jobs: list) -> list:
-        if self.workers > 0 and isinstance(self._runner, _InProcess) and len(jobs) > 1:
-            self._runner = _Workers(self.env_target, self.env_kwargs(), self.workers, self.label)
+        if (self.workers > 0 or self.ray_address) and isinstance(self._runner, _InProcess) and len(jobs) > 1:
+            self._runner = (_RayActors(self.env_target, self.env_kwargs(), self.workers, self.ray_address, self.label)
+                            if self.ray_address else
+                            _Workers(self.env_target, self.env_kwargs(), self.workers, self.label))
             weakref.finalize(self, self._runner.close)
         results = self._runner.run(cmd, jobs)
         for job, r in zip(jobs, results):
@@ -468,12 +476,14 @@ def _config_class(env_cls: type, label: str) -> tuple[type, tuple[str, ...]]:
         fields.append((name, Any, f))
     if "horizon" not in params and isinstance(getattr(env_cls, "horizon", None), int):
         fields.append(("horizon", int, dataclasses.field(default=env_cls.horizon)))
-    if WORKERS in params:
-        raise WorldError(f"{label}: constructor parameter {WORKERS!r} clashes with the adapter's own option")
+    for own in RUNTIME:
+        if own in params:
+            raise WorldError(f"{label}: constructor parameter {own!r} clashes with the adapter's own option")
     fields.append((WORKERS, int, dataclasses.field(default=0)))
+    fields.append((RAY, str, dataclasses.field(default="")))
 
-    def to_dict(self) -> dict[str, Any]:  # env_workers changes how the copies run, never what they do
-        return {k: v for k, v in WorldConfig.to_dict(self).items() if k != WORKERS}
+    def to_dict(self) -> dict[str, Any]:  # RUNTIME options change how the copies run, never what they do
+        return {k: v for k, v in WorldConfig.to_dict(self).items() if k not in RUNTIME}
 
     cfg = dataclasses.make_dataclass(f"{env_cls.__name__}Config", fields, bases=(WorldConfig,),
                                      namespace={"to_dict": to_dict})
