@@ -70,6 +70,28 @@ def test_absent_npcs_neither_move_nor_collide_nor_are_seen():
     assert (w.px[0, 2], w.py[0, 2]) == (0.05, 0.0)
 
 
+def test_npcs_that_see_velocities_get_the_others_relative_velocities_after_the_offsets():
+    init = ParticleWorld(ParticleConfig.for_npcs(3)).sample_initial_states(np.random.default_rng(0), 4)
+    present = np.ones((4, 4), dtype=bool)
+    present[1, 3] = False
+    acts = np.random.default_rng(1).uniform(-1, 1, (4, 3, 2))
+    obs = []
+    for sees in (False, True):
+        cfg = ParticleConfig.for_npcs(3)
+        cfg.npc_sees_velocities = sees
+        w = ParticleWorld(cfg, batch=4)
+        w.reset(init, present)
+        w.step(np.zeros((4, 2)), acts)
+        obs.append(w.npc_obs())
+    plain, seen = obs
+    assert plain.shape == (4, 3, 14) and seen.shape == (4, 3, 18) and w.npc_obs_dim == 18
+    assert np.array_equal(seen[:, :, :14], plain)  # the same observation, then the velocities
+    vx, vy = w.vx[:, 1:], w.vy[:, 1:]
+    want = np.stack([vx[:, 1] - vx[:, 0], vy[:, 1] - vy[:, 0], vx[:, 2] - vx[:, 0], vy[:, 2] - vy[:, 0]], axis=1)
+    want[1, 2:] = 0.0  # NPC 3 is absent in copy 1: zeros
+    assert np.array_equal(seen[:, 0, 14:18], want) and want[0].any()
+
+
 def test_speed_is_capped_and_actions_clipped_to_unit_norm():
     w = ParticleWorld(ParticleConfig(npcs=1))
     w.reset(state([(0.0, 0.0), (0.5, 0.5)]))

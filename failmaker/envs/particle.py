@@ -53,6 +53,9 @@ class ParticleConfig:
     min_start_distance: float = 0.4  # from the player and from each other
     collision_penalty: float = 10.0  # personal reward lost per step touching an agent or wall
     end_on_player_failure: bool = True
+    # NPCs also see the other NPCs' velocities (relative to their own), not only their offsets:
+    # what a crowd needs to avoid each other (docs/method.md, crowds)
+    npc_sees_velocities: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.npcs, int) or self.npcs < 1:
@@ -133,7 +136,7 @@ class ParticleWorld(World):
         gy = np.array([c.player_goal[1]] + [g[1] for g in c.npc_goals])
         self.goal_x, self.goal_y = gx, gy
         self.player_obs_dim = 6 + 3 * self.n
-        self.npc_obs_dim = 10 + 2 * (self.n - 1)
+        self.npc_obs_dim = 10 + (4 if self.cfg.npc_sees_velocities else 2) * (self.n - 1)
         self.state_dim = self.player_obs_dim + self.n * self.npc_obs_dim  # x of the critic
         self.action_dim = 2
 
@@ -196,7 +199,8 @@ class ParticleWorld(World):
 
     def npc_obs(self) -> np.ndarray:
         """(B, N, 10 + 2(N-1)): own x, y, vx, vy, goal offset, player offset and velocity,
-        then the offsets of the other NPCs in index order (zeros for absent ones)."""
+        then the offsets of the other NPCs in index order (zeros for absent ones); with
+        npc_sees_velocities (B, N, 10 + 4(N-1)): then also their velocities relative to its own."""
         B, n = self.B, self.n
         out = np.empty((B, n, self.npc_obs_dim))
         x, y = self.px[:, 1:], self.py[:, 1:]
@@ -217,8 +221,14 @@ class ParticleWorld(World):
             dx = np.where(pres, dx, 0.0)
             dy = np.where(pres, dy, 0.0)
             others = ~np.eye(n, dtype=bool)
-            out[:, :, 10::2] = dx[:, others].reshape(B, n, n - 1)
-            out[:, :, 11::2] = dy[:, others].reshape(B, n, n - 1)
+            out[:, :, 10:10 + 2 * (n - 1):2] = dx[:, others].reshape(B, n, n - 1)
+            out[:, :, 11:11 + 2 * (n - 1):2] = dy[:, others].reshape(B, n, n - 1)
+            if self.cfg.npc_sees_velocities:
+                vx, vy = self.vx[:, 1:], self.vy[:, 1:]
+                dvx = np.where(pres, vx[:, None, :] - vx[:, :, None], 0.0)
+                dvy = np.where(pres, vy[:, None, :] - vy[:, :, None], 0.0)
+                out[:, :, 10 + 2 * (n - 1)::2] = dvx[:, others].reshape(B, n, n - 1)
+                out[:, :, 11 + 2 * (n - 1)::2] = dvy[:, others].reshape(B, n, n - 1)
         return out
 
     def positions(self) -> tuple[np.ndarray, np.ndarray]:
