@@ -10,7 +10,8 @@ class attributes (name, Config, hit_kinds, action_dim, ...) are read from the en
 registry (envs/registry.py) treats it like any other world. `PettingZooWorld` holds B copies of
 the env and steps them one after the other in this process, or, with the world option
 `env_workers=W`, in W worker processes (copy b in worker b % W; same episodes either way), or
-with `env_ray=ADDRESS` in Ray actors; the runners are in envs/pettingzoo_workers.py.
+with `env_ray=ADDRESS` in Ray actors; the runners are in envs/pettingzoo_workers.py, and what is
+read from the env class (options, failure kinds, spaces) in envs/pettingzoo_spec.py.
 
 - Initial state: a PettingZoo episode is named by its reset seed, so `sample_initial_states`
   returns {"seed": (B, A)}: one integer seed per copy (a float array, the seed repeated in
@@ -25,29 +26,23 @@ with `env_ray=ADDRESS` in Ray actors; the runners are in envs/pettingzoo_workers
 
 from __future__ import annotations
 
-import dataclasses
-import inspect
-import json
 import math
-import re
 import weakref
 from typing import Any, ClassVar
 
 import numpy as np
 
 from failmaker.envs.base import World, WorldConfig
+from failmaker.envs.pettingzoo_spec import (CONTRACT_DOC, RAY, WORKERS, _action_scaling, _close, _config_class,
+                                            _construct, _failure_kinds, _flatdim, _possible_agents, _short_name,
+                                            _space, _xy)
 from failmaker.envs.pettingzoo_workers import _InProcess, _RayActors, _Workers
-from failmaker.errors import FailMakerError, WorldError
+from failmaker.errors import WorldError
 from failmaker.plugins import import_target
 
-CONTRACT_DOC = 'docs/worlds.md, "A PettingZoo environment as a world"'
 REQUIRED_INFO = ("player_failed", "npc_failed", "player_distance")
 ABSENT_DISTANCE = 1e6  # player_npc_distance of an absent NPC: far away (eq. 4's g is 0)
 SEED_HIGH = 2**31 - 1  # seeds are drawn in [0, SEED_HIGH): exact as floats, valid for every RNG
-WORKERS = "env_workers"  # the adapter's own option: worker processes for the copies (0: in-process)
-RAY = "env_ray"  # and: a Ray address ("local", "auto", "ray://..."): the copies in env_workers Ray actors
-RUNTIME = (WORKERS, RAY)  # how the copies run, never what they do: not saved with the world's options
-_SKIP_PARAMS = ("self", "npcs", "render_mode")  # constructor parameters that are not world options
 
 
 class EnvPlayer:
@@ -451,149 +446,3 @@ def world_class(target: str) -> type:
     cls = type(f"PettingZooWorld_{env_cls.__name__}", (PettingZooWorld,), attrs)
     _CLASSES[target] = cls
     return cls
-
-
-def _config_class(env_cls: type, label: str) -> tuple[type, tuple[str, ...]]:
-    try:
-        params = inspect.signature(env_cls).parameters
-    except (TypeError, ValueError) as exc:
-        raise WorldError(f"{label}: cannot read its constructor's parameters: {exc}") from None
-    if "npcs" not in params and not any(p.kind is p.VAR_KEYWORD for p in params.values()):
-        raise WorldError(f"{label}: its constructor takes no npcs= ({CONTRACT_DOC}: built as Class(npcs=N, ...))")
-    fields, options = [], []
-    for name, p in params.items():
-        if name in _SKIP_PARAMS or name.startswith("_") or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
-            continue
-        if p.default is p.empty:
-            raise WorldError(f"{label}: constructor parameter {name!r} has no default; FailMaker builds the env "
-                             f"as Class(npcs=N, **world_opts), so every other parameter needs one")
-        if not _jsonable(p.default):
-            continue  # not a world option (an object): the env keeps its own default
-        options.append(name)
-        d = p.default
-        f = dataclasses.field(default_factory=lambda d=d: json.loads(json.dumps(d))) if isinstance(d, (list, dict)) \
-            else dataclasses.field(default=d)
-        fields.append((name, Any, f))
-    if "horizon" not in params and isinstance(getattr(env_cls, "horizon", None), int):
-        fields.append(("horizon", int, dataclasses.field(default=env_cls.horizon)))
-    for own in RUNTIME:
-        if own in params:
-            raise WorldError(f"{label}: constructor parameter {own!r} clashes with the adapter's own option")
-    fields.append((WORKERS, int, dataclasses.field(default=0)))
-    fields.append((RAY, str, dataclasses.field(default="")))
-
-    def to_dict(self) -> dict[str, Any]:  # RUNTIME options change how the copies run, never what they do
-        return {k: v for k, v in WorldConfig.to_dict(self).items() if k not in RUNTIME}
-
-    cfg = dataclasses.make_dataclass(f"{env_cls.__name__}Config", fields, bases=(WorldConfig,),
-                                     namespace={"to_dict": to_dict})
-    cfg.__module__ = __name__
-    cfg.__doc__ = f"Options of {label}: WorldConfig's and its constructor's (each a --world-opt)."
-    try:
-        cfg(npcs=1)
-    except FailMakerError as exc:
-        raise WorldError(f"{label}: its default options are invalid: {exc}") from None
-    return cfg, tuple(options)
-
-
-def _failure_kinds(env_cls: type, label: str) -> tuple[str, ...]:
-    kinds = getattr(env_cls, "failure_kinds", None)
-    if kinds is None:
-        return ("failure",)
-    if isinstance(kinds, str) or not all(isinstance(k, str) and k for k in kinds) or not kinds:
-        raise WorldError(f"{label}: failure_kinds must be a non-empty tuple of names, got {kinds!r}")
-    kinds = tuple(kinds)
-    bad = [k for k in kinds if k in ("npc", "player") or "+" in k]
-    if bad or len(set(kinds)) != len(kinds) or len(kinds) > 127:
-        raise WorldError(f"{label}: failure_kinds {kinds!r}: names must be unique, at most 127, and not "
-                         f"'npc', 'player' or contain '+' (FailMaker's own failure names)")
-    return kinds
-
-
-def _short_name(env_cls: type) -> str:
-    meta = getattr(env_cls, "metadata", None)
-    raw = meta.get("name") if isinstance(meta, dict) and isinstance(meta.get("name"), str) else env_cls.__name__
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", raw).strip("._-") or "pettingzoo"
-
-
-def _jsonable(v: Any) -> bool:
-    try:
-        json.dumps(v, allow_nan=False)
-        return True
-    except (TypeError, ValueError):
-        return False
-
-
-def _construct(env_cls: type, kwargs: dict[str, Any], label: str):
-    try:
-        return env_cls(**kwargs)
-    except FailMakerError:
-        raise
-    except Exception as exc:
-        args = ", ".join(f"{k}={v!r}" for k, v in kwargs.items())
-        raise WorldError(f"{label}: {env_cls.__name__}({args}) raised {type(exc).__name__}: {exc}") from None
-
-
-def _close(env) -> None:
-    try:
-        env.close()
-    except Exception:
-        pass
-
-
-def _possible_agents(env, label: str) -> list:
-    ids = getattr(env, "possible_agents", None)
-    if not isinstance(ids, (list, tuple)):
-        raise WorldError(f"{label}: possible_agents is {ids!r}, expected a list of NPC ids ({CONTRACT_DOC})")
-    return list(ids)
-
-
-def _space(env, which: str, agent: Any, label: str):
-    from gymnasium import spaces
-
-    try:
-        s = getattr(env, which)(agent)
-    except Exception as exc:
-        raise WorldError(f"{label}: {which}({agent!r}) raised {type(exc).__name__}: {exc}") from None
-    if not isinstance(s, spaces.Space):
-        raise WorldError(f"{label}: {which}({agent!r}) is {s!r}, not a gymnasium space")
-    return s
-
-
-def _flatdim(space, agent: Any, label: str) -> int:
-    from gymnasium import spaces
-
-    try:
-        d = int(spaces.flatdim(space))
-    except Exception as exc:
-        raise WorldError(f"{label}: observation_space({agent!r}) {space} cannot be flattened: {exc}") from None
-    if d < 1:
-        raise WorldError(f"{label}: observation_space({agent!r}) is empty")
-    return d
-
-
-def _action_scaling(act_spaces: list, ids: list, label: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(N, action_dim) low, high and where both are finite, from each NPC's Box action space."""
-    from gymnasium import spaces
-
-    lows, highs = [], []
-    for s, a in zip(act_spaces, ids):
-        if not isinstance(s, spaces.Box):
-            raise WorldError(f"{label}: action_space({a!r}) is {s}; FailMaker's NPCs act in a Box "
-                             f"(continuous actions, {CONTRACT_DOC})")
-        lows.append(np.asarray(s.low, dtype=np.float64).reshape(-1))
-        highs.append(np.asarray(s.high, dtype=np.float64).reshape(-1))
-    sizes = {x.size for x in lows}
-    if len(sizes) != 1 or 0 in sizes:
-        raise WorldError(f"{label}: every NPC's action_space needs the same non-zero size, got "
-                         f"{[x.size for x in lows]} ({CONTRACT_DOC})")
-    low, high = np.stack(lows), np.stack(highs)
-    return low, high, np.isfinite(low) & np.isfinite(high)
-
-
-def _xy(v: Any, where: str, label: str) -> tuple[float, float]:
-    try:
-        x, y = (float(c) for c in np.asarray(v, dtype=np.float64).reshape(-1)[:2])
-    except Exception:
-        raise WorldError(f"{label}: {where} is {v!r}, expected (x, y)") from None
-    return x, y
