@@ -195,3 +195,23 @@ def test_a_recorded_episode_replays_exactly(trained):
     assert record["world"]["import"] == "pettingzoo:failmaker.envs.highway_pz:IntersectionEnv"
     res = replay(record)
     assert res.same and res.positions_equal
+
+
+@pytest.mark.slow
+def test_a_record_is_drawn_by_highway_envs_renderer(trained, tmp_path):
+    """`render` replays the record in an env built with render_mode="rgb_array": one frame per
+    state, each the env's own picture (not FailMaker's dots) and the same as rendering it by hand."""
+    from failmaker.render import frames, write_animation
+
+    out, _ = trained
+    record = load_scenario(scenario_files(out / "scenarios")[0])
+    imgs = frames(record)
+    assert len(imgs) == record["steps"] + 1
+    env = IntersectionEnv(npcs=2, render_mode="rgb_array")
+    env.reset(seed=int(record["initial_state"]["seed"][0]), options={"npcs_present": ["npc_0", "npc_1"]})
+    first = env.render()
+    env.close()
+    assert imgs[0].shape == first.shape and np.array_equal(imgs[0], first)
+    assert not np.array_equal(imgs[0], imgs[-1])  # the cars moved
+    gif = write_animation(record, tmp_path / "failure.gif")
+    assert gif.stat().st_size > 1000

@@ -389,6 +389,36 @@ class PettingZooWorld(World):
         after an early end then count nothing in the personal return)."""
         return self._info_at(x, y, 3)
 
+    # ---- drawing ----------------------------------------------------------------------------------
+    @classmethod
+    def frames(cls, record: dict, size: int = 360) -> list[np.ndarray]:
+        """The env's own drawing where it has one (`metadata["render_modes"]` holds "rgb_array" and
+        the constructor takes `render_mode`): the record replayed in one env copy built with
+        render_mode="rgb_array", a frame after reset and after each step, at the env's size.
+        Else the default dots and paths."""
+        import inspect
+
+        env_cls = cls.env_class
+        modes = (getattr(env_cls, "metadata", None) or {}).get("render_modes", ())
+        if "rgb_array" not in modes or "render_mode" not in inspect.signature(env_cls).parameters:
+            return super().frames(record, size)
+        n = int(record["world"]["npcs"])
+        cfg = cls.Config.for_npcs(n, **{k: v for k, v in record["world"]["config"].items() if k != "npcs"})
+        world = cls(cfg)  # the action scaling of these options
+        env = _construct(env_cls, {**world.env_kwargs(), "render_mode": "rgb_array"}, world.label)
+        ids = [a for i, a in enumerate(world.agent_ids) if record["present"][i + 1]]
+        env.reset(seed=int(record["initial_state"]["seed"][0]), options={"npcs_present": ids})
+        out = [_rgb(env.render(), world.label)]
+        for t, acts in enumerate(record["actions"]["npcs"]):
+            if not env.agents:
+                break
+            env.step({a: world._env_action(world.index[a], np.asarray(acts[world.index[a]], dtype=np.float64))
+                      for a in ids if a in env.agents})
+            out.append(_rgb(env.render(), world.label))
+        _close(env)
+        world.close()
+        return out
+
     def _info_at(self, x: np.ndarray, y: np.ndarray, k: int) -> np.ndarray:
         out = (self._gd, self._idle)[k - 2].copy()
         found = np.zeros(self.B, dtype=bool)
@@ -402,6 +432,13 @@ class PettingZooWorld(World):
             if found.all():
                 break
         return out
+
+
+def _rgb(img: Any, label: str) -> np.ndarray:
+    a = np.asarray(img)
+    if a.ndim != 3 or a.shape[2] not in (3, 4):
+        raise WorldError(f"{label}: render() with render_mode='rgb_array' gave {a.shape}, expected (H, W, 3)")
+    return np.ascontiguousarray(a[:, :, :3], dtype=np.uint8)
 
 
 # ------------------------------------------------------------------------------ the class builder
