@@ -113,13 +113,27 @@ class BackgroundIDM(_Touching, IDMVehicle):
 
 class NPCVehicle(_Touching, ControlledVehicle):
     """An NPC: the ContinuousAction command (acceleration, steering) is applied on top of
-    highway-env's lane-keeping steering, recomputed at every simulation sub-step."""
+    highway-env's lane-keeping steering, recomputed at every simulation sub-step; with
+    `drive = "idm"` the acceleration command is added to highway-env's IDM acceleration (its
+    `IDMVehicle.acceleration` law toward `target_speed`, braking for the car ahead in its lane,
+    and stopping while highway-env's intersection rules make it yield), so the zero action
+    drives like a background car."""
 
     snap_lanes = False  # True: keep the nearest lane (the highway), False: the route's lanes
+    drive = "raw"  # "raw": the command is the acceleration; "idm": a residual on IDM's
+    # IDMVehicle's constants and gap law, for IDMVehicle.acceleration called on this vehicle
+    ACC_MAX, COMFORT_ACC_MAX, COMFORT_ACC_MIN = IDMVehicle.ACC_MAX, IDMVehicle.COMFORT_ACC_MAX, IDMVehicle.COMFORT_ACC_MIN
+    DISTANCE_WANTED, TIME_WANTED, DELTA = IDMVehicle.DISTANCE_WANTED, IDMVehicle.TIME_WANTED, IDMVehicle.DELTA
+    desired_gap = IDMVehicle.desired_gap
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self.command = {"acceleration": 0.0, "steering": 0.0}
+
+    def idm_acceleration(self) -> float:
+        front, rear = self.road.neighbour_vehicles(self, self.lane_index)
+        a = IDMVehicle.acceleration(self, ego_vehicle=self, front_vehicle=front, rear_vehicle=rear)
+        return float(np.clip(a, -self.ACC_MAX, self.ACC_MAX))
 
     def act(self, action: dict | str | None = None) -> None:
         if isinstance(action, dict):  # ContinuousAction, once per policy step: keep the command
@@ -129,8 +143,9 @@ class NPCVehicle(_Touching, ControlledVehicle):
         if self.snap_lanes:
             self.target_lane_index = self.lane_index
         steering = self.steering_control(self.target_lane_index) + self.command["steering"]
+        accel = self.command["acceleration"] + (self.idm_acceleration() if self.drive == "idm" else 0.0)
         Vehicle.act(self, {"steering": float(np.clip(steering, -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE)),
-                           "acceleration": self.command["acceleration"]})
+                           "acceleration": accel})
 
 
 # ------------------------------------------------------------------------------ observations
@@ -224,6 +239,9 @@ class _HighwayScene(_SceneMixin, HighwayEnv):
 # ------------------------------------------------------------------------------ the PettingZoo env
 class _HighwayPZ(ParallelEnv):
     """What both scenes share: reset with a mask, step, failures, rewards, infos, render."""
+
+    # options added since the first runs, at the value runs and records made before them had
+    saved_before = {"npc_drive": "raw"}
 
     failure_kinds = ("crash", "late")
     contact_reach = ControlledVehicle.LENGTH  # centre distance of two cars touching nose to tail [m]
@@ -429,7 +447,8 @@ class IntersectionEnv(_HighwayPZ):
                  vehicles_count: int = 0, observed_vehicles: int = 15, player_route: list = [0, 1],
                  npc_speed: float = 9.0, max_speed: float = 15.0, collision_penalty: float = 5.0,
                  acceleration_range: list = [-5.0, 5.0], steering_range: list = [-0.25, 0.25],
-                 render_mode: str | None = None):
+                 npc_drive: str = "idm", render_mode: str | None = None):
+        self.npc_drive = _drive(npc_drive)
         route = [int(x) for x in player_route]
         if len(route) != 2 or route[0] == route[1] or not all(0 <= x < 4 for x in route):
             raise ValueError(f"player_route must be [approach, exit], two different numbers in 0..3, got "
@@ -463,6 +482,9 @@ class IntersectionEnv(_HighwayPZ):
             s = float(rng.uniform(45.0, 80.0))
             speed = float(self.npc_speed + rng.normal() * 1.0)
             v = NPCVehicle.make_on_lane(road, (f"o{k}", f"ir{k}", 0), s, speed=max(speed, 1.0))
+            v.drive, v.target_speed = self.npc_drive, self.npc_speed
+            if v.drive == "idm":
+                self._tune(v)
             v.plan_route_to(f"o{(k + 2) % 4}")
             v.fm_goal = road.network.get_lane((f"il{(k + 2) % 4}", f"o{(k + 2) % 4}", 0)).position(25.0, 0.0)
             npcs.append(v)
@@ -490,6 +512,12 @@ class IntersectionEnv(_HighwayPZ):
         return float(np.hypot(*(self.npcs[i].position - self.npcs[i].fm_goal)))
 
 
+def _drive(v: str) -> str:
+    if v not in ("raw", "idm"):
+        raise ValueError(f"npc_drive must be 'raw' or 'idm', got {v!r}")
+    return v
+
+
 class MultilaneEnv(_HighwayPZ):
     """highway-env's highway-v0 with an IDM player, N NPCs around it and a few background cars."""
 
@@ -501,7 +529,8 @@ class MultilaneEnv(_HighwayPZ):
                  vehicles_count: int = 2, observed_vehicles: int = 5, lanes_count: int = 3,
                  player_speed: float = 25.0, player_goal: float = 300.0, npc_speed: float = 25.0,
                  max_speed: float = 35.0, collision_penalty: float = 5.0, acceleration_range: list = [-5.0, 5.0],
-                 steering_range: list = [-0.15, 0.15], render_mode: str | None = None):
+                 steering_range: list = [-0.15, 0.15], npc_drive: str = "idm", render_mode: str | None = None):
+        self.npc_drive = _drive(npc_drive)
         if not isinstance(lanes_count, int) or lanes_count < 1:
             raise ValueError(f"lanes_count must be an integer >= 1, got {lanes_count!r}")
         self.lanes_count, self.player_speed, self.player_goal = lanes_count, float(player_speed), float(player_goal)
@@ -534,6 +563,7 @@ class MultilaneEnv(_HighwayPZ):
                 where = (i % self.lanes_count, x0 + 80.0 + 15.0 * i)
             v = NPCVehicle.make_on_lane(road, ("0", "1", where[0]), where[1], speed=speed)
             v.snap_lanes = True
+            v.drive, v.target_speed = self.npc_drive, self.npc_speed
             npcs.append(v)
             placed.append(v)
         background = []

@@ -32,7 +32,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from failmaker.envs.base import World, WorldConfig
+from failmaker.envs.base import World, WorldConfig, restore_options
 from failmaker.envs.pettingzoo_spec import (CONTRACT_DOC, RAY, WORKERS, _action_scaling, _close, _config_class,
                                             _construct, _failure_kinds, _flatdim, _possible_agents, _short_name,
                                             _space, _xy)
@@ -403,7 +403,7 @@ class PettingZooWorld(World):
         if "rgb_array" not in modes or "render_mode" not in inspect.signature(env_cls).parameters:
             return super().frames(record, size)
         n = int(record["world"]["npcs"])
-        cfg = cls.Config.for_npcs(n, **{k: v for k, v in record["world"]["config"].items() if k != "npcs"})
+        cfg = cls.Config.for_npcs(n, **restore_options(getattr(cls, "saved_before", {}), record["world"]["config"]))
         world = cls(cfg)  # the action scaling of these options
         env = _construct(env_cls, {**world.env_kwargs(), "render_mode": "rgb_array"}, world.label)
         ids = [a for i, a in enumerate(world.agent_ids) if record["present"][i + 1]]
@@ -477,7 +477,7 @@ def world_class(target: str) -> type:
         "__module__": __name__,
         "__doc__": f"FailMaker world of the PettingZoo env {env_cls.__module__}.{env_cls.__qualname__}.",
     }
-    for key in ("length_unit", "frame_rate"):
+    for key in ("length_unit", "frame_rate", "saved_before"):
         if hasattr(env_cls, key):
             attrs[key] = getattr(env_cls, key)
     cls = type(f"PettingZooWorld_{env_cls.__name__}", (PettingZooWorld,), attrs)
