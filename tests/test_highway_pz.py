@@ -38,6 +38,40 @@ def test_check_world_passes_every_point(name):
     assert all(r.ok for r in results), format_results(results)
 
 
+def test_idm_npcs_add_their_command_to_highway_envs_idm_law_and_keep_off_each_other(monkeypatch):
+    from highway_env.vehicle.behavior import IDMVehicle
+    from highway_env.vehicle.kinematics import Vehicle
+
+    env = MultilaneEnv(npcs=2)  # npc_drive="idm", the default
+    env.reset(seed=4)
+    v = env.npcs[0]
+    assert v.drive == "idm" and v.target_speed == env.npc_speed
+    front, rear = v.road.neighbour_vehicles(v, v.lane_index)
+    idm = float(np.clip(IDMVehicle.acceleration(v, v, front, rear), -v.ACC_MAX, v.ACC_MAX))
+    assert v.idm_acceleration() == idm
+    seen = []
+    v.act({"acceleration": 1.5, "steering": 0.0})  # the policy's command, kept for the sub-steps
+    orig = Vehicle.act
+    monkeypatch.setattr(Vehicle, "act", lambda self, action=None: seen.append(action) or orig(self, action))
+    v.act()  # a simulation sub-step: lane keeping, IDM + the command
+    monkeypatch.undo()
+    assert seen[0]["acceleration"] == pytest.approx(1.5 + idm)
+    crashes = {}
+    for drive in ("raw", "idm"):  # zero actions: the IDM NPCs drive like background cars
+        env = MultilaneEnv(npcs=2, npc_drive=drive)
+        crashes[drive] = 0
+        for seed in range(12):
+            env.reset(seed=seed)
+            while env.agents:
+                _, _, _, _, infos = env.step({a: np.zeros(2) for a in env.agents})
+                crashes[drive] += sum(bool(i["npc_failed"]) for i in infos.values())
+    assert crashes["idm"] == 0 and crashes["raw"] > 0, crashes
+    with pytest.raises(ValueError, match="npc_drive must be 'raw' or 'idm'"):
+        MultilaneEnv(npc_drive="fast")
+    # runs and records from before the option rebuild with the raw NPCs they were made with
+    assert world_spec("highway-intersection").saved_options({"npcs": 2, "horizon": 30})["npc_drive"] == "raw"
+
+
 @pytest.mark.parametrize("cls", [IntersectionEnv, MultilaneEnv])
 def test_observations_are_highway_envs_kinematics(cls):
     """The pandas-free Kinematics gives exactly what highway-env's MultiAgentObservation gives."""

@@ -27,8 +27,12 @@ the highway).
   `[acceleration, steering]` in [-1, 1], mapped to `acceleration_range` m/s^2 and
   `steering_range` rad. The NPC's vehicle (`NPCVehicle`) adds that steering to highway-env's own
   lane-keeping steering (`ControlledVehicle.steering_control`, along its route at the
-  intersection, to the nearest lane on the highway), so a zero action keeps its lane at constant
-  speed. The lane keeping pulls back: at the intersection (9 m/s, +-0.25 rad) an NPC swerves
+  intersection, to the nearest lane on the highway), so a zero action keeps its lane. With
+  `npc_drive="idm"` (default) the acceleration command is added to highway-env's IDM law
+  (`IDMVehicle.acceleration` toward `npc_speed`, braking for the car ahead in its lane, stopping
+  while the intersection's `RegulatedRoad` makes it yield): the zero action drives like a
+  background car. `npc_drive="raw"` (the worlds' first version): the command is the acceleration,
+  so a zero action holds its speed whatever is ahead. The lane keeping pulls back: at the intersection (9 m/s, +-0.25 rad) an NPC swerves
   about 0.5 m inside its lane, its lever is its speed; on the highway (25 m/s, +-0.15 rad) full
   steering held for about 1.5 s changes one lane, and it then keeps the new lane. Speeds are
   limited to [0, `max_speed`].
