@@ -67,7 +67,7 @@ the highway).
   after steps also `player_failed`, `failure_kind`, `contact`, `npc_failed`, `npc_failure_kind`,
   `player_action` (the player's [acceleration, steering] of the last sub-step).
 - `render()` (render_mode "rgb_array"): highway-env's pygame renderer centred on the player
-  (green; NPCs yellow, background blue, crashed cars red, the player green even crashed),
+  (green; NPCs yellow, background blue, crashed cars red, the player too),
   headless with SDL_VIDEODRIVER=offscreen.
 """
 
