@@ -215,20 +215,17 @@ class ParticleWorld(World):
         out[:, :, 8] = self.vx[:, :1]
         out[:, :, 9] = self.vy[:, :1]
         if n > 1:
-            dx = x[:, None, :] - x[:, :, None]  # dx[b, i, j] = x_j - x_i
-            dy = y[:, None, :] - y[:, :, None]
             pres = self.present[:, None, 1:] & np.ones((1, n, 1), dtype=bool)
-            dx = np.where(pres, dx, 0.0)
-            dy = np.where(pres, dy, 0.0)
             others = ~np.eye(n, dtype=bool)
-            out[:, :, 10:10 + 2 * (n - 1):2] = dx[:, others].reshape(B, n, n - 1)
-            out[:, :, 11:11 + 2 * (n - 1):2] = dy[:, others].reshape(B, n, n - 1)
-            if self.cfg.npc_sees_velocities:
-                vx, vy = self.vx[:, 1:], self.vy[:, 1:]
-                dvx = np.where(pres, vx[:, None, :] - vx[:, :, None], 0.0)
-                dvy = np.where(pres, vy[:, None, :] - vy[:, :, None], 0.0)
-                out[:, :, 10 + 2 * (n - 1)::2] = dvx[:, others].reshape(B, n, n - 1)
-                out[:, :, 11 + 2 * (n - 1)::2] = dvy[:, others].reshape(B, n, n - 1)
+
+            def rel(v: np.ndarray) -> np.ndarray:  # (B, N, N-1): v_j - v_i of the others j, 0 if absent
+                return np.where(pres, v[:, None, :] - v[:, :, None], 0.0)[:, others].reshape(B, n, n - 1)
+
+            pairs = [(x, y)] + ([(self.vx[:, 1:], self.vy[:, 1:])] if self.cfg.npc_sees_velocities else [])
+            for k, (u, v) in enumerate(pairs):  # offsets, then relative velocities
+                start = 10 + 2 * (n - 1) * k
+                out[:, :, start:start + 2 * (n - 1):2] = rel(u)
+                out[:, :, start + 1:start + 2 * (n - 1):2] = rel(v)
         return out
 
     def positions(self) -> tuple[np.ndarray, np.ndarray]:

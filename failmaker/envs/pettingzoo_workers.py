@@ -127,7 +127,7 @@ class _Workers:
             self.close()
             raise WorldError(f"{self.label}: a worker process died ({type(exc).__name__}: {exc}; exit codes "
                              f"{codes}); its stderr above says why") from None
-        return _route(jobs, W, answers, parts)
+        return _route(jobs, answers, parts)
 
     def close(self) -> None:
         for proc in self.procs:
@@ -146,7 +146,7 @@ class _Workers:
         self.procs = []
 
 
-def _route(jobs: list, W: int, answers: dict, parts: list) -> list:
+def _route(jobs: list, answers: dict, parts: list) -> list:
     """Results in job order from per-worker answers; a worker stops at its first error, so the
     copies it did not run report that error."""
     by_copy = {}
@@ -224,7 +224,7 @@ class _RayActors:
         except Exception as exc:  # an actor that died or could not import the env
             self.close()
             raise WorldError(f"{self.label}: a Ray actor failed: {type(exc).__name__}: {exc}") from None
-        return _route(jobs, W, answers, parts)
+        return _route(jobs, answers, parts)
 
     def close(self) -> None:
         for a in self.actors:

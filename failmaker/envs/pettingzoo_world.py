@@ -382,12 +382,12 @@ class PettingZooWorld(World):
     def goal_distance_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """The env's `goal_distance` infos at the latest state of this episode whose positions are
         (x, y) (zeros when the env reports none; the current state's when no state matches)."""
-        return self._info_at(x, y, 2)
+        return self._info_at(x, y, self._gd, 2)
 
     def idle_reward_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """The env's `idle_reward` infos at that state (zeros when the env reports none: the steps
         after an early end then count nothing in the personal return)."""
-        return self._info_at(x, y, 3)
+        return self._info_at(x, y, self._idle, 3)
 
     # ---- drawing ----------------------------------------------------------------------------------
     @classmethod
@@ -419,8 +419,10 @@ class PettingZooWorld(World):
         world.close()
         return out
 
-    def _info_at(self, x: np.ndarray, y: np.ndarray, k: int) -> np.ndarray:
-        out = (self._gd, self._idle)[k - 2].copy()
+    def _info_at(self, x: np.ndarray, y: np.ndarray, now: np.ndarray, k: int) -> np.ndarray:
+        """`now` (the current state's values) where no state of this episode has positions (x, y),
+        else the latest such state's entry k of `_hist`."""
+        out = now.copy()
         found = np.zeros(self.B, dtype=bool)
         for rec in reversed(self._hist):
             px, py = rec[0], rec[1]
