@@ -45,7 +45,8 @@ METHOD_LABELS = {
 FALLBACK_TRAIN = {"episodes": 5000, "hidden": (64, 64)}
 # the paper's values of those knobs (and Algorithm 1's: no selection, terminal failures)
 PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "keep", "noise_correlation": 0.0,
-               "select_every": 0, "player_failure_end": "terminal", "actor_anchor": 0.0}
+               "select_every": 0, "select_npc_penalty": 0.0, "player_failure_end": "terminal",
+               "actor_anchor": 0.0}
 
 
 # Named configurations (`--preset`). "paper": every knob at the value the paper gives or
@@ -57,6 +58,7 @@ PRESETS: dict[str, dict[str, Any]] = {
                   "lr": 0.01, "gamma": 0.95, "tau": 0.01, "batch_size": 1024, "buffer_size": 1_000_000,
                   "updates_per_episode": 1.0, "noise_sigma": 0.2, "ci_mode": "replay", **PAPER_TRAIN},
         # and each world's options at the paper's reading: its WorldSpec's paper_options
+        # (and paper_train: the budget the world's paper-preset results were measured with)
     },
 }
 
@@ -68,8 +70,10 @@ def preset(name: str, world: str = "particle") -> dict[str, Any]:
         raise ConfigError(f"unknown preset {name!r}; available: {', '.join(PRESETS)}")
     from failmaker.envs.registry import world_spec
 
-    world_opts = world_spec(world).paper_options if name == "paper" else {}
-    return {**PRESETS[name]["train"], "world_config": dict(world_opts)}
+    spec = world_spec(world)
+    if name != "paper":
+        return {**PRESETS[name]["train"], "world_config": {}}
+    return {**PRESETS[name]["train"], **spec.paper_train, "world_config": dict(spec.paper_options)}
 
 
 @dataclass(frozen=True)
@@ -203,6 +207,10 @@ class TrainConfig:
         "states (not the test states) and deliver the best as checkpoints/final.pt: natural failure % for "
         "methods with an adversarial reward, r_hat summed over the played steps for Good Agent; 0: deliver the "
         "last policy (Algorithm 1) " + _THE_WORLDS.format(0) + ".", range=NON_NEGATIVE)
+    select_npc_penalty: float | None = knob(
+        None, help="With select_every, an adversarial method's validation score is natural failure % minus this "
+        "times the % of validation episodes in which some NPC failed (0: natural failure % alone) "
+        + _THE_WORLDS.format(0) + ".", range=NON_NEGATIVE)
     select_episodes: int = knob(200, help="Held-out initial states of each select_every validation.",
                                 range=NON_NEGATIVE)
     device: str = knob("auto", help="Where the networks run: cpu, cuda or auto (a GPU when torch sees one); saved "

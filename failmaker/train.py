@@ -236,7 +236,9 @@ class Trainer:
 
         ep = rollout(self.world, self.player, self._val_init, lambda obs, t: self.agent.act(obs))
         if self.cfg.spec.adversarial:
-            score = float(100.0 * ep.natural_failed.mean())
+            # natural failure %, less a price on validation episodes in which an NPC failed
+            npc_failed = ep.npc_failed.any(axis=1).mean()
+            score = float(100.0 * (ep.natural_failed.mean() - self.cfg.select_npc_penalty * npc_failed))
         else:  # Good Agent: its own objective, r_hat summed over the played steps
             score = float((ep.r_hat * ep.active[:, :, None]).sum(axis=1).mean())
         if self.selected is None or score >= self.selected["score"]:  # ties: the later, more trained policy

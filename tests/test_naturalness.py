@@ -142,13 +142,17 @@ def test_paper_preset_resolves_to_the_documented_values():
                   "eta_switch": 2500, "lr": 0.01, "gamma": 0.95, "tau": 0.01, "batch_size": 1024,
                   "buffer_size": 1_000_000, "noise_sigma": 0.2, "noise_correlation": 0.0,
                   "player_failure_end": "terminal", "failed_npc_credit": "keep", "actor_anchor": 0.0,
-                  "actor_zero_init": False}
+                  "actor_zero_init": False, "select_every": 0, "select_npc_penalty": 0.0}
     for world in ("particle", "driving"):
         cfg = TrainConfig(world=world, **preset("paper", world))
         assert {k: getattr(cfg, k) for k in documented} == documented
     assert set(documented) <= set(PRESETS["paper"]["train"])
     w = make_world("driving", 1, preset("paper", "driving")["world_config"])
     assert (w.cfg.npc_control, w.cfg.npc_reference) == ("direct", "reference")
+    # the driving preset keeps the budget its results were measured at; the default trains longer
+    assert TrainConfig(world="driving", **preset("paper", "driving")).episodes == 2500
+    shipped = TrainConfig(world="driving")
+    assert (shipped.episodes, shipped.select_every, shipped.select_npc_penalty) == (5000, 250, 1.0)
     with pytest.raises(ConfigError, match="unknown preset"):
         preset("fast")
 
@@ -275,3 +279,24 @@ def test_checkpoint_selection_delivers_the_best_validated_policy_and_leaves_trai
     assert all(torch.equal(a, b) for a, b in zip(flat(final), flat(kept)))
     with pytest.raises(ConfigError, match="select_every"):
         TrainConfig(select_every=-1)
+
+
+def test_selection_npc_penalty_prices_validation_episodes_with_an_npc_failure(monkeypatch):
+    import types
+
+    import failmaker.train as train_mod
+
+    # 10 validation episodes: the player fails in 6, an NPC in 3 (2 of them with the player's failure)
+    player = np.array([1, 1, 1, 1, 1, 1, 0, 0, 0, 0], bool)
+    npc = np.zeros((10, 2), bool)
+    npc[[0, 1, 7], [0, 1, 1]] = True
+    fake = types.SimpleNamespace(player_failed=player, npc_failed=npc, natural_failed=player & ~npc.any(axis=1))
+    monkeypatch.setattr(train_mod, "rollout", lambda *a, **k: fake)
+    scores = {}
+    for pen in (0.0, 1.0, 2.5):
+        t = Trainer(TrainConfig(method="failmaker", select_every=32, select_episodes=10, select_npc_penalty=pen,
+                                **TINY), None, progress=False)
+        scores[pen] = t.validate()
+    assert scores == pytest.approx({0.0: 40.0, 1.0: 10.0, 2.5: -35.0})
+    with pytest.raises(ConfigError, match="select_npc_penalty"):
+        TrainConfig(select_npc_penalty=-1)

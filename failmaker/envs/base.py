@@ -83,6 +83,7 @@ class World(ABC):
     train_defaults: ClassVar[dict[str, Any]] = {}
     grid_npcs: ClassVar[tuple[int, ...]] = (1,)  # NPC counts `reproduce` and `sweep` run by default
     paper_options: ClassVar[dict[str, Any]] = {}  # world options of `--preset paper`
+    paper_train: ClassVar[dict[str, Any]] = {}  # TrainConfig values of `--preset paper` (e.g. its budget)
     saved_before: ClassVar[dict[str, Any]] = {}  # values of options added later, for runs saved before
     length_unit: ClassVar[float] = 1.0  # world length per catalog distance unit (driving: 20 m)
     frame_rate: ClassVar[int] = 8  # GIF/MP4 frames per second

@@ -165,11 +165,13 @@ class DrivingWorld(World):
     # Paper §5.2: 3 x 256 ReLU MLPs, Table 1's N = 1, 2. With the default NPC control (setpoints
     # of a lane-keeping driver) actors start at that driver, alpha 100 makes a natural attack
     # worth its r_hat cost, forfeit keeps a crash from ever paying, and the delivered policy is the
-    # best of every 250 episodes (results/driving/ablation.md; docs/method.md says why)
-    train_defaults = {"episodes": 2500, "hidden": (256, 256, 256), "alpha": 100.0, "failed_npc_credit": "forfeit",
-                      "actor_zero_init": True, "select_every": 250}
+    # best of every 250 episodes by natural failure % less NPC failure %; 5000 episodes, so
+    # that PS-RBP's switch at 2500 is used (results/driving/ablation.md; docs/method.md says why)
+    train_defaults = {"episodes": 5000, "hidden": (256, 256, 256), "alpha": 100.0, "failed_npc_credit": "forfeit",
+                      "actor_zero_init": True, "select_every": 250, "select_npc_penalty": 1.0}
     grid_npcs = (1, 2)
     paper_options = {"npc_control": "direct", "npc_reference": "reference"}  # raw actions, one reference path
+    paper_train = {"episodes": 2500}  # the paper gives no driving M; its preset keeps the budget it was measured at
     saved_before = {"npc_control": "direct", "npc_reference": "reference"}
     length_unit = 20.0  # catalog distances in units of 20 m, four car lengths
     frame_rate = 4  # GIFs at twice real time (dt = 0.5 s)

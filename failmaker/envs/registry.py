@@ -38,6 +38,7 @@ class WorldSpec:
     train_defaults: dict[str, Any]  # episodes, hidden and knobs whose TrainConfig default is None
     grid_npcs: tuple[int, ...]
     paper_options: dict[str, Any]
+    paper_train: dict[str, Any]
     saved_before: dict[str, Any]
     length_unit: float
     frame_rate: int
@@ -114,6 +115,7 @@ def world_spec(world: str) -> WorldSpec:
         train_defaults=dict(getattr(cls, "train_defaults", {})),
         grid_npcs=tuple(getattr(cls, "grid_npcs", (1,))),
         paper_options=dict(getattr(cls, "paper_options", {})),
+        paper_train=dict(getattr(cls, "paper_train", {})),
         saved_before=dict(getattr(cls, "saved_before", {})),
         length_unit=float(getattr(cls, "length_unit", 1.0)), frame_rate=int(getattr(cls, "frame_rate", 8)),
         hit_kinds=tuple(cls.hit_kinds), hit_text=dict(getattr(cls, "hit_text", {})),
