@@ -73,6 +73,10 @@ def preset(name: str, world: str = "particle") -> dict[str, Any]:
     spec = world_spec(world)
     if name != "paper":
         return {**PRESETS[name]["train"], "world_config": {}}
+    knobs = {f.name for f in fields(TrainConfig)} - {"world_config"}
+    unknown = sorted(set(spec.paper_train) - knobs)
+    if unknown:
+        raise ConfigError(f"world {world!r}: paper_train names no training option: {', '.join(unknown)}")
     return {**PRESETS[name]["train"], **spec.paper_train, "world_config": dict(spec.paper_options)}
 
 

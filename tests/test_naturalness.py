@@ -300,3 +300,14 @@ def test_selection_npc_penalty_prices_validation_episodes_with_an_npc_failure(mo
     assert scores == pytest.approx({0.0: 40.0, 1.0: 10.0, 2.5: -35.0})
     with pytest.raises(ConfigError, match="select_npc_penalty"):
         TrainConfig(select_npc_penalty=-1)
+
+
+def test_a_world_paper_train_with_an_unknown_key_is_named(monkeypatch):
+    import dataclasses
+
+    from failmaker.envs import registry
+
+    spec = registry.world_spec("driving")
+    monkeypatch.setitem(registry._CACHE, spec.key, dataclasses.replace(spec, paper_train={"episodez": 10}))
+    with pytest.raises(ConfigError, match="paper_train names no training option: episodez"):
+        preset("paper", "driving")
