@@ -101,6 +101,9 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
                 "(i* among the contributors that did not fail)", ["failed_npc_credit=forfeit"], []),
     "forfeit-select": ("forfeit, and the checkpoint chosen on 200 held-out initial states every 1000 episodes "
                        "(select_every=1000)", ["failed_npc_credit=forfeit", "select_every=1000"], []),
+    "forfeit-select-pen": ("forfeit-select, and the validation score natural failure % less the % of validation "
+                           "episodes with an NPC failure (select_npc_penalty=1)",
+                           ["failed_npc_credit=forfeit", "select_every=1000", "select_npc_penalty=1"], []),
     "forfeit-boot": ("forfeit, and the player's failure ends the episode as a time limit does for the NPCs' value "
                      "(player_failure_end=bootstrap: with r_hat <= 0, a terminal failure would spare the NPCs the "
                      "rest of the episode's negative r_hat, a bonus for contacts)",
