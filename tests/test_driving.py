@@ -199,7 +199,7 @@ def test_world_defaults_follow_the_paper():
 
     d, p = TrainConfig(world="driving", npcs=2), TrainConfig()
     assert d.hidden == (256, 256, 256) and p.hidden == (64, 64)  # paper §5.2 / §5.1
-    assert d.K == 2 and d.episodes == 2500 and p.episodes == 15000
+    assert d.K == 2 and d.episodes == 5000 and p.episodes == 15000  # driving: docs/driving.md#budget
     assert TrainConfig(world="driving", hidden=(32,)).hidden == (32,)
     w = make_world("driving", 1)
     with pytest.raises(PlayerError, match="only in a world with a highway-env road"):
@@ -225,4 +225,4 @@ def test_cli_train_uses_the_worlds_budget(monkeypatch, tmp_path):
     monkeypatch.setattr(Trainer, "recent_rates", lambda self: (0.0, 0.0))
     res = CliRunner().invoke(cli.app, ["train", "--world", "driving", "--npcs", "2", "--out", str(tmp_path / "r")])
     assert res.exit_code == 0, res.output
-    assert seen["cfg"].episodes == 2500 and seen["cfg"].hidden == (256, 256, 256)
+    assert seen["cfg"].episodes == 5000 and seen["cfg"].hidden == (256, 256, 256)
