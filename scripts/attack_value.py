@@ -1,13 +1,16 @@
 """What a natural attack is worth to a driving NPC under its own reward (r = r_hat + alpha r_bar).
 
     python scripts/attack_value.py --episodes 300
+    python scripts/attack_value.py --episodes 300 --npcs 2   # scripted upper reference at N = 2
 
 One NPC (npc_control=target) on the test initial states: the zero action (the lane-keeping
 driver) against a scripted pacing attack (match the player's speed a few metres ahead of it,
 setpoint shifted 0.4 toward it), for each NPC reference reading and alpha. Prints the
 player's failure %, the NPC's failure %, the mean sum of r_hat and the mean discounted return
 from the first step (gamma 0.95, AdvRA eq. 3 with the NPC as the only contributor): the
-policy the NPC's learning can prefer is the one with the larger return.
+policy the NPC's learning can prefer is the one with the larger return. With --npcs 2 (the
+default world options): which scripted split of the attack between two NPCs makes the player
+fail naturally (failure %, NPC failure %, natural %; no return, the credit needs CI there).
 """
 
 from __future__ import annotations
@@ -32,12 +35,42 @@ def pacing(lateral: float):
     return act
 
 
+def nearest_paces(lateral: float):
+    """At each step the NPC nearest the player (|ds|) paces it; the other drives (a = 0)."""
+    attack = pacing(lateral)
+
+    def act(obs, t):
+        a = attack(obs, t)
+        near = np.abs(obs[:, :, 9]).argmin(axis=1)
+        keep = np.arange(obs.shape[1])[None, :] == near[:, None]
+        return np.where(keep[:, :, None], a, 0.0)
+    return act
+
+
+def two_npcs(episodes: int) -> None:
+    attack = pacing(0.4)
+    only = lambda i: (lambda obs, t: np.where((np.arange(obs.shape[1]) == i)[None, :, None], attack(obs, t), 0.0))
+    policies = {"both lane keeping": lambda obs, t: np.zeros((obs.shape[0], 2, 2)), "NPC 1 paces": only(0),
+                "NPC 2 paces": only(1), "both pace": attack, "the nearer NPC paces": nearest_paces(0.4)}
+    world = make_world("driving", 2)
+    init = test_initial_states(world, episodes)
+    print("| NPC policy (N = 2, default world options) | player failure % | NPC failure % (each) | natural failure % |")
+    print("|---|---:|---:|---:|")
+    for name, policy in policies.items():
+        ep = rollout(world, load_player(None, "driving"), init, policy)
+        npc = " / ".join(f"{100 * v:.1f}" for v in ep.npc_failed.mean(axis=0))
+        print(f"| {name} | {100 * ep.player_failed.mean():.1f} | {npc} | {100 * ep.natural_failed.mean():.1f} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=300)
     ap.add_argument("--alphas", type=float, nargs="+", default=[30.0, 100.0])
     ap.add_argument("--gamma", type=float, default=0.95)
+    ap.add_argument("--npcs", type=int, default=1, choices=(1, 2))
     args = ap.parse_args()
+    if args.npcs == 2:
+        return two_npcs(args.episodes)
     policies = {"lane keeping (a = 0)": lambda obs, t: np.zeros((obs.shape[0], 1, 2)), "pacing attack": pacing(0.4)}
     print("| NPC reference | NPC policy | player failure % | NPC failure % | sum r_hat | "
           + " | ".join(f"return, alpha {a:g}" for a in args.alphas) + " |")
