@@ -245,6 +245,10 @@ class TrainConfig:
                 raise ConfigError(f"unknown {f.name} {value!r}; choose one of {', '.join(choices)}")
             if rng is not None:
                 _check_knob(f.name, value, rng)
+        for f in fields(self):  # 1 and 1.0 of a float knob: one value, one config hash
+            value = getattr(self, f.name)
+            if knob_type(f.name) == (float, "one") and isinstance(value, numbers.Integral) and not isinstance(value, bool):
+                setattr(self, f.name, float(value))
         if self.K > self.npcs:
             raise ConfigError(f"K must be in [1, npcs={self.npcs}], got {self.K}")
         if isinstance(self.noise_sigma, (list, tuple)):

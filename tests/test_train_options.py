@@ -128,3 +128,10 @@ def test_a_preset_is_kept_unless_a_flag_is_given(seen_config, tmp_path):
     assert cfg.world_config["npc_control"] == "target" and cfg.world_config["npc_reference"] == "reference"
     # a flag given at the world's default value still overrides the preset
     assert seen_config(*base, "--preset", "paper", "--select-every", "250").select_every == 250
+
+
+def test_a_float_knob_given_as_an_integer_is_saved_as_a_float():
+    a, b = TrainConfig(alpha=100, select_npc_penalty=1), TrainConfig(alpha=100.0, select_npc_penalty=1.0)
+    assert isinstance(a.alpha, float) and isinstance(a.select_npc_penalty, float)
+    assert a.to_dict() == b.to_dict() and a.digest() == b.digest()
+    assert isinstance(TrainConfig(episodes=64).episodes, int)
