@@ -245,14 +245,11 @@ class TrainConfig:
                 raise ConfigError(f"unknown {f.name} {value!r}; choose one of {', '.join(choices)}")
             if rng is not None:
                 _check_knob(f.name, value, rng)
-        for f in fields(self):  # 1 and 1.0 of a float knob: one value, one config hash
-            value = getattr(self, f.name)
-            if knob_type(f.name) == (float, "one") and isinstance(value, numbers.Integral) and not isinstance(value, bool):
-                setattr(self, f.name, float(value))
+                if knob_type(f.name)[0] is float:  # 1 and 1.0 of a float knob: one value, one config hash
+                    setattr(self, f.name, [float(v) for v in value] if isinstance(value, (list, tuple))
+                            else float(value))
         if self.K > self.npcs:
             raise ConfigError(f"K must be in [1, npcs={self.npcs}], got {self.K}")
-        if isinstance(self.noise_sigma, (list, tuple)):
-            self.noise_sigma = [float(v) for v in self.noise_sigma]
         if self.select_every and not self.select_episodes:
             raise ConfigError("select_every needs select_episodes >= 1")
         self.hidden = tuple(int(h) for h in self.hidden)
