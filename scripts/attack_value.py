@@ -35,29 +35,26 @@ def pacing(lateral: float):
     return act
 
 
-def nearest_paces(lateral: float):
-    """At each step the NPC nearest the player (|ds|) paces it; the other drives (a = 0)."""
+def paced_by(pick, lateral: float = 0.4):
+    """The NPCs that pick(obs) -> (B or 1, N) bool names at a step pace the player; the others drive (a = 0)."""
     attack = pacing(lateral)
-
-    def act(obs, t):
-        a = attack(obs, t)
-        near = np.abs(obs[:, :, 9]).argmin(axis=1)
-        keep = np.arange(obs.shape[1])[None, :] == near[:, None]
-        return np.where(keep[:, :, None], a, 0.0)
-    return act
+    return lambda obs, t: np.where(pick(obs)[:, :, None], attack(obs, t), 0.0)
 
 
 def two_npcs(episodes: int) -> None:
-    attack = pacing(0.4)
-    only = lambda i: (lambda obs, t: np.where((np.arange(obs.shape[1]) == i)[None, :, None], attack(obs, t), 0.0))
-    policies = {"both lane keeping": lambda obs, t: np.zeros((obs.shape[0], 2, 2)), "NPC 1 paces": only(0),
-                "NPC 2 paces": only(1), "both pace": attack, "the nearer NPC paces": nearest_paces(0.4)}
-    world = make_world("driving", 2)
+    which = lambda obs: np.arange(obs.shape[1])[None, :]  # (1, N) NPC indices
+    policies = {"both lane keeping": paced_by(lambda obs: which(obs) < 0),
+                "NPC 1 paces": paced_by(lambda obs: which(obs) == 0),
+                "NPC 2 paces": paced_by(lambda obs: which(obs) == 1),
+                "both pace": paced_by(lambda obs: which(obs) >= 0),
+                # the NPC nearest the player along the road (|ds|) at this step
+                "the nearer NPC paces": paced_by(lambda obs: which(obs) == np.abs(obs[:, :, 9]).argmin(axis=1)[:, None])}
+    world, player = make_world("driving", 2), load_player(None, "driving")
     init = test_initial_states(world, episodes)
     print("| NPC policy (N = 2, default world options) | player failure % | NPC failure % (each) | natural failure % |")
     print("|---|---:|---:|---:|")
     for name, policy in policies.items():
-        ep = rollout(world, load_player(None, "driving"), init, policy)
+        ep = rollout(world, player, init, policy)
         npc = " / ".join(f"{100 * v:.1f}" for v in ep.npc_failed.mean(axis=0))
         print(f"| {name} | {100 * ep.player_failed.mean():.1f} | {npc} | {100 * ep.natural_failed.mean():.1f} |")
 
