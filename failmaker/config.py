@@ -46,7 +46,7 @@ FALLBACK_TRAIN = {"episodes": 5000, "hidden": (64, 64)}
 # the paper's values of those knobs (and Algorithm 1's: no selection, terminal failures)
 PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "keep", "noise_correlation": 0.0,
                "select_every": 0, "select_npc_penalty": 0.0, "player_failure_end": "terminal",
-               "actor_anchor": 0.0}
+               "actor_anchor": 0.0, "share_actor": False}
 
 
 # Named configurations (`--preset`). "paper": every knob at the value the paper gives or
@@ -205,6 +205,10 @@ class TrainConfig:
         None, help="lambda of an actor penalty lambda |Q| a^2 toward the zero action (0: none); with a base "
         "driver under the zero action (npc_control=residual/target) it anchors the NPCs to driving, so that only "
         "deviations the critic values clearly get learned " + _THE_WORLDS.format(0) + ".", range=NON_NEGATIVE)
+    share_actor: bool | None = knob(
+        None, help="One actor network for every NPC, fed each NPC's own (egocentric) observation, instead of "
+        "one per NPC (MADDPG's); critics stay one per NPC. NPCs then learn one driving style and take roles "
+        "from what they see, with N times the data per network " + _THE_WORLDS.format("off") + ".")
     checkpoint_every: int = knob(1000, help="Write checkpoints/latest.pt every this many episodes.", range=AT_LEAST_1)
     select_every: int | None = knob(
         None, help="Every this many episodes, play the deterministic policy on select_episodes held-out initial "

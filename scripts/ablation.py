@@ -86,6 +86,19 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
     "natural-10k": ("natural-long, trained 10000 episodes",
                     ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
                      "select_npc_penalty=1", "episodes=10000"], ["npc_control=target", "npc_reference=own_lane"]),
+    "natural-long-lr1e-3": ("natural-long, and lr 1e-3 (the paper's 1e-2 for actor and critic)",
+                            ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
+                             "select_npc_penalty=1", "episodes=5000", "lr=0.001"],
+                            ["npc_control=target", "npc_reference=own_lane"]),
+    "natural-long-lr3e-3": ("natural-long, and lr 3e-3",
+                            ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
+                             "select_npc_penalty=1", "episodes=5000", "lr=0.003"],
+                            ["npc_control=target", "npc_reference=own_lane"]),
+    "natural-long-share": ("natural-long, and one actor network shared by the NPCs (share_actor: each NPC's own "
+                           "egocentric observation in, critics still one per NPC)",
+                           ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
+                            "select_npc_penalty=1", "episodes=5000", "share_actor=true"],
+                           ["npc_control=target", "npc_reference=own_lane"]),
     "natural-a200": ("natural with alpha 200", ["actor_zero_init=true", "alpha=200", "failed_npc_credit=forfeit",
                                                 "select_every=250"], ["npc_control=target", "npc_reference=own_lane"]),
     "target-own-a100-keep": ("target-own with alpha 100, a failed NPC keeps its adversarial reward (the paper's credit)",
@@ -113,6 +126,8 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
                      ["failed_npc_credit=forfeit", "player_failure_end=bootstrap"], []),
     "forfeit-boot-select": ("forfeit-boot and forfeit-select together",
                             ["failed_npc_credit=forfeit", "player_failure_end=bootstrap", "select_every=1000"], []),
+    "forfeit-select-share": ("forfeit-select (the particle defaults), and one actor network shared by the NPCs "
+                             "(share_actor)", ["failed_npc_credit=forfeit", "select_every=1000", "share_actor=true"], []),
     "residual-bootstrap": ("residual, and bootstrap at the player's failure",
                            ["actor_zero_init=true", "player_failure_end=bootstrap"], ["npc_control=residual"]),
 }

@@ -73,10 +73,12 @@ class MADDPGConfig:
     action_reg: float = 1e-3  # openai/maddpg's penalty on the actor's pre-activation output
     actor_zero_last: bool = False  # actors start at the zero action (an anchor for residual control)
     actor_anchor: float = 0.0  # lambda of the penalty lambda |Q| a^2 that pulls actions toward zero
+    share_actor: bool = False  # one actor for every NPC (egocentric observations); critics stay per NPC
 
 
 class MADDPG:
-    """N deterministic actors mu_i(o_i) and critics Q_i(x, a_0, a_1..a_N)."""
+    """N deterministic actors mu_i(o_i) and critics Q_i(x, a_0, a_1..a_N); with share_actor one
+    mu(o_i) for all (its gradient: the sum of every NPC's dQ_i/da_i)."""
 
     def __init__(self, n: int, obs_dim: int, x_dim: int, act_dim: int, cfg: MADDPGConfig,
                  seed: int = 0, dtype: torch.dtype = torch.float32, device: str = "cpu",
@@ -84,7 +86,7 @@ class MADDPG:
         self.n, self.obs_dim, self.x_dim, self.act_dim, self.cfg = n, obs_dim, x_dim, act_dim, cfg
         self.dtype, self.device, self.precision = dtype, torch.device(device), precision
         gen = torch.Generator().manual_seed(seed)  # weights drawn on the CPU: the same on every device
-        self.actors = StackedMLP(n, obs_dim, cfg.hidden, act_dim, "tanh", gen, dtype)
+        self.actors = StackedMLP(1 if cfg.share_actor else n, obs_dim, cfg.hidden, act_dim, "tanh", gen, dtype)
         if cfg.actor_zero_last:
             with torch.no_grad():
                 self.actors.weights[-1].zero_()
@@ -108,13 +110,21 @@ class MADDPG:
     def _autocast(self):
         return autocast(self.device.type, self.precision)
 
+    def _policy(self, net: StackedMLP, o: torch.Tensor, logits: bool = False) -> torch.Tensor:
+        """Actor outputs of observations o (N, M, D) -> (N, M, act_dim); a shared actor sees all N*M."""
+        n, M = o.shape[0], o.shape[1]
+        if self.cfg.share_actor:
+            o = o.reshape(1, n * M, o.shape[2])
+        out = net.logits(o) if logits else net(o)
+        return out.reshape(n, M, out.shape[-1])
+
     # ---------------------------------------------------------------- acting
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Deterministic actions mu_i(o_i): obs (B, N, D) -> (B, N, act_dim)."""
         o = torch.as_tensor(obs, dtype=self.dtype).transpose(0, 1).to(self.device)
         with self._autocast():
-            a = self.actors(o)
+            a = self._policy(self.actors, o)
         return a.transpose(0, 1).cpu().numpy().astype(np.float64)
 
     # ---------------------------------------------------------------- update
@@ -128,7 +138,7 @@ class MADDPG:
         """y = r_i + gamma Q'_i(x', mu_0(o'_0), mu'_1(o'_1)..mu'_N(o'_N)) with the target actors; (N, S)."""
         n, S = self.n, t["r"].shape[1]
         o_next = t["obs_next"].permute(2, 0, 1, 3).reshape(n, n * S, self.obs_dim)  # (actor l, batch i * S, D)
-        a_next = self.target_actors(o_next).reshape(n, n, S, self.act_dim).permute(1, 2, 0, 3)
+        a_next = self._policy(self.target_actors, o_next).reshape(n, n, S, self.act_dim).permute(1, 2, 0, 3)
         joint_next = torch.cat([t["a0_next"].unsqueeze(2), a_next], dim=2).reshape(n, S, -1)
         q_next = self.target_critics(torch.cat([t["x_next"], joint_next], dim=2)).squeeze(2)
         idx = self._idx
@@ -158,7 +168,7 @@ class MADDPG:
         o_own = t["obs"][idx, :, idx]  # (N, S, D): NPC i's own observation in its batch
         self.critics.requires_grad_(False)  # the actor step needs dQ/da only, not critic weight grads
         with self._autocast():
-            logits = self.actors.logits(o_own)
+            logits = self._policy(self.actors, o_own, logits=True)
             new = torch.tanh(logits)
             mixed = t["a"] * (1 - self.own_slot) + new.unsqueeze(2) * self.own_slot
             q_pi = self.critics(torch.cat([t["x"], mixed.reshape(n, S, -1)], dim=2)).squeeze(2)
