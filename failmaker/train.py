@@ -96,6 +96,7 @@ class Trainer:
         self._wall_before = 0.0
         # checkpoint selection: held-out initial states from their own stream (training draws unchanged)
         self.selected: dict | None = None  # {"episode", "score", "maddpg"} of the best policy so far
+        self.validations: list[list[float]] = []  # [episode, score] of every validation, for the summary
         self._val_init = (self.world.sample_initial_states(np.random.default_rng([cfg.seed, 7919]), cfg.select_episodes)
                           if cfg.select_every else None)
 
@@ -222,6 +223,7 @@ class Trainer:
         if self.selected is not None:
             summary["selected_episode"] = self.selected["episode"]
             summary["selected_score"] = self.selected["score"]
+            summary["validation_scores"] = self.validations
         if self.out is not None:
             self.save("latest.pt", wall)
         if self.selected is not None:  # deliver the best validated policy (latest.pt keeps the last, to resume)
@@ -242,6 +244,7 @@ class Trainer:
             score = float(100.0 * (ep.natural_failed.mean() - self.cfg.select_npc_penalty * npc_failed))
         else:  # Good Agent: its own objective, r_hat summed over the played steps
             score = float((ep.r_hat * ep.active[:, :, None]).sum(axis=1).mean())
+        self.validations.append([self.episode, round(score, 4)])
         if self.selected is None or score >= self.selected["score"]:  # ties: the later, more trained policy
             self.selected = {"episode": self.episode, "score": round(score, 4),
                              "maddpg": copy.deepcopy(self.agent.state_dict())}
@@ -264,7 +267,7 @@ class Trainer:
             "maddpg": self.agent.state_dict(), "episode": self.episode, "updates": self.updates,
             "update_credit": self._update_credit, "wall_time_s": float(wall_s),
             "rng": json.dumps([g.bit_generator.state for g in (self.rng_env, self.rng_noise, self.rng_sample)]),
-            "curve": json.dumps(self.curve), "history": hist,
+            "curve": json.dumps(self.curve), "history": hist, "validations": json.dumps(self.validations),
             "config": json.dumps(self.cfg.to_dict(), sort_keys=True),
             **({"selected": self.selected} if self.selected is not None else {}),
         })
@@ -309,6 +312,7 @@ class Trainer:
             trainer._wall_before = float(ck.get("wall_time_s", 0.0))
             trainer._rebuild(ck["history"])
             trainer.selected = ck.get("selected")
+            trainer.validations = json.loads(ck.get("validations", "[]"))
         except (KeyError, ValueError, TypeError, RuntimeError) as exc:
             raise CheckpointError(f"{ckpt_path} is incomplete or corrupted: {type(exc).__name__}: {exc}") from None
         return trainer

@@ -103,3 +103,40 @@ def test_act_shapes_and_bounds(n):
     agent = MADDPG(n, OBS, X, ACT, MADDPGConfig(), seed=0)
     a = agent.act(np.random.default_rng(0).normal(size=(5, n, OBS)) * 100)
     assert a.shape == (5, n, ACT) and np.all(np.abs(a) <= 1)
+
+
+def test_shared_actor_is_one_network_that_acts_on_each_npcs_own_observation():
+    agent = MADDPG(N, OBS, X, ACT, MADDPGConfig(hidden=(16, 16), share_actor=True), seed=0, dtype=torch.float64)
+    assert all(w.shape[0] == 1 for w in agent.actors.weights)
+    obs = np.random.default_rng(5).normal(size=(4, N, OBS))
+    a = agent.act(obs)
+    swapped = agent.act(obs[:, ::-1].copy())  # NPCs that swap places swap actions
+    np.testing.assert_allclose(swapped, a[:, ::-1], atol=1e-12)
+    same = agent.act(np.repeat(obs[:, :1], N, axis=1))
+    np.testing.assert_allclose(same, np.repeat(a[:, :1], N, axis=1), atol=1e-12)
+
+
+def test_shared_actor_step_is_the_sum_of_every_npcs_own_step():
+    """With plain SGD, the shared actor moves by the sum of the moves N separate copies of it make."""
+    cfg = dict(hidden=(16, 16), grad_clip=0.0)
+    shared = MADDPG(N, OBS, X, ACT, MADDPGConfig(**cfg, share_actor=True), seed=0, dtype=torch.float64)
+    apart = MADDPG(N, OBS, X, ACT, MADDPGConfig(**cfg), seed=0, dtype=torch.float64)
+    with torch.no_grad():
+        for nets in ("actors", "target_actors"):
+            for p, q in zip(getattr(apart, nets).parameters(), getattr(shared, nets).parameters()):
+                p.copy_(q.expand_as(p))
+    apart.critics.load_state_dict(shared.critics.state_dict())
+    apart.target_critics.load_state_dict(shared.target_critics.state_dict())
+    for agent in (shared, apart):
+        agent.actor_opt = torch.optim.SGD(agent.actors.parameters(), lr=0.1)
+        agent.critic_opt = torch.optim.SGD(agent.critics.parameters(), lr=0.1)
+    before = [p.detach().clone() for p in shared.actors.parameters()]
+    batch = random_batch(np.random.default_rng(6))
+    shared.update(batch)
+    apart.update(batch)
+    for b, p, q in zip(before, shared.actors.parameters(), apart.actors.parameters()):
+        step = (q.detach() - b).sum(dim=0, keepdim=True)
+        assert step.abs().max() > 1e-8
+        torch.testing.assert_close(p.detach() - b, step, rtol=0, atol=1e-10)
+    for p, q in zip(shared.critics.parameters(), apart.critics.parameters()):  # critics see the same actions
+        torch.testing.assert_close(p, q, rtol=0, atol=1e-10)

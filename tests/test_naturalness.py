@@ -142,7 +142,7 @@ def test_paper_preset_resolves_to_the_documented_values():
                   "eta_switch": 2500, "lr": 0.01, "gamma": 0.95, "tau": 0.01, "batch_size": 1024,
                   "buffer_size": 1_000_000, "noise_sigma": 0.2, "noise_correlation": 0.0,
                   "player_failure_end": "terminal", "failed_npc_credit": "keep", "actor_anchor": 0.0,
-                  "actor_zero_init": False, "select_every": 0, "select_npc_penalty": 0.0}
+                  "actor_zero_init": False, "select_every": 0, "select_npc_penalty": 0.0, "share_actor": False}
     for world in ("particle", "driving"):
         cfg = TrainConfig(world=world, **preset("paper", world))
         assert {k: getattr(cfg, k) for k in documented} == documented
@@ -273,6 +273,7 @@ def test_checkpoint_selection_delivers_the_best_validated_policy_and_leaves_trai
     best = max(s for _, s in scores)
     assert summary["selected_score"] == round(best, 4)
     assert summary["selected_episode"] == max(e for e, s in scores if s == best)
+    assert summary["validation_scores"] == [[e, round(s, 4)] for e, s in scores]  # every validation, in order
     final = load_checkpoint(tmp_path / "sel" / "checkpoints" / "final.pt")["maddpg"]
     kept = sel.selected["maddpg"]
     flat = lambda d: [v for v in torch.utils._pytree.tree_leaves(d) if isinstance(v, torch.Tensor)]

@@ -109,4 +109,5 @@ def test_resume_keeps_the_best_validated_policy(tmp_path):
     assert resumed.selected is not None and resumed.selected["episode"] <= 128
     resumed.train()
     assert (resumed.selected["episode"], resumed.selected["score"]) == (full.selected["episode"], full.selected["score"])
+    assert resumed.validations == full.validations and len(full.validations) == cfg.episodes // 32
     assert same_agent(resumed, full)  # both deliver the same selected policy
