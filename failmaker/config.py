@@ -46,7 +46,7 @@ FALLBACK_TRAIN = {"episodes": 5000, "hidden": (64, 64)}
 # the paper's values of those knobs (and Algorithm 1's: no selection, terminal failures)
 PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "keep", "noise_correlation": 0.0,
                "select_every": 0, "select_npc_penalty": 0.0, "player_failure_end": "terminal",
-               "actor_anchor": 0.0, "share_actor": False}
+               "actor_anchor": 0.0, "share_actor": False, "twin_critics": False, "target_noise": 0.0}
 
 
 # Named configurations (`--preset`). "paper": every knob at the value the paper gives or
@@ -209,6 +209,14 @@ class TrainConfig:
         None, help="One actor network for every NPC, fed each NPC's own (egocentric) observation, instead of "
         "one per NPC (MADDPG's); critics stay one per NPC. NPCs then learn one driving style and take roles "
         "from what they see, with N times the data per network " + _THE_WORLDS.format("off") + ".")
+    twin_critics: bool | None = knob(
+        None, help="TD3's clipped double Q: two critics per NPC, TD targets from their minimum, the actor "
+        "ascends the first (against the overestimation that makes DDPG policies rise and collapse) "
+        + _THE_WORLDS.format("off") + ".")
+    target_noise: float | None = knob(
+        None, help="TD3's target-policy smoothing: sigma of Gaussian noise (each draw clipped to +-0.5) added "
+        "to the target actors' actions in the TD target (0: none) " + _THE_WORLDS.format(0) + ".",
+        range=NON_NEGATIVE)
     checkpoint_every: int = knob(1000, help="Write checkpoints/latest.pt every this many episodes.", range=AT_LEAST_1)
     select_every: int | None = knob(
         None, help="Every this many episodes, play the deterministic policy on select_episodes held-out initial "

@@ -103,6 +103,11 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
                           ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
                            "select_npc_penalty=1", "episodes=10000", "share_actor=true"],
                           ["npc_control=target", "npc_reference=own_lane"]),
+    "natural-long-td3": ("natural-long, and TD3's twin critics with target-policy smoothing (twin_critics, "
+                         "target_noise=0.2)",
+                         ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
+                          "select_npc_penalty=1", "episodes=5000", "twin_critics=true", "target_noise=0.2"],
+                         ["npc_control=target", "npc_reference=own_lane"]),
     "natural-a200": ("natural with alpha 200", ["actor_zero_init=true", "alpha=200", "failed_npc_credit=forfeit",
                                                 "select_every=250"], ["npc_control=target", "npc_reference=own_lane"]),
     "target-own-a100-keep": ("target-own with alpha 100, a failed NPC keeps its adversarial reward (the paper's credit)",

@@ -140,3 +140,30 @@ def test_shared_actor_step_is_the_sum_of_every_npcs_own_step():
         torch.testing.assert_close(p.detach() - b, step, rtol=0, atol=1e-10)
     for p, q in zip(shared.critics.parameters(), apart.critics.parameters()):  # critics see the same actions
         torch.testing.assert_close(p, q, rtol=0, atol=1e-10)
+
+
+def test_twin_critics_target_takes_the_smaller_of_the_two_target_critics():
+    agent = MADDPG(N, OBS, X, ACT, MADDPGConfig(hidden=(16, 16), twin_critics=True), seed=0, dtype=torch.float64)
+    assert agent.critics.weights[0].shape[0] == 2 * N
+    t = agent._tensors(random_batch(np.random.default_rng(7)))
+    idx = torch.arange(N)
+    r, notdone = t["r"][idx, :, idx], 0.95 * (1.0 - t["done"])
+    with torch.no_grad():
+        agent.target_critics.biases[-1][N:] += 100.0  # Q2' far above Q1': the target follows Q1'
+        y_hi = agent.td_target(t)
+        agent.target_critics.biases[-1][N:] -= 200.0  # Q2' = Q1' - 100 + (Q2' - Q1'): now the minimum
+        y_lo = agent.td_target(t)
+    assert torch.all(y_lo < y_hi - 50 * notdone + 1e-9)
+    assert agent.q_values(t).shape == (2, N, S)
+
+
+def test_target_policy_smoothing_is_seeded_and_resumes_exactly():
+    cfg = MADDPGConfig(hidden=(16, 16), target_noise=0.2)
+    a, b = (MADDPG(N, OBS, X, ACT, cfg, seed=0, dtype=torch.float64) for _ in range(2))
+    plain = MADDPG(N, OBS, X, ACT, MADDPGConfig(hidden=(16, 16)), seed=0, dtype=torch.float64)
+    t = a._tensors(random_batch(np.random.default_rng(8)))
+    ya = a.td_target(t)
+    assert (ya - plain.td_target(t)).abs().max() > 1e-6  # the noise reaches the target
+    torch.testing.assert_close(b.td_target(t), ya)  # same seed, same draws
+    b.load_state_dict(a.state_dict())  # a checkpoint carries the noise stream on
+    torch.testing.assert_close(b.td_target(t), a.td_target(t))

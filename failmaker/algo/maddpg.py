@@ -74,6 +74,9 @@ class MADDPGConfig:
     actor_zero_last: bool = False  # actors start at the zero action (an anchor for residual control)
     actor_anchor: float = 0.0  # lambda of the penalty lambda |Q| a^2 that pulls actions toward zero
     share_actor: bool = False  # one actor for every NPC (egocentric observations); critics stay per NPC
+    twin_critics: bool = False  # TD3's clipped double Q: two critics per NPC, the target takes their minimum
+    target_noise: float = 0.0  # TD3's target-policy smoothing: sigma of the noise on the target actions
+    target_noise_clip: float = 0.5  # ... each draw clipped to +-this
 
 
 class MADDPG:
@@ -92,7 +95,11 @@ class MADDPG:
                 self.actors.weights[-1].zero_()
                 self.actors.biases[-1].zero_()
         self.actors = self.actors.to(self.device)
-        self.critics = StackedMLP(n, x_dim + act_dim * (n + 1), cfg.hidden, 1, None, gen, dtype).to(self.device)
+        self.n_q = 2 if cfg.twin_critics else 1  # critics stacked as [Q1 of every NPC, Q2 of every NPC]
+        self.critics = StackedMLP(n * self.n_q, x_dim + act_dim * (n + 1), cfg.hidden, 1, None, gen,
+                                  dtype).to(self.device)
+        # target-policy smoothing draws from its own generator (saved with the networks: exact resume)
+        self.noise_gen = torch.Generator(device=self.device).manual_seed(seed + 1)
         self.target_actors = copy.deepcopy(self.actors)
         self.target_critics = copy.deepcopy(self.critics)
         for p in list(self.target_actors.parameters()) + list(self.target_critics.parameters()):
@@ -139,15 +146,26 @@ class MADDPG:
         n, S = self.n, t["r"].shape[1]
         o_next = t["obs_next"].permute(2, 0, 1, 3).reshape(n, n * S, self.obs_dim)  # (actor l, batch i * S, D)
         a_next = self._policy(self.target_actors, o_next).reshape(n, n, S, self.act_dim).permute(1, 2, 0, 3)
+        if self.cfg.target_noise > 0:  # TD3: a smoothed target, so the critic cannot exploit a sharp peak
+            c = self.cfg.target_noise_clip
+            eps = torch.randn(a_next.shape, generator=self.noise_gen, device=self.device, dtype=a_next.dtype)
+            a_next = (a_next + (eps * self.cfg.target_noise).clamp(-c, c)).clamp(-1.0, 1.0)
         joint_next = torch.cat([t["a0_next"].unsqueeze(2), a_next], dim=2).reshape(n, S, -1)
-        q_next = self.target_critics(torch.cat([t["x_next"], joint_next], dim=2)).squeeze(2)
+        q_next = self._critic(self.target_critics, torch.cat([t["x_next"], joint_next], dim=2)).min(dim=0).values
         idx = self._idx
         return t["r"][idx, :, idx] + self.cfg.gamma * (1.0 - t["done"]) * q_next
 
+    def _critic(self, net: StackedMLP, inp: torch.Tensor) -> torch.Tensor:
+        """Critic values of inputs (N, S, in) -> (n_q, N, S): every NPC's critic, twice with twin critics."""
+        n, S = inp.shape[0], inp.shape[1]
+        if self.n_q > 1:
+            inp = inp.repeat(self.n_q, 1, 1)
+        return net(inp).reshape(self.n_q, n, S)
+
     def q_values(self, t: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Q_i(x, a_0, a_1..a_N) of each NPC's own minibatch; (N, S)."""
+        """Q_i(x, a_0, a_1..a_N) of each NPC's own minibatch; (n_q, N, S)."""
         n, S = self.n, t["r"].shape[1]
-        return self.critics(torch.cat([t["x"], t["a"].reshape(n, S, -1)], dim=2)).squeeze(2)
+        return self._critic(self.critics, torch.cat([t["x"], t["a"].reshape(n, S, -1)], dim=2))
 
     def update(self, batch: dict[str, np.ndarray]) -> dict[str, float]:
         """One MADDPG step. `batch` holds one minibatch per NPC: arrays shaped (N, S, ...)."""
@@ -159,7 +177,7 @@ class MADDPG:
         with self._autocast():
             y = self.td_target(t)
             q = self.q_values(t)
-        critic_loss = (q - y).pow(2).mean(dim=1).sum()
+        critic_loss = (q - y).pow(2).mean(dim=2).sum()
         self.critic_opt.zero_grad()
         critic_loss.backward()
         clip_grad_norm_per_agent(list(self.critics.parameters()), cfg.grad_clip)
@@ -171,7 +189,7 @@ class MADDPG:
             logits = self._policy(self.actors, o_own, logits=True)
             new = torch.tanh(logits)
             mixed = t["a"] * (1 - self.own_slot) + new.unsqueeze(2) * self.own_slot
-            q_pi = self.critics(torch.cat([t["x"], mixed.reshape(n, S, -1)], dim=2)).squeeze(2)
+            q_pi = self._critic(self.critics, torch.cat([t["x"], mixed.reshape(n, S, -1)], dim=2))[0]  # TD3: Q1
         self.critics.requires_grad_(True)
         # openai/maddpg's penalty on the pre-activation: keeps tanh out of saturation, where the
         # actor's gradient vanishes and an NPC can stay pinned against a wall for good
@@ -195,6 +213,7 @@ class MADDPG:
             "actors": self.actors.state_dict(), "critics": self.critics.state_dict(),
             "target_actors": self.target_actors.state_dict(), "target_critics": self.target_critics.state_dict(),
             "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+            "noise_gen": self.noise_gen.get_state(),
         }
 
     def load_state_dict(self, sd: dict) -> None:
@@ -204,3 +223,5 @@ class MADDPG:
         self.target_critics.load_state_dict(sd["target_critics"])
         self.actor_opt.load_state_dict(sd["actor_opt"])
         self.critic_opt.load_state_dict(sd["critic_opt"])
+        if "noise_gen" in sd:  # absent from checkpoints written before target-policy smoothing
+            self.noise_gen.set_state(sd["noise_gen"])
