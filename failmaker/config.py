@@ -200,7 +200,9 @@ class TrainConfig:
     failed_npc_credit: str | None = knob(
         None, help="An NPC that itself failed in a failure episode: 'keep' its adversarial reward or 'forfeit' it "
         "(r_bar = 0; i* is chosen among the contributors that did not fail), so that touching the player never "
-        "pays " + _THE_WORLDS.format("keep") + ".", choices=("keep", "forfeit"))
+        "pays; 'forfeit_all': a failure episode in which any NPC failed pays no NPC (only natural failures "
+        "are rewarded, so no accomplice profits from another NPC's crash) " + _THE_WORLDS.format("keep") + ".",
+        choices=("keep", "forfeit", "forfeit_all"))
     actor_anchor: float | None = knob(
         None, help="lambda of an actor penalty lambda |Q| a^2 toward the zero action (0: none); with a base "
         "driver under the zero action (npc_control=residual/target) it anchors the NPCs to driving, so that only "

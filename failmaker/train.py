@@ -154,6 +154,8 @@ class Trainer:
             credited = classes[failed]
             if cfg.failed_npc_credit == "forfeit":  # an NPC that failed earns no r_bar (documented departure)
                 credited = np.where(f_ep.npc_failed, 0, credited)
+            elif cfg.failed_npc_credit == "forfeit_all":  # a failure with any NPC failure pays no NPC
+                credited = np.where(f_ep.npc_failed.any(axis=1, keepdims=True), 0, credited)
             if spec.advra:
                 r_bar[failed] = allocate_adversarial_reward(credited, f_ep.dist, f_ep.active, cfg.beta, cfg.w_base)
             else:

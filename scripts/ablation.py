@@ -108,6 +108,10 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
                          ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
                           "select_npc_penalty=1", "episodes=5000", "twin_critics=true", "target_noise=0.2"],
                          ["npc_control=target", "npc_reference=own_lane"]),
+    "natural-long-fall": ("natural-long, and a failure episode in which any NPC failed pays no NPC "
+                          "(failed_npc_credit=forfeit_all)",
+                          ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit_all", "select_every=250",
+                           "select_npc_penalty=1", "episodes=5000"], ["npc_control=target", "npc_reference=own_lane"]),
     "natural-a200": ("natural with alpha 200", ["actor_zero_init=true", "alpha=200", "failed_npc_credit=forfeit",
                                                 "select_every=250"], ["npc_control=target", "npc_reference=own_lane"]),
     "target-own-a100-keep": ("target-own with alpha 100, a failed NPC keeps its adversarial reward (the paper's credit)",
@@ -137,6 +141,8 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
                             ["failed_npc_credit=forfeit", "player_failure_end=bootstrap", "select_every=1000"], []),
     "forfeit-select-share": ("forfeit-select (the particle defaults), and one actor network shared by the NPCs "
                              "(share_actor)", ["failed_npc_credit=forfeit", "select_every=1000", "share_actor=true"], []),
+    "forfeit-all-select": ("forfeit-select, and a failure episode in which any NPC failed pays no NPC "
+                           "(failed_npc_credit=forfeit_all)", ["failed_npc_credit=forfeit_all", "select_every=1000"], []),
     "residual-bootstrap": ("residual, and bootstrap at the player's failure",
                            ["actor_zero_init=true", "player_failure_end=bootstrap"], ["npc_control=residual"]),
 }

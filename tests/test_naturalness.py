@@ -196,18 +196,20 @@ def torch_obs(obs):
 
 @pytest.mark.parametrize("method", ["failmaker", "p-adv"])
 def test_a_failed_npc_forfeits_its_adversarial_reward(method):
-    """NPC 1 runs into the player (both fail), NPC 2 stays clear: 'keep' pays NPC 1, 'forfeit' does not."""
+    """NPC 1 runs into the player (both fail), NPC 2 stays clear: 'keep' pays NPC 1, 'forfeit' does not,
+    'forfeit_all' pays neither."""
     from tests.helpers import scripted
 
     _, _, ep = scripted(2, [(0, -0.6), (0, -0.45), (0.8, 0.8)], [(0, -1), (0, 0)], horizon=8)
     assert ep.player_failed.all() and ep.npc_failed.tolist() == [[True, False]]
     classes = np.array([[1, 2]])
     paid = {}
-    for credit in ("keep", "forfeit"):
+    for credit in ("keep", "forfeit", "forfeit_all"):
         t = Trainer(TrainConfig(npcs=2, method=method, failed_npc_credit=credit, **TINY), None, progress=False)
         paid[credit] = t.adversarial_reward(ep, classes).sum(axis=1)[0]
     assert paid["keep"][0] > 0.99 and paid["forfeit"][0] == 0.0
     assert paid["forfeit"][1] > 0  # the NPC that did not fail is still paid for its part
+    assert paid["forfeit_all"].tolist() == [0.0, 0.0]  # not a natural failure: nobody is paid
     with pytest.raises(ConfigError, match="failed_npc_credit"):
         TrainConfig(failed_npc_credit="never")
 
