@@ -171,10 +171,9 @@ def cell(root: Path, variant: str, world: str, method: str, n: int, seeds: list[
             f = Path(f"runs/reproduce-{world}") / f"{world}-{method}-n{n}-s{s}" / "eval" / "episodes1000-seed2019.json"
         if variant == "paper" and method == "failmaker" and not f.exists():  # the same runs as the precision table's bf16
             f = Path("runs/precision") / f"{world}-n{n}-bf16" / "runs" / f"{world}-{method}-n{n}-s{s}" / "eval" / "episodes1000-seed2019.json"
-        if not f.exists():
-            return None
-        out.append(read_json(f))
-    return out
+        if f.exists():  # a row averages the seeds it has; its last column names them
+            out.append(read_json(f))
+    return out or None
 
 
 def fmt(vals) -> str:
@@ -228,10 +227,11 @@ def main() -> None:
             for n in args.npcs:
                 if v == "default":
                     continue
-                ran = tuple(m for m in METHODS
-                            if (args.runs / f"{v}-n{n}" / "runs" / f"{args.world}-{m}-n{n}-s{args.seeds[0]}").exists())
+                has = lambda m, s: (args.runs / f"{v}-n{n}" / "runs" / f"{args.world}-{m}-n{n}-s{s}").exists()
+                ran = tuple(m for m in METHODS if any(has(m, s) for s in args.seeds))
+                seeds = [s for s in args.seeds if any(has(m, s) for m in ran)]
                 if ran:
-                    cmds.append(sweep_cmd(v, n, args.seeds, args.runs, args.workers, args.world, ran))
+                    cmds.append(sweep_cmd(v, n, seeds, args.runs, args.workers, args.world, ran))
     if not args.table_only:
         for c in cmds:
             print("+", shlex.join(c), flush=True)
@@ -240,7 +240,8 @@ def main() -> None:
         f"# Naturalness ablation: {args.world} world", "",
         f"- command: `{shlex.join(['python', *sys.argv])}`",
         f"- date: {dt.date.today().isoformat()}; {describe()}; {args.workers} workers, 1 torch thread each",
-        f"- seeds {args.seeds}, 1000 test episodes per run (test seed 2019); cells: mean (worst–best seed)",
+        f"- seeds {args.seeds}, 1000 test episodes per run (test seed 2019); cells: mean (worst–best seed) over the seeds a "
+        "row has (its last column names them; some variants were stopped after 2 seeds)",
         "- variants:", *[f"  - `{v}`: {VARIANTS[v][0]}" for v in args.variants],
         *(["- rows of `paper` methods not run here (--paper-methods) are the same configuration's bf16 runs of "
             "results/precision.md (runs/precision)"] if set(args.paper_methods) != set(METHODS) else []),

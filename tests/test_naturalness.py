@@ -315,3 +315,17 @@ def test_a_world_paper_train_with_an_unknown_key_is_named(monkeypatch):
     monkeypatch.setitem(registry._CACHE, spec.key, dataclasses.replace(spec, paper_train={"episodez": 10}))
     with pytest.raises(ConfigError, match="paper_train names no training option: episodez"):
         preset("paper", "driving")
+
+
+def test_a_shared_actor_is_the_plain_actor_with_one_npc_and_one_network_with_two():
+    import torch
+
+    runs = {}
+    for share in (False, True):
+        runs[share] = Trainer(TrainConfig(share_actor=share, **{**TINY, "episodes": 96}), None, progress=False)
+        runs[share].train()
+    assert runs[False].curve == runs[True].curve
+    for p, q in zip(runs[False].agent.actors.parameters(), runs[True].agent.actors.parameters()):
+        assert torch.equal(p, q)
+    two = Trainer(TrainConfig(npcs=2, share_actor=True, **TINY), None, progress=False)
+    assert all(w.shape[0] == 1 for w in two.agent.actors.weights) and two.agent.critics.weights[0].shape[0] == 2
