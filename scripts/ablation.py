@@ -123,6 +123,12 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
                          ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
                           "select_npc_penalty=1", "episodes=5000", 'player="highway_env.vehicle.behavior:IDMVehicle"'],
                          ["npc_control=target", "npc_reference=own_lane"]),
+    "natural-long-idm-lat4": ("natural-long-idm, and setpoints up to 4 m off the lane centre (target_lateral=4: an "
+                              "NPC may change lanes)",
+                              ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
+                               "select_npc_penalty=1", "episodes=5000",
+                               'player="highway_env.vehicle.behavior:IDMVehicle"'],
+                              ["npc_control=target", "npc_reference=own_lane", "target_lateral=4"]),
     "paper-idm": ("the paper's configuration, with highway-env's IDMVehicle as the player under test",
                   ['player="highway_env.vehicle.behavior:IDMVehicle"'], []),
     "direct-forfeit": ("the paper's direct actions, and an NPC that failed forfeits its adversarial reward",
