@@ -21,6 +21,16 @@ import numpy as np
 from failmaker.io import read_json, write_text
 from failmaker.precision import describe
 
+
+def natural_long(*extra: str, credit: str = "forfeit", episodes: int = 5000) -> list[str]:
+    """--config values of variant natural-long (the driving defaults since 2026-12-14), then `extra`."""
+    return ["actor_zero_init=true", "alpha=100", f"failed_npc_credit={credit}", "select_every=250",
+            "select_npc_penalty=1", f"episodes={episodes}", *extra]
+
+
+OWN_LANE_TARGET = ["npc_control=target", "npc_reference=own_lane"]  # --world-opt of the natural-* variants
+IDM_PLAYER = 'player="highway_env.vehicle.behavior:IDMVehicle"'
+
 # name: (what changes, --config options, --world-opt options)
 VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
     "paper": ("the paper's configuration (direct [acceleration, steering] actions)", [], []),
@@ -76,42 +86,23 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
     "natural-long-nopen": ("natural, trained 5000 episodes (PS-RBP's eta switch at 2500 used)",
                            ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
                             "episodes=5000"], ["npc_control=target", "npc_reference=own_lane"]),
-    "natural-long": ("natural-pen, trained 5000 episodes (the driving defaults since 2026-12-14)",
-                     ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
-                      "select_npc_penalty=1", "episodes=5000"], ["npc_control=target", "npc_reference=own_lane"]),
+    "natural-long": ("natural-pen, trained 5000 episodes (the driving defaults since 2026-12-14)", natural_long(),
+                     OWN_LANE_TARGET),
     "natural-long-upe2": ("natural-long, and 2 network updates per training episode (updates_per_episode=2)",
-                          ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
-                           "select_npc_penalty=1", "episodes=5000", "updates_per_episode=2"],
-                          ["npc_control=target", "npc_reference=own_lane"]),
-    "natural-10k": ("natural-long, trained 10000 episodes",
-                    ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
-                     "select_npc_penalty=1", "episodes=10000"], ["npc_control=target", "npc_reference=own_lane"]),
+                          natural_long("updates_per_episode=2"), OWN_LANE_TARGET),
+    "natural-10k": ("natural-long, trained 10000 episodes", natural_long(episodes=10000), OWN_LANE_TARGET),
     "natural-long-lr1e-3": ("natural-long, and lr 1e-3 (the paper's 1e-2 for actor and critic)",
-                            ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
-                             "select_npc_penalty=1", "episodes=5000", "lr=0.001"],
-                            ["npc_control=target", "npc_reference=own_lane"]),
-    "natural-long-lr3e-3": ("natural-long, and lr 3e-3",
-                            ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
-                             "select_npc_penalty=1", "episodes=5000", "lr=0.003"],
-                            ["npc_control=target", "npc_reference=own_lane"]),
+                            natural_long("lr=0.001"), OWN_LANE_TARGET),
+    "natural-long-lr3e-3": ("natural-long, and lr 3e-3", natural_long("lr=0.003"), OWN_LANE_TARGET),
     "natural-long-share": ("natural-long, and one actor network shared by the NPCs (share_actor: each NPC's own "
                            "egocentric observation in, critics still one per NPC)",
-                           ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
-                            "select_npc_penalty=1", "episodes=5000", "share_actor=true"],
-                           ["npc_control=target", "npc_reference=own_lane"]),
+                           natural_long("share_actor=true"), OWN_LANE_TARGET),
     "natural-10k-share": ("natural-10k and natural-long-share together",
-                          ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
-                           "select_npc_penalty=1", "episodes=10000", "share_actor=true"],
-                          ["npc_control=target", "npc_reference=own_lane"]),
+                          natural_long("share_actor=true", episodes=10000), OWN_LANE_TARGET),
     "natural-long-td3": ("natural-long, and TD3's twin critics with target-policy smoothing (twin_critics, "
-                         "target_noise=0.2)",
-                         ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
-                          "select_npc_penalty=1", "episodes=5000", "twin_critics=true", "target_noise=0.2"],
-                         ["npc_control=target", "npc_reference=own_lane"]),
+                         "target_noise=0.2)", natural_long("twin_critics=true", "target_noise=0.2"), OWN_LANE_TARGET),
     "natural-long-fall": ("natural-long, and a failure episode in which any NPC failed pays no NPC "
-                          "(failed_npc_credit=forfeit_all)",
-                          ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit_all", "select_every=250",
-                           "select_npc_penalty=1", "episodes=5000"], ["npc_control=target", "npc_reference=own_lane"]),
+                          "(failed_npc_credit=forfeit_all)", natural_long(credit="forfeit_all"), OWN_LANE_TARGET),
     "natural-a200": ("natural with alpha 200", ["actor_zero_init=true", "alpha=200", "failed_npc_credit=forfeit",
                                                 "select_every=250"], ["npc_control=target", "npc_reference=own_lane"]),
     "target-own-a100-keep": ("target-own with alpha 100, a failed NPC keeps its adversarial reward (the paper's credit)",
@@ -120,15 +111,9 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
                     ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
                      'player="highway_env.vehicle.behavior:IDMVehicle"'], ["npc_control=target", "npc_reference=own_lane"]),
     "natural-long-idm": ("natural-long (the driving defaults), with highway-env's IDMVehicle as the player under test",
-                         ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
-                          "select_npc_penalty=1", "episodes=5000", 'player="highway_env.vehicle.behavior:IDMVehicle"'],
-                         ["npc_control=target", "npc_reference=own_lane"]),
+                         natural_long(IDM_PLAYER), OWN_LANE_TARGET),
     "natural-long-idm-lat4": ("natural-long-idm, and setpoints up to 4 m off the lane centre (target_lateral=4: an "
-                              "NPC may change lanes)",
-                              ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
-                               "select_npc_penalty=1", "episodes=5000",
-                               'player="highway_env.vehicle.behavior:IDMVehicle"'],
-                              ["npc_control=target", "npc_reference=own_lane", "target_lateral=4"]),
+                              "NPC may change lanes)", natural_long(IDM_PLAYER), [*OWN_LANE_TARGET, "target_lateral=4"]),
     "paper-idm": ("the paper's configuration, with highway-env's IDMVehicle as the player under test",
                   ['player="highway_env.vehicle.behavior:IDMVehicle"'], []),
     "direct-forfeit": ("the paper's direct actions, and an NPC that failed forfeits its adversarial reward",
