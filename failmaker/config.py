@@ -46,7 +46,8 @@ FALLBACK_TRAIN = {"episodes": 5000, "hidden": (64, 64)}
 # the paper's values of those knobs (and Algorithm 1's: no selection, terminal failures)
 PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "keep", "noise_correlation": 0.0,
                "select_every": 0, "select_npc_penalty": 0.0, "player_failure_end": "terminal",
-               "actor_anchor": 0.0, "share_actor": False, "twin_critics": False, "target_noise": 0.0}
+               "actor_anchor": 0.0, "share_actor": False, "twin_critics": False, "target_noise": 0.0,
+               "revert_below": 0.0}
 
 
 # Named configurations (`--preset`). "paper": every knob at the value the paper gives or
@@ -229,6 +230,11 @@ class TrainConfig:
         None, help="With select_every, an adversarial method's validation score is natural failure % minus this "
         "times the % of validation episodes in which some NPC failed (0: natural failure % alone) "
         + _THE_WORLDS.format(0) + ".", range=NON_NEGATIVE)
+    revert_below: float | None = knob(
+        None, help="With select_every, a validation scoring more than this many points below the best one so far "
+        "sends the learner back to that best policy (networks and optimizers; the replay buffers keep every "
+        "episode), so a policy that collapses does not take the rest of the run with it (0: never) "
+        + _THE_WORLDS.format(0) + ".", range=NON_NEGATIVE)
     select_episodes: int = knob(200, help="Held-out initial states of each select_every validation.",
                                 range=NON_NEGATIVE)
     device: str = knob("auto", help="Where the networks run: cpu, cuda or auto (a GPU when torch sees one); saved "
@@ -266,6 +272,8 @@ class TrainConfig:
             raise ConfigError(f"K must be in [1, npcs={self.npcs}], got {self.K}")
         if self.select_every and not self.select_episodes:
             raise ConfigError("select_every needs select_episodes >= 1")
+        if self.revert_below and not self.select_every:
+            raise ConfigError("revert_below needs select_every >= 1 (it goes back to the best validated policy)")
         self.hidden = tuple(int(h) for h in self.hidden)
         from failmaker.precision import resolve_device, resolve_precision
 

@@ -97,6 +97,7 @@ class Trainer:
         # checkpoint selection: held-out initial states from their own stream (training draws unchanged)
         self.selected: dict | None = None  # {"episode", "score", "maddpg"} of the best policy so far
         self.validations: list[list[float]] = []  # [episode, score] of every validation, for the summary
+        self.reverts: list[int] = []  # episodes at which revert_below sent the learner back to the best policy
         self._val_init = (self.world.sample_initial_states(np.random.default_rng([cfg.seed, 7919]), cfg.select_episodes)
                           if cfg.select_every else None)
 
@@ -226,6 +227,8 @@ class Trainer:
             summary["selected_episode"] = self.selected["episode"]
             summary["selected_score"] = self.selected["score"]
             summary["validation_scores"] = self.validations
+            if self.cfg.revert_below:
+                summary["reverts"] = self.reverts
         if self.out is not None:
             self.save("latest.pt", wall)
         if self.selected is not None:  # deliver the best validated policy (latest.pt keeps the last, to resume)
@@ -250,6 +253,9 @@ class Trainer:
         if self.selected is None or score >= self.selected["score"]:  # ties: the later, more trained policy
             self.selected = {"episode": self.episode, "score": round(score, 4),
                              "maddpg": copy.deepcopy(self.agent.state_dict())}
+        elif self.cfg.revert_below and score < self.selected["score"] - self.cfg.revert_below:
+            self.agent.load_state_dict(copy.deepcopy(self.selected["maddpg"]))  # the collapse is undone
+            self.reverts.append(self.episode)
         return score
 
     def _prepare_out(self) -> None:
@@ -270,6 +276,7 @@ class Trainer:
             "update_credit": self._update_credit, "wall_time_s": float(wall_s),
             "rng": json.dumps([g.bit_generator.state for g in (self.rng_env, self.rng_noise, self.rng_sample)]),
             "curve": json.dumps(self.curve), "history": hist, "validations": json.dumps(self.validations),
+            "reverts": json.dumps(self.reverts),
             "config": json.dumps(self.cfg.to_dict(), sort_keys=True),
             **({"selected": self.selected} if self.selected is not None else {}),
         })
@@ -315,6 +322,7 @@ class Trainer:
             trainer._rebuild(ck["history"])
             trainer.selected = ck.get("selected")
             trainer.validations = json.loads(ck.get("validations", "[]"))
+            trainer.reverts = json.loads(ck.get("reverts", "[]"))
         except (KeyError, ValueError, TypeError, RuntimeError) as exc:
             raise CheckpointError(f"{ckpt_path} is incomplete or corrupted: {type(exc).__name__}: {exc}") from None
         return trainer

@@ -101,6 +101,9 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
                           natural_long("share_actor=true", episodes=10000), OWN_LANE_TARGET),
     "natural-long-td3": ("natural-long, and TD3's twin critics with target-policy smoothing (twin_critics, "
                          "target_noise=0.2)", natural_long("twin_critics=true", "target_noise=0.2"), OWN_LANE_TARGET),
+    "natural-long-revert": ("natural-long, and a validation more than 10 points below the best so far sends the "
+                            "learner back to the best policy (revert_below=10)",
+                            natural_long("revert_below=10"), OWN_LANE_TARGET),
     "natural-long-fall": ("natural-long, and a failure episode in which any NPC failed pays no NPC "
                           "(failed_npc_credit=forfeit_all)", natural_long(credit="forfeit_all"), OWN_LANE_TARGET),
     "natural-a200": ("natural with alpha 200", ["actor_zero_init=true", "alpha=200", "failed_npc_credit=forfeit",
