@@ -56,7 +56,7 @@ PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "ke
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {
         "train": {"beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25, "eta_switch": 2500,
-                  "lr": 0.01, "gamma": 0.95, "tau": 0.01, "batch_size": 1024, "buffer_size": 1_000_000,
+                  "lr": 0.01, "actor_lr": 0.0, "gamma": 0.95, "tau": 0.01, "batch_size": 1024, "buffer_size": 1_000_000,
                   "updates_per_episode": 1.0, "noise_sigma": 0.2, "ci_mode": "replay", **PAPER_TRAIN},
         # and each world's options at the paper's reading: its WorldSpec's paper_options
         # (and paper_train: the budget the world's paper-preset results were measured with)
@@ -171,6 +171,9 @@ class TrainConfig:
     eta_switch: int = knob(2500, help="Episode at which the PS-RBP share changes from eta_before to eta_after.",
                            range=NON_NEGATIVE)
     lr: float = knob(0.01, help="Learning rate (Adam) of actors and critics.", range=POSITIVE)
+    actor_lr: float = knob(0.0, help="The actors' learning rate when it differs from the critics' (0: lr, as in "
+                           "the paper); a slower actor follows a critic that has caught up with it.",
+                           range=NON_NEGATIVE)
     gamma: float = knob(0.95, help="Discount factor.", range=UNIT)
     tau: float = knob(0.01, help="Soft update of the target networks: theta' <- tau theta + (1 - tau) theta'.",
                       range=UNIT)

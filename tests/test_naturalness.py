@@ -329,3 +329,51 @@ def test_a_shared_actor_is_the_plain_actor_with_one_npc_and_one_network_with_two
         assert torch.equal(p, q)
     two = Trainer(TrainConfig(npcs=2, share_actor=True, **TINY), None, progress=False)
     assert all(w.shape[0] == 1 for w in two.agent.actors.weights) and two.agent.critics.weights[0].shape[0] == 2
+
+
+def test_revert_below_sends_a_collapsed_learner_back_to_the_best_policy(monkeypatch):
+    import types
+
+    import torch
+
+    import failmaker.train as train_mod
+
+    def validate_at(t, natural_pct):  # a validation whose episodes give this natural failure %
+        player = np.arange(10) < natural_pct // 10
+        fake = types.SimpleNamespace(player_failed=player, npc_failed=np.zeros((10, 1), bool), natural_failed=player)
+        monkeypatch.setattr(train_mod, "rollout", lambda *a, **k: fake)
+        return t.validate()
+
+    def nudge(t):  # what training does between validations: the networks move
+        with torch.no_grad():
+            for p in t.agent.actors.parameters():
+                p.add_(0.1)
+
+    t = Trainer(TrainConfig(method="failmaker", npcs=1, select_every=32, select_episodes=10, revert_below=10,
+                            **TINY), None, progress=False)
+    actor = lambda: [p.clone() for p in t.agent.actors.parameters()]
+    assert validate_at(t, 60) == 60.0
+    best = actor()
+    nudge(t)
+    t.episode = 32
+    validate_at(t, 50)  # exactly 10 below: kept
+    assert t.reverts == [] and not all(torch.equal(a, b) for a, b in zip(actor(), best))
+    t.episode = 64
+    validate_at(t, 40)  # 20 below: back to the best
+    assert t.reverts == [64] and all(torch.equal(a, b) for a, b in zip(actor(), best))
+    nudge(t)  # the restored networks are copies, not the kept snapshot itself
+    assert not all(torch.equal(a, b) for a, b in zip(t.selected["maddpg"]["actors"].values(), actor()))
+    with pytest.raises(ConfigError, match="revert_below needs select_every"):
+        TrainConfig(world="driving", select_every=0, revert_below=5)
+    with pytest.raises(ConfigError, match="revert_below"):
+        TrainConfig(revert_below=-1)
+
+
+def test_actor_lr_sets_the_actors_rate_and_zero_keeps_lr():
+    rates = lambda cfg: [Trainer(cfg, None, progress=False).agent.__dict__[o].param_groups[0]["lr"]
+                         for o in ("actor_opt", "critic_opt")]
+    assert rates(TrainConfig(lr=0.01, actor_lr=0.001, **TINY)) == [0.001, 0.01]
+    assert rates(TrainConfig(lr=0.005, **TINY)) == [0.005, 0.005]
+    assert preset("paper", "driving")["actor_lr"] == 0.0
+    with pytest.raises(ConfigError, match="actor_lr"):
+        TrainConfig(actor_lr=-1e-3)

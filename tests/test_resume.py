@@ -111,3 +111,18 @@ def test_resume_keeps_the_best_validated_policy(tmp_path):
     assert (resumed.selected["episode"], resumed.selected["score"]) == (full.selected["episode"], full.selected["score"])
     assert resumed.validations == full.validations and len(full.validations) == cfg.episodes // 32
     assert same_agent(resumed, full)  # both deliver the same selected policy
+
+
+def test_resume_with_reverts_continues_exactly(tmp_path):
+    cfg = TrainConfig(method="failmaker", select_every=32, select_episodes=8, revert_below=1e-6, **CFG)
+    full = Trainer(cfg, tmp_path / "full", progress=False)
+    full.train()
+    assert full.reverts  # a tiny margin: any worse validation goes back
+    broken = Trainer(cfg, tmp_path / "broken", progress=False)
+    crash_at(broken, 160)
+    with pytest.raises(KeyboardInterrupt):
+        broken.train()
+    resumed = Trainer.resume(tmp_path / "broken", progress=False)
+    resumed.train()
+    assert resumed.reverts == full.reverts and resumed.validations == full.validations
+    assert resumed.curve == full.curve and same_agent(resumed, full)

@@ -67,6 +67,7 @@ def clip_grad_norm_per_agent(params: list[nn.Parameter], max_norm: float) -> Non
 class MADDPGConfig:
     hidden: tuple[int, ...] = (64, 64)  # paper: two layers of 64 ReLU units
     lr: float = 0.01
+    actor_lr: float = 0.0  # the actors' learning rate; 0: lr (the paper: one rate for both)
     gamma: float = 0.95
     tau: float = 0.01
     grad_clip: float = 0.5
@@ -106,7 +107,7 @@ class MADDPG:
             p.requires_grad_(False)
         # fused Adam: one kernel over all parameters (torch's CPU default is a per-tensor loop)
         fused = dtype in (torch.float32, torch.float64)
-        self.actor_opt = torch.optim.Adam(self.actors.parameters(), lr=cfg.lr, fused=fused)
+        self.actor_opt = torch.optim.Adam(self.actors.parameters(), lr=cfg.actor_lr or cfg.lr, fused=fused)
         self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=cfg.lr, fused=fused)
         # own_slot[i, 0, j, 0] = 1 where j is NPC i's slot in the joint action (player = slot 0)
         own = torch.zeros(n, 1, n + 1, 1, dtype=dtype)
