@@ -57,7 +57,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": {
         "train": {"beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25, "eta_switch": 2500,
                   "lr": 0.01, "actor_lr": 0.0, "gamma": 0.95, "tau": 0.01, "batch_size": 1024, "buffer_size": 1_000_000,
-                  "updates_per_episode": 1.0, "noise_sigma": 0.2, "ci_mode": "replay", **PAPER_TRAIN},
+                  "updates_per_episode": 1.0, "noise_sigma": 0.2, "noise_hold_sigma": 0.0, "ci_mode": "replay",
+                  **PAPER_TRAIN},
         # and each world's options at the paper's reading: its WorldSpec's paper_options
         # (and paper_train: the budget the world's paper-preset results were measured with)
     },
@@ -189,6 +190,11 @@ class TrainConfig:
         0.2, help="Gaussian exploration noise: one sigma for every action dimension, or one per dimension "
         "separated by commas (driving: acceleration,steering, e.g. 0.2,0.05); actions are clipped to [-1, 1] after.",
         range=NON_NEGATIVE)
+    noise_hold_sigma: float | list[float] = knob(
+        0.0, help="Sigma of a second exploration offset, drawn once per episode and NPC and held for the whole "
+        "episode, on top of noise_sigma's per-step noise: one value or one per action dimension (0: none, the "
+        "paper). It explores sustained deviations (a slower pace, a lateral offset) that per-step noise averages "
+        "away.", range=NON_NEGATIVE)
     noise_correlation: float | None = knob(
         None, help="Step-to-step correlation rho of the exploration noise (AR(1), stationary sigma kept): 0 "
         "independent draws, 0.9 deviations held for ~10 steps " + _THE_WORLDS.format(0) + ".",

@@ -79,6 +79,11 @@ class Trainer:
             raise ConfigError(f"noise_sigma has {sig.size} values; the {cfg.world} world's actions have "
                               f"{self.world.action_dim} dimensions")
         self.noise_scale = sig if sig.size > 1 else float(sig[0])
+        hold = np.atleast_1d(np.asarray(cfg.noise_hold_sigma, dtype=float))
+        if hold.size not in (1, self.world.action_dim):
+            raise ConfigError(f"noise_hold_sigma has {hold.size} values; the {cfg.world} world's actions have "
+                              f"{self.world.action_dim} dimensions")
+        self.hold_scale = hold if hold.any() else None
         T = self.world.cfg.horizon
         cap = min(cfg.buffer_size, cfg.episodes * T)  # no point allocating more than M T rows
         dims = (self.world.state_dim, self.world.n, self.world.npc_obs_dim, self.world.action_dim)
@@ -104,13 +109,17 @@ class Trainer:
     # ------------------------------------------------------------ one round
     def exploration_noise(self, n_episodes: int, T: int) -> np.ndarray:
         """(n_episodes, T, N, action_dim) Gaussian noise, sigma per dimension; with noise_correlation
-        rho > 0 an AR(1) process along time with the same stationary sigma."""
+        rho > 0 an AR(1) process along time with the same stationary sigma; plus, with noise_hold_sigma,
+        one offset per episode and NPC held over every step."""
         world, rho = self.world, self.cfg.noise_correlation
         noise = self.rng_noise.normal(0.0, 1.0, size=(n_episodes, T, world.n, world.action_dim))
         if rho > 0:  # sustained deviations get explored, not only 0.5 s jitters
             for t in range(1, T):
                 noise[:, t] = rho * noise[:, t - 1] + np.sqrt(1.0 - rho * rho) * noise[:, t]
-        return noise * self.noise_scale
+        noise = noise * self.noise_scale
+        if self.hold_scale is not None:  # drawn only when set: the paper's noise stream stays as it was
+            noise += self.rng_noise.normal(0.0, 1.0, size=(n_episodes, 1, world.n, world.action_dim)) * self.hold_scale
+        return noise
 
     def run_round(self, n_episodes: int) -> Episodes:
         """Lines 2-21 of Algorithm 1 for n_episodes episodes simulated at once."""

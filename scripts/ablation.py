@@ -106,6 +106,9 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
                             natural_long("revert_below=10"), OWN_LANE_TARGET),
     "natural-long-alr1e-3": ("natural-long, and the actors' learning rate 1e-3 (actor_lr; the critics keep 1e-2)",
                              natural_long("actor_lr=0.001"), OWN_LANE_TARGET),
+    "natural-long-hold": ("natural-long, and an exploration offset drawn once per episode and NPC and held for "
+                          "the whole episode, sigma 0.3 (noise_hold_sigma=0.3)",
+                          natural_long("noise_hold_sigma=0.3"), OWN_LANE_TARGET),
     "natural-long-fall": ("natural-long, and a failure episode in which any NPC failed pays no NPC "
                           "(failed_npc_credit=forfeit_all)", natural_long(credit="forfeit_all"), OWN_LANE_TARGET),
     "natural-a200": ("natural with alpha 200", ["actor_zero_init=true", "alpha=200", "failed_npc_credit=forfeit",
