@@ -377,3 +377,14 @@ def test_actor_lr_sets_the_actors_rate_and_zero_keeps_lr():
     assert preset("paper", "driving")["actor_lr"] == 0.0
     with pytest.raises(ConfigError, match="actor_lr"):
         TrainConfig(actor_lr=-1e-3)
+
+
+def test_held_noise_adds_one_offset_per_episode_and_npc():
+    make = lambda **kw: Trainer(TrainConfig(world="driving", npcs=2, **kw, **TINY), None, progress=False)
+    plain, held = make().exploration_noise(500, 40), make(noise_hold_sigma=[0.3, 0.1]).exploration_noise(500, 40)
+    offset = held - plain  # the per-step draws come first, so they are the plain run's
+    assert np.allclose(offset, offset[:, :1])  # one value over the whole episode
+    assert offset[:, 0].std(axis=(0, 1)) == pytest.approx([0.3, 0.1], rel=0.1)
+    assert np.array_equal(make(noise_hold_sigma=0.0).exploration_noise(500, 40), plain)
+    with pytest.raises(ConfigError, match="noise_hold_sigma has 3 values"):
+        make(noise_hold_sigma=[0.1, 0.1, 0.1])
