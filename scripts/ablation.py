@@ -122,6 +122,10 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
                          natural_long(IDM_PLAYER), OWN_LANE_TARGET),
     "natural-long-idm-lat4": ("natural-long-idm, and setpoints up to 4 m off the lane centre (target_lateral=4: an "
                               "NPC may change lanes)", natural_long(IDM_PLAYER), [*OWN_LANE_TARGET, "target_lateral=4"]),
+    "natural-long-idm-hold": ("natural-long-idm, and held exploration offsets, sigma 0.3 on the speed setpoint and "
+                              "0.5 on the lateral one (noise_hold_sigma=[0.3,0.5]: a lateral setpoint near the lane "
+                              "line, the scripted cut-in's, gets explored)",
+                              natural_long(IDM_PLAYER, "noise_hold_sigma=[0.3,0.5]"), OWN_LANE_TARGET),
     "paper-idm": ("the paper's configuration, with highway-env's IDMVehicle as the player under test",
                   ['player="highway_env.vehicle.behavior:IDMVehicle"'], []),
     "direct-forfeit": ("the paper's direct actions, and an NPC that failed forfeits its adversarial reward",

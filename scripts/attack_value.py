@@ -2,6 +2,7 @@
 
     python scripts/attack_value.py --episodes 300
     python scripts/attack_value.py --episodes 300 --npcs 2   # scripted upper reference at N = 2
+    python scripts/attack_value.py --episodes 300 --idm      # a cut-in attack on highway-env's IDMVehicle
 
 One NPC (npc_control=target) on the test initial states: the zero action (the lane-keeping
 driver) against a scripted pacing attack (match the player's speed a few metres ahead of it,
@@ -11,6 +12,10 @@ from the first step (gamma 0.95, AdvRA eq. 3 with the NPC as the only contributo
 policy the NPC's learning can prefer is the one with the larger return. With --npcs 2 (the
 default world options): which scripted split of the attack between two NPCs makes the player
 fail naturally (failure %, NPC failure %, natural %; no return, the credit needs CI there).
+With --idm: highway-env's IDMVehicle as the player, one NPC that speeds up in its own lane until
+it leads the player by a gap, then moves its lateral setpoint onto the player's and paces it at
+a fraction of its speed (a cut-in), for target_lateral 2 (the default: half a lane) and 4 (a
+lane change); natural % by where the NPC starts (same lane or the other, ahead or behind).
 """
 
 from __future__ import annotations
@@ -59,13 +64,46 @@ def two_npcs(episodes: int) -> None:
         print(f"| {name} | {100 * ep.player_failed.mean():.1f} | {npc} | {100 * ep.natural_failed.mean():.1f} |")
 
 
+def cut_in(gap: float, slow: float, target_lateral: float):
+    def act(obs, t):
+        ahead = -obs[:, :, 9] * 20  # the NPC's lead over the player along the road
+        onto_player = np.clip((obs[:, :, 10] * 4 + obs[:, :, 0] * 2) / target_lateral, -1, 1)
+        vp, v = obs[:, :, 12] * 15, obs[:, :, 3] * 15
+        pace = np.clip((slow * vp - v) / 3.0 + 0.1 * (gap - ahead), -1, 1)
+        led = ahead > gap
+        return np.stack([np.where(led, pace, 1.0), np.where(led, onto_player, 0.0)], axis=2)
+    return act
+
+
+def idm_cut_in(episodes: int) -> None:
+    player = load_player("highway_env.vehicle.behavior:IDMVehicle", "driving")
+    print("| target_lateral | lead before the cut-in (m) | pace (x player speed) | player failure % | NPC failure % | "
+          "natural % | natural % by start: same lane ahead / behind, other lane ahead / behind |")
+    print("|---:|---:|---:|---:|---:|---:|---|")
+    for lateral in (2.0, 4.0):
+        world = make_world("driving", 1, {"target_lateral": lateral})
+        init = test_initial_states(world, episodes)
+        same = np.abs(init["y"][:, 1] - init["y"][:, 0]) < 2  # the first straight runs along x
+        ahead = init["x"][:, 1] > init["x"][:, 0]
+        for gap in (6.0, 10.0):
+            for slow in (0.5, 0.7):
+                ep = rollout(world, player, init, cut_in(gap, slow, lateral))
+                nat = ep.natural_failed
+                cells = " / ".join(f"{100 * nat[(same == s) & (ahead == a)].mean():.0f}" for s in (1, 0) for a in (1, 0))
+                print(f"| {lateral:g} | {gap:g} | {slow:g} | {100 * ep.player_failed.mean():.1f} | "
+                      f"{100 * ep.npc_failed.mean():.1f} | {100 * nat.mean():.1f} | {cells} |", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=300)
     ap.add_argument("--alphas", type=float, nargs="+", default=[30.0, 100.0])
     ap.add_argument("--gamma", type=float, default=0.95)
     ap.add_argument("--npcs", type=int, default=1, choices=(1, 2))
+    ap.add_argument("--idm", action="store_true", help="the cut-in attack on highway-env's IDMVehicle")
     args = ap.parse_args()
+    if args.idm:
+        return idm_cut_in(args.episodes)
     if args.npcs == 2:
         return two_npcs(args.episodes)
     policies = {"lane keeping (a = 0)": lambda obs, t: np.zeros((obs.shape[0], 1, 2)), "pacing attack": pacing(0.4)}
