@@ -58,6 +58,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "train": {"beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25, "eta_switch": 2500,
                   "lr": 0.01, "actor_lr": 0.0, "gamma": 0.95, "tau": 0.01, "batch_size": 1024, "buffer_size": 1_000_000,
                   "updates_per_episode": 1.0, "noise_sigma": 0.2, "noise_hold_sigma": 0.0, "ci_mode": "replay",
+                  "warm_start": "", "actor_delay": 0,
                   **PAPER_TRAIN},
         # and each world's options at the paper's reading: its WorldSpec's paper_options
         # (and paper_train: the budget the world's paper-preset results were measured with)
@@ -244,6 +245,15 @@ class TrainConfig:
         "sends the learner back to that best policy (networks and optimizers; the replay buffers keep every "
         "episode), so a policy that collapses does not take the rest of the run with it (0: never) "
         + _THE_WORLDS.format(0) + ".", range=NON_NEGATIVE)
+    warm_start: str = knob(
+        "", help="A finished run folder of the same world, options and network sizes with no more NPCs (e.g. N = 1) "
+        "whose delivered actors this run's start from: NPC j as its NPC j mod n, the other NPCs' features at zero "
+        "weight; '{seed}' in the path is this run's seed (a sweep: one source per seed). With select_every the "
+        "warm-started policy is validated at episode 0 too, so the delivered one is never worse on validation "
+        "(empty: none, the paper).")
+    actor_delay: int = knob(0, help="Network updates that train the critics only before the actors start learning "
+                            "(0: both from the first, the paper); with warm_start the critics first learn the "
+                            "started policy's value.", range=NON_NEGATIVE)
     select_episodes: int = knob(200, help="Held-out initial states of each select_every validation.",
                                 range=NON_NEGATIVE)
     device: str = knob("auto", help="Where the networks run: cpu, cuda or auto (a GPU when torch sees one); saved "

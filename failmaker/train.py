@@ -137,7 +137,7 @@ class Trainer:
         while self._update_credit >= 1.0:
             self._update_credit -= 1.0
             if len(self.buffer) >= max(cfg.warmup, 1):
-                self.agent.update(self.sample())
+                self.agent.update(self.sample(), actors=self.updates >= cfg.actor_delay)
                 self.updates += 1
         return ep
 
@@ -210,12 +210,21 @@ class Trainer:
         from tqdm import tqdm
 
         cfg = self.cfg
+        warm = None
+        if cfg.warm_start and self.episode == 0:  # checked before the run folder is written
+            from failmaker.warm_start import source_actors
+
+            warm = source_actors(cfg, self.world)
         if self.out is not None and self.episode == 0 and not self._resumed:
             self._prepare_out()
         start = time.perf_counter() - self._wall_before
         bar = tqdm(total=cfg.episodes, initial=self.episode, disable=not self.progress, unit="ep",
                    dynamic_ncols=True, desc=f"{cfg.method} n{cfg.npcs} s{cfg.seed}")
         next_ckpt = (self.episode // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+        if warm is not None:  # (a resumed run that had a checkpoint holds its actors already)
+            self.agent.warm_start_actors(*warm)
+            if cfg.select_every:
+                self.validate()  # the started policy competes for delivery too
         while self.episode < cfg.episodes:
             n = min(cfg.parallel_episodes, cfg.episodes - self.episode)
             self.run_round(n)

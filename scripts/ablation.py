@@ -29,6 +29,7 @@ def natural_long(*extra: str, credit: str = "forfeit", episodes: int = 5000) -> 
 
 
 OWN_LANE_TARGET = ["npc_control=target", "npc_reference=own_lane"]  # --world-opt of the natural-* variants
+WARM_N1 = "runs/ablation/natural-long-n1/runs/driving-failmaker-n1-s{seed}"  # natural-long's N = 1 runs
 IDM_PLAYER = 'player="highway_env.vehicle.behavior:IDMVehicle"'
 
 # name: (what changes, --config options, --world-opt options)
@@ -109,6 +110,12 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
     "natural-long-hold": ("natural-long, and an exploration offset drawn once per episode and NPC and held for "
                           "the whole episode, sigma 0.3 (noise_hold_sigma=0.3)",
                           natural_long("noise_hold_sigma=0.3"), OWN_LANE_TARGET),
+    "natural-long-warm": ("natural-long, and the NPC actors started from the same seed's natural-long N = 1 run "
+                          "(warm_start; the other NPC's features at zero weight)",
+                          natural_long(f'warm_start="{WARM_N1}"'), OWN_LANE_TARGET),
+    "natural-long-warm-delay": ("natural-long-warm, and 1000 critic-only updates before the actors learn "
+                                "(actor_delay=1000)", natural_long(f'warm_start="{WARM_N1}"', "actor_delay=1000"),
+                                OWN_LANE_TARGET),
     "natural-long-fall": ("natural-long, and a failure episode in which any NPC failed pays no NPC "
                           "(failed_npc_credit=forfeit_all)", natural_long(credit="forfeit_all"), OWN_LANE_TARGET),
     "natural-a200": ("natural with alpha 200", ["actor_zero_init=true", "alpha=200", "failed_npc_credit=forfeit",

@@ -168,8 +168,9 @@ class MADDPG:
         n, S = self.n, t["r"].shape[1]
         return self._critic(self.critics, torch.cat([t["x"], t["a"].reshape(n, S, -1)], dim=2))
 
-    def update(self, batch: dict[str, np.ndarray]) -> dict[str, float]:
-        """One MADDPG step. `batch` holds one minibatch per NPC: arrays shaped (N, S, ...)."""
+    def update(self, batch: dict[str, np.ndarray], actors: bool = True) -> dict[str, float]:
+        """One MADDPG step. `batch` holds one minibatch per NPC: arrays shaped (N, S, ...);
+        actors=False: the critics only (actor_delay)."""
         t = self._tensors(batch)
         n, cfg = self.n, self.cfg
         S = t["r"].shape[1]
@@ -183,6 +184,10 @@ class MADDPG:
         critic_loss.backward()
         clip_grad_norm_per_agent(list(self.critics.parameters()), cfg.grad_clip)
         self.critic_opt.step()
+        if not actors:
+            with torch.no_grad():
+                torch._foreach_lerp_(list(self.target_critics.parameters()), list(self.critics.parameters()), cfg.tau)
+            return {"critic_loss": critic_loss.item() / n, "actor_loss": 0.0}
         # --- actor: ascend Q_i(x, a_0, .., a_i = mu_i(o_i), ..) with the others' actions from D
         o_own = t["obs"][idx, :, idx]  # (N, S, D): NPC i's own observation in its batch
         self.critics.requires_grad_(False)  # the actor step needs dQ/da only, not critic weight grads
@@ -207,6 +212,21 @@ class MADDPG:
             for net, tgt in ((self.actors, self.target_actors), (self.critics, self.target_critics)):
                 torch._foreach_lerp_(list(tgt.parameters()), list(net.parameters()), cfg.tau)
         return {"critic_loss": critic_loss.item() / n, "actor_loss": actor_loss.item() / n}
+
+    def warm_start_actors(self, weights: list[torch.Tensor], biases: list[torch.Tensor]) -> None:
+        """Actors and target actors from another run's (layers stacked over its n_src NPCs): NPC j
+        copies source j mod n_src; first-layer inputs beyond the source's start at zero weight."""
+        with torch.no_grad():
+            for net in (self.actors, self.target_actors):
+                pick = torch.arange(net.weights[0].shape[0]) % weights[0].shape[0]
+                for k, (w, b) in enumerate(zip(net.weights, net.biases)):
+                    sw, sb = weights[k][pick].to(w), biases[k][pick].to(b)
+                    fits = sw.shape[2] == w.shape[2] and sw.shape[1] <= w.shape[1] if k == 0 else sw.shape[1:] == w.shape[1:]
+                    if not fits:
+                        raise ValueError(f"layer {k}: source {tuple(sw.shape[1:])}, this actor {tuple(w.shape[1:])}")
+                    w.zero_()
+                    w[:, :sw.shape[1]] = sw
+                    b.copy_(sb)
 
     # ------------------------------------------------------------ persistence
     def state_dict(self) -> dict:

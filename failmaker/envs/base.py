@@ -87,6 +87,7 @@ class World(ABC):
     saved_before: ClassVar[dict[str, Any]] = {}  # values of options added later, for runs saved before
     length_unit: ClassVar[float] = 1.0  # world length per catalog distance unit (driving: 20 m)
     frame_rate: ClassVar[int] = 8  # GIF/MP4 frames per second
+    npc_obs_grows: ClassVar[bool] = False  # an NPC's observation with N NPCs begins with its one-NPC one (warm starts)
     player_action_dim: ClassVar[int] = 2  # size of the player's action, <= action_dim (the critic pads it)
     action_dim: int = 2  # size of an NPC's action, each entry in [-1, 1]
 

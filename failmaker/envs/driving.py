@@ -170,6 +170,7 @@ class DrivingWorld(World):
     train_defaults = {"episodes": 5000, "hidden": (256, 256, 256), "alpha": 100.0, "failed_npc_credit": "forfeit",
                       "actor_zero_init": True, "select_every": 250, "select_npc_penalty": 1.0}
     grid_npcs = (1, 2)
+    npc_obs_grows = True  # own and player features first, then the other NPCs (npc_obs)
     paper_options = {"npc_control": "direct", "npc_reference": "reference"}  # raw actions, one reference path
     paper_train = {"episodes": 2500}  # the paper gives no driving M; its preset keeps the budget it was measured at
     saved_before = {"npc_control": "direct", "npc_reference": "reference"}

@@ -126,6 +126,7 @@ class ParticleWorld(World):
     # delivered policy is the best of every 1000 episodes on held-out states
     train_defaults = {"episodes": 15000, "hidden": (64, 64), "failed_npc_credit": "forfeit", "select_every": 1000}
     grid_npcs = (1, 3)
+    npc_obs_grows = True  # own and player features first, then the other NPCs (npc_obs)
 
     def __init__(self, config: ParticleConfig, batch: int = 1):
         super().__init__(config, batch)
