@@ -116,6 +116,12 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
     "natural-long-warm-delay": ("natural-long-warm, and 1000 critic-only updates before the actors learn "
                                 "(actor_delay=1000)", natural_long(f'warm_start="{WARM_N1}"', "actor_delay=1000"),
                                 OWN_LANE_TARGET),
+    "natural-long-warm-delay-alr1e-4": ("natural-long-warm-delay, and the actors' learning rate 1e-4 (actor_lr)",
+                                        natural_long(f'warm_start="{WARM_N1}"', "actor_delay=1000", "actor_lr=0.0001"),
+                                        OWN_LANE_TARGET),
+    "natural-long-warm-delay-alr1e-3": ("natural-long-warm-delay, and the actors' learning rate 1e-3 (actor_lr)",
+                                        natural_long(f'warm_start="{WARM_N1}"', "actor_delay=1000", "actor_lr=0.001"),
+                                        OWN_LANE_TARGET),
     "natural-long-fall": ("natural-long, and a failure episode in which any NPC failed pays no NPC "
                           "(failed_npc_credit=forfeit_all)", natural_long(credit="forfeit_all"), OWN_LANE_TARGET),
     "natural-a200": ("natural with alpha 200", ["actor_zero_init=true", "alpha=200", "failed_npc_credit=forfeit",
