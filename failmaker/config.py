@@ -215,7 +215,8 @@ class TrainConfig:
         "are rewarded, so no accomplice profits from another NPC's crash) " + _THE_WORLDS.format("keep") + ".",
         choices=("keep", "forfeit", "forfeit_all"))
     actor_anchor: float | None = knob(
-        None, help="lambda of an actor penalty lambda |Q| a^2 toward the zero action (0: none); with a base "
+        None, help="lambda of an actor penalty lambda |Q| a^2 toward the zero action, or with warm_start lambda |Q| "
+        "(a - the started policy's a)^2 (0: none); with a base "
         "driver under the zero action (npc_control=residual/target) it anchors the NPCs to driving, so that only "
         "deviations the critic values clearly get learned " + _THE_WORLDS.format(0) + ".", range=NON_NEGATIVE)
     share_actor: bool | None = knob(

@@ -122,6 +122,13 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
     "natural-long-warm-delay-alr1e-3": ("natural-long-warm-delay, and the actors' learning rate 1e-3 (actor_lr)",
                                         natural_long(f'warm_start="{WARM_N1}"', "actor_delay=1000", "actor_lr=0.001"),
                                         OWN_LANE_TARGET),
+    "natural-long-warm-anchor": ("natural-long-warm-delay, and an actor penalty 0.5 |Q| (a - the started policy's "
+                                 "a)^2 (actor_anchor=0.5 with warm_start)",
+                                 natural_long(f'warm_start="{WARM_N1}"', "actor_delay=1000", "actor_anchor=0.5"),
+                                 OWN_LANE_TARGET),
+    "natural-long-warm-anchor0.1": ("natural-long-warm-anchor with actor_anchor=0.1",
+                                    natural_long(f'warm_start="{WARM_N1}"', "actor_delay=1000", "actor_anchor=0.1"),
+                                    OWN_LANE_TARGET),
     "natural-long-fall": ("natural-long, and a failure episode in which any NPC failed pays no NPC "
                           "(failed_npc_credit=forfeit_all)", natural_long(credit="forfeit_all"), OWN_LANE_TARGET),
     "natural-a200": ("natural with alpha 200", ["actor_zero_init=true", "alpha=200", "failed_npc_credit=forfeit",

@@ -105,3 +105,25 @@ def test_the_cli_names_a_bad_warm_start_and_exits_2(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 2 and "not a run folder" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_actor_anchor_holds_a_warm_start_near_the_started_policy(source):
+    from failmaker.algo.maddpg import MADDPG
+
+
+    def drift(anchor):
+        cfg = TrainConfig(method="failmaker", npcs=2, warm_start=str(source / "n1-s0"), actor_anchor=anchor, select_every=0,
+                          **{**TINY, "episodes": 96})
+        t = Trainer(cfg, None, progress=False)
+        t.train()
+        sd = t.agent.state_dict()
+        assert "anchor_actors" in sd  # kept in checkpoints: a resumed run pulls toward the same policy
+        again = MADDPG(2, t.world.npc_obs_dim, t.world.state_dim, t.world.action_dim, t.agent.cfg)
+        again.load_state_dict(sd)
+        o = np.random.default_rng(1).normal(size=(50, 2, t.world.npc_obs_dim))
+        start = again.anchor_actors
+        with torch.no_grad():
+            a0 = again._policy(start, torch.as_tensor(o, dtype=torch.float32).transpose(0, 1)).transpose(0, 1).numpy()
+        return np.abs(t.agent.act(o) - a0).mean()
+
+    assert drift(100.0) < 0.5 * drift(0.0)

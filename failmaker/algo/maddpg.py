@@ -114,6 +114,7 @@ class MADDPG:
         own[torch.arange(n), 0, torch.arange(n) + 1, 0] = 1.0
         self.own_slot = own.to(self.device)
         self._idx = torch.arange(n, device=self.device)
+        self.anchor_actors: StackedMLP | None = None  # a warm start's actors: what actor_anchor pulls toward
 
     def _autocast(self):
         return autocast(self.device.type, self.precision)
@@ -202,7 +203,12 @@ class MADDPG:
         actor_loss = -q_pi.mean(dim=1).sum() + cfg.action_reg * logits.pow(2).mean(dim=(1, 2)).sum()
         if cfg.actor_anchor > 0:  # TD3+BC-style: scaled by |Q| so lambda does not depend on the reward's scale
             scale = q_pi.detach().abs().mean(dim=1)  # (N,)
-            actor_loss = actor_loss + cfg.actor_anchor * (scale * new.float().pow(2).mean(dim=(1, 2))).sum()
+            off = new.float()  # the zero action (the base driver), or a warm start's policy
+            if self.anchor_actors is not None:
+                with torch.no_grad(), self._autocast():
+                    start = self._policy(self.anchor_actors, o_own).float()
+                off = off - start
+            actor_loss = actor_loss + cfg.actor_anchor * (scale * off.pow(2).mean(dim=(1, 2))).sum()
         self.actor_opt.zero_grad()
         actor_loss.backward()
         clip_grad_norm_per_agent(list(self.actors.parameters()), cfg.grad_clip)
@@ -227,6 +233,7 @@ class MADDPG:
                     w.zero_()
                     w[:, :sw.shape[1]] = sw
                     b.copy_(sb)
+        self.anchor_actors = copy.deepcopy(self.target_actors)
 
     # ------------------------------------------------------------ persistence
     def state_dict(self) -> dict:
@@ -235,6 +242,7 @@ class MADDPG:
             "target_actors": self.target_actors.state_dict(), "target_critics": self.target_critics.state_dict(),
             "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
             "noise_gen": self.noise_gen.get_state(),
+            **({"anchor_actors": self.anchor_actors.state_dict()} if self.anchor_actors is not None else {}),
         }
 
     def load_state_dict(self, sd: dict) -> None:
@@ -246,3 +254,6 @@ class MADDPG:
         self.critic_opt.load_state_dict(sd["critic_opt"])
         if "noise_gen" in sd:  # absent from checkpoints written before target-policy smoothing
             self.noise_gen.set_state(sd["noise_gen"])
+        if "anchor_actors" in sd:
+            self.anchor_actors = copy.deepcopy(self.target_actors)
+            self.anchor_actors.load_state_dict(sd["anchor_actors"])
