@@ -236,7 +236,9 @@ def main() -> None:
     ap.add_argument("--world", default="driving")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--runs", type=Path, default=Path("runs/ablation"))
-    ap.add_argument("--out", type=Path, default=Path("results/driving/ablation.md"))
+    ap.add_argument("--out", type=Path, default=None,
+                    help="where the table goes (default: with --table-only results/driving/ablation.md; after "
+                    "training runs only printed, so that a sweep of some variants never overwrites the full table)")
     ap.add_argument("--table-only", action="store_true")
     ap.add_argument("--npcs", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
@@ -277,7 +279,9 @@ def main() -> None:
         "if it does, `failmaker sweep` checks):", *[f"  - `{shlex.join(c)}`" for c in cmds], "",
         table(args.runs, args.variants, args.world, args.seeds, args.npcs), "",
     ])
-    write_text(args.out, text)
+    out = args.out or (Path("results/driving/ablation.md") if args.table_only else None)
+    if out is not None:
+        write_text(out, text)
     print(text)
 
 
