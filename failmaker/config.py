@@ -249,7 +249,7 @@ class TrainConfig:
     warm_start: str = knob(
         "", help="A finished run folder of the same world, options and network sizes with no more NPCs (e.g. N = 1) "
         "whose delivered actors this run's start from: NPC j as its NPC j mod n, the other NPCs' features at zero "
-        "weight; '{seed}' in the path is this run's seed (a sweep: one source per seed). With select_every the "
+        "weight; '{seed}' and '{method}' in the path are this run's (a sweep: one source per cell). With select_every the "
         "warm-started policy is validated at episode 0 too, so the delivered one is never worse on validation "
         "(empty: none, the paper).")
     actor_delay: int = knob(0, help="Network updates that train the critics only before the actors start learning "

@@ -18,11 +18,12 @@ from failmaker.errors import CheckpointError, ConfigError
 
 
 def source_path(cfg: TrainConfig) -> Path:
-    """cfg.warm_start with "{seed}" filled in (one source per seed in a sweep)."""
+    """cfg.warm_start with "{seed}" and "{method}" filled in (a sweep: one source per cell)."""
     try:
-        return Path(cfg.warm_start.format(seed=cfg.seed))
+        return Path(cfg.warm_start.format(seed=cfg.seed, method=cfg.method))
     except (KeyError, IndexError, ValueError) as exc:
-        raise ConfigError(f"warm_start {cfg.warm_start!r}: only {{seed}} may be filled in ({exc})") from None
+        raise ConfigError(f"warm_start {cfg.warm_start!r}: only {{seed}} and {{method}} may be filled in "
+                          f"({exc})") from None
 
 
 def source_actors(cfg: TrainConfig, world) -> tuple[list[torch.Tensor], list[torch.Tensor]]:

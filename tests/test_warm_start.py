@@ -27,12 +27,13 @@ def source(tmp_path_factory):
 
 def test_every_npc_starts_as_the_source_npc_with_the_others_unseen(source):
     from failmaker.evaluate import Run
-    from failmaker.warm_start import source_actors
+    from failmaker.warm_start import source_actors, source_path
 
     cfg = TrainConfig(method="failmaker", npcs=3, seed=1, warm_start=str(source / "n1-s{seed}"), **TINY)
     t = Trainer(cfg, None, progress=False)
     t.agent.warm_start_actors(*source_actors(cfg, t.world))
     src = Run.load(source / "n1-s1")  # {seed} is this run's seed
+    assert source_path(TrainConfig(method="good", seed=4, warm_start="x/{method}-s{seed}")).as_posix() == "x/good-s4"
     obs = np.random.default_rng(0).normal(size=(7, 3, t.world.npc_obs_dim))  # whatever the other NPCs do
     own = obs[:, :, :src.world.npc_obs_dim].reshape(21, 1, -1)
     # equal up to float rounding (the zero-weight inputs change the matmul's summation order)
@@ -69,7 +70,7 @@ def test_actor_delay_trains_the_critics_only():
     (dict(hidden=(8, 8)), "actors are"),
     (dict(world_config={"npc_max_speed": 2.0}), "world options differ"),
     (dict(warm_start="/nonexistent/run"), "not a run folder"),
-    (dict(warm_start="runs/{npcs}"), "only {seed}"),
+    (dict(warm_start="runs/{npcs}"), "only {seed} and {method}"),
 ])
 def test_a_bad_source_is_named_and_writes_nothing(source, tmp_path, change, match):
     change = dict(change)
