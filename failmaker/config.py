@@ -47,7 +47,11 @@ FALLBACK_TRAIN = {"episodes": 5000, "hidden": (64, 64)}
 PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "keep", "noise_correlation": 0.0,
                "select_every": 0, "select_npc_penalty": 0.0, "player_failure_end": "terminal",
                "actor_anchor": 0.0, "share_actor": False, "twin_critics": False, "target_noise": 0.0,
-               "revert_below": 0.0}
+               "revert_below": 0.0, "warm_start": "", "actor_delay": 0}
+# the knobs of fine-tuning a warm start: a world's train_defaults["warm"] gives their defaults
+# for a warm-started run (a cold run keeps the plain defaults); warm_start "n1" trains its
+# source with them at the cold defaults
+WARM_KNOBS = ("actor_delay", "actor_anchor")
 
 
 # Named configurations (`--preset`). "paper": every knob at the value the paper gives or
@@ -58,7 +62,6 @@ PRESETS: dict[str, dict[str, Any]] = {
         "train": {"beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25, "eta_switch": 2500,
                   "lr": 0.01, "actor_lr": 0.0, "gamma": 0.95, "tau": 0.01, "batch_size": 1024, "buffer_size": 1_000_000,
                   "updates_per_episode": 1.0, "noise_sigma": 0.2, "noise_hold_sigma": 0.0, "ci_mode": "replay",
-                  "warm_start": "", "actor_delay": 0,
                   **PAPER_TRAIN},
         # and each world's options at the paper's reading: its WorldSpec's paper_options
         # (and paper_train: the budget the world's paper-preset results were measured with)
@@ -246,15 +249,19 @@ class TrainConfig:
         "sends the learner back to that best policy (networks and optimizers; the replay buffers keep every "
         "episode), so a policy that collapses does not take the rest of the run with it (0: never) "
         + _THE_WORLDS.format(0) + ".", range=NON_NEGATIVE)
-    warm_start: str = knob(
-        "", help="A finished run folder of the same world, options and network sizes with no more NPCs (e.g. N = 1) "
-        "whose delivered actors this run's start from: NPC j as its NPC j mod n, the other NPCs' features at zero "
-        "weight; '{seed}' and '{method}' in the path are this run's (a sweep: one source per cell). With select_every the "
-        "warm-started policy is validated at episode 0 too, so the delivered one is never worse on validation "
-        "(empty: none, the paper).")
-    actor_delay: int = knob(0, help="Network updates that train the critics only before the actors start learning "
-                            "(0: both from the first, the paper); with warm_start the critics first learn the "
-                            "started policy's value.", range=NON_NEGATIVE)
+    warm_start: str | None = knob(
+        None, help="Where this run's NPC actors start: a finished run folder of the same world, options and network "
+        "sizes with no more NPCs (e.g. N = 1), NPC j as its NPC j mod n, the other NPCs' features at zero weight; "
+        "'{seed}' and '{method}' in the path are this run's (a sweep: one source per cell); 'n1': this "
+        "configuration's one-NPC run, the folder <world>-<method>-n1-s<seed> next to the run folder, trained "
+        "first when missing (in a sweep: the grid's N=1 cell) and reused when it holds that configuration; with "
+        "select_every the started policy is validated at episode 0 too; empty: none, the paper. Ignored with one "
+        "NPC " + _THE_WORLDS.format("none") + "; a warm-started run's actor_delay and actor_anchor default to "
+        "the world's train_defaults['warm'].")
+    actor_delay: int | None = knob(
+        None, help="Network updates that train the critics only before the actors start learning "
+        "(0: both from the first, the paper); with warm_start the critics first learn the started policy's value "
+        "(default: the world's; driving: 1000 with a warm start, else 0).", range=NON_NEGATIVE)
     select_episodes: int = knob(200, help="Held-out initial states of each select_every validation.",
                                 range=NON_NEGATIVE)
     device: str = knob("auto", help="Where the networks run: cpu, cuda or auto (a GPU when torch sees one); saved "
@@ -270,6 +277,12 @@ class TrainConfig:
 
         self.world = canonical(self.world)  # a user's world file is saved by its absolute path
         defaults = {**FALLBACK_TRAIN, **world_spec(self.world).train_defaults}
+        if self.warm_start is None:
+            self.warm_start = defaults.get("warm_start", "")
+        if self.warm_start == "n1" and self.npcs == 1:
+            self.warm_start = ""  # a one-NPC run is its own source
+        if self.warm_start:  # a warm-started run: its fine-tuning knobs' defaults
+            defaults = {**defaults, **{k: v for k, v in defaults.get("warm", {}).items() if k in WARM_KNOBS}}
         for name, paper in PAPER_TRAIN.items():
             if getattr(self, name) is None:
                 setattr(self, name, defaults.get(name, paper))

@@ -46,98 +46,159 @@ def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], t
     import torch
 
     from failmaker.evaluate import eval_path, evaluate
-    from failmaker.train import Trainer
+    from failmaker.train import check_same_config, finish_run
 
     torch.set_num_threads(1)  # one core per worker
     out = Path(runs_dir) / cell.folder(world)
     cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
     if (out / "config.json").exists():
-        _check_same_config(out, cfg)
+        check_same_config(out, cfg)
     if eval_path(out, test_episodes).exists():
         return {**read_json(eval_path(out, test_episodes)), "reused": True}
-    if not (out / "checkpoints" / "final.pt").exists():
-        if (out / "config.json").exists():  # a cell that was killed: go on from its last checkpoint
-            trainer = Trainer.resume(out, progress=False)
-        else:
-            trainer = Trainer(cfg, out, progress=False)
-        trainer.train()
+    finish_run(cfg, out, progress=False)
     return evaluate(out, test_episodes, scenarios=False)
 
 
-def _check_same_config(out: Path, want: TrainConfig) -> None:
-    """A grid re-run reuses or resumes a cell only if it holds the same training config and world."""
-    from failmaker.envs import make_world
+def prepare_source(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], test_episodes: int) -> dict:
+    """Train (or resume, or reuse) the one-NPC source of a warm-started cell that the grid does not hold."""
+    import torch
 
-    have = TrainConfig.from_run(out)
-    strip = lambda d: {k: v for k, v in d.items() if k != "world_config"}
-    world = lambda c: make_world(c.world, c.npcs, c.world_config).cfg.to_dict()
-    a, b = strip(have.to_dict()), strip(want.to_dict())
-    diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-    wa, wb = world(have), world(want)
-    diff += sorted(f"world.{k}" for k in set(wa) | set(wb) if wa.get(k) != wb.get(k))
-    if diff:
-        raise ConfigError(f"{out} holds a run of another configuration ({', '.join(diff[:6])}"
-                          f"{', ...' if len(diff) > 6 else ''} differ); pass another --out (nothing was overwritten)")
+    from failmaker.train import finish_run
+    from failmaker.warm_start import source_config, source_path
+
+    torch.set_num_threads(1)
+    cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
+    src = source_config(cfg)
+    finish_run(src, source_path(cfg, Path(runs_dir) / cell.folder(world)), progress=False)
+    return {}
 
 
 def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], runs_dir: Path,
              workers: int, overrides: dict[str, Any], test_episodes: int = TEST_EPISODES,
              progress: bool = True, ray_address: str | None = None) -> dict[Cell, dict]:
     """Run every (method, N, seed) cell on a local process pool, or as Ray tasks when
-    `ray_address` is given ("local" starts a Ray instance on this machine)."""
+    `ray_address` is given ("local" starts a Ray instance on this machine). A cell warm-started
+    from its one-NPC run (warm_start "n1") waits for that run: the grid's N=1 cell, or a source
+    job the grid adds (trained, not tabulated)."""
     from tqdm import tqdm
 
     cells = [Cell(m, n, s) for n in npcs for m in methods for s in seeds]
-    # longest first (more NPCs cost more per update): the pool does not end on one long cell alone
-    order = sorted(cells, key=lambda c: -c.npcs)
-    args = lambda c: (world, c, str(Path(runs_dir).resolve()), overrides, test_episodes)
+    deps: dict[tuple, tuple] = {}  # job -> the job it waits for; a job: ("cell" | "source", Cell)
+    for c in cells:
+        if c.npcs > 1 and TrainConfig(world=world, method=c.method, npcs=c.npcs, seed=c.seed,
+                                      **overrides).warm_start == "n1":
+            src = Cell(c.method, 1, c.seed)
+            deps[("cell", c)] = ("cell", src) if src in cells else ("source", src)
+    sources = {d: c for (_, c), d in deps.items() if d[0] == "source"}  # one N >= 2 cell per source job
+    # what others wait for first, then longest first (more NPCs cost more per update)
+    needed = set(deps.values())
+    jobs = sorted([*sources, *(("cell", c) for c in cells)], key=lambda j: (j not in needed, -j[1].npcs))
+    root = str(Path(runs_dir).resolve())
+    call = lambda j: ((prepare_source, (world, sources[j], root, overrides, test_episodes)) if j[0] == "source"
+                      else (run_cell, (world, j[1], root, overrides, test_episodes)))
     results: dict[Cell, dict] = {}
     bar = tqdm(total=len(cells), disable=not progress, unit="run", desc=f"{_short(world)} grid")
 
-    def done(c: Cell, r: dict) -> None:
+    def done(j: tuple, r: dict) -> None:
+        if j[0] != "cell":
+            return
+        c = j[1]
         results[c] = r
         bar.set_postfix_str(f"last: {c.method} n{c.npcs} s{c.seed} player {r['player_failure_pct']:.1f}%")
         bar.update(1)
 
     if ray_address is not None:
-        for c, r in _run_on_ray(order, args, workers, ray_address):
-            done(c, r)
+        backend = _RayJobs(workers, ray_address)
     elif workers <= 1:
-        for c in order:
-            done(c, run_cell(*args(c)))
+        backend = _SerialJobs()
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futs = {pool.submit(run_cell, *args(c)): c for c in order}
-            for f in as_completed(futs):
-                done(futs[f], f.result())
+        backend = _PoolJobs(workers)
+    with backend:
+        waiting, finished = list(jobs), set()
+        while waiting or backend.running:
+            for j in [j for j in waiting if deps.get(j) is None or deps[j] in finished]:
+                waiting.remove(j)
+                backend.submit(j, *call(j))
+            j, r = backend.next_done()
+            finished.add(j)
+            done(j, r)
     bar.close()
     return results
 
 
-def _run_on_ray(cells: list[Cell], args, workers: int, address: str):
-    """Ray tasks, one CPU each. On a cluster the run folders must be on a shared filesystem."""
-    try:
-        import ray
-    except ImportError:
-        from failmaker.errors import ConfigError
+class _SerialJobs:
+    """Jobs run one after another, in this process."""
 
-        raise ConfigError("--ray needs Ray: pip install -e '.[ray]'") from None
-    started = not ray.is_initialized()
-    if started:
-        if address == "local":
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-        else:
-            ray.init(address=address, include_dashboard=False, log_to_driver=False)
-    try:
-        task = ray.remote(num_cpus=1)(run_cell)
-        pending = {task.remote(*args(c)): c for c in cells}
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            for ref in ready:
-                yield pending.pop(ref), ray.get(ref)
-    finally:
-        if started:
-            ray.shutdown()
+    def __init__(self):
+        self.running: list = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def submit(self, job, fn, args) -> None:
+        self.running.append((job, fn, args))
+
+    def next_done(self):
+        job, fn, args = self.running.pop(0)
+        return job, fn(*args)
+
+
+class _PoolJobs(_SerialJobs):
+    """Jobs on a local process pool, one core per worker."""
+
+    def __init__(self, workers: int):
+        self.pool = ProcessPoolExecutor(max_workers=workers)
+        self.futures: dict = {}
+
+    @property
+    def running(self):
+        return self.futures
+
+    def __exit__(self, *exc):
+        self.pool.shutdown(cancel_futures=True)
+        return False
+
+    def submit(self, job, fn, args) -> None:
+        self.futures[self.pool.submit(fn, *args)] = job
+
+    def next_done(self):
+        f = next(as_completed(self.futures))
+        return self.futures.pop(f), f.result()
+
+
+class _RayJobs(_PoolJobs):
+    """Ray tasks, one CPU each. On a cluster the run folders must be on a shared filesystem."""
+
+    def __init__(self, workers: int, address: str):
+        try:
+            import ray
+        except ImportError:
+            raise ConfigError("--ray needs Ray: pip install -e '.[ray]'") from None
+        self.ray, self.futures = ray, {}
+        self.started = not ray.is_initialized()
+        if self.started:
+            if address == "local":
+                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+            else:
+                ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        self.tasks: dict = {}
+
+    def __exit__(self, *exc):
+        if self.started:
+            self.ray.shutdown()
+        return False
+
+    def submit(self, job, fn, args) -> None:
+        if fn not in self.tasks:
+            self.tasks[fn] = self.ray.remote(num_cpus=1)(fn)
+        self.futures[self.tasks[fn].remote(*args)] = job
+
+    def next_done(self):
+        ready, _ = self.ray.wait(list(self.futures), num_returns=1)
+        return self.futures.pop(ready[0]), self.ray.get(ready[0])
 
 
 def _ms(values: list[float]) -> dict[str, float]:
@@ -293,6 +354,10 @@ def sweep(world: str, methods: list[str], npcs: list[int], seeds: list[int], out
         "seeds": seeds, "test_episodes": test_episodes,
         "train_config": {k: v for k, v in example.items() if k not in ("method", "seed", "npcs")},
     }
+    for n in npcs[1:]:  # what changes with N (K; a warm start's knobs)
+        other = TrainConfig(world=world, npcs=n, **overrides).to_dict()
+        meta.setdefault("train_config_by_n", {})[f"N={n}"] = {
+            k: v for k, v in other.items() if k not in ("method", "seed", "npcs") and v != example[k]}
     worlds = {}
     for n in npcs:
         cfg_path = runs_dir / Cell(methods[0], n, seeds[0]).folder(world) / "config.json"
@@ -315,7 +380,8 @@ def sweep(world: str, methods: list[str], npcs: list[int], seeds: list[int], out
         f"- command: `{meta['command']}`",
         f"- date: {meta['date']}; {timing}; training compute {train_s / 60:.1f} min summed over runs",
         f"- seeds: {seeds}; {test_episodes} test episodes per run (deterministic NPC policies, test seed 2019)",
-        f"- training config (all methods): `{_compact(meta['train_config'])}`",
+        f"- training config (all methods{f', N={npcs[0]}' if len(npcs) > 1 else ''}): `{_compact(meta['train_config'])}`",
+        *[f"- training config {k}: as N={npcs[0]} but `{_compact(v)}`" for k, v in meta.get("train_config_by_n", {}).items()],
         *[f"- world {k}: `{_compact(v)}`" for k, v in worlds.items()],
         "- choices the paper leaves open are listed in docs/method.md",
     ])

@@ -212,9 +212,19 @@ class Trainer:
         cfg = self.cfg
         warm = None
         if cfg.warm_start and self.episode == 0:  # checked before the run folder is written
-            from failmaker.warm_start import source_actors
+            from failmaker.warm_start import N1, check_world, source_actors, source_config, source_path
 
-            warm = source_actors(cfg, self.world)
+            check_world(cfg, self.world)
+            path = source_path(cfg, self.out)
+            if cfg.warm_start == N1:
+                if self.progress:
+                    tqdm.write(f"warm start: first the one-NPC run {path}")
+                try:
+                    finish_run(source_config(cfg), path, self.progress)
+                except ConfigError as exc:
+                    raise ConfigError(f"warm_start 'n1' (the one-NPC run {path}): {exc}; or pass --warm-start '' "
+                                      "to start cold") from None
+            warm = source_actors(cfg, self.world, path)
         if self.out is not None and self.episode == 0 and not self._resumed:
             self._prepare_out()
         start = time.perf_counter() - self._wall_before
@@ -382,6 +392,34 @@ def curve_csv(curve: list[dict], n: int) -> str:
         w.writerow({**r, "player_fail_rate_100": f"{100 * (cp[j + 1] - cp[lo]) / span:.2f}",
                     "npc_fail_rate_100": f"{100 * (cq[j + 1] - cq[lo]) / span:.2f}"})
     return buf.getvalue()
+
+
+def check_same_config(out: Path, want: TrainConfig) -> None:
+    """A grid re-run reuses or resumes a cell only if it holds the same training config and world."""
+    from failmaker.envs import make_world
+
+    have = TrainConfig.from_run(out)
+    strip = lambda d: {k: v for k, v in d.items() if k != "world_config"}
+    world = lambda c: make_world(c.world, c.npcs, c.world_config).cfg.to_dict()
+    a, b = strip(have.to_dict()), strip(want.to_dict())
+    diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+    wa, wb = world(have), world(want)
+    diff += sorted(f"world.{k}" for k in set(wa) | set(wb) if wa.get(k) != wb.get(k))
+    if diff:
+        raise ConfigError(f"{out} holds a run of another configuration ({', '.join(diff[:6])}"
+                          f"{', ...' if len(diff) > 6 else ''} differ); pass another --out (nothing was overwritten)")
+
+
+def finish_run(cfg: TrainConfig, out: Path, progress: bool = True) -> None:
+    """Make `out` a finished run of cfg: train it, go on from its last checkpoint if it was killed,
+    or keep it if it is finished (a run of another config there: ConfigError, nothing overwritten)."""
+    out = Path(out)
+    if (out / "config.json").exists():
+        check_same_config(out, cfg)
+    if (out / "checkpoints" / "final.pt").exists():
+        return
+    trainer = Trainer.resume(out, progress) if (out / "config.json").exists() else Trainer(cfg, out, progress)
+    trainer.train()
 
 
 def train(cfg: TrainConfig, out: Path | None = None, progress: bool = True) -> Trainer:

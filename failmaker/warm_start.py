@@ -17,8 +17,30 @@ from failmaker.config import TrainConfig
 from failmaker.errors import CheckpointError, ConfigError
 
 
-def source_path(cfg: TrainConfig) -> Path:
-    """cfg.warm_start with "{seed}" and "{method}" filled in (a sweep: one source per cell)."""
+N1 = "n1"  # warm_start: this configuration's one-NPC run, next to the run folder
+
+
+def source_config(cfg: TrainConfig) -> TrainConfig:
+    """The configuration of warm_start "n1"'s source: this one with one NPC, no warm start, and the
+    fine-tuning knobs at their cold defaults where they hold the warm ones."""
+    from failmaker.config import WARM_KNOBS
+    from failmaker.envs.registry import world_spec
+
+    warm = world_spec(cfg.world).train_defaults.get("warm", {})
+    d = {**cfg.to_dict(), "npcs": 1, "K": None, "warm_start": ""}
+    for k in WARM_KNOBS:
+        if k in warm and d[k] == warm[k]:
+            d[k] = None
+    return TrainConfig.from_dict(d)
+
+
+def source_path(cfg: TrainConfig, out: Path | None = None) -> Path:
+    """cfg.warm_start with "{seed}" and "{method}" filled in (a sweep: one source per cell); "n1":
+    the one-NPC run's folder next to `out`, named as `failmaker train` and the grids name runs."""
+    if cfg.warm_start == N1:
+        if out is None:
+            raise ConfigError("warm_start 'n1' trains its source next to the run folder: the run needs one")
+        return Path(out).parent / Path(source_config(cfg).default_out()).name
     try:
         return Path(cfg.warm_start.format(seed=cfg.seed, method=cfg.method))
     except (KeyError, IndexError, ValueError) as exc:
@@ -26,16 +48,20 @@ def source_path(cfg: TrainConfig) -> Path:
                           f"({exc})") from None
 
 
-def source_actors(cfg: TrainConfig, world) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+def check_world(cfg: TrainConfig, world) -> None:
+    if not getattr(world, "npc_obs_grows", False):
+        raise ConfigError(f"warm_start {cfg.warm_start}: the {cfg.world} world does not declare that an NPC's "
+                          "observation with more NPCs begins with its one-NPC observation (World.npc_obs_grows), "
+                          "which warm starts need")
+
+
+def source_actors(cfg: TrainConfig, world, path: Path) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
     """The source run's delivered actors (weights, biases per layer, stacked over its NPCs), checked."""
     from failmaker.envs import make_world
     from failmaker.io import load_checkpoint
 
-    path = source_path(cfg)
     where = f"warm_start {path}"
-    if not getattr(world, "npc_obs_grows", False):
-        raise ConfigError(f"{where}: the {cfg.world} world does not declare that an NPC's observation with more "
-                          "NPCs begins with its one-NPC observation (World.npc_obs_grows), which warm starts need")
+    check_world(cfg, world)
     if not (path / "config.json").is_file():
         raise ConfigError(f"{where}: not a run folder (no config.json)")
     src = TrainConfig.from_run(path)

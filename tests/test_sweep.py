@@ -41,6 +41,24 @@ def test_sweep_resumes_a_broken_cell_and_skips_finished_ones(tmp_path):
     assert f"{res['meta']['date']}, wall time" in (out / "table1.md").read_text()
 
 
+def test_a_warm_started_grid_trains_each_one_npc_source_first(tmp_path):
+    over = {**TINY, "warm_start": "n1"}
+    res = sweep("particle", ["good"], [2], [0, 1], tmp_path / "g", workers=2, overrides=over, progress=False,
+                test_episodes=10)
+    runs = tmp_path / "g" / "runs"
+    assert list(res["table"]) == ["N=2"]  # the sources are trained, not tabulated
+    for s in (0, 1):
+        assert TrainConfig.from_run(runs / f"particle-good-n1-s{s}").npcs == 1
+        summary = json.loads((runs / f"particle-good-n2-s{s}" / "train_summary.json").read_text())
+        assert summary["validation_scores"][0][0] == 0  # warm-started: the started policy was validated
+    # with N = 1 in the grid, its cell is the source: nothing is trained twice
+    both = sweep("particle", ["good"], [1, 2], [0], tmp_path / "h", workers=1, overrides=over, progress=False,
+                 test_episodes=10)
+    assert sorted(p.name for p in (tmp_path / "h" / "runs").iterdir()) == ["particle-good-n1-s0", "particle-good-n2-s0"]
+    assert both["meta"]["train_config_by_n"]["N=2"] == {"K": 2, "warm_start": "n1"}
+    assert 'training config N=2: as N=1 but `{"K": 2, "warm_start": "n1"}`' in (tmp_path / "h" / "table1.md").read_text()
+
+
 def test_sweep_runs_a_grid_on_a_local_ray_instance(tmp_path):
     res = sweep("particle", ["good", "p-adv"], [1], [0, 1], tmp_path / "g", workers=2, overrides=TINY,
                 progress=False, test_episodes=20, ray_address="local")

@@ -31,7 +31,7 @@ def test_every_npc_starts_as_the_source_npc_with_the_others_unseen(source):
 
     cfg = TrainConfig(method="failmaker", npcs=3, seed=1, warm_start=str(source / "n1-s{seed}"), **TINY)
     t = Trainer(cfg, None, progress=False)
-    t.agent.warm_start_actors(*source_actors(cfg, t.world))
+    t.agent.warm_start_actors(*source_actors(cfg, t.world, source_path(cfg)))
     src = Run.load(source / "n1-s1")  # {seed} is this run's seed
     assert source_path(TrainConfig(method="good", seed=4, warm_start="x/{method}-s{seed}")).as_posix() == "x/good-s4"
     obs = np.random.default_rng(0).normal(size=(7, 3, t.world.npc_obs_dim))  # whatever the other NPCs do
@@ -128,3 +128,41 @@ def test_actor_anchor_holds_a_warm_start_near_the_started_policy(source):
         return np.abs(t.agent.act(o) - a0).mean()
 
     assert drift(100.0) < 0.5 * drift(0.0)
+
+
+def test_n1_trains_the_one_npc_run_first_next_to_the_run_and_reuses_it(tmp_path):
+    sel = dict(select_every=32, select_episodes=8)
+    cfg = TrainConfig(method="failmaker", npcs=2, warm_start="n1", **sel, **TINY)
+    summary = Trainer(cfg, tmp_path / "exp" / "mine", progress=False).train()
+    src = tmp_path / "exp" / "particle-failmaker-n1-s0"  # where `failmaker train --npcs 1` would write it
+    train = lambda c: {k: v for k, v in c.to_dict().items() if k != "world_config"}  # (saved: every world option)
+    assert train(TrainConfig.from_run(src)) == train(TrainConfig(method="failmaker", npcs=1, **sel, **TINY))
+    assert summary["validation_scores"][0][0] == 0  # the started policy was validated: it was warm-started
+    stamp = (src / "checkpoints" / "final.pt").stat().st_mtime_ns
+    Trainer(cfg, tmp_path / "exp" / "again", progress=False).train()  # a second run reuses the source
+    assert (src / "checkpoints" / "final.pt").stat().st_mtime_ns == stamp
+    assert (tmp_path / "exp" / "again" / "curve.csv").read_text() == (tmp_path / "exp" / "mine" / "curve.csv").read_text()
+    other = TrainConfig(method="failmaker", npcs=2, warm_start="n1", alpha=5.0, **sel, **TINY)
+    with pytest.raises(ConfigError, match="warm_start 'n1'.*another configuration .*alpha"):
+        Trainer(other, tmp_path / "exp" / "other", progress=False).train()
+    assert not (tmp_path / "exp" / "other" / "config.json").exists()
+    assert (src / "checkpoints" / "final.pt").stat().st_mtime_ns == stamp  # nothing overwritten
+    with pytest.raises(ConfigError, match="needs one"):
+        Trainer(cfg, None, progress=False).train()
+
+
+def test_driving_warm_starts_two_npcs_from_one_by_default_and_the_paper_preset_does_not():
+    from failmaker.config import preset
+    from failmaker.warm_start import source_config
+
+    d2, d1 = TrainConfig(world="driving", npcs=2), TrainConfig(world="driving", npcs=1)
+    assert (d2.warm_start, d2.actor_delay, d2.actor_anchor) == ("n1", 1000, 0.1)
+    assert (d1.warm_start, d1.actor_delay, d1.actor_anchor) == ("", 0, 0.0)
+    assert source_config(d2).digest() == d1.digest()  # the source is the default one-NPC run
+    paper = TrainConfig(world="driving", npcs=2, **preset("paper", "driving"))
+    assert (paper.warm_start, paper.actor_delay, paper.actor_anchor) == ("", 0, 0.0)
+    assert TrainConfig(world="particle", npcs=3).warm_start == ""  # particle policies do not transfer
+    cold = TrainConfig(world="driving", npcs=2, warm_start="")
+    assert (cold.actor_delay, cold.actor_anchor) == (0, 0.0)
+    mine = TrainConfig(world="driving", npcs=2, actor_anchor=0.5)  # a user's value holds for the source too
+    assert mine.actor_anchor == 0.5 and source_config(mine).actor_anchor == 0.5
