@@ -443,6 +443,8 @@ def sweep(
     seeds: List[int] = typer.Option([0], help="Seeds, e.g. --seeds 0 1 2 3 4."),
     episodes: Optional[int] = typer.Option(None, help="Override the training budget."),
     out: Path = typer.Option(..., help="Folder for table1.md, table1.json, figure3.png and runs/."),
+    runs: Optional[Path] = typer.Option(None, help="Run folders (default: OUT/runs); another grid's folder reuses "
+                                        "its finished cells and one-NPC warm-start sources of the same configuration."),
     workers: int = typer.Option(os.cpu_count() or 1, help="Parallel training processes (or Ray CPUs)."),
     ray: Optional[str] = typer.Option(None, help=_RAY_HELP),
     test_episodes: int = typer.Option(1000),
@@ -454,7 +456,7 @@ def sweep(
     quiet: bool = typer.Option(False),
 ) -> None:
     """Train and evaluate any grid of methods x NPC counts x seeds; re-runs skip finished cells and resume broken ones."""
-    _grid(world, methods, npcs, seeds, episodes, out, None, workers, ray, test_episodes, quiet, device, precision,
+    _grid(world, methods, npcs, seeds, episodes, out, runs, workers, ray, test_episodes, quiet, device, precision,
           world_opt, config, preset)
 
 

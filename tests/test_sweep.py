@@ -78,6 +78,13 @@ def test_sweep_cli_with_several_values_per_option(tmp_path):
     assert res.returncode == 0, res.stderr
     table = json.loads((out / "table1.json").read_text())["table"]
     assert set(table) == {"N=1", "N=2"} and table["N=2"]["good"]["seeds"] == [0, 1]
+    again = subprocess.run([sys.executable, "-m", "failmaker.cli", "sweep", "--npcs", "1", "--methods", "good",
+                            "--seeds", "0", "1", "--episodes", "32", "--test-episodes", "10", "--workers", "1",
+                            "--out", str(tmp_path / "t"), "--runs", str(out / "runs"), "--quiet"],
+                           capture_output=True, text=True, timeout=600)  # another grid's run folders: reused
+    assert again.returncode == 0, again.stderr
+    assert json.loads((tmp_path / "t" / "table1.json").read_text())["meta"]["cells_reused"] == 2
+    assert not (tmp_path / "t" / "runs").exists()
     bad = subprocess.run([sys.executable, "-m", "failmaker.cli", "sweep", "--methods", "nope", "--out", str(out)],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "unknown method" in bad.stderr
