@@ -55,7 +55,7 @@ def env_steps_per_s(batch: int, npcs: int = 1, seconds: float = 2.0) -> dict[str
 def update_ms(world: str, npcs: int, batch_size: int = 1024, reps: int = 40) -> dict[str, float]:
     """Median ms of one MADDPG update in fp32 and in bf16 on the same minibatch, the two
     alternating call by call so that both see the same machine."""
-    t = Trainer(TrainConfig(world=world, npcs=npcs, batch_size=batch_size, episodes=10**6, precision="fp32"),
+    t = Trainer(TrainConfig(world=world, npcs=npcs, batch_size=batch_size, episodes=10**6, precision="fp32", warm_start=""),
                 None, progress=False)
     while len(t.buffer) < 4 * batch_size:
         t.run_round(32)
@@ -77,7 +77,9 @@ def training(world: str, npcs: int, precision: str, episodes: int | None = None,
     """Wall time of one default FailMaker training and the test failure % it reaches."""
     from failmaker.evaluate import Run, metrics, run_test_episodes
 
-    cfg = TrainConfig(world=world, npcs=npcs, seed=seed, precision=precision, **({"episodes": episodes} if episodes else {}))
+    # the training loop alone, started cold (a default driving run with N >= 2 first trains its N = 1 source)
+    cfg = TrainConfig(world=world, npcs=npcs, seed=seed, precision=precision, warm_start="",
+                      **({"episodes": episodes} if episodes else {}))
     t = Trainer(cfg, None, progress=False)
     start = time.perf_counter()
     t.train()

@@ -75,7 +75,7 @@ def highway_env_steps_per_s(npcs: int = 2, seconds: float = 3.0) -> float:
 
 
 def training(npcs: int = 2, seed: int = 0, episodes: int = 0, precision: str = "auto") -> dict:
-    cfg = TrainConfig(world="driving", npcs=npcs, method="failmaker", seed=seed, episodes=episodes, precision=precision)
+    cfg = TrainConfig(world="driving", npcs=npcs, method="failmaker", seed=seed, episodes=episodes, precision=precision, warm_start="")
     tr = Trainer(cfg, None, progress=False)
     start = time.perf_counter()
     tr.train()
