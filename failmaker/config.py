@@ -47,7 +47,7 @@ FALLBACK_TRAIN = {"episodes": 5000, "hidden": (64, 64)}
 PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "keep", "noise_correlation": 0.0,
                "select_every": 0, "select_npc_penalty": 0.0, "player_failure_end": "terminal",
                "actor_anchor": 0.0, "share_actor": False, "twin_critics": False, "target_noise": 0.0,
-               "revert_below": 0.0, "warm_start": "", "actor_delay": 0}
+               "revert_below": 0.0, "warm_start": "", "actor_delay": 0, "psrbp_mode": "paper"}
 # the knobs of fine-tuning a warm start: a world's train_defaults["warm"] gives their defaults
 # for a warm-started run (a cold run keeps the plain defaults); warm_start "n1" trains its
 # source with them at the cold defaults
@@ -175,6 +175,11 @@ class TrainConfig:
     eta_after: float = knob(0.25, help="PS-RBP share of a minibatch from D+ from eta_switch episodes on.", range=UNIT)
     eta_switch: int = knob(2500, help="Episode at which the PS-RBP share changes from eta_before to eta_after.",
                            range=NON_NEGATIVE)
+    psrbp_mode: str | None = knob(
+        None, help="PS-RBP's minibatch: 'paper' (a share eta of it from D+, the episodes the player survived, "
+        "whatever the buffers hold) or 'toward_failures' (at most D+'s share of the stored rows: the partition "
+        "only raises the share of failures, and once failures are the common case samples uniformly) "
+        + _THE_WORLDS.format("paper") + ".", choices=("paper", "toward_failures"))
     lr: float = knob(0.01, help="Learning rate (Adam) of actors and critics.", range=POSITIVE)
     actor_lr: float = knob(0.0, help="The actors' learning rate when it differs from the critics' (0: lr, as in "
                            "the paper); a slower actor follows a critic that has caught up with it.",

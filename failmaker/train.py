@@ -90,7 +90,8 @@ class Trainer:
         # the one place that knows which buffer the method uses; the rest calls BaseBuffer
         self.buffer: BaseBuffer = (
             PartitionedBuffer(cap, *dims, share_plus=partial(eta, before=cfg.eta_before, after=cfg.eta_after,
-                                                             switch=cfg.eta_switch))
+                                                             switch=cfg.eta_switch),
+                              toward_failures=cfg.psrbp_mode == "toward_failures")
             if cfg.spec.psrbp else ReplayBuffer(cap, *dims))
         self.episode = 0
         self.updates = 0

@@ -92,6 +92,23 @@ def test_psrbp_mixes_d_plus_and_d_minus_at_eta_of_the_episode():
     assert (custom.sample(rng, 64, episode=0)["x"][:, 0] == 1.0).sum() == 48
 
 
+def test_psrbp_toward_failures_never_over_samples_successes():
+    rng = np.random.default_rng(2)
+    common = PartitionedBuffer(1000, 3, 2, 4, toward_failures=True)  # failures are the common case
+    common.add(rows(20, 1.0), failed=False)
+    common.add(rows(180, -1.0), failed=True)
+    x = common.sample(rng, 100, episode=0)["x"][:, 0]  # eta 0.5, but D+ is 10 % of the rows
+    assert (x == 1.0).sum() == 10 and (x == -1.0).sum() == 90
+    paper = PartitionedBuffer(1000, 3, 2, 4)
+    paper.add(rows(20, 1.0), failed=False)
+    paper.add(rows(180, -1.0), failed=True)
+    assert (paper.sample(rng, 100, episode=0)["x"][:, 0] == 1.0).sum() == 50
+    rare = PartitionedBuffer(1000, 3, 2, 4, toward_failures=True)  # failures rare: the paper's mix
+    rare.add(rows(180, 1.0), failed=False)
+    rare.add(rows(20, -1.0), failed=True)
+    assert (rare.sample(rng, 100, episode=0)["x"][:, 0] == 1.0).sum() == 50
+
+
 def test_psrbp_add_routes_rows_by_their_own_flag_keeping_order():
     buf = PartitionedBuffer(100, 3, 2, 4)
     failed = np.array([True, False, False, True, False])
