@@ -84,11 +84,21 @@ def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], 
 
     cells = [Cell(m, n, s) for n in npcs for m in methods for s in seeds]
     deps: dict[tuple, tuple] = {}  # job -> the job it waits for; a job: ("cell" | "source", Cell)
+    make = lambda c: TrainConfig(world=world, method=c.method, npcs=c.npcs, seed=c.seed, **overrides)
     for c in cells:
-        if c.npcs > 1 and TrainConfig(world=world, method=c.method, npcs=c.npcs, seed=c.seed,
-                                      **overrides).warm_start == "n1":
+        if c.npcs > 1 and make(c).warm_start == "n1":
             src = Cell(c.method, 1, c.seed)
             deps[("cell", c)] = ("cell", src) if src in cells else ("source", src)
+            if src in cells:  # the grid's N=1 cell must be the source run: say so before anything trains
+                from failmaker.warm_start import source_config
+
+                want, have = source_config(make(c)).to_dict(), make(src).to_dict()
+                if want != have:
+                    differ = sorted(k for k in want if want[k] != have.get(k))
+                    raise ConfigError(f"warm_start 'n1': the grid's N=1 cells are not the N={c.npcs} cells' sources "
+                                      f"({', '.join(differ)} differ; a source trains with actor_delay and "
+                                      "actor_anchor at their cold defaults where they hold the warm ones); pass "
+                                      "other values, or warm_start=\"\" for a cold grid")
     sources = {d: c for (_, c), d in deps.items() if d[0] == "source"}  # one N >= 2 cell per source job
     # what others wait for first, then longest first (more NPCs cost more per update)
     needed = set(deps.values())

@@ -59,6 +59,14 @@ def test_a_warm_started_grid_trains_each_one_npc_source_first(tmp_path):
     assert 'training config N=2: as N=1 but `{"K": 2, "warm_start": "n1"}`' in (tmp_path / "h" / "table1.md").read_text()
 
 
+def test_a_grid_whose_n1_cells_cannot_be_the_sources_is_refused_before_training(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "failmaker.cli", "sweep", "--world", "driving", "--npcs", "1", "2",
+                        "--methods", "good", "--episodes", "32", "--out", str(tmp_path / "g"), "--quiet",
+                        "--config", "actor_anchor=0.1"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "actor_anchor" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "g").exists()
+
+
 def test_sweep_runs_a_grid_on_a_local_ray_instance(tmp_path):
     res = sweep("particle", ["good", "p-adv"], [1], [0, 1], tmp_path / "g", workers=2, overrides=TINY,
                 progress=False, test_episodes=20, ray_address="local")
