@@ -52,6 +52,7 @@ PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "ke
 # for a warm-started run (a cold run keeps the plain defaults); warm_start "n1" trains its
 # source with them at the cold defaults
 WARM_KNOBS = ("actor_delay", "actor_anchor")
+WARM_N1 = "n1"  # warm_start: this configuration's one-NPC run, next to the run folder
 
 
 # Named configurations (`--preset`). "paper": every knob at the value the paper gives or
@@ -284,7 +285,7 @@ class TrainConfig:
         defaults = {**FALLBACK_TRAIN, **world_spec(self.world).train_defaults}
         if self.warm_start is None:
             self.warm_start = defaults.get("warm_start", "")
-        if self.warm_start == "n1" and self.npcs == 1:
+        if self.warm_start == WARM_N1 and self.npcs == 1:
             self.warm_start = ""  # a one-NPC run is its own source
         if self.warm_start:  # a warm-started run: its fine-tuning knobs' defaults
             defaults = {**defaults, **{k: v for k, v in defaults.get("warm", {}).items() if k in WARM_KNOBS}}

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from failmaker.config import METHOD_LABELS, METHODS, TrainConfig
+from failmaker.config import METHOD_LABELS, METHODS, WARM_N1, TrainConfig
 from failmaker.errors import ConfigError
 from failmaker.io import read_json, write_bytes, write_json, write_text
 
@@ -86,15 +86,16 @@ def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], 
     deps: dict[tuple, tuple] = {}  # job -> the job it waits for; a job: ("cell" | "source", Cell)
     make = lambda c: TrainConfig(world=world, method=c.method, npcs=c.npcs, seed=c.seed, **overrides)
     for c in cells:
-        if c.npcs > 1 and make(c).warm_start == "n1":
+        cfg = make(c) if c.npcs > 1 else None
+        if cfg is not None and cfg.warm_start == WARM_N1:
             src = Cell(c.method, 1, c.seed)
             deps[("cell", c)] = ("cell", src) if src in cells else ("source", src)
             if src in cells:  # the grid's N=1 cell must be the source run: say so before anything trains
+                from failmaker.train import config_differences
                 from failmaker.warm_start import source_config
 
-                want, have = source_config(make(c)).to_dict(), make(src).to_dict()
-                if want != have:
-                    differ = sorted(k for k in want if want[k] != have.get(k))
+                differ = config_differences(make(src), source_config(cfg))
+                if differ:
                     raise ConfigError(f"warm_start 'n1': the grid's N=1 cells are not the N={c.npcs} cells' sources "
                                       f"({', '.join(differ)} differ; a source trains with actor_delay and "
                                       "actor_anchor at their cold defaults where they hold the warm ones); pass "

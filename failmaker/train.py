@@ -213,11 +213,12 @@ class Trainer:
         cfg = self.cfg
         warm = None
         if cfg.warm_start and self.episode == 0:  # checked before the run folder is written
-            from failmaker.warm_start import N1, check_world, source_actors, source_config, source_path
+            from failmaker.config import WARM_N1
+            from failmaker.warm_start import check_world, source_actors, source_config, source_path
 
             check_world(cfg, self.world)
             path = source_path(cfg, self.out)
-            if cfg.warm_start == N1:
+            if cfg.warm_start == WARM_N1:
                 if self.progress:
                     tqdm.write(f"warm start: first the one-NPC run {path}")
                 try:
@@ -395,17 +396,19 @@ def curve_csv(curve: list[dict], n: int) -> str:
     return buf.getvalue()
 
 
-def check_same_config(out: Path, want: TrainConfig) -> None:
-    """A grid re-run reuses or resumes a cell only if it holds the same training config and world."""
-    from failmaker.envs import make_world
-
-    have = TrainConfig.from_run(out)
+def config_differences(have: TrainConfig, want: TrainConfig) -> list[str]:
+    """The training options, then the world options ("world.KEY", as resolved), on which two configs differ."""
     strip = lambda d: {k: v for k, v in d.items() if k != "world_config"}
     world = lambda c: make_world(c.world, c.npcs, c.world_config).cfg.to_dict()
     a, b = strip(have.to_dict()), strip(want.to_dict())
     diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
     wa, wb = world(have), world(want)
-    diff += sorted(f"world.{k}" for k in set(wa) | set(wb) if wa.get(k) != wb.get(k))
+    return diff + sorted(f"world.{k}" for k in set(wa) | set(wb) if wa.get(k) != wb.get(k))
+
+
+def check_same_config(out: Path, want: TrainConfig) -> None:
+    """A grid re-run reuses or resumes a cell only if it holds the same training config and world."""
+    diff = config_differences(TrainConfig.from_run(out), want)
     if diff:
         raise ConfigError(f"{out} holds a run of another configuration ({', '.join(diff[:6])}"
                           f"{', ...' if len(diff) > 6 else ''} differ); pass another --out (nothing was overwritten)")

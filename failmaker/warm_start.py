@@ -13,11 +13,8 @@ from pathlib import Path
 
 import torch
 
-from failmaker.config import TrainConfig
+from failmaker.config import WARM_N1, TrainConfig
 from failmaker.errors import CheckpointError, ConfigError
-
-
-N1 = "n1"  # warm_start: this configuration's one-NPC run, next to the run folder
 
 
 def source_config(cfg: TrainConfig) -> TrainConfig:
@@ -37,7 +34,7 @@ def source_config(cfg: TrainConfig) -> TrainConfig:
 def source_path(cfg: TrainConfig, out: Path | None = None) -> Path:
     """cfg.warm_start with "{seed}" and "{method}" filled in (a sweep: one source per cell); "n1":
     the one-NPC run's folder next to `out`, named as `failmaker train` and the grids name runs."""
-    if cfg.warm_start == N1:
+    if cfg.warm_start == WARM_N1:
         if out is None:
             raise ConfigError("warm_start 'n1' trains its source next to the run folder: the run needs one")
         return Path(out).parent / Path(source_config(cfg).default_out()).name
