@@ -49,3 +49,19 @@ def crash_at(trainer, episode):
         return real(n)
 
     trainer.run_round = crash
+
+
+def full_and_crashed(cfg, root, episode):
+    """An uninterrupted run of cfg in root/full and the same run killed at `episode` (crash_at) in
+    root/broken; returns the finished Trainer and the broken run's folder."""
+    import pytest
+
+    from failmaker.train import Trainer
+
+    full = Trainer(cfg, root / "full", progress=False)
+    full.train()
+    broken = Trainer(cfg, root / "broken", progress=False)
+    crash_at(broken, episode)
+    with pytest.raises(KeyboardInterrupt):
+        broken.train()
+    return full, root / "broken"

@@ -11,7 +11,7 @@ from failmaker.config import TrainConfig
 from failmaker.errors import CheckpointError
 from failmaker.io import load_checkpoint
 from failmaker.train import Trainer
-from tests.helpers import crash_at
+from tests.helpers import full_and_crashed
 
 CFG = dict(episodes=256, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16), checkpoint_every=64)
 
@@ -25,13 +25,8 @@ def same_agent(a, b):
 @pytest.mark.parametrize("method,npcs,crash_episode", [("failmaker", 2, 160), ("p-adv", 1, 128)])
 def test_resume_continues_exactly_as_an_uninterrupted_run(tmp_path, method, npcs, crash_episode):
     cfg = TrainConfig(method=method, npcs=npcs, **CFG)
-    full = Trainer(cfg, tmp_path / "full", progress=False)
-    full.train()
-    broken = Trainer(cfg, tmp_path / "broken", progress=False)
-    crash_at(broken, crash_episode)
-    with pytest.raises(KeyboardInterrupt):
-        broken.train()
-    resumed = Trainer.resume(tmp_path / "broken", progress=False)
+    full, broken = full_and_crashed(cfg, tmp_path, crash_episode)
+    resumed = Trainer.resume(broken, progress=False)
     assert resumed.episode == 128  # the last checkpoint before the crash
     resumed.train()
     assert resumed.curve == full.curve
@@ -99,13 +94,8 @@ def test_tampered_or_truncated_checkpoint_is_refused(tmp_path):
 
 def test_resume_keeps_the_best_validated_policy(tmp_path):
     cfg = TrainConfig(method="failmaker", select_every=32, select_episodes=8, **CFG)
-    full = Trainer(cfg, tmp_path / "full", progress=False)
-    full.train()
-    broken = Trainer(cfg, tmp_path / "broken", progress=False)
-    crash_at(broken, 160)
-    with pytest.raises(KeyboardInterrupt):
-        broken.train()
-    resumed = Trainer.resume(tmp_path / "broken", progress=False)
+    full, broken = full_and_crashed(cfg, tmp_path, 160)
+    resumed = Trainer.resume(broken, progress=False)
     assert resumed.selected is not None and resumed.selected["episode"] <= 128
     resumed.train()
     assert (resumed.selected["episode"], resumed.selected["score"]) == (full.selected["episode"], full.selected["score"])
@@ -115,14 +105,9 @@ def test_resume_keeps_the_best_validated_policy(tmp_path):
 
 def test_resume_with_reverts_continues_exactly(tmp_path):
     cfg = TrainConfig(method="failmaker", select_every=32, select_episodes=8, revert_below=1e-6, **CFG)
-    full = Trainer(cfg, tmp_path / "full", progress=False)
-    full.train()
+    full, broken = full_and_crashed(cfg, tmp_path, 160)
     assert full.reverts  # a tiny margin: any worse validation goes back
-    broken = Trainer(cfg, tmp_path / "broken", progress=False)
-    crash_at(broken, 160)
-    with pytest.raises(KeyboardInterrupt):
-        broken.train()
-    resumed = Trainer.resume(tmp_path / "broken", progress=False)
+    resumed = Trainer.resume(broken, progress=False)
     resumed.train()
     assert resumed.reverts == full.reverts and resumed.validations == full.validations
     assert resumed.curve == full.curve and same_agent(resumed, full)

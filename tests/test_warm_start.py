@@ -11,7 +11,7 @@ import torch
 from failmaker.config import TrainConfig
 from failmaker.errors import ConfigError
 from failmaker.train import Trainer
-from tests.helpers import crash_at
+from tests.helpers import full_and_crashed
 
 TINY = dict(episodes=64, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16), checkpoint_every=32)
 
@@ -87,14 +87,9 @@ def test_a_warm_started_run_resumes_exactly_without_its_source(source, tmp_path)
     shutil.copytree(source / "n1-s0", tmp_path / "src")
     cfg = TrainConfig(method="failmaker", npcs=2, warm_start=str(tmp_path / "src"), select_every=32, select_episodes=8,
                       **{**TINY, "episodes": 96})
-    full = Trainer(cfg, tmp_path / "full", progress=False)
-    full.train()
-    broken = Trainer(cfg, tmp_path / "broken", progress=False)
-    crash_at(broken, 64)
-    with pytest.raises(KeyboardInterrupt):
-        broken.train()
+    full, broken = full_and_crashed(cfg, tmp_path, 64)
     shutil.rmtree(tmp_path / "src")  # the checkpoint holds the started actors: the source is no longer needed
-    resumed = Trainer.resume(tmp_path / "broken", progress=False)
+    resumed = Trainer.resume(broken, progress=False)
     resumed.train()
     assert resumed.curve == full.curve and resumed.validations == full.validations
     assert all(torch.equal(a, b) for a, b in zip(resumed.agent.actors.parameters(), full.agent.actors.parameters()))
