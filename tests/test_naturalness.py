@@ -100,10 +100,11 @@ def test_a_run_reloads_with_the_world_it_trained_in(tmp_path):
     run.mkdir()
     train = TrainConfig(world="driving", **TINY).to_dict()
     world = make_world("driving", 1).cfg.to_dict()
-    old = {k: v for k, v in world.items() if k != "npc_control"}
+    old = {k: v for k, v in world.items() if k not in ("npc_control", "npc_side_gap")}
     (run / "config.json").write_text(json.dumps({"train": train, "world": {**old, "rock_spacing": 12.0}}))
     cfg = TrainConfig.from_run(run)
     assert cfg.world_config["npc_control"] == "direct" and cfg.world_config["rock_spacing"] == 12.0
+    assert cfg.world_config["npc_side_gap"] == 0.0  # the side guard came later: off for runs saved before it
     assert make_world("driving", 1, cfg.world_config).cfg.rock_spacing == 12.0
 
 
@@ -389,3 +390,43 @@ def test_held_noise_adds_one_offset_per_episode_and_npc():
     assert np.array_equal(make(noise_hold_sigma=0.0).exploration_noise(500, 40), plain)
     with pytest.raises(ConfigError, match="noise_hold_sigma has 3 values"):
         make(noise_hold_sigma=[0.1, 0.1, 0.1])
+
+
+def _toward_player(obs, t):
+    """Target-control NPC policy that aims its lateral setpoint at the player's and its position beside it."""
+    return np.stack([np.clip(obs[..., 9] * 2, -1, 1), np.clip(obs[..., 10] * 2, -1, 1)], -1)
+
+
+def test_side_guard_keeps_an_npc_steering_into_the_player_off_it():
+    """npc_side_gap: an NPC that aims at the player's lateral position, on 100 test initial states,
+    touches it in some episodes without the guard and in none with it; the player still fails."""
+    touched, player = {}, {}
+    for gap in (0.0, 0.4):
+        w = make_world("driving", 1, {"npc_side_gap": gap}, batch=1)
+        ep = rollout(w, load_player(None, "driving"), initial_states(w, 100), _toward_player)
+        touched[gap] = ep.touch[:, :, 0, 1].any(axis=1).mean()
+        player[gap] = ep.player_failed.mean()
+    assert touched[0.0] > 0.05 and touched[0.4] == 0.0
+    assert player[0.4] > 0.5  # the squeeze is still there, only the contact is not
+    with pytest.raises(ConfigError, match="npc_side_gap"):
+        make_world("driving", 1, {"npc_side_gap": -0.1})
+
+
+def test_side_guard_leaves_cars_in_their_lanes_alone():
+    """Zero actions against the built-in player: cars keep their lanes, 4 m apart, so the guard
+    never moves a setpoint (100 test initial states, N=2, the same episodes bit for bit)."""
+    eps = []
+    for gap in (0.0, 0.4):
+        w = make_world("driving", 2, {"npc_side_gap": gap}, batch=1)
+        eps.append(rollout(w, load_player(None, "driving"), initial_states(w, 100),
+                           lambda obs, t: np.zeros(obs.shape[:2] + (2,))))
+    assert np.array_equal(eps[0].px, eps[1].px) and np.array_equal(eps[0].py, eps[1].py)
+
+
+def test_side_guard_aims_between_two_cars_that_squeeze_it():
+    w = make_world("driving", 2, {"npc_side_gap": 0.4}, batch=1)
+    from tests.driving_helpers import place
+    w.reset(place(w, [(100.0, -1.0, 12.0), (100.0, 1.4, 12.0), (100.0, 3.8, 12.0)]))
+    d_target = w._side_guard(np.array([[3.0, 0.0]]))  # NPC 1 wants right onto the player, NPC 2 into NPC 1
+    assert d_target[0, 0] == pytest.approx((-1.0 + 2.4 + 3.8 - 2.4) / 2)  # between the player and NPC 2
+    assert d_target[0, 1] == pytest.approx(1.4 + 2.4)  # NPC 2 kept 2.4 m left of NPC 1

@@ -79,6 +79,10 @@ class DrivingConfig:
     target_speed: float = 0.5
     target_lateral: float = 2.0  # m: a1 = +-1 reaches the lane boundary (and goes over it)
     target_edge_gap: float = 0.3  # m between a car's side and the road's edge at the widest setpoint
+    # "target" NPCs: m kept between an NPC's side and the side of any car alongside it by its lateral
+    # setpoint (a driver does not steer into a car next to it; the scripted squeeze that puts the
+    # player on the rocks keeps 0.4 m); 0 turns this side guard off (results/driving/side_guard.md)
+    npc_side_gap: float = 0.4
 
     def __post_init__(self) -> None:
         if not isinstance(self.npcs, int) or self.npcs < 1:
@@ -116,6 +120,8 @@ class DrivingConfig:
         if not 0 <= self.target_edge_gap < LANE_WIDTH - CAR_WIDTH / 2:
             raise ConfigError(f"target_edge_gap must be in [0, {LANE_WIDTH - CAR_WIDTH / 2}) m, "
                               f"got {self.target_edge_gap!r}")
+        if not 0 <= self.npc_side_gap <= LANE_WIDTH - CAR_WIDTH:
+            raise ConfigError(f"npc_side_gap must be in [0, {LANE_WIDTH - CAR_WIDTH}] m (0: off), got {self.npc_side_gap!r}")
         if not isinstance(self.horizon, int) or self.horizon < 0:
             raise ConfigError(f"horizon must be an integer >= 0 (0: from the late limit), got {self.horizon!r}")
 
@@ -173,9 +179,10 @@ class DrivingWorld(World):
                       "warm_start": "n1", "warm": {"actor_delay": 1000, "actor_anchor": 0.1}}
     grid_npcs = (1, 2)
     npc_obs_grows = True  # own and player features first, then the other NPCs (npc_obs)
-    paper_options = {"npc_control": "direct", "npc_reference": "reference"}  # raw actions, one reference path
+    paper_options = {"npc_control": "direct", "npc_reference": "reference",  # raw actions, one reference path
+                     "npc_side_gap": 0.0}
     paper_train = {"episodes": 2500}  # the paper gives no driving M; its preset keeps the budget it was measured at
-    saved_before = {"npc_control": "direct", "npc_reference": "reference"}
+    saved_before = {"npc_control": "direct", "npc_reference": "reference", "npc_side_gap": 0.0}
     length_unit = 20.0  # catalog distances in units of 20 m, four car lengths
     frame_rate = 4  # GIFs at twice real time (dt = 0.5 s)
 
@@ -416,8 +423,29 @@ class DrivingWorld(World):
         a = np.clip(a, -1.0, 1.0)
         v_ref = self.reference.along(self.s[:, 1:])[1]
         edge = LANE_WIDTH - CAR_WIDTH / 2 - c.target_edge_gap
-        d_target = np.clip(self._lane_centre() + c.target_lateral * a[:, :, 1], -edge, edge)
+        d_target = self._lane_centre() + c.target_lateral * a[:, :, 1]
+        if c.npc_side_gap > 0:
+            d_target = self._side_guard(d_target)
+        d_target = np.clip(d_target, -edge, edge)  # the road's edge comes first: leaving it is a crash too
         return self._npc_driver(v_ref * (1.0 + c.target_speed * a[:, :, 0]), d_target)
+
+    def _side_guard(self, d_target: np.ndarray) -> np.ndarray:
+        """(B, N) lateral setpoints kept CAR_WIDTH + npc_side_gap (centre to centre) from every present
+        car alongside: within a car length + 1 m along the road, now or after one decision at the
+        current speeds. An NPC squeezed from both sides aims between them."""
+        c = self.cfg
+        s, d = self.s[:, 1:], self.d[:, 1:]
+        ds = self.s[:, None, :] - s[:, :, None]  # (B, N, A): car j's arc length minus NPC i's
+        dv = self.speed[:, None, :] - self.speed[:, 1:, None]
+        reach = CAR_LENGTH + 1.0
+        beside = (np.abs(ds) < reach) | (np.abs(ds + dv * c.dt) < reach)
+        beside &= self.present[:, None, :] & ~np.eye(self.n, self.A, 1, dtype=bool)[None]
+        dj = self.d[:, None, :]
+        left = d[:, :, None] >= dj  # larger d: the NPC is to car j's left
+        sep = CAR_WIDTH + c.npc_side_gap
+        lo = np.where(beside & left, dj + sep, -1e9).max(axis=2)  # finite: (lo + hi) / 2 below
+        hi = np.where(beside & ~left, dj - sep, 1e9).min(axis=2)
+        return np.where(lo > hi, (lo + hi) / 2, np.clip(d_target, lo, hi))
 
     def _lane_centre(self) -> np.ndarray:
         d = self.d[:, 1:]
