@@ -151,7 +151,8 @@ def test_paper_preset_resolves_to_the_documented_values():
         assert {k: getattr(cfg, k) for k in documented} == documented
     assert set(documented) <= set(PRESETS["paper"]["train"])
     w = make_world("driving", 1, preset("paper", "driving")["world_config"])
-    assert (w.cfg.npc_control, w.cfg.npc_reference) == ("direct", "reference")
+    assert (w.cfg.npc_control, w.cfg.npc_reference, w.cfg.npc_side_gap) == ("direct", "reference", 0.0)
+    assert make_world("driving", 1).cfg.npc_side_gap == 0.4  # the default's side guard (docs/driving.md)
     # the driving preset keeps the budget its results were measured at; the default trains longer
     assert TrainConfig(world="driving", **preset("paper", "driving")).episodes == 2500
     shipped = TrainConfig(world="driving")
@@ -430,3 +431,16 @@ def test_side_guard_aims_between_two_cars_that_squeeze_it():
     d_target = w._side_guard(np.array([[3.0, 0.0]]))  # NPC 1 wants right onto the player, NPC 2 into NPC 1
     assert d_target[0, 0] == pytest.approx((-1.0 + 2.4 + 3.8 - 2.4) / 2)  # between the player and NPC 2
     assert d_target[0, 1] == pytest.approx(1.4 + 2.4)  # NPC 2 kept 2.4 m left of NPC 1
+
+
+def test_side_guard_looks_ahead_at_cars_it_closes_in_on():
+    """A slower car 12 m ahead in the other lane, closing at 5 m/s: alongside within 2 s, not within 0.5 s."""
+    from tests.driving_helpers import place
+    wants = {}
+    for look in (0.5, 2.0):
+        w = make_world("driving", 1, {"npc_side_lookahead": look}, batch=1)
+        w.reset(place(w, [(112.0, -2.0, 10.0), (100.0, 2.0, 15.0)]))  # the player ahead, right lane
+        wants[look] = w._side_guard(np.array([[-2.0]]))[0, 0]  # the NPC wants the player's lane
+    assert wants[0.5] == pytest.approx(-2.0) and wants[2.0] == pytest.approx(-2.0 + 2.4)
+    with pytest.raises(ConfigError, match="npc_side_lookahead"):
+        make_world("driving", 1, {"npc_side_lookahead": -1.0})

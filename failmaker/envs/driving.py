@@ -83,6 +83,7 @@ class DrivingConfig:
     # setpoint (a driver does not steer into a car next to it; the scripted squeeze that puts the
     # player on the rocks keeps 0.4 m); 0 turns this side guard off (results/driving/side_guard.md)
     npc_side_gap: float = 0.4
+    npc_side_lookahead: float = 0.5  # s: a car counts as alongside if it is, or will be within this time
 
     def __post_init__(self) -> None:
         if not isinstance(self.npcs, int) or self.npcs < 1:
@@ -122,6 +123,8 @@ class DrivingConfig:
                               f"got {self.target_edge_gap!r}")
         if not 0 <= self.npc_side_gap <= LANE_WIDTH - CAR_WIDTH:
             raise ConfigError(f"npc_side_gap must be in [0, {LANE_WIDTH - CAR_WIDTH}] m (0: off), got {self.npc_side_gap!r}")
+        if not 0 <= self.npc_side_lookahead <= 10:
+            raise ConfigError(f"npc_side_lookahead must be in [0, 10] s, got {self.npc_side_lookahead!r}")
         if not isinstance(self.horizon, int) or self.horizon < 0:
             raise ConfigError(f"horizon must be an integer >= 0 (0: from the late limit), got {self.horizon!r}")
 
@@ -431,14 +434,14 @@ class DrivingWorld(World):
 
     def _side_guard(self, d_target: np.ndarray) -> np.ndarray:
         """(B, N) lateral setpoints kept CAR_WIDTH + npc_side_gap (centre to centre) from every present
-        car alongside: within a car length + 1 m along the road, now or after one decision at the
-        current speeds. An NPC squeezed from both sides aims between them."""
+        car alongside: within a car length + 1 m along the road, now or at some time within
+        npc_side_lookahead seconds at the current speeds. An NPC squeezed from both sides aims between them."""
         c = self.cfg
         s, d = self.s[:, 1:], self.d[:, 1:]
         ds = self.s[:, None, :] - s[:, :, None]  # (B, N, A): car j's arc length minus NPC i's
-        dv = self.speed[:, None, :] - self.speed[:, 1:, None]
+        later = ds + (self.speed[:, None, :] - self.speed[:, 1:, None]) * c.npc_side_lookahead
         reach = CAR_LENGTH + 1.0
-        beside = (np.abs(ds) < reach) | (np.abs(ds + dv * c.dt) < reach)
+        beside = (np.abs(ds) < reach) | (np.abs(later) < reach) | (np.sign(ds) != np.sign(later))  # passing
         beside &= self.present[:, None, :] & ~np.eye(self.n, self.A, 1, dtype=bool)[None]
         dj = self.d[:, None, :]
         left = d[:, :, None] >= dj  # larger d: the NPC is to car j's left

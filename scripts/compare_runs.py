@@ -1,0 +1,65 @@
+"""Per-seed side-by-side of run folders' 1000-episode evaluations, as a markdown table.
+
+    python scripts/compare_runs.py "no guard=runs/reproduce-driving-noguard" "guard=runs/side-gap/runs" \
+        --method failmaker --npcs 1 2 --seeds 0 1 2
+
+Each LABEL=ROOT names a folder holding `<world>-<method>-n<N>-s<seed>` runs evaluated with
+`failmaker evaluate` (eval/episodes1000-seed2019.json); a missing run is a dash.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from failmaker.io import read_json
+
+COLUMNS = ("player failure %", "worst NPC failure %", "natural failure %", "NPC personal return",
+           "player failed by: rock / late / npc %")
+
+
+def row(evals: list[dict | None]) -> list[str]:
+    def per_seed(f) -> str:
+        return " / ".join("–" if e is None else f(e) for e in evals)
+    kinds = lambda e: " ".join(f"{e['failure_kinds']['player'].get(k, 0.0):.1f}" for k in ("rock", "late", "npc"))
+    return [per_seed(lambda e: f"{e['player_failure_pct']:.1f}"),
+            per_seed(lambda e: f"{max(e['npc_failure_pct']):.1f}"),
+            per_seed(lambda e: f"{e['natural_failure_pct']:.1f}"),
+            per_seed(lambda e: f"{np.mean(e['personal_return']):.1f}"),
+            per_seed(kinds)]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("roots", nargs="+", help="LABEL=ROOT")
+    ap.add_argument("--world", default="driving")
+    ap.add_argument("--method", default="failmaker")
+    ap.add_argument("--npcs", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    args = ap.parse_args()
+    roots = []
+    for spec in args.roots:
+        label, sep, root = spec.partition("=")
+        if not sep:
+            ap.error(f"{spec!r}: expected LABEL=ROOT")
+        roots.append((label, Path(root)))
+    seeds = " / ".join(f"s{s}" for s in args.seeds)
+    print(f"command: `{shlex.join(['python', *sys.argv])}`; each cell: seeds {seeds}\n")
+    print("| N | runs | " + " | ".join(COLUMNS) + " |")
+    print("|---|---|" + "---|" * len(COLUMNS))
+    for n in args.npcs:
+        for label, root in roots:
+            evals = []
+            for s in args.seeds:
+                f = root / f"{args.world}-{args.method}-n{n}-s{s}" / "eval" / "episodes1000-seed2019.json"
+                evals.append(read_json(f) if f.exists() else None)
+            if any(e is not None for e in evals):
+                print(f"| {n} | {label} | " + " | ".join(row(evals)) + " |")
+
+
+if __name__ == "__main__":
+    main()
