@@ -444,3 +444,57 @@ def test_side_guard_looks_ahead_at_cars_it_closes_in_on():
     assert wants[0.5] == pytest.approx(-2.0) and wants[2.0] == pytest.approx(-2.0 + 2.4)
     with pytest.raises(ConfigError, match="npc_side_lookahead"):
         make_world("driving", 1, {"npc_side_lookahead": -1.0})
+
+
+def _particle_pair(keep_out, npc_v=0.0):
+    w = make_world("particle", 1, {"npc_keep_out": keep_out}, batch=1)
+    w.reset({"px": np.array([[0.0, 0.5]]), "py": np.zeros((1, 2)), "vx": np.array([[0.0, npc_v]]), "vy": np.zeros((1, 2))})
+    return w
+
+
+def test_particle_keep_out_stops_an_npc_short_of_the_agent_it_drives_at():
+    """npc_keep_out: an NPC thrusting at a standing player from 0.5 away touches it without the
+    guard and stops 0.05 short (edge to edge, stated tolerance 1 mm) with it, never thrusting
+    beyond npc_accel."""
+    for keep_out in (0.0, 0.05):
+        w = _particle_pair(keep_out, npc_v=-1.0)
+        gaps, touched = [], False
+        for _ in range(25):
+            act = np.array([[[-1.0, 0.3]]])
+            if keep_out:  # the thrust the guard leaves, in m/s^2
+                thrust = np.hypot(*w._keep_out(np.array([[0.0, -1.0]]) * 4 / np.hypot(1, 0.3),
+                                               np.array([[0.0, 0.3]]) * 4 / np.hypot(1, 0.3)))
+                assert thrust[0, 1] <= w.cfg.npc_accel + 1e-9
+            _, touch, _ = w.step(np.zeros((1, 2)), act)
+            touched |= bool(touch[0, 0, 1])
+            gaps.append(np.hypot(w.px[0, 1] - w.px[0, 0], w.py[0, 1] - w.py[0, 0]) - 2 * w.cfg.radius)
+        if keep_out == 0.0:
+            assert touched
+        else:
+            assert not touched and min(gaps) > keep_out - 1e-3
+    with pytest.raises(ConfigError, match="npc_keep_out"):
+        make_world("particle", 1, {"npc_keep_out": -0.1})
+
+
+def test_particle_keep_out_leaves_npcs_that_do_not_approach_alone():
+    """NPCs standing still (zero actions) while the player drives among them: the guard brakes only an
+    NPC's own approach, so the episodes are those without it, bit for bit (N=3, 50 test states)."""
+    eps = []
+    for keep_out in (0.0, 0.05):
+        w = make_world("particle", 3, {"npc_keep_out": keep_out}, batch=1)
+        eps.append(rollout(w, load_player(None, "particle"), initial_states(w, 50),
+                           lambda obs, t: np.zeros(obs.shape[:2] + (2,))))
+    assert np.array_equal(eps[0].px, eps[1].px) and np.array_equal(eps[0].py, eps[1].py)
+
+
+def test_particle_keep_out_defaults_and_saved_runs():
+    """N >= 2 worlds guard their NPCs by default, N = 1 (the paper's benchmark) and --preset paper do not,
+    and a run saved before the option existed reloads without it."""
+    import json
+
+    assert make_world("particle", 1).cfg.npc_keep_out == 0.0
+    assert make_world("particle", 3).cfg.npc_keep_out == 0.05
+    assert make_world("particle", 3, preset("paper", "particle")["world_config"]).cfg.npc_keep_out == 0.0
+    from failmaker.envs.registry import world_spec
+    saved = {k: v for k, v in make_world("particle", 3).cfg.to_dict().items() if k != "npc_keep_out"}
+    assert world_spec("particle").saved_options(saved)["npc_keep_out"] == 0.0

@@ -56,6 +56,10 @@ class ParticleConfig:
     # NPCs also see the other NPCs' velocities (relative to their own), not only their offsets:
     # what a crowd needs to avoid each other (docs/method.md, crowds)
     npc_sees_velocities: bool = False
+    # an NPC's own acceleration never closes in on another agent (a robot's collision avoidance):
+    # the part of its thrust toward an agent is braked, within npc_accel, so that it could stop
+    # this far (edge to edge) short of it; the other agent may still run into it. 0: off
+    npc_keep_out: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.npcs, int) or self.npcs < 1:
@@ -71,6 +75,8 @@ class ParticleConfig:
         for name in ("radius", "dt", "player_accel", "npc_accel", "player_max_speed", "npc_max_speed", "arena"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0 <= self.npc_keep_out <= self.arena:
+            raise ConfigError(f"npc_keep_out must be in [0, arena], got {self.npc_keep_out!r}")
         if not 0 <= self.damping < 1:
             raise ConfigError(f"damping must be in [0, 1), got {self.damping!r}")
         if not isinstance(self.horizon, int) or self.horizon < 1:
@@ -105,6 +111,8 @@ _MULTI_NPC_WORLD: dict[str, Any] = {
     "player_start_y": (-1.3, -1.0),
     "npc_start": 1.4,
     "horizon": 35,
+    # a crowd: NPCs whose own thrust never closes in on another agent (results/particle/keep_out.md)
+    "npc_keep_out": 0.05,
 }
 
 
@@ -127,6 +135,8 @@ class ParticleWorld(World):
     train_defaults = {"episodes": 15000, "hidden": (64, 64), "failed_npc_credit": "forfeit", "select_every": 1000}
     grid_npcs = (1, 3)
     npc_obs_grows = True  # own and player features first, then the other NPCs (npc_obs)
+    paper_options = {"npc_keep_out": 0.0}  # the paper's NPCs move freely
+    saved_before = {"npc_keep_out": 0.0}
 
     def __init__(self, config: ParticleConfig, batch: int = 1):
         super().__init__(config, batch)
@@ -249,9 +259,12 @@ class ParticleWorld(World):
         norm = np.hypot(ax, ay)
         scale = np.where(norm > 1.0, 1.0 / np.maximum(norm, 1e-12), 1.0) * self.accel
         pres = self.present
+        ax, ay = ax * scale, ay * scale  # m/s^2
+        if c.npc_keep_out > 0:
+            ax, ay = self._keep_out(ax, ay)
         # damped double integrator (MPE): v <- (1 - damping) v + a dt, speed capped
-        vx = self.vx * (1.0 - c.damping) + ax * scale * c.dt
-        vy = self.vy * (1.0 - c.damping) + ay * scale * c.dt
+        vx = self.vx * (1.0 - c.damping) + ax * c.dt
+        vy = self.vy * (1.0 - c.damping) + ay * c.dt
         speed = np.hypot(vx, vy)
         cap = np.where(speed > self.max_speed, self.max_speed / np.maximum(speed, 1e-12), 1.0)
         vx = np.where(pres, vx * cap, 0.0)
@@ -276,6 +289,40 @@ class ParticleWorld(World):
         goal_dist = np.hypot(px[:, 1:] - self.goal_x[1:], py[:, 1:] - self.goal_y[1:])
         r_hat = -goal_dist - c.collision_penalty * collided[:, 1:]
         return r_hat, touch, wall.astype(np.int8)
+
+    def _keep_out(self, ax: np.ndarray, ay: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(B, A) accelerations with each NPC's braked where it would close in on another present agent
+        faster than it could stop npc_keep_out short of it: closing speed after the step at most
+        min(gap / dt, sqrt(2 npc_accel gap)); only its own approach is braked, and its thrust stays
+        within npc_accel (the sideways part gives way first). NPCs in index order, agents in index order."""
+        c = self.cfg
+        ax, ay = ax.copy(), ay.copy()
+        keep = 1.0 - c.damping
+        for i in range(1, self.A):
+            amax = self.accel[i]
+            for j in range(self.A):
+                if j == i:
+                    continue
+                rx, ry = self.px[:, j] - self.px[:, i], self.py[:, j] - self.py[:, i]
+                dist = np.maximum(np.hypot(rx, ry), 1e-9)
+                nx, ny = rx / dist, ry / dist
+                vix, viy = self.vx[:, i] * keep + ax[:, i] * c.dt, self.vy[:, i] * keep + ay[:, i] * c.dt
+                vjx, vjy = self.vx[:, j] * keep + ax[:, j] * c.dt, self.vy[:, j] * keep + ay[:, j] * c.dt
+                own = vix * nx + viy * ny  # i's speed toward j
+                closing = own - (vjx * nx + vjy * ny)
+                gap = np.maximum(dist - 2 * c.radius - c.npc_keep_out, 0.0)
+                allowed = np.minimum(gap / c.dt, np.sqrt(2 * amax * gap))
+                a_n = ax[:, i] * nx + ay[:, i] * ny
+                cut = np.minimum(np.maximum(closing - allowed, 0.0), np.maximum(own, 0.0)) / c.dt
+                cut = np.where(self.present[:, i] & self.present[:, j], np.minimum(cut, a_n + amax), 0.0)
+                a_n2 = a_n - cut
+                px_, py_ = ax[:, i] - a_n * nx, ay[:, i] - a_n * ny  # sideways part
+                side = np.hypot(px_, py_)
+                room = np.sqrt(np.maximum(amax ** 2 - a_n2 ** 2, 0.0))
+                s = np.where(side > room, room / np.maximum(side, 1e-12), 1.0)
+                ax[:, i] = np.where(cut > 0, a_n2 * nx + px_ * s, ax[:, i])
+                ay[:, i] = np.where(cut > 0, a_n2 * ny + py_ * s, ay[:, i])
+        return ax, ay
 
     def goal_distance(self) -> np.ndarray:
         """(B, N) distance of each NPC to its goal."""
