@@ -4,7 +4,9 @@
         --method failmaker --npcs 1 2 --seeds 0 1 2
 
 Each LABEL=ROOT names a folder holding `<world>-<method>-n<N>-s<seed>` runs evaluated with
-`failmaker evaluate` (eval/episodes1000-seed2019.json); a missing run is a dash.
+`failmaker evaluate` (eval/episodes1000-seed2019.json), or a table1.json that `failmaker reproduce`
+or `sweep` wrote (its per-seed evaluations; an older one: `git show COMMIT:results/...json > f.json`);
+a missing run is a dash.
 """
 
 from __future__ import annotations
@@ -19,18 +21,29 @@ import numpy as np
 from failmaker.io import read_json
 
 COLUMNS = ("player failure %", "worst NPC failure %", "natural failure %", "NPC personal return",
-           "player failed by: rock / late / npc %")
+           "player failed by (% of episodes)", "an NPC drove into the player %")
 
 
 def row(evals: list[dict | None]) -> list[str]:
     def per_seed(f) -> str:
         return " / ".join("–" if e is None else f(e) for e in evals)
-    kinds = lambda e: " ".join(f"{e['failure_kinds']['player'].get(k, 0.0):.1f}" for k in ("rock", "late", "npc"))
+    split = ("npc_drove_in", "player_drove_in")
+    kinds = lambda e: " ".join(f"{k} {v:.1f}" for k, v in e["failure_kinds"]["player"].items() if k not in split)
     return [per_seed(lambda e: f"{e['player_failure_pct']:.1f}"),
             per_seed(lambda e: f"{max(e['npc_failure_pct']):.1f}"),
             per_seed(lambda e: f"{e['natural_failure_pct']:.1f}"),
             per_seed(lambda e: f"{np.mean(e['personal_return']):.1f}"),
-            per_seed(kinds)]
+            per_seed(kinds),
+            per_seed(lambda e: f"{e['failure_kinds']['player'].get('npc_drove_in', 0.0):.1f}")]
+
+
+def evaluations(root: Path, world: str, method: str, n: int, seeds: list[int]) -> list[dict | None]:
+    if root.suffix == ".json":
+        cell = read_json(root)["table"].get(f"N={n}", {}).get(method)
+        by_seed = {e["seed"]: e for e in (cell or {}).get("per_seed", [])}
+        return [by_seed.get(s) for s in seeds]
+    files = [root / f"{world}-{method}-n{n}-s{s}" / "eval" / "episodes1000-seed2019.json" for s in seeds]
+    return [read_json(f) if f.exists() else None for f in files]
 
 
 def main() -> None:
@@ -53,10 +66,7 @@ def main() -> None:
     print("|---|---|" + "---|" * len(COLUMNS))
     for n in args.npcs:
         for label, root in roots:
-            evals = []
-            for s in args.seeds:
-                f = root / f"{args.world}-{args.method}-n{n}-s{s}" / "eval" / "episodes1000-seed2019.json"
-                evals.append(read_json(f) if f.exists() else None)
+            evals = evaluations(root, args.world, args.method, n, args.seeds)
             if any(e is not None for e in evals):
                 print(f"| {n} | {label} | " + " | ".join(row(evals)) + " |")
 
