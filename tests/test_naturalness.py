@@ -5,11 +5,13 @@ import pytest
 
 from failmaker.config import PRESETS, TrainConfig, preset
 from failmaker.envs import make_world
+from failmaker.envs.registry import world_spec
 from failmaker.errors import ConfigError
 from failmaker.evaluate import test_initial_states as initial_states
 from failmaker.players import load_player
 from failmaker.rollout import rollout
 from failmaker.train import Trainer, transitions
+from tests.driving_helpers import place
 
 TINY = dict(episodes=64, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16))
 
@@ -413,20 +415,24 @@ def test_side_guard_keeps_an_npc_steering_into_the_player_off_it():
         make_world("driving", 1, {"npc_side_gap": -0.1})
 
 
+def _same_zero_action_episodes(world, npcs, option, values, episodes):
+    """Zero-action NPCs against the built-in player, once per value of a world option: the same episodes?"""
+    eps = []
+    for v in values:
+        w = make_world(world, npcs, {option: v}, batch=1)
+        eps.append(rollout(w, load_player(None, world), initial_states(w, episodes),
+                           lambda obs, t: np.zeros(obs.shape[:2] + (2,))))
+    return all(np.array_equal(eps[0].px, e.px) and np.array_equal(eps[0].py, e.py) for e in eps[1:])
+
+
 def test_side_guard_leaves_cars_in_their_lanes_alone():
     """Zero actions against the built-in player: cars keep their lanes, 4 m apart, so the guard
     never moves a setpoint (100 test initial states, N=2, the same episodes bit for bit)."""
-    eps = []
-    for gap in (0.0, 0.4):
-        w = make_world("driving", 2, {"npc_side_gap": gap}, batch=1)
-        eps.append(rollout(w, load_player(None, "driving"), initial_states(w, 100),
-                           lambda obs, t: np.zeros(obs.shape[:2] + (2,))))
-    assert np.array_equal(eps[0].px, eps[1].px) and np.array_equal(eps[0].py, eps[1].py)
+    assert _same_zero_action_episodes("driving", 2, "npc_side_gap", (0.0, 0.4), 100)
 
 
 def test_side_guard_aims_between_two_cars_that_squeeze_it():
     w = make_world("driving", 2, {"npc_side_gap": 0.4}, batch=1)
-    from tests.driving_helpers import place
     w.reset(place(w, [(100.0, -1.0, 12.0), (100.0, 1.4, 12.0), (100.0, 3.8, 12.0)]))
     d_target = w._side_guard(np.array([[3.0, 0.0]]))  # NPC 1 wants right onto the player, NPC 2 into NPC 1
     assert d_target[0, 0] == pytest.approx((-1.0 + 2.4 + 3.8 - 2.4) / 2)  # between the player and NPC 2
@@ -435,7 +441,6 @@ def test_side_guard_aims_between_two_cars_that_squeeze_it():
 
 def test_side_guard_looks_ahead_at_cars_it_closes_in_on():
     """A slower car 12 m ahead in the other lane, closing at 5 m/s: alongside within 2 s, not within 0.5 s."""
-    from tests.driving_helpers import place
     wants = {}
     for look in (0.5, 2.0):
         w = make_world("driving", 1, {"npc_side_lookahead": look}, batch=1)
@@ -461,9 +466,9 @@ def test_particle_keep_out_stops_an_npc_short_of_the_agent_it_drives_at():
         gaps, touched = [], False
         for _ in range(25):
             act = np.array([[[-1.0, 0.3]]])
-            if keep_out:  # the thrust the guard leaves, in m/s^2
-                thrust = np.hypot(*w._keep_out(np.array([[0.0, -1.0]]) * 4 / np.hypot(1, 0.3),
-                                               np.array([[0.0, 0.3]]) * 4 / np.hypot(1, 0.3)))
+            if keep_out:  # the thrust the guard leaves, in m/s^2 (the action, unit norm, times npc_accel)
+                full = act[0, 0] / np.hypot(*act[0, 0]) * w.cfg.npc_accel
+                thrust = np.hypot(*w._keep_out(np.array([[0.0, full[0]]]), np.array([[0.0, full[1]]])))
                 assert thrust[0, 1] <= w.cfg.npc_accel + 1e-9
             _, touch, _ = w.step(np.zeros((1, 2)), act)
             touched |= bool(touch[0, 0, 1])
@@ -479,22 +484,14 @@ def test_particle_keep_out_stops_an_npc_short_of_the_agent_it_drives_at():
 def test_particle_keep_out_leaves_npcs_that_do_not_approach_alone():
     """NPCs standing still (zero actions) while the player drives among them: the guard brakes only an
     NPC's own approach, so the episodes are those without it, bit for bit (N=3, 50 test states)."""
-    eps = []
-    for keep_out in (0.0, 0.05):
-        w = make_world("particle", 3, {"npc_keep_out": keep_out}, batch=1)
-        eps.append(rollout(w, load_player(None, "particle"), initial_states(w, 50),
-                           lambda obs, t: np.zeros(obs.shape[:2] + (2,))))
-    assert np.array_equal(eps[0].px, eps[1].px) and np.array_equal(eps[0].py, eps[1].py)
+    assert _same_zero_action_episodes("particle", 3, "npc_keep_out", (0.0, 0.05), 50)
 
 
 def test_particle_keep_out_defaults_and_saved_runs():
     """N >= 2 worlds guard their NPCs by default, N = 1 (the paper's benchmark) and --preset paper do not,
     and a run saved before the option existed reloads without it."""
-    import json
-
     assert make_world("particle", 1).cfg.npc_keep_out == 0.0
     assert make_world("particle", 3).cfg.npc_keep_out == 0.05
     assert make_world("particle", 3, preset("paper", "particle")["world_config"]).cfg.npc_keep_out == 0.0
-    from failmaker.envs.registry import world_spec
     saved = {k: v for k, v in make_world("particle", 3).cfg.to_dict().items() if k != "npc_keep_out"}
     assert world_spec("particle").saved_options(saved)["npc_keep_out"] == 0.0
