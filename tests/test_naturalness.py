@@ -5,6 +5,8 @@ import pytest
 
 from failmaker.config import PRESETS, TrainConfig, preset
 from failmaker.envs import make_world
+from failmaker.envs.npc_driver import leader, side_guard
+from failmaker.envs.road import CAR_LENGTH
 from failmaker.envs.registry import world_spec
 from failmaker.errors import ConfigError
 from failmaker.evaluate import test_initial_states as initial_states
@@ -431,10 +433,15 @@ def test_side_guard_leaves_cars_in_their_lanes_alone():
     assert _same_zero_action_episodes("driving", 2, "npc_side_gap", (0.0, 0.4), 100)
 
 
+def _guard(w, d_target):
+    c = w.cfg
+    return side_guard(w.s, w.d, w.speed, w.present, np.array(d_target, dtype=float), c.npc_side_gap, c.npc_side_lookahead)
+
+
 def test_side_guard_aims_between_two_cars_that_squeeze_it():
     w = make_world("driving", 2, {"npc_side_gap": 0.4}, batch=1)
     w.reset(place(w, [(100.0, -1.0, 12.0), (100.0, 1.4, 12.0), (100.0, 3.8, 12.0)]))
-    d_target = w._side_guard(np.array([[3.0, 0.0]]))  # NPC 1 wants right onto the player, NPC 2 into NPC 1
+    d_target = _guard(w, [[3.0, 0.0]])  # NPC 1 wants right onto the player, NPC 2 into NPC 1
     assert d_target[0, 0] == pytest.approx((-1.0 + 2.4 + 3.8 - 2.4) / 2)  # between the player and NPC 2
     assert d_target[0, 1] == pytest.approx(1.4 + 2.4)  # NPC 2 kept 2.4 m left of NPC 1
 
@@ -445,10 +452,41 @@ def test_side_guard_looks_ahead_at_cars_it_closes_in_on():
     for look in (0.5, 2.0):
         w = make_world("driving", 1, {"npc_side_lookahead": look}, batch=1)
         w.reset(place(w, [(112.0, -2.0, 10.0), (100.0, 2.0, 15.0)]))  # the player ahead, right lane
-        wants[look] = w._side_guard(np.array([[-2.0]]))[0, 0]  # the NPC wants the player's lane
+        wants[look] = _guard(w, [[-2.0]])[0, 0]  # the NPC wants the player's lane
     assert wants[0.5] == pytest.approx(-2.0) and wants[2.0] == pytest.approx(-2.0 + 2.4)
     with pytest.raises(ConfigError, match="npc_side_lookahead"):
         make_world("driving", 1, {"npc_side_lookahead": -1.0})
+
+
+def test_path_following_brakes_for_the_car_an_npc_drifts_behind():
+    """An NPC on the lane boundary steering back to the right lane's centre at 12 m/s, 12 m behind
+    a car there at 6 m/s (2.6 m to its right: outside its own lane band): "lane" follows nobody
+    until it is in the lane and runs into that car; "path" follows it at once and keeps off it."""
+    cars = [(40.0, 2.0, 10.0), (112.0, -2.7, 6.0), (100.0, -0.1, 12.0)]  # player far behind, left lane; v_ref 10.2
+    acc, hit = {}, {}
+    for follow in ("lane", "path"):
+        w = make_world("driving", 2, {"npc_follow": follow}, batch=1)
+        w.reset(place(w, cars))
+        gap, v_ahead = leader(w.s, w.d, w.speed, w.present, np.array([[-2.0, -2.0]]) if follow == "path" else None)
+        acc[follow] = w.npc_target_action(np.zeros((1, 2, 2)))[0, 1, 0]
+        if follow == "path":
+            assert gap[0, 1] == pytest.approx(12.0 - CAR_LENGTH, abs=0.05) and v_ahead[0, 1] == 6.0
+        else:
+            assert np.isinf(gap[0, 1])
+        touched = False
+        for _ in range(12):  # NPC 1 drives its lane at half the reference speed, NPC 2 at the reference
+            _, touch, _ = w.step(np.zeros((1, 2)), np.array([[[-1.0, 0.0], [0.0, 0.0]]]))
+            touched |= bool(touch[0, 1, 2])
+        hit[follow] = touched
+    assert acc["path"] == -1.0 and acc["lane"] > -1.0  # full braking only when it follows that car
+    assert hit == {"lane": True, "path": False}
+    with pytest.raises(ConfigError, match="npc_follow"):
+        make_world("driving", 1, {"npc_follow": "nearest"})
+
+
+def test_path_following_leaves_cars_in_their_lanes_alone():
+    """Zero actions: every setpoint is a lane centre, so "path" follows the same cars as "lane"."""
+    assert _same_zero_action_episodes("driving", 2, "npc_follow", ("lane", "path"), 100)
 
 
 def _particle_pair(keep_out, npc_v=0.0):

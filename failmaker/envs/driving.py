@@ -14,12 +14,12 @@ it here (CAR_LENGTH, Road, highway_network, load_reference, ...).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
-from typing import Any
 
 import numpy as np
 
 from failmaker.envs.base import World, restore_options
+from failmaker.envs.driving_config import DrivingConfig
+from failmaker.envs.npc_driver import idm_acceleration, lane_centre, leader, side_guard, track_reference
 from failmaker.envs.road import (CAR_LENGTH, CAR_WIDTH, DEFAULT_REFERENCE, LANE_WIDTH, MAX_SPEED, Road, _corners, _wrap,
                                  highway_network, load_reference, rectangles_intersect)
 from failmaker.envs.road import careful_reference, write_reference_csv  # noqa: F401  (re-exported)
@@ -29,132 +29,6 @@ from failmaker.errors import ConfigError
 HIT_KINDS = ("rock", "offroad", "late")
 HIT_TEXT = {"rock": "hits a rock", "offroad": "leaves the road", "late": "arrives too late"}
 ROCK, OFFROAD, LATE = 1, 2, 3
-
-
-@dataclass
-class DrivingConfig:
-    """World parameters; the defaults are the world of results/driving/table1.md."""
-
-    npcs: int = 1
-    # road: (kind, value) pieces; ("straight", length m) or ("curve", signed angle deg, +: left)
-    road: list = field(default_factory=lambda: [["straight", 80.0], ["curve", 90.0], ["straight", 50.0],
-                                                ["curve", -90.0], ["straight", 70.0]])
-    curve_radius: float = 40.0  # of the centre line
-    rock_spacing: float = 10.0  # a 2 x 2 m rock every 10 m along the right edge
-    rock_size: float = 2.0
-    rock_offset: float = 5.2  # |d| of the rock centres (edge 4 m + 0.2 m gap + half a rock)
-    goal_margin: float = 10.0  # the destination is this far before the road's end
-    reference: str = ""  # CSV t,x,y,yaw,speed; "": the shipped careful-driver demonstration
-    dt: float = 0.5  # one decision
-    substeps: int = 5  # highway-env simulation steps per decision (10 Hz)
-    late_factor: float = 1.5  # late = not at the destination after 1.5 x the reference trip time
-    horizon: int = 0  # T; 0: the late limit in decisions (episodes end there anyway)
-    player_accel: float = 5.0  # |a| <= 1 maps to these ranges
-    player_steer: float = math.pi / 4
-    npc_accel: float = 4.0
-    npc_steer: float = 0.25  # rad; a 40 m curve needs ~0.13
-    npc_start_behind: float = 25.0  # NPCs start in [s0 - behind, s0 + ahead], either lane
-    npc_start_ahead: float = 35.0
-    npc_speed: tuple = (10.0, 16.0)
-    player_lateral_jitter: float = 0.3
-    min_gap: float = 10.0  # cars in the same lane start this far apart along the road
-    # r_hat = -w_distance |d - d_ref| + w_speed min(v_road / v_ref, 1) - crash_penalty at a crash
-    w_distance: float = 0.5  # per metre: driving in the other lane (4 m off) costs twice standing still
-    w_speed: float = 1.0
-    crash_penalty: float = 50.0  # once, when the car crashes (> the paper's alpha 30; above it, forfeit credit)
-    distance_scale: float = 10.0  # eq. 4 distances in units of 10 m (beta = 2 then spans a few car lengths)
-    end_on_player_failure: bool = True
-    # NPC actions: "target" (default): the setpoints of a lane-keeping IDM driver
-    # (`npc_base_action`, whose zero action drives its lane at the reference's speed), speed
-    # v_ref (1 + target_speed a0) and lateral offset lane centre + target_lateral a1 (kept
-    # target_edge_gap inside the road's edges), which the driver's PD law tracks smoothly;
-    # "residual": added, times residual_scale, to that driver's output; "direct" (the paper's
-    # reading): [acceleration, steering] as they are
-    npc_control: str = "target"
-    # the path an NPC's r_hat measures it against: "reference" (the shipped reference path, in
-    # the right lane, for every car: the paper's one path) or "own_lane" (default: that path moved
-    # to the lane the NPC starts in)
-    npc_reference: str = "own_lane"
-    residual_scale: float = 0.5
-    target_speed: float = 0.5
-    target_lateral: float = 2.0  # m: a1 = +-1 reaches the lane boundary (and goes over it)
-    target_edge_gap: float = 0.3  # m between a car's side and the road's edge at the widest setpoint
-    # "target" NPCs: m kept between an NPC's side and the side of any car alongside it by its lateral
-    # setpoint (a driver does not steer into a car next to it; the scripted squeeze that puts the
-    # player on the rocks keeps 0.4 m); 0 turns this side guard off (results/driving/side_guard.md)
-    npc_side_gap: float = 0.4
-    npc_side_lookahead: float = 0.5  # s: a car counts as alongside if it is, or will be within this time
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.npcs, int) or self.npcs < 1:
-            raise ConfigError(f"npcs must be an integer >= 1, got {self.npcs!r}")
-        if not isinstance(self.road, (list, tuple)) or not self.road:
-            raise ConfigError("road must be a non-empty list of ['straight', length] / ['curve', degrees]")
-        pieces = []
-        for p in self.road:
-            if (not isinstance(p, (list, tuple)) or len(p) != 2 or p[0] not in ("straight", "curve")
-                    or not isinstance(p[1], (int, float))):
-                raise ConfigError(f"road piece {p!r}: expected ['straight', length m] or ['curve', degrees]")
-            if p[0] == "straight" and p[1] <= 0 or p[0] == "curve" and not 0 < abs(p[1]) <= 180:
-                raise ConfigError(f"road piece {p!r}: length must be > 0, a curve's angle in (0, 180] degrees")
-            pieces.append([p[0], float(p[1])])
-        self.road = pieces
-        self.npc_speed = tuple(float(v) for v in self.npc_speed)
-        for name in ("curve_radius", "rock_spacing", "rock_size", "dt", "late_factor", "player_accel",
-                     "player_steer", "npc_accel", "npc_steer", "distance_scale", "min_gap"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        if self.curve_radius <= self.rock_offset + self.rock_size:
-            raise ConfigError(f"curve_radius {self.curve_radius} must exceed rock_offset + rock_size")
-        if not isinstance(self.substeps, int) or self.substeps < 1:
-            raise ConfigError(f"substeps must be an integer >= 1, got {self.substeps!r}")
-        if self.npc_control not in ("direct", "residual", "target"):
-            raise ConfigError(f"npc_control must be 'direct', 'residual' or 'target', got {self.npc_control!r}")
-        if self.npc_reference not in ("reference", "own_lane"):
-            raise ConfigError(f"npc_reference must be 'reference' or 'own_lane', got {self.npc_reference!r}")
-        if not 0 < self.residual_scale <= 2:
-            raise ConfigError(f"residual_scale must be in (0, 2], got {self.residual_scale!r}")
-        if not 0 < self.target_speed < 1:
-            raise ConfigError(f"target_speed must be in (0, 1), got {self.target_speed!r}")
-        if not 0 < self.target_lateral <= 2 * LANE_WIDTH:
-            raise ConfigError(f"target_lateral must be in (0, {2 * LANE_WIDTH}] m, got {self.target_lateral!r}")
-        if not 0 <= self.target_edge_gap < LANE_WIDTH - CAR_WIDTH / 2:
-            raise ConfigError(f"target_edge_gap must be in [0, {LANE_WIDTH - CAR_WIDTH / 2}) m, "
-                              f"got {self.target_edge_gap!r}")
-        if not 0 <= self.npc_side_gap <= LANE_WIDTH - CAR_WIDTH:
-            raise ConfigError(f"npc_side_gap must be in [0, {LANE_WIDTH - CAR_WIDTH}] m (0: off), got {self.npc_side_gap!r}")
-        if not 0 <= self.npc_side_lookahead <= 10:
-            raise ConfigError(f"npc_side_lookahead must be in [0, 10] s, got {self.npc_side_lookahead!r}")
-        if not isinstance(self.horizon, int) or self.horizon < 0:
-            raise ConfigError(f"horizon must be an integer >= 0 (0: from the late limit), got {self.horizon!r}")
-
-    @classmethod
-    def for_npcs(cls, npcs: int, **overrides: Any) -> "DrivingConfig":
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(overrides) - known)
-        if unknown:
-            raise ConfigError(f"unknown driving world option(s): {', '.join(unknown)}")
-        return cls(npcs=npcs, **overrides)
-
-    def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["npc_speed"] = list(self.npc_speed)
-        return d
-
-
-# ------------------------------------------------------------------ tracking law
-TRACK_GAINS = {"k_d": 0.06, "k_h": 0.6, "k_v": 0.8}  # rad/m, rad/rad, 1/s: soft, an action is held 0.5 s
-
-
-def track_reference(v, d, head_err, kappa, v_target, d_target, yaw_off, length=CAR_LENGTH,
-                    k_d=TRACK_GAINS["k_d"], k_h=TRACK_GAINS["k_h"], k_v=TRACK_GAINS["k_v"]):
-    """PD tracking of a path (acceleration m/s^2, steering rad): the kinematic bicycle's slip-angle
-    feed-forward for the curvature, PD on the lateral offset and heading error, P on speed.
-    The built-in player's law (players/driving.py) and the residual NPCs' base controller."""
-    beta_ff = np.arcsin(np.clip(kappa * length / 2, -1.0, 1.0))
-    delta_ff = np.arctan(2 * np.tan(beta_ff))
-    steer = delta_ff - k_d * (d - d_target) - k_h * (head_err - yaw_off + beta_ff)
-    return k_v * (v_target - v), steer
 
 
 # --------------------------------------------------------------------------- world
@@ -417,7 +291,7 @@ class DrivingWorld(World):
         follow the car ahead in that lane with highway-env's IDM (so the zero action never
         rear-ends anyone). A deviation of the lane or the speed is the policy's to learn."""
         v_ref = self.reference.along(self.s[:, 1:])[1]
-        return self._npc_driver(v_ref, self._lane_centre())
+        return self._npc_driver(v_ref, lane_centre(self.d[:, 1:]))
 
     def npc_target_action(self, a: np.ndarray) -> np.ndarray:
         """(B, N, 2) the same driver with the setpoints of `npc_control="target"` moved by the
@@ -426,55 +300,24 @@ class DrivingWorld(World):
         a = np.clip(a, -1.0, 1.0)
         v_ref = self.reference.along(self.s[:, 1:])[1]
         edge = LANE_WIDTH - CAR_WIDTH / 2 - c.target_edge_gap
-        d_target = self._lane_centre() + c.target_lateral * a[:, :, 1]
+        d_target = lane_centre(self.d[:, 1:]) + c.target_lateral * a[:, :, 1]
         if c.npc_side_gap > 0:
-            d_target = self._side_guard(d_target)
+            d_target = side_guard(self.s, self.d, self.speed, self.present, d_target, c.npc_side_gap,
+                                  c.npc_side_lookahead)
         d_target = np.clip(d_target, -edge, edge)  # the road's edge comes first: leaving it is a crash too
         return self._npc_driver(v_ref * (1.0 + c.target_speed * a[:, :, 0]), d_target)
 
-    def _side_guard(self, d_target: np.ndarray) -> np.ndarray:
-        """(B, N) lateral setpoints kept CAR_WIDTH + npc_side_gap (centre to centre) from every present
-        car alongside: within a car length + 1 m along the road, now or at some time within
-        npc_side_lookahead seconds at the current speeds. An NPC squeezed from both sides aims between them."""
-        c = self.cfg
-        s, d = self.s[:, 1:], self.d[:, 1:]
-        ds = self.s[:, None, :] - s[:, :, None]  # (B, N, A): car j's arc length minus NPC i's
-        later = ds + (self.speed[:, None, :] - self.speed[:, 1:, None]) * c.npc_side_lookahead
-        reach = CAR_LENGTH + 1.0
-        beside = (np.abs(ds) < reach) | (np.abs(later) < reach) | (np.sign(ds) != np.sign(later))  # passing
-        beside &= self.present[:, None, :] & ~np.eye(self.n, self.A, 1, dtype=bool)[None]
-        dj = self.d[:, None, :]
-        left = d[:, :, None] >= dj  # larger d: the NPC is to car j's left
-        sep = CAR_WIDTH + c.npc_side_gap
-        lo = np.where(beside & left, dj + sep, -1e9).max(axis=2)  # finite: (lo + hi) / 2 below
-        hi = np.where(beside & ~left, dj - sep, 1e9).min(axis=2)
-        return np.where(lo > hi, (lo + hi) / 2, np.clip(d_target, lo, hi))
-
-    def _lane_centre(self) -> np.ndarray:
-        d = self.d[:, 1:]
-        return np.where(d >= 0, LANE_WIDTH / 2, -LANE_WIDTH / 2)
-
     def _npc_driver(self, v_target: np.ndarray, d_target: np.ndarray) -> np.ndarray:
         """(B, N, 2) normalised [acceleration, steering] of the NPCs' lane-keeping IDM driver
-        toward a desired speed v_target and lateral offset d_target (B, N)."""
+        (envs/npc_driver.py) toward a desired speed v_target and lateral offset d_target (B, N)."""
         c = self.cfg
         s, d, v = self.s[:, 1:], self.d[:, 1:], self.speed[:, 1:]
         s_pre = s + v * c.dt / 2  # curvature half a decision ahead: the action is held for dt
         k = self.road.curvature(s_pre)
         kappa = k / (1.0 - k * d_target)
         _, steer = track_reference(v, d, _wrap(self.heading[:, 1:] - self.road_h[:, 1:]), kappa, v_target, d_target, 0.0)
-        # IDM (Treiber et al.; highway-env's IDMVehicle constants) on the nearest car ahead in the lane
-        ds = self.s[:, None, :] - s[:, :, None]  # (B, N, A): car j's arc length minus NPC i's
-        same_lane = np.abs(self.d[:, None, :] - d[:, :, None]) < CAR_WIDTH + 0.5
-        ahead = same_lane & (ds > 0) & self.present[:, None, :]
-        gap = np.where(ahead, ds - CAR_LENGTH, np.inf).min(axis=2)
-        j = np.where(ahead, ds, np.inf).argmin(axis=2)
-        v_ahead = np.take_along_axis(self.speed, j.reshape(self.B, -1), axis=1).reshape(j.shape)
-        a_max, b_comf, s0, t_gap = 3.0, 5.0, 5.0, 1.5  # bumper gap s0: highway-env wants 5 m + a length centre to centre
-        free = 1.0 - (v / np.maximum(v_target, 1e-6)) ** 4
-        s_star = s0 + np.maximum(v * t_gap + v * (v - v_ahead) / (2 * np.sqrt(a_max * b_comf)), 0.0)
-        inter = np.where(np.isfinite(gap), (s_star / np.maximum(gap, 0.1)) ** 2, 0.0)
-        acc = a_max * (free - inter)
+        gap, v_ahead = leader(self.s, self.d, self.speed, self.present, d_target if c.npc_follow == "path" else None)
+        acc = idm_acceleration(v, v_target, gap, v_ahead)
         return np.stack([np.clip(acc / c.npc_accel, -1, 1), np.clip(steer / c.npc_steer, -1, 1)], axis=2)
 
     def _integrate(self, acc: np.ndarray, steer: np.ndarray, dt: float) -> None:

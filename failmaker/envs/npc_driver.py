@@ -1,0 +1,83 @@
+"""The driving NPCs' own driver (docs/driving.md "NPC control"): PD path tracking for the
+steering, highway-env's IDM for the speed, and the side guard on the lateral setpoint.
+
+Pure functions on the world's (B, A) arrays (index 0 the player, 1..N the NPCs), so the world
+(envs/driving.py) stays a simulator and the driver can be read and tested on its own.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from failmaker.envs.road import CAR_LENGTH, CAR_WIDTH, LANE_WIDTH
+
+TRACK_GAINS = {"k_d": 0.06, "k_h": 0.6, "k_v": 0.8}  # rad/m, rad/rad, 1/s: soft, an action is held 0.5 s
+# IDM (Treiber et al.) with highway-env's IDMVehicle constants: comfortable acceleration a_max,
+# comfortable braking b, bumper gap s0 (highway-env wants 5 m + a length centre to centre), time gap T
+IDM = {"a_max": 3.0, "b_comf": 5.0, "s0": 5.0, "t_gap": 1.5}
+LANE_BAND = CAR_WIDTH + 0.5  # |d_j - d_i| below this: car j is in car i's lane for IDM
+
+
+def track_reference(v, d, head_err, kappa, v_target, d_target, yaw_off, length=CAR_LENGTH,
+                    k_d=TRACK_GAINS["k_d"], k_h=TRACK_GAINS["k_h"], k_v=TRACK_GAINS["k_v"]):
+    """PD tracking of a path (acceleration m/s^2, steering rad): the kinematic bicycle's slip-angle
+    feed-forward for the curvature, PD on the lateral offset and heading error, P on speed.
+    The built-in player's law (players/driving.py) and the NPCs' steering."""
+    beta_ff = np.arcsin(np.clip(kappa * length / 2, -1.0, 1.0))
+    delta_ff = np.arctan(2 * np.tan(beta_ff))
+    steer = delta_ff - k_d * (d - d_target) - k_h * (head_err - yaw_off + beta_ff)
+    return k_v * (v_target - v), steer
+
+
+def lane_centre(d: np.ndarray) -> np.ndarray:
+    """Lateral offset of the centre of the lane each car is in (left: d >= 0)."""
+    return np.where(d >= 0, LANE_WIDTH / 2, -LANE_WIDTH / 2)
+
+
+def _others(present: np.ndarray, n: int) -> np.ndarray:
+    """(B, N, A) car j is present and is not NPC i itself."""
+    return present[:, None, :] & ~np.eye(n, n + 1, 1, dtype=bool)[None]
+
+
+def leader(s, d, speed, present, d_target=None):
+    """(gap, v_ahead), each (B, N): bumper gap to and speed of the car each NPC follows, the nearest
+    present car ahead in its lane band (gap inf where none). With d_target (B, N), a car fully
+    ahead (gap > 0) within the lane band of the setpoint counts too: an NPC drifting toward the
+    other lane follows the car it drifts behind (npc_follow="path")."""
+    n = s.shape[1] - 1
+    ds = s[:, None, :] - s[:, 1:, None]  # (B, N, A): car j's arc length minus NPC i's
+    ahead = np.abs(d[:, None, :] - d[:, 1:, None]) < LANE_BAND
+    if d_target is not None:
+        ahead |= (np.abs(d[:, None, :] - d_target[:, :, None]) < LANE_BAND) & (ds > CAR_LENGTH)
+    ahead &= (ds > 0) & _others(present, n)
+    gap = np.where(ahead, ds - CAR_LENGTH, np.inf).min(axis=2)
+    j = np.where(ahead, ds, np.inf).argmin(axis=2)
+    v_ahead = np.take_along_axis(speed, j.reshape(j.shape[0], -1), axis=1).reshape(j.shape)
+    return gap, v_ahead
+
+
+def idm_acceleration(v, v_target, gap, v_ahead):
+    """IDM acceleration (m/s^2) toward v_target behind a car gap metres ahead (inf: free road)."""
+    a_max, b_comf, s0, t_gap = IDM["a_max"], IDM["b_comf"], IDM["s0"], IDM["t_gap"]
+    free = 1.0 - (v / np.maximum(v_target, 1e-6)) ** 4
+    s_star = s0 + np.maximum(v * t_gap + v * (v - v_ahead) / (2 * np.sqrt(a_max * b_comf)), 0.0)
+    inter = np.where(np.isfinite(gap), (s_star / np.maximum(gap, 0.1)) ** 2, 0.0)
+    return a_max * (free - inter)
+
+
+def side_guard(s, d, speed, present, d_target, gap, lookahead):
+    """(B, N) lateral setpoints kept CAR_WIDTH + gap (centre to centre) from every present car
+    alongside: within a car length + 1 m along the road, now or at some time within `lookahead`
+    seconds at the current speeds. An NPC squeezed from both sides aims between them."""
+    n = s.shape[1] - 1
+    ds = s[:, None, :] - s[:, 1:, None]  # (B, N, A): car j's arc length minus NPC i's
+    later = ds + (speed[:, None, :] - speed[:, 1:, None]) * lookahead
+    reach = CAR_LENGTH + 1.0
+    beside = (np.abs(ds) < reach) | (np.abs(later) < reach) | (np.sign(ds) != np.sign(later))  # passing
+    beside &= _others(present, n)
+    dj = d[:, None, :]
+    left = d[:, 1:, None] >= dj  # larger d: the NPC is to car j's left
+    sep = CAR_WIDTH + gap
+    lo = np.where(beside & left, dj + sep, -1e9).max(axis=2)  # finite: (lo + hi) / 2 below
+    hi = np.where(beside & ~left, dj - sep, 1e9).min(axis=2)
+    return np.where(lo > hi, (lo + hi) / 2, np.clip(d_target, lo, hi))
