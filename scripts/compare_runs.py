@@ -24,7 +24,10 @@ COLUMNS = ("player failure %", "worst NPC failure %", "natural failure %", "NPC 
            "player failed by (% of episodes)", "an NPC drove into the player %")
 
 
-def row(evals: list[dict | None]) -> list[str]:
+NPC_CONTACTS = "NPC–NPC contacts % (worst NPC)"
+
+
+def row(evals: list[dict | None], npc_contacts: bool = False) -> list[str]:
     def per_seed(f) -> str:
         return " / ".join("–" if e is None else f(e) for e in evals)
     split = ("npc_drove_in", "player_drove_in")
@@ -34,7 +37,8 @@ def row(evals: list[dict | None]) -> list[str]:
             per_seed(lambda e: f"{e['natural_failure_pct']:.1f}"),
             per_seed(lambda e: f"{np.mean(e['personal_return']):.1f}"),
             per_seed(kinds),
-            per_seed(lambda e: f"{e['failure_kinds']['player'].get('npc_drove_in', 0.0):.1f}")]
+            per_seed(lambda e: f"{e['failure_kinds']['player'].get('npc_drove_in', 0.0):.1f}")] + (
+        [per_seed(lambda e: f"{max(k.get('npc', 0.0) for k in e['failure_kinds']['npc']):.1f}")] if npc_contacts else [])
 
 
 def evaluations(root: Path, world: str, method: str, n: int, seeds: list[int]) -> list[dict | None]:
@@ -53,7 +57,9 @@ def main() -> None:
     ap.add_argument("--method", default="failmaker")
     ap.add_argument("--npcs", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--npc-contacts", action="store_true", help="add a column: the worst NPC's contacts with other NPCs")
     args = ap.parse_args()
+    columns = COLUMNS + ((NPC_CONTACTS,) if args.npc_contacts else ())
     roots = []
     for spec in args.roots:
         label, sep, root = spec.partition("=")
@@ -62,13 +68,13 @@ def main() -> None:
         roots.append((label, Path(root)))
     seeds = " / ".join(f"s{s}" for s in args.seeds)
     print(f"command: `{shlex.join(['python', *sys.argv])}`; each cell: seeds {seeds}\n")
-    print("| N | runs | " + " | ".join(COLUMNS) + " |")
-    print("|---|---|" + "---|" * len(COLUMNS))
+    print("| N | runs | " + " | ".join(columns) + " |")
+    print("|---|---|" + "---|" * len(columns))
     for n in args.npcs:
         for label, root in roots:
             evals = evaluations(root, args.world, args.method, n, args.seeds)
             if any(e is not None for e in evals):
-                print(f"| {n} | {label} | " + " | ".join(row(evals)) + " |")
+                print(f"| {n} | {label} | " + " | ".join(row(evals, args.npc_contacts)) + " |")
 
 
 if __name__ == "__main__":
