@@ -62,7 +62,7 @@ def main() -> None:
     columns = COLUMNS + ((NPC_CONTACTS,) if args.npc_contacts else ())
     roots = []
     for spec in args.roots:
-        label, sep, root = spec.partition("=")
+        label, sep, root = spec.rpartition("=")  # a label may hold "=", a path does not
         if not sep:
             ap.error(f"{spec!r}: expected LABEL=ROOT")
         roots.append((label, Path(root)))
