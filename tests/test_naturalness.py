@@ -104,11 +104,12 @@ def test_a_run_reloads_with_the_world_it_trained_in(tmp_path):
     run.mkdir()
     train = TrainConfig(world="driving", **TINY).to_dict()
     world = make_world("driving", 1).cfg.to_dict()
-    old = {k: v for k, v in world.items() if k not in ("npc_control", "npc_side_gap")}
+    old = {k: v for k, v in world.items() if k not in ("npc_control", "npc_side_gap", "npc_follow")}
     (run / "config.json").write_text(json.dumps({"train": train, "world": {**old, "rock_spacing": 12.0}}))
     cfg = TrainConfig.from_run(run)
     assert cfg.world_config["npc_control"] == "direct" and cfg.world_config["rock_spacing"] == 12.0
     assert cfg.world_config["npc_side_gap"] == 0.0  # the side guard came later: off for runs saved before it
+    assert cfg.world_config["npc_follow"] == "lane"
     assert make_world("driving", 1, cfg.world_config).cfg.rock_spacing == 12.0
 
 
