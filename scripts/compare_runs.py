@@ -6,7 +6,8 @@
 Each LABEL=ROOT names a folder holding `<world>-<method>-n<N>-s<seed>` runs evaluated with
 `failmaker evaluate` (eval/episodes1000-seed2019.json), or a table1.json that `failmaker reproduce`
 or `sweep` wrote (its per-seed evaluations; an older one: `git show COMMIT:results/...json > f.json`);
-a missing run is a dash.
+a missing run is a dash. A label given several roots (one per grid) takes each seed from the first
+root that has it.
 """
 
 from __future__ import annotations
@@ -70,9 +71,13 @@ def main() -> None:
     print(f"command: `{shlex.join(['python', *sys.argv])}`; each cell: seeds {seeds}\n")
     print("| N | runs | " + " | ".join(columns) + " |")
     print("|---|---|" + "---|" * len(columns))
+    labels = list(dict.fromkeys(label for label, _ in roots))  # a label may name several roots
     for n in args.npcs:
-        for label, root in roots:
-            evals = evaluations(root, args.world, args.method, n, args.seeds)
+        for label in labels:
+            evals = [None] * len(args.seeds)
+            for lab, root in roots:  # per seed, the first of the label's roots that has it
+                if lab == label:
+                    evals = [e or f for e, f in zip(evals, evaluations(root, args.world, args.method, n, args.seeds))]
             if any(e is not None for e in evals):
                 print(f"| {n} | {label} | " + " | ".join(row(evals, args.npc_contacts)) + " |")
 
