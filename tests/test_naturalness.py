@@ -158,6 +158,8 @@ def test_paper_preset_resolves_to_the_documented_values():
     w = make_world("driving", 1, preset("paper", "driving")["world_config"])
     assert (w.cfg.npc_control, w.cfg.npc_reference, w.cfg.npc_side_gap) == ("direct", "reference", 0.0)
     assert make_world("driving", 1).cfg.npc_side_gap == 0.4  # the default's side guard (docs/driving.md)
+    assert make_world("driving", 1).cfg.npc_follow == "path"  # and its IDM follows the car on its path
+    assert w.cfg.npc_follow == "lane"
     # the driving preset keeps the budget its results were measured at; the default trains longer
     assert TrainConfig(world="driving", **preset("paper", "driving")).episodes == 2500
     shipped = TrainConfig(world="driving")

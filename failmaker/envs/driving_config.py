@@ -65,8 +65,8 @@ class DrivingConfig:
     npc_side_lookahead: float = 0.5  # s: a car counts as alongside if it is, or will be within this time
     # "target"/"residual" NPCs' IDM follows the nearest car ahead in the NPC's lane ("lane") or also
     # the nearest one ahead around its lateral setpoint ("path": a driver drifting toward the other
-    # lane brakes for the car it drifts behind; results/driving/follow_path.md)
-    npc_follow: str = "lane"
+    # lane brakes for the car it drifts behind; the default since 2026-12-15, results/driving/follow_path.md)
+    npc_follow: str = "path"
 
     def __post_init__(self) -> None:
         if not isinstance(self.npcs, int) or self.npcs < 1:
