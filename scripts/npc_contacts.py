@@ -1,18 +1,26 @@
-"""How the NPC–NPC contacts of a trained driving run come about, on its test episodes.
+"""How the NPC contacts of a trained driving or particle run come about, on its test episodes.
 
     python scripts/npc_contacts.py runs/side-gap/runs/driving-failmaker-n3-s0 [--episodes 1000] [--world-opt npc_follow=path]
+    python scripts/npc_contacts.py runs/reproduce-particle/particle-failmaker-n3-s2
 
-For the first NPC–NPC contact of each episode, two decisions before it: the follower (the car
-behind), the gap along the road, both cars' lateral offsets and speeds. Kinds: "rear, lane change"
-(the follower was more than the IDM lane band, 2.5 m, to the side of the car it hit), "rear, same
-lane", "alongside" (within 5 m along the road). --world-opt re-evaluates the same policy in a world
-with other options (no retraining), as a diagnosis only.
+Driving: for the first NPC–NPC contact of each episode, two decisions before it: the follower (the
+car behind), the gap along the road, both cars' lateral offsets and speeds. Kinds: "rear, lane
+change" (the follower was more than the IDM lane band, 2.5 m, to the side of the car it hit),
+"rear, same lane", "alongside" (within 5 m along the road).
+Particle: every contact of the first contact step of each episode that involves an NPC, with each
+agent's speed toward the other during that step. Kinds: "chases one moving away" (the agent that
+closed in was behind one that moved away from it), "into one standing" (the other moved toward it
+at under 0.05 m/s either way), "head-on" (both closed in); "player in" / "NPC in" say who closed in.
+--world-opt re-evaluates the same policy in a world with other options (no retraining), as a
+diagnosis only.
 """
 
 from __future__ import annotations
 
 import argparse
 from collections import Counter
+
+import numpy as np
 
 from failmaker.cli import _parse_key_values
 from failmaker.envs import make_world
@@ -30,8 +38,11 @@ def main() -> None:
     over = _parse_key_values(args.world_opt)  # the CLI's KEY=JSON reading
     if over:
         run.world = make_world(run.cfg.world, run.cfg.npcs, {**run.cfg.world_config, **over})
-    w = run.world
     ep = run_test_episodes(run, args.episodes)
+    (_particle if run.cfg.world == "particle" else _driving)(run.world, ep, args.episodes)
+
+
+def _driving(w, ep, episodes: int) -> None:
     s, d, _, _ = w.road.frame(ep.px, ep.py)  # (B, T + 1, A)
     kinds, rows = Counter(), []
     for b in range(ep.touch.shape[0]):
@@ -48,10 +59,40 @@ def main() -> None:
             kinds[kind] += 1
             rows.append((b, t, f, lead, ds, d[b, k, f], d[b, t + 1, f], d[b, k, lead]))
             break
-    print(f"{args.episodes} test episodes, {sum(kinds.values())} with an NPC–NPC contact: {dict(kinds)}")
+    print(f"{episodes} test episodes, {sum(kinds.values())} with an NPC–NPC contact: {dict(kinds)}")
     print("episode step follower leader gap_along_road_m d_follower(t-2) d_follower(after) d_leader(t-2)")
     for r in rows:
         print(" ".join(f"{x:.1f}" if isinstance(x, float) else str(x) for x in r))
+
+
+STANDING = 0.05  # m/s: slower than this toward or away from the other agent counts as standing
+
+
+def _particle(w, ep, episodes: int) -> None:
+    dt, r = w.cfg.dt, w.cfg.radius
+    kinds, rows = Counter(), []
+    for b in range(ep.touch.shape[0]):
+        for t in range(int(ep.length[b])):
+            pairs = [(i, j) for i in range(w.A) for j in range(max(i + 1, 1), w.A) if ep.touch[b, t, i, j]]
+            for i, j in pairs:  # positions: index t before step t, t + 1 after it
+                u = np.array([ep.px[b, t, j] - ep.px[b, t, i], ep.py[b, t, j] - ep.py[b, t, i]])
+                gap = float(np.hypot(*u)) - 2 * r
+                u /= max(np.hypot(*u), 1e-12)
+                v = lambda k: np.array([ep.px[b, t + 1, k] - ep.px[b, t, k], ep.py[b, t + 1, k] - ep.py[b, t, k]]) / dt
+                vi, vj = float(v(i) @ u), float(-(v(j) @ u))  # each one's speed toward the other
+                mover, other = (i, vj) if vi >= vj else (j, vi)
+                how = "head-on" if min(vi, vj) > STANDING else "into one standing" if abs(other) <= STANDING else "chases one moving away"
+                pair = "NPC–NPC" if i else ("player in" if mover == 0 else "NPC in")
+                kinds[(pair, how)] += 1
+                rows.append((b, t, i, j, gap, vi, vj))
+            if pairs:
+                break
+    print(f"{episodes} test episodes, {len(rows)} contacts at each episode's first contact step:")
+    for (pair, how), n in sorted(kinds.items()):
+        print(f"  {pair:8s} {how:24s} {n}")
+    print("episode step agent_i agent_j gap_before i_toward_j_m/s j_toward_i_m/s")
+    for row in rows:
+        print(" ".join(f"{x:.2f}" if isinstance(x, float) else str(x) for x in row))
 
 
 if __name__ == "__main__":
