@@ -51,6 +51,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from failmaker.envs.base import check_step, initial_state_problems, observation_problems
+from failmaker.episode_diff import arrays, copy_init, equal, first_diff, lengths
 from failmaker.errors import ConfigError, FailMakerError
 
 POINTS = ("loads", "shapes", "determinism", "batch independence", "presence mask", "exact replay")
@@ -232,17 +234,15 @@ def _check_shapes(ctx: _Ctx) -> str:
     w, B, N, A = ctx.world, ctx.B, ctx.npcs, ctx.npcs + 1
     rng = ctx.rng(1)
     init = _call("sample_initial_states", w.sample_initial_states, ctx.rng(0), B)
-    problems = _init_problems(init, B, A)
+    problems = initial_state_problems(init, B, A)
     if problems:
         raise _Fail("sample_initial_states: " + "; ".join(problems))
-    _call("reset", w.reset, _copy(init), None)
+    _call("reset", w.reset, copy_init(init), None)
     if w.B != B:
         raise _Fail(f"reset: world.B is {w.B!r}, expected {B} (the initial state's batch)")
-    problems = _observation_problems(w, B, N, A)
+    problems = observation_problems(w, B, N, A)
     if problems:
         raise _Fail("after reset: " + "; ".join(problems))
-    from failmaker.envs.base import check_step
-
     steps = min(_SHAPE_STEPS, ctx.T)
     for t in range(steps):
         a0 = rng.uniform(-1.0, 1.0, (B, w.player_action_dim))
@@ -256,99 +256,13 @@ def _check_shapes(ctx: _Ctx) -> str:
         if asym.size:
             b, i, j = asym[0]
             raise _Fail(f"step {t}: touch not symmetric in episode {b} (touch[{i}, {j}] != touch[{j}, {i}])")
-        problems = _observation_problems(w, B, N, A)
+        problems = observation_problems(w, B, N, A)
         if problems:
             raise _Fail(f"after step {t}: " + "; ".join(problems))
     return f"initial state keys {', '.join(sorted(init))}; every member's shape right after reset and {steps} steps"
 
 
-def _init_problems(init: Any, B: int, A: int) -> list[str]:
-    if not isinstance(init, dict) or not init:
-        return [f"returned {type(init).__name__}, expected a non-empty dict of (B, A) arrays"]
-    out = []
-    for k, v in init.items():
-        arr = np.asarray(v)
-        if arr.shape != (B, A):
-            out.append(f"{k}: shape {arr.shape}, expected {(B, A)}")
-        elif not np.issubdtype(arr.dtype, np.floating):
-            out.append(f"{k}: dtype {arr.dtype}, expected float")
-        elif not np.all(np.isfinite(arr)):
-            out.append(f"{k}: not finite (NaN or inf)")
-    return out
-
-
-def _observation_problems(w, B: int, N: int, A: int) -> list[str]:
-    """What is wrong with the world's observations and geometry in its current state."""
-    out: list[str] = []
-
-    def get(member: str, fn: Callable, *args):
-        try:
-            return fn(*args)
-        except Exception as exc:
-            out.append(f"{member}() raised {type(exc).__name__}: {exc}")
-            return None
-
-    def arr(member: str, v: Any, shape: tuple, dtype: str = "float") -> np.ndarray | None:
-        if v is None:
-            return None
-        try:
-            a = np.asarray(v)
-        except Exception as exc:  # ragged
-            out.append(f"{member}: not an array ({exc})")
-            return None
-        if a.shape != shape:
-            out.append(f"{member}: shape {a.shape}, expected {shape}")
-            return None
-        if dtype == "bool":
-            if a.dtype != bool:
-                out.append(f"{member}: dtype {a.dtype}, expected bool")
-                return None
-            return a
-        if not np.issubdtype(a.dtype, np.number) or np.iscomplexobj(a):
-            out.append(f"{member}: dtype {a.dtype}, expected real numbers")
-            return None
-        if not np.all(np.isfinite(a)):
-            out.append(f"{member}: not finite (NaN or inf)")
-            return None
-        return a
-
-    obs0 = arr("player_obs", get("player_obs", w.player_obs), (B, w.player_obs_dim))
-    obs = arr("npc_obs", get("npc_obs", w.npc_obs), (B, N, w.npc_obs_dim))
-    if obs0 is not None and obs is not None:
-        arr("joint_state", get("joint_state", w.joint_state, obs0, obs), (B, w.state_dim))
-    pos = get("positions", w.positions)
-    x = y = None
-    if pos is not None:
-        if not isinstance(pos, (tuple, list)) or len(pos) != 2:
-            out.append(f"positions: returned {type(pos).__name__}, expected (x, y)")
-        else:
-            x = arr("positions x", pos[0], (B, A))
-            y = arr("positions y", pos[1], (B, A))
-    arr("player_npc_distance", get("player_npc_distance", w.player_npc_distance), (B, N))
-    if x is not None and y is not None:
-        arr("goal_distance_at", get("goal_distance_at", w.goal_distance_at, x.copy(), y.copy()), (B, N))
-    arr("finished", get("finished", w.finished), (B,), dtype="bool")
-    try:
-        h = w.headings()
-    except Exception as exc:
-        out.append(f"headings() raised {type(exc).__name__}: {exc}")
-    else:
-        if h is not None:
-            arr("headings", h, (B, A))
-    return out
-
-
 # ------------------------------------------------------------------------------ 3. determinism
-# Episodes arrays compared, most telling first (a tie on the step reports the first listed)
-_STATE_ARRAYS = ("px", "py", "heading", "obs0", "obs")  # (B, T + 1, ...): index i is the state after step i - 1
-_STEP_ARRAYS = ("touch", "hit", "r_hat", "act0", "active")  # (B, T, ...)
-_EPISODE_ARRAYS = ("player_fail_step",)  # (B,)
-_ALL = _STATE_ARRAYS + _STEP_ARRAYS + _EPISODE_ARRAYS
-# the axis (after batch and time) that names an agent or an NPC, for the report
-_WHO = {"px": "agent", "py": "agent", "heading": "agent", "hit": "agent", "touch": "agent",
-        "obs": "NPC", "r_hat": "NPC"}
-
-
 def _check_determinism(ctx: _Ctx) -> str:
     w, B = ctx.world, ctx.B
     i1 = _call("sample_initial_states", w.sample_initial_states, ctx.rng(2), B)
@@ -356,12 +270,12 @@ def _check_determinism(ctx: _Ctx) -> str:
     if sorted(i1) != sorted(i2):
         raise _Fail(f"sample_initial_states: keys differ between two draws with one seed ({sorted(i1)} vs {sorted(i2)})")
     for k in sorted(i1):
-        neq = np.argwhere(~_equal(np.asarray(i1[k]), np.asarray(i2[k])))
+        neq = np.argwhere(~equal(np.asarray(i1[k]), np.asarray(i2[k])))
         if neq.size:
             b, j = neq[0]
             raise _Fail(f"sample_initial_states: {k} differs between two draws with one seed (episode {b}, agent {j})")
     acts = _random_actions(ctx, ctx.rng(3))
-    kept = _copy(i1)
+    kept = copy_init(i1)
     from failmaker.rollout import replay_policy
 
     e1 = _roll(ctx, i1, replay_policy(acts), copy=False)
@@ -369,10 +283,10 @@ def _check_determinism(ctx: _Ctx) -> str:
         if not np.array_equal(np.asarray(i1[k]), kept[k], equal_nan=True):
             raise _Fail(f"a rollout changed the initial-state array {k!r} it was given (reset must copy it)")
     e2 = _roll(ctx, i1, replay_policy(acts))
-    diff = _first_diff(_arrays(e1), _arrays(e2))
+    diff = first_diff(arrays(e1), arrays(e2))
     if diff:
         raise _Fail(f"second run from the same state and actions: {diff}")
-    return f"{B} episodes identical in two runs (lengths {_lengths(e1)})"
+    return f"{B} episodes identical in two runs (lengths {lengths(e1)})"
 
 
 # ----------------------------------------------------------------------- 4. batch independence
@@ -384,12 +298,12 @@ def _check_batch_independence(ctx: _Ctx) -> str:
     acts = _random_actions(ctx, ctx.rng(5))
     full = _roll(ctx, init, replay_policy(acts))
     alone = Episodes.concat([_roll(ctx, _rows(init, [b]), replay_policy(acts[b:b + 1])) for b in range(B)])
-    diff = _first_diff(_arrays(full), _arrays(alone))
+    diff = first_diff(arrays(full), arrays(alone))
     if diff:
         raise _Fail(f"each episode alone vs in the batch: {diff}")
     rev = np.arange(B)[::-1]
     back = _roll(ctx, _rows(init, rev), replay_policy(acts[rev])).select(rev)
-    diff = _first_diff(_arrays(full), _arrays(back))
+    diff = first_diff(arrays(full), arrays(back))
     if diff:
         raise _Fail(f"batch in reversed order vs in order: {diff}")
     return f"{B} episodes identical in one batch, one by one and in reversed order"
@@ -408,7 +322,7 @@ def _check_presence(ctx: _Ctx) -> str:
     present[rows, absent] = False
     init = _call("sample_initial_states", w.sample_initial_states, ctx.rng(6), B)
     other = _call("sample_initial_states", w.sample_initial_states, ctx.rng(7), B)
-    moved = _copy(init)
+    moved = copy_init(init)
     for k in moved:
         moved[k][rows, absent] = np.asarray(other[k])[rows, absent]
     acts = _random_actions(ctx, ctx.rng(8))
@@ -420,7 +334,7 @@ def _check_presence(ctx: _Ctx) -> str:
         bad = _absent_activity(ep, absent)
         if bad:
             raise _Fail(label + bad)
-    a1, a2 = _arrays(e1), _arrays(e2)
+    a1, a2 = arrays(e1), arrays(e2)
     for d in (a1, a2):  # blank what belongs to the absent NPC
         for name in ("px", "py", "heading"):
             if d.get(name) is not None:
@@ -429,7 +343,7 @@ def _check_presence(ctx: _Ctx) -> str:
         for name in ("obs", "r_hat"):
             d[name] = d[name].copy()
             d[name][rows, :, absent - 1] = 0.0
-    diff = _first_diff(a1, a2, absent=absent)
+    diff = first_diff(a1, a2, absent=absent)
     if diff:
         raise _Fail(f"the absent NPC's state leaks: {diff}")
     return (f"an absent NPC (one per episode, each of the {N} in turn) stays put, touches nothing and "
@@ -475,10 +389,10 @@ def _check_replay(ctx: _Ctx) -> str:
     rec = _roll(ctx, init, policy, present=present)
     rep = _roll(ctx, rec.init, replay_policy(rec.act), present=rec.present)
     names = ("px", "py", "heading", "touch", "hit", "active", "player_fail_step")
-    diff = _first_diff(_arrays(rec, names), _arrays(rep, names))
+    diff = first_diff(arrays(rec, names), arrays(rep, names))
     if diff:
         raise _Fail(f"replaying the recorded NPC actions: {diff}")
-    return f"{B} closed-loop episodes replayed exactly (lengths {_lengths(rec)})"
+    return f"{B} closed-loop episodes replayed exactly (lengths {lengths(rec)})"
 
 
 # ----------------------------------------------------------------------------------- helpers
@@ -488,7 +402,7 @@ def _roll(ctx: _Ctx, init: dict, policy, present: np.ndarray | None = None, copy
     from failmaker.rollout import rollout
 
     player = load_player(ctx.player, ctx.spec.key)
-    return rollout(ctx.world, player, _copy(init) if copy else init, policy,
+    return rollout(ctx.world, player, copy_init(init) if copy else init, policy,
                    present=None if present is None else present.copy())
 
 
@@ -496,66 +410,5 @@ def _random_actions(ctx: _Ctx, rng: np.random.Generator) -> np.ndarray:
     return rng.uniform(-1.0, 1.0, (ctx.B, ctx.T, ctx.npcs, ctx.world.action_dim))
 
 
-def _copy(init: dict) -> dict:
-    return {k: np.array(v, copy=True) for k, v in init.items()}
-
-
 def _rows(init: dict, idx) -> dict:
     return {k: np.asarray(v)[idx] for k, v in init.items()}
-
-
-def _lengths(ep) -> str:
-    L = ep.length
-    return f"{L.min()}-{L.max()}" if L.min() != L.max() else f"{L.min()}"
-
-
-def _arrays(ep, names: tuple[str, ...] = _ALL) -> dict[str, np.ndarray | None]:
-    return {n: getattr(ep, n) for n in names}
-
-
-def _equal(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Elementwise equality, NaN equal to NaN."""
-    eq = x == y
-    if np.issubdtype(x.dtype, np.inexact) and np.issubdtype(y.dtype, np.inexact):
-        eq |= np.isnan(x) & np.isnan(y)
-    return eq
-
-
-def _first_diff(a: dict, b: dict, absent: np.ndarray | None = None) -> str | None:
-    """Where the episode arrays `a` and `b` first differ within the played steps (`active`; what
-    lies past an episode's length is padding, and a batch goes on stepping a copy whose episode
-    ended while others play): the earliest step, then the lowest episode, then the first array
-    in _ALL's order; None when identical."""
-    best = None  # (state index, episode, order, message)
-    played = np.minimum(a["active"].sum(axis=1), b["active"].sum(axis=1))  # (B,) steps both played
-    for order, name in enumerate(n for n in _ALL if n in a):
-        x, y = a[name], b[name]
-        if x is None and y is None:
-            continue
-        if x is None or y is None or x.shape != y.shape:
-            return (f"{name} has shape {None if x is None else x.shape} in one run and "
-                    f"{None if y is None else y.shape} in the other")
-        neq = ~_equal(x, y)
-        if name in _STATE_ARRAYS or (name in _STEP_ARRAYS and name != "active"):
-            last = played + 1 if name in _STATE_ARRAYS else played  # states 0..L, steps 0..L-1
-            inside = np.arange(x.shape[1])[None, :] < last[:, None]
-            neq &= inside.reshape(inside.shape + (1,) * (x.ndim - 2))
-        if not neq.any():
-            continue
-        idx = np.argwhere(neq)
-        if name in _EPISODE_ARRAYS:
-            e = int(idx[0][0])
-            cand = (np.inf, e, order, f"{name} differs in episode {e} ({x[e]} vs {y[e]})")
-        else:
-            key = idx[:, 1] if name in _STATE_ARRAYS else idx[:, 1] + 1
-            first = np.lexsort((idx[:, 0], key))[0]
-            e, t = int(idx[first, 0]), int(idx[first, 1])
-            who = ""
-            if name in _WHO and idx.shape[1] > 2:
-                who = f" ({_WHO[name]} {int(idx[first, 2]) + (1 if _WHO[name] == 'NPC' else 0)})"
-            where = (("initial state" if t == 0 else f"step {t - 1}") if name in _STATE_ARRAYS else f"step {t}")
-            extra = f" (NPC {int(absent[e])} absent)" if absent is not None else ""
-            cand = (int(key[first]), e, order, f"{where}: {name}{who} differs in episode {e}{extra}")
-        if best is None or cand[:3] < best[:3]:
-            best = cand
-    return None if best is None else best[3]

@@ -228,3 +228,80 @@ def check_step(world, out) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if hit.size and (hit.min() < 0 or hit.max() > len(world.hit_kinds)):
         raise WorldError(f"world {name}: step() returned a hit code outside 0..{len(world.hit_kinds)} (hit_kinds)")
     return r_hat, touch, hit.astype(np.int8, copy=False)
+
+
+def initial_state_problems(init: Any, B: int, A: int) -> list[str]:
+    """What is wrong with `sample_initial_states`' output: a non-empty dict of (B, A) finite float arrays."""
+    if not isinstance(init, dict) or not init:
+        return [f"returned {type(init).__name__}, expected a non-empty dict of (B, A) arrays"]
+    out = []
+    for k, v in init.items():
+        arr = np.asarray(v)
+        if arr.shape != (B, A):
+            out.append(f"{k}: shape {arr.shape}, expected {(B, A)}")
+        elif not np.issubdtype(arr.dtype, np.floating):
+            out.append(f"{k}: dtype {arr.dtype}, expected float")
+        elif not np.all(np.isfinite(arr)):
+            out.append(f"{k}: not finite (NaN or inf)")
+    return out
+
+
+def observation_problems(w, B: int, N: int, A: int) -> list[str]:
+    """What is wrong with the world's observations and geometry in its current state."""
+    out: list[str] = []
+
+    def get(member: str, fn: Callable, *args):
+        try:
+            return fn(*args)
+        except Exception as exc:
+            out.append(f"{member}() raised {type(exc).__name__}: {exc}")
+            return None
+
+    def arr(member: str, v: Any, shape: tuple, dtype: str = "float") -> np.ndarray | None:
+        if v is None:
+            return None
+        try:
+            a = np.asarray(v)
+        except Exception as exc:  # ragged
+            out.append(f"{member}: not an array ({exc})")
+            return None
+        if a.shape != shape:
+            out.append(f"{member}: shape {a.shape}, expected {shape}")
+            return None
+        if dtype == "bool":
+            if a.dtype != bool:
+                out.append(f"{member}: dtype {a.dtype}, expected bool")
+                return None
+            return a
+        if not np.issubdtype(a.dtype, np.number) or np.iscomplexobj(a):
+            out.append(f"{member}: dtype {a.dtype}, expected real numbers")
+            return None
+        if not np.all(np.isfinite(a)):
+            out.append(f"{member}: not finite (NaN or inf)")
+            return None
+        return a
+
+    obs0 = arr("player_obs", get("player_obs", w.player_obs), (B, w.player_obs_dim))
+    obs = arr("npc_obs", get("npc_obs", w.npc_obs), (B, N, w.npc_obs_dim))
+    if obs0 is not None and obs is not None:
+        arr("joint_state", get("joint_state", w.joint_state, obs0, obs), (B, w.state_dim))
+    pos = get("positions", w.positions)
+    x = y = None
+    if pos is not None:
+        if not isinstance(pos, (tuple, list)) or len(pos) != 2:
+            out.append(f"positions: returned {type(pos).__name__}, expected (x, y)")
+        else:
+            x = arr("positions x", pos[0], (B, A))
+            y = arr("positions y", pos[1], (B, A))
+    arr("player_npc_distance", get("player_npc_distance", w.player_npc_distance), (B, N))
+    if x is not None and y is not None:
+        arr("goal_distance_at", get("goal_distance_at", w.goal_distance_at, x.copy(), y.copy()), (B, N))
+    arr("finished", get("finished", w.finished), (B,), dtype="bool")
+    try:
+        h = w.headings()
+    except Exception as exc:
+        out.append(f"headings() raised {type(exc).__name__}: {exc}")
+    else:
+        if h is not None:
+            arr("headings", h, (B, A))
+    return out
