@@ -2,53 +2,21 @@
 
 from __future__ import annotations
 
-import inspect
 import json
 import os
-from dataclasses import Field, fields
 from pathlib import Path
 from typing import Any, List, Optional
 
 import typer
 
-from failmaker.config import METHODS, TrainConfig, knob_type, preset as get_preset
+from failmaker.config import METHODS, TrainConfig, preset as get_preset
+from failmaker.cli_options import config_value, expand_multi_values, parse_key_values, with_config_options
 from failmaker.errors import ConfigError, FailMakerError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Find natural failure scenarios of a rule-based player (FailMaker-AdvRL).")
 
 _RAY_HELP = "Run the grid as Ray tasks: --ray alone starts a local Ray instance, --ray ADDRESS joins a cluster."
-
-
-def _parse_key_values(opts: List[str], flag: str = "--world-opt") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for o in opts:
-        if "=" not in o:
-            raise ConfigError(f"{flag} expects KEY=VALUE, got {o!r}")
-        k, v = o.split("=", 1)
-        try:
-            out[k] = json.loads(v)
-        except json.JSONDecodeError:
-            if v.isidentifier():  # a bare word: a string option (npc_control=residual)
-                out[k] = v
-                continue
-            raise ConfigError(f"{flag} {k}: value {v!r} is not JSON (e.g. 1.5, true, [0, 0.7])") from None
-    if flag == "--config":
-        from dataclasses import fields
-
-        known = {f.name for f in fields(TrainConfig)} - {"world", "npcs", "method", "seed", "world_config"}
-        bad = sorted(set(out) - known)
-        if bad:
-            raise ConfigError(f"--config: unknown training option(s) {', '.join(bad)}; known: {', '.join(sorted(known))}")
-    return out
-
-
-def _parse_sigma(text: str, flag: str = "--noise-sigma") -> float | list[float]:
-    try:
-        vals = [float(v) for v in text.split(",")]
-    except ValueError:
-        raise ConfigError(f"{flag} expects a number or comma-separated numbers, got {text!r}") from None
-    return vals[0] if len(vals) == 1 else vals
 
 
 def _hardware(device: str, precision: str) -> dict[str, str]:
@@ -66,51 +34,6 @@ def _fail(exc: FailMakerError) -> None:
     raise typer.Exit(2)
 
 
-def _parse_ints(text: str, flag: str) -> tuple[int, ...]:
-    try:
-        return tuple(int(v) for v in text.split(","))
-    except ValueError:
-        raise ConfigError(f"{flag} expects an integer or comma-separated integers (e.g. 256,256,256), got {text!r}") from None
-
-
-def _flag(name: str) -> str:
-    return "--" + name.replace("_", "-")
-
-
-def _config_option(f: Field) -> inspect.Parameter:
-    """The `train` option of a TrainConfig field: --field-name, the field's help and default. A list
-    field takes comma-separated values (--hidden 256,256,256, --noise-sigma 0.2,0.05)."""
-    kind, shape = knob_type(f.name)
-    decls, annotation, metavar = [_flag(f.name)], Optional[kind], None
-    default = None if f.default in (None, ()) else f.default  # None / (): the world's, as the help says
-    if kind is bool:
-        decls = [f"{_flag(f.name)}/--no-{_flag(f.name)[2:]}"]
-    elif shape != "one":
-        annotation, metavar = Optional[str], f"<{kind.__name__},...>"
-        default = None if default is None else str(default)
-    option = typer.Option(default, *decls, help=f.metadata.get("help"), metavar=metavar,
-                          rich_help_panel="Training configuration (each option overrides --preset)")
-    return inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=option, annotation=annotation)
-
-
-def _config_value(name: str, value: Any) -> Any:
-    """A TrainConfig value from its option's: comma-separated text split for a list field."""
-    kind, shape = knob_type(name)
-    if shape == "one" or value is None:
-        return value
-    return _parse_ints(value, _flag(name)) if kind is int else _parse_sigma(value, _flag(name))
-
-
-def _with_config_options(command):
-    """Replace the command's **options by one option per TrainConfig field (but world_config, which
-    is --world-opt): the dataclass is the one place that declares them, with their help texts."""
-    sig = inspect.signature(command, eval_str=True)
-    own = [p for p in sig.parameters.values() if p.kind is not inspect.Parameter.VAR_KEYWORD]
-    generated = [_config_option(f) for f in fields(TrainConfig) if f.metadata.get("flag", True)]
-    command.__signature__ = sig.replace(parameters=own + generated)
-    return command
-
-
 def _ray_world_option(address: str, world: str) -> str:
     """--ray on train: the PettingZoo adapter's env_ray option (other worlds batch in-process)."""
     from failmaker.envs.pettingzoo_world import PettingZooWorld
@@ -125,7 +48,7 @@ def _ray_world_option(address: str, world: str) -> str:
 
 
 @app.command()
-@_with_config_options
+@with_config_options
 def train(
     ctx: typer.Context,
     out: Optional[Path] = typer.Option(None, help="Run folder (default: runs/<world>-<method>-n<N>-s<seed>)."),
@@ -146,13 +69,13 @@ def train(
 
     torch.set_num_threads(max(1, threads))
     try:
-        wopts = _parse_key_values(world_opt)
+        wopts = parse_key_values(world_opt)
         if ray is not None:
             wopts["env_ray"] = _ray_world_option(ray, options["world"])
         if continue_after_failure:
             wopts["end_on_player_failure"] = False
         # the options given on the command line (not those left at their defaults) override the preset
-        given = {name: _config_value(name, value) for name, value in options.items()
+        given = {name: config_value(name, value) for name, value in options.items()
                  if ctx.get_parameter_source(name).name != "DEFAULT"}  # click's or typer's own ParameterSource
         knobs: dict[str, Any] = {}
         if preset is not None:
@@ -191,7 +114,7 @@ def check_world(
     from failmaker.check import check_world as run_checks, format_results
 
     try:
-        results = run_checks(world, npcs, _parse_key_values(world_opt), player, episodes, seed)
+        results = run_checks(world, npcs, parse_key_values(world_opt), player, episodes, seed)
     except FailMakerError as exc:
         _fail(exc)
     typer.echo(format_results(results))
@@ -385,11 +308,11 @@ def _grid(world: str, methods: List[str], npcs: List[int], seeds: List[int], epi
         if bad:
             raise ConfigError(f"unknown method(s) {', '.join(bad)}; choose from {', '.join(METHODS)} or all")
         overrides = {} if preset is None else get_preset(preset, world)
-        overrides.update(_parse_key_values(config or [], "--config"))
+        overrides.update(parse_key_values(config or [], "--config"))
         if episodes:
             overrides["episodes"] = episodes
         if world_opt:
-            overrides["world_config"] = {**overrides.get("world_config", {}), **_parse_key_values(world_opt)}
+            overrides["world_config"] = {**overrides.get("world_config", {}), **parse_key_values(world_opt)}
         overrides.update(_hardware(device, precision))
         from failmaker.envs import make_world
 
@@ -458,29 +381,6 @@ def sweep(
     """Train and evaluate any grid of methods x NPC counts x seeds; re-runs skip finished cells and resume broken ones."""
     _grid(world, methods, npcs, seeds, episodes, out, runs, workers, ray, test_episodes, quiet, device, precision,
           world_opt, config, preset)
-
-
-MULTI_VALUE_OPTIONS = {"--seeds", "--npcs", "--methods", "--alphas", "--world-opt", "--config"}
-
-
-def expand_multi_values(argv: list[str]) -> list[str]:
-    """Let list options take several values (`--seeds 0 1 2`): click wants `--seeds 0 --seeds 1 ...`.
-    A bare `--ray` (no address after it) becomes `--ray local`."""
-    argv = list(argv)
-    for i, tok in enumerate(argv):
-        if tok == "--ray" and (i + 1 == len(argv) or argv[i + 1].startswith("-")):
-            argv[i] = "--ray=local"
-    out: list[str] = []
-    current = None
-    for tok in argv:
-        if tok.startswith("-"):
-            current = tok if tok in MULTI_VALUE_OPTIONS else None
-            out.append(tok)
-        elif current is not None and out[-1] != current:
-            out += [current, tok]
-        else:
-            out.append(tok)
-    return out
 
 
 def main() -> None:

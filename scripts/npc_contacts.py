@@ -22,7 +22,7 @@ from collections import Counter
 
 import numpy as np
 
-from failmaker.cli import _parse_key_values
+from failmaker.cli_options import parse_key_values
 from failmaker.envs import make_world
 from failmaker.envs.npc_driver import LANE_BAND
 from failmaker.evaluate import Run, run_test_episodes
@@ -35,7 +35,7 @@ def main() -> None:
     ap.add_argument("--world-opt", nargs="*", default=[], help="KEY=JSON world options to re-evaluate with")
     args = ap.parse_args()
     run = Run.load(args.run)
-    over = _parse_key_values(args.world_opt)  # the CLI's KEY=JSON reading
+    over = parse_key_values(args.world_opt)  # the CLI's KEY=JSON reading
     if over:
         run.world = make_world(run.cfg.world, run.cfg.npcs, {**run.cfg.world_config, **over})
     ep = run_test_episodes(run, args.episodes)

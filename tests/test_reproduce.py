@@ -1,6 +1,6 @@
 import json
 
-from failmaker.cli import expand_multi_values
+from failmaker.cli_options import expand_multi_values
 from failmaker.reproduce import reproduce
 
 TINY = dict(episodes=64, parallel_episodes=32, batch_size=64, warmup=64, hidden=(8,))

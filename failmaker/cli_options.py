@@ -1,0 +1,111 @@
+"""How the command line reads its options: KEY=JSON lists, comma-separated lists, one option per
+TrainConfig field, and several values after one list flag (`--seeds 0 1 2`)."""
+
+from __future__ import annotations
+
+import inspect
+import json
+from dataclasses import Field, fields
+from typing import Any, List, Optional
+
+import typer
+
+from failmaker.config import TrainConfig, knob_type
+from failmaker.errors import ConfigError
+
+
+def parse_key_values(opts: List[str], flag: str = "--world-opt") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for o in opts:
+        if "=" not in o:
+            raise ConfigError(f"{flag} expects KEY=VALUE, got {o!r}")
+        k, v = o.split("=", 1)
+        try:
+            out[k] = json.loads(v)
+        except json.JSONDecodeError:
+            if v.isidentifier():  # a bare word: a string option (npc_control=residual)
+                out[k] = v
+                continue
+            raise ConfigError(f"{flag} {k}: value {v!r} is not JSON (e.g. 1.5, true, [0, 0.7])") from None
+    if flag == "--config":
+        known = {f.name for f in fields(TrainConfig)} - {"world", "npcs", "method", "seed", "world_config"}
+        bad = sorted(set(out) - known)
+        if bad:
+            raise ConfigError(f"--config: unknown training option(s) {', '.join(bad)}; known: {', '.join(sorted(known))}")
+    return out
+
+
+def parse_sigma(text: str, flag: str = "--noise-sigma") -> float | list[float]:
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise ConfigError(f"{flag} expects a number or comma-separated numbers, got {text!r}") from None
+    return vals[0] if len(vals) == 1 else vals
+
+
+def parse_ints(text: str, flag: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(f"{flag} expects an integer or comma-separated integers (e.g. 256,256,256), got {text!r}") from None
+
+
+def option_flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def config_option(f: Field) -> inspect.Parameter:
+    """The `train` option of a TrainConfig field: --field-name, the field's help and default. A list
+    field takes comma-separated values (--hidden 256,256,256, --noise-sigma 0.2,0.05)."""
+    kind, shape = knob_type(f.name)
+    decls, annotation, metavar = [option_flag(f.name)], Optional[kind], None
+    default = None if f.default in (None, ()) else f.default  # None / (): the world's, as the help says
+    if kind is bool:
+        decls = [f"{option_flag(f.name)}/--no-{option_flag(f.name)[2:]}"]
+    elif shape != "one":
+        annotation, metavar = Optional[str], f"<{kind.__name__},...>"
+        default = None if default is None else str(default)
+    option = typer.Option(default, *decls, help=f.metadata.get("help"), metavar=metavar,
+                          rich_help_panel="Training configuration (each option overrides --preset)")
+    return inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=option, annotation=annotation)
+
+
+def config_value(name: str, value: Any) -> Any:
+    """A TrainConfig value from its option's: comma-separated text split for a list field."""
+    kind, shape = knob_type(name)
+    if shape == "one" or value is None:
+        return value
+    return parse_ints(value, option_flag(name)) if kind is int else parse_sigma(value, option_flag(name))
+
+
+def with_config_options(command):
+    """Replace the command's **options by one option per TrainConfig field (but world_config, which
+    is --world-opt): the dataclass is the one place that declares them, with their help texts."""
+    sig = inspect.signature(command, eval_str=True)
+    own = [p for p in sig.parameters.values() if p.kind is not inspect.Parameter.VAR_KEYWORD]
+    generated = [config_option(f) for f in fields(TrainConfig) if f.metadata.get("flag", True)]
+    command.__signature__ = sig.replace(parameters=own + generated)
+    return command
+
+
+MULTI_VALUE_OPTIONS = {"--seeds", "--npcs", "--methods", "--alphas", "--world-opt", "--config"}
+
+
+def expand_multi_values(argv: list[str]) -> list[str]:
+    """Let list options take several values (`--seeds 0 1 2`): click wants `--seeds 0 --seeds 1 ...`.
+    A bare `--ray` (no address after it) becomes `--ray local`."""
+    argv = list(argv)
+    for i, tok in enumerate(argv):
+        if tok == "--ray" and (i + 1 == len(argv) or argv[i + 1].startswith("-")):
+            argv[i] = "--ray=local"
+    out: list[str] = []
+    current = None
+    for tok in argv:
+        if tok.startswith("-"):
+            current = tok if tok in MULTI_VALUE_OPTIONS else None
+            out.append(tok)
+        elif current is not None and out[-1] != current:
+            out += [current, tok]
+        else:
+            out.append(tok)
+    return out
