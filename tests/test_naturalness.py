@@ -528,6 +528,28 @@ def test_particle_keep_out_leaves_npcs_that_do_not_approach_alone():
     assert _same_zero_action_episodes("particle", 3, "npc_keep_out", (0.0, 0.05), 50)
 
 
+def test_particle_headway_keeps_an_npc_off_one_that_brakes_for_a_third():
+    """npc_headway: NPC 1 follows NPC 2 at 1.0 m/s, 0.06 behind (edge to edge), both thrusting on
+    toward a standing player that NPC 2 is about to brake for. Without headway NPC 1 counts on NPC 2's
+    thrust, NPC 2's keep-out then brakes it, and they touch; with it NPC 1 stops npc_keep_out short
+    (stated tolerance 1 mm). Zero actions among a moving player: the same episodes bit for bit."""
+    gaps, hit = {}, {}
+    for headway in (False, True):
+        w = make_world("particle", 2, {"npc_headway": headway}, batch=1)
+        w.reset({"px": np.array([[0.45, 0.04, 0.2]]), "py": np.zeros((1, 3)),
+                 "vx": np.array([[0.0, 1.0, 0.9]]), "vy": np.zeros((1, 3))})
+        gaps[headway], hit[headway] = [], False
+        for _ in range(8):
+            _, touch, _ = w.step(np.zeros((1, 2)), np.array([[[1.0, 0.0], [1.0, 0.0]]]))
+            hit[headway] |= bool(touch[0, 1, 2])
+            gaps[headway].append(w.px[0, 2] - w.px[0, 1] - 2 * w.cfg.radius)
+    assert hit == {False: True, True: False}
+    assert min(gaps[True]) > w.cfg.npc_keep_out - 1e-3
+    assert _same_zero_action_episodes("particle", 3, "npc_headway", (False, True), 50)
+    with pytest.raises(ConfigError, match="npc_headway"):
+        make_world("particle", 3, {"npc_headway": True, "npc_keep_out": 0.0})
+
+
 def test_particle_keep_out_defaults_and_saved_runs():
     """N >= 2 worlds guard their NPCs by default, N = 1 (the paper's benchmark) and --preset paper do not,
     and a run saved before the option existed reloads without it."""

@@ -60,6 +60,10 @@ class ParticleConfig:
     # the part of its thrust toward an agent is braked, within npc_accel, so that it could stop
     # this far (edge to edge) short of it; the other agent may still run into it. 0: off
     npc_keep_out: float = 0.0
+    # with npc_keep_out: brake as if the agent ahead might brake as hard as it can this step (a
+    # driver's headway) instead of trusting its current thrust away, which its own keep-out or a
+    # wall may still take back (results/particle/headway.md)
+    npc_headway: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.npcs, int) or self.npcs < 1:
@@ -77,6 +81,8 @@ class ParticleConfig:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 <= self.npc_keep_out <= self.arena:
             raise ConfigError(f"npc_keep_out must be in [0, arena], got {self.npc_keep_out!r}")
+        if self.npc_headway and self.npc_keep_out == 0:
+            raise ConfigError("npc_headway needs npc_keep_out > 0 (it changes how the keep-out brakes)")
         if not 0 <= self.damping < 1:
             raise ConfigError(f"damping must be in [0, 1), got {self.damping!r}")
         if not isinstance(self.horizon, int) or self.horizon < 1:
@@ -135,8 +141,8 @@ class ParticleWorld(World):
     train_defaults = {"episodes": 15000, "hidden": (64, 64), "failed_npc_credit": "forfeit", "select_every": 1000}
     grid_npcs = (1, 3)
     npc_obs_grows = True  # own and player features first, then the other NPCs (npc_obs)
-    paper_options = {"npc_keep_out": 0.0}  # the paper's NPCs move freely
-    saved_before = {"npc_keep_out": 0.0}
+    paper_options = {"npc_keep_out": 0.0, "npc_headway": False}  # the paper's NPCs move freely
+    saved_before = {"npc_keep_out": 0.0, "npc_headway": False}
 
     def __init__(self, config: ParticleConfig, batch: int = 1):
         super().__init__(config, batch)
@@ -294,7 +300,8 @@ class ParticleWorld(World):
         """(B, A) accelerations with each NPC's braked where it would close in on another present agent
         faster than it could stop npc_keep_out short of it: closing speed after the step at most
         min(gap / dt, sqrt(2 npc_accel gap)); only its own approach is braked, and its thrust stays
-        within npc_accel (the sideways part gives way first). NPCs in index order, agents in index order."""
+        within npc_accel (the sideways part gives way first). NPCs in index order, agents in index order.
+        npc_headway: j's speed away counts as what is left if it braked at its full acceleration."""
         c = self.cfg
         ax, ay = ax.copy(), ay.copy()
         keep = 1.0 - c.damping
@@ -309,7 +316,11 @@ class ParticleWorld(World):
                 vix, viy = self.vx[:, i] * keep + ax[:, i] * c.dt, self.vy[:, i] * keep + ay[:, i] * c.dt
                 vjx, vjy = self.vx[:, j] * keep + ax[:, j] * c.dt, self.vy[:, j] * keep + ay[:, j] * c.dt
                 own = vix * nx + viy * ny  # i's speed toward j
-                closing = own - (vjx * nx + vjy * ny)
+                away = vjx * nx + vjy * ny  # j's speed away from i after its thrust as it stands
+                if c.npc_headway:  # j moving away may brake to a stop; j coming closer keeps its thrust
+                    coast = (self.vx[:, j] * nx + self.vy[:, j] * ny) * keep
+                    away = np.where(coast > 0, np.maximum(coast - self.accel[j] * c.dt, 0.0), np.minimum(away, coast))
+                closing = own - away
                 gap = np.maximum(dist - 2 * c.radius - c.npc_keep_out, 0.0)
                 allowed = np.minimum(gap / c.dt, np.sqrt(2 * amax * gap))
                 a_n = ax[:, i] * nx + ay[:, i] * ny
