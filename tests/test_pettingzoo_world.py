@@ -228,7 +228,7 @@ def test_worker_errors_name_the_env_and_the_contract_point():
     w.close()
     with pytest.raises(WorldError, match="env_workers must be an integer >= 0"):
         make_world(WORLD, 2, {"env_workers": -1})
-    with pytest.raises(WorldError, match="env_ray must be a Ray address string"):
+    with pytest.raises(ConfigError, match="env_ray must be a string"):  # by its default's type (envs/base.py)
         make_world(WORLD, 2, {"env_ray": 3})
 
 

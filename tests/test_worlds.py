@@ -106,6 +106,22 @@ def test_world_options_reach_a_user_world_and_unknown_ones_are_refused():
         make_world(EXAMPLE, 1, {"car_sped": 12.0})
 
 
+def test_world_options_of_the_wrong_type_are_refused_by_name():
+    """A string for a bool would be truthy ("no" turns an option on): every world's options are
+    checked against their defaults' types; an integer for a float option is a number."""
+    bad = [("particle", 3, {"npc_headway": "no"}, "npc_headway must be true or false"),
+           ("particle", 3, {"npc_keep_out": True}, "npc_keep_out must be a number"),
+           ("driving", 1, {"horizon": 10.5}, "horizon must be an integer"),
+           ("driving", 1, {"npc_follow": 1}, "npc_follow must be a string"),
+           ("driving", 1, {"npc_speed": 12}, "npc_speed must be a list"),
+           (EXAMPLE, 1, {"car_speed": "fast"}, "car_speed must be a number")]
+    for world, n, opts, msg in bad:
+        with pytest.raises(ConfigError, match=msg):
+            make_world(world, n, opts)
+    assert make_world("particle", 3, {"npc_keep_out": 1}).cfg.npc_keep_out == 1
+    assert make_world("particle", 3, {"npc_headway": True}).cfg.npc_headway is True
+
+
 SMALL = dict(episodes=192, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16), checkpoint_every=64)
 
 

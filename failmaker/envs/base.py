@@ -13,7 +13,8 @@ methods, and run `failmaker check-world path/to/file.py:MyWorld`.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import asdict, dataclass, fields
+import numbers
+from dataclasses import MISSING, asdict, dataclass, fields
 from typing import Any, Callable, ClassVar
 
 import numpy as np
@@ -53,6 +54,34 @@ class WorldConfig:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready options (tuples become lists); saved with every run and scenario."""
         return _jsonable(asdict(self))
+
+
+def option_type_problems(config_class: type, overrides: dict[str, Any]) -> list[str]:
+    """What is wrong with the types of `overrides` for a WorldConfig dataclass, judged by each
+    field's default: a bool option takes true/false only ("no" would be truthy), a number a number
+    (an integer option an integer), a string a string, a list a list. Fields without a default of
+    those kinds are the world's own to check."""
+    out = []
+    for f in fields(config_class):
+        if f.name not in overrides:
+            continue
+        v = overrides[f.name]
+        default = f.default if f.default is not MISSING else (f.default_factory() if f.default_factory is not MISSING else None)
+        if isinstance(default, bool):
+            ok, want = isinstance(v, (bool, np.bool_)), "true or false"
+        elif isinstance(default, numbers.Integral):
+            ok, want = isinstance(v, numbers.Integral) and not isinstance(v, (bool, np.bool_)), "an integer"
+        elif isinstance(default, numbers.Real):
+            ok, want = isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)), "a number"
+        elif isinstance(default, str):
+            ok, want = isinstance(v, str), "a string"
+        elif isinstance(default, (list, tuple)):
+            ok, want = isinstance(v, (list, tuple)), "a list"
+        else:
+            continue
+        if not ok:
+            out.append(f"world option {f.name} must be {want}, got {v!r}")
+    return out
 
 
 def restore_options(saved_before: dict[str, Any], saved: dict[str, Any]) -> dict[str, Any]:

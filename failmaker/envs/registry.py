@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from failmaker.envs.base import missing_members, restore_options
+from failmaker.envs.base import missing_members, option_type_problems, restore_options
 from failmaker.errors import ConfigError, WorldError
 from failmaker.plugins import import_target, is_file_spec
 
@@ -52,6 +52,9 @@ class WorldSpec:
 
     def make(self, npcs: int, overrides: dict[str, Any] | None = None, batch: int = 1):
         """The world with N NPCs, its defaults with `overrides` applied."""
+        problems = option_type_problems(self.config_class, overrides or {})
+        if problems:
+            raise ConfigError("; ".join(problems))
         cfg = self.config_class.for_npcs(npcs, **(overrides or {}))
         try:
             return self.cls(cfg, batch=batch)
