@@ -546,8 +546,6 @@ def test_particle_headway_keeps_an_npc_off_one_that_brakes_for_a_third():
     assert hit == {False: True, True: False}
     assert min(gaps[True]) > w.cfg.npc_keep_out - 1e-3
     assert _same_zero_action_episodes("particle", 3, "npc_headway", (False, True), 50)
-    with pytest.raises(ConfigError, match="npc_headway"):
-        make_world("particle", 3, {"npc_headway": True, "npc_keep_out": 0.0})
 
 
 def test_particle_keep_out_defaults_and_saved_runs():

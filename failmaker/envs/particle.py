@@ -60,9 +60,9 @@ class ParticleConfig:
     # the part of its thrust toward an agent is braked, within npc_accel, so that it could stop
     # this far (edge to edge) short of it; the other agent may still run into it. 0: off
     npc_keep_out: float = 0.0
-    # with npc_keep_out: brake as if the agent ahead might brake as hard as it can this step (a
-    # driver's headway) instead of trusting its current thrust away, which its own keep-out or a
-    # wall may still take back (results/particle/headway.md)
+    # how the keep-out brakes (nothing without it): as if the agent ahead might brake as hard as it
+    # can this step (a driver's headway), not trusting its current thrust away, which its own
+    # keep-out or a wall may still take back (results/particle/headway.md)
     npc_headway: bool = False
 
     def __post_init__(self) -> None:
@@ -81,8 +81,6 @@ class ParticleConfig:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 <= self.npc_keep_out <= self.arena:
             raise ConfigError(f"npc_keep_out must be in [0, arena], got {self.npc_keep_out!r}")
-        if self.npc_headway and self.npc_keep_out == 0:
-            raise ConfigError("npc_headway needs npc_keep_out > 0 (it changes how the keep-out brakes)")
         if not 0 <= self.damping < 1:
             raise ConfigError(f"damping must be in [0, 1), got {self.damping!r}")
         if not isinstance(self.horizon, int) or self.horizon < 1:
