@@ -556,3 +556,7 @@ def test_particle_keep_out_defaults_and_saved_runs():
     assert make_world("particle", 3, preset("paper", "particle")["world_config"]).cfg.npc_keep_out == 0.0
     saved = {k: v for k, v in make_world("particle", 3).cfg.to_dict().items() if k != "npc_keep_out"}
     assert world_spec("particle").saved_options(saved)["npc_keep_out"] == 0.0
+    assert make_world("particle", 3).cfg.npc_headway and not make_world("particle", 1).cfg.npc_headway
+    assert not make_world("particle", 3, preset("paper", "particle")["world_config"]).cfg.npc_headway
+    saved = {k: v for k, v in make_world("particle", 3).cfg.to_dict().items() if k != "npc_headway"}
+    assert world_spec("particle").saved_options(saved)["npc_headway"] is False

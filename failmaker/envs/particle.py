@@ -117,6 +117,8 @@ _MULTI_NPC_WORLD: dict[str, Any] = {
     "horizon": 35,
     # a crowd: NPCs whose own thrust never closes in on another agent (results/particle/keep_out.md)
     "npc_keep_out": 0.05,
+    # and brakes as if the agent ahead might brake (since 2026-12-15, results/particle/headway.md)
+    "npc_headway": True,
 }
 
 
