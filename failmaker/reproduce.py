@@ -362,7 +362,7 @@ def sweep(world: str, methods: list[str], npcs: list[int], seeds: list[int], out
         "train_time_s_total": round(train_s, 1),
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
         "workers": workers, "backend": "ray" if ray_address is not None else "process pool",
-        "seeds": seeds, "test_episodes": test_episodes,
+        "seeds": seeds, "test_episodes": test_episodes, "runs": str(runs_dir.resolve()),
         "train_config": {k: v for k, v in example.items() if k not in ("method", "seed", "npcs")},
     }
     for n in npcs[1:]:  # what changes with N (K; a warm start's knobs)
@@ -382,8 +382,10 @@ def sweep(world: str, methods: list[str], npcs: list[int], seeds: list[int], out
         if prev.exists():  # keep the timing of the invocation that did the work
             first = read_json(prev).get("meta", {})
             first = first.get("first_invocation", first)
-            if first.get("cells_reused") == 0:
-                meta["first_invocation"] = {k: first.get(k) for k in ("command", "date", "wall_time_s", "cells_reused")}
+            # only an invocation that trained every cell in these same run folders (cells copied in
+            # from other sweeps, or a table of other folders, would be misattributed)
+            if first.get("cells_reused") == 0 and first.get("runs") == meta["runs"]:
+                meta["first_invocation"] = {k: first.get(k) for k in ("command", "date", "wall_time_s", "cells_reused", "runs")}
                 timing += (f" (the invocation that trained them: {first['date']}, "
                            f"wall time {first['wall_time_s'] / 60:.1f} min)")
     header = "\n".join([

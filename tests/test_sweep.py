@@ -39,6 +39,14 @@ def test_sweep_resumes_a_broken_cell_and_skips_finished_ones(tmp_path):
               test_episodes=20)
     assert (out / "runs" / cell.folder("particle") / "config.json").read_text() == before
     assert f"{res['meta']['date']}, wall time" in (out / "table1.md").read_text()
+    # finished cells copied into other run folders: reused, but not credited to that invocation
+    import shutil
+
+    shutil.copytree(out / "runs", tmp_path / "copied")
+    moved = sweep("particle", ["good", "failmaker"], [1], [0], out, runs_dir=tmp_path / "copied", workers=1,
+                  overrides=TINY, progress=False, test_episodes=20)
+    assert moved["meta"]["cells_reused"] == 2 and "first_invocation" not in moved["meta"]
+    assert "invocation that trained them" not in (out / "table1.md").read_text()
 
 
 def test_a_warm_started_grid_trains_each_one_npc_source_first(tmp_path):
