@@ -62,7 +62,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": {
         "train": {"beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25, "eta_switch": 2500,
                   "lr": 0.01, "actor_lr": 0.0, "gamma": 0.95, "tau": 0.01, "batch_size": 1024, "buffer_size": 1_000_000,
-                  "updates_per_episode": 1.0, "noise_sigma": 0.2, "noise_hold_sigma": 0.0, "ci_mode": "replay",
+                  "updates_per_episode": 1.0, "noise_sigma": 0.2, "noise_hold_sigma": 0.0, "noise_hold_segments": 1, "ci_mode": "replay",
                   **PAPER_TRAIN},
         # and each world's options at the paper's reading: its WorldSpec's paper_options
         # (and paper_train: the budget the world's paper-preset results were measured with)
@@ -205,6 +205,10 @@ class TrainConfig:
         "episode, on top of noise_sigma's per-step noise: one value or one per action dimension (0: none, the "
         "paper). It explores sustained deviations (a slower pace, a lateral offset) that per-step noise averages "
         "away.", range=NON_NEGATIVE)
+    noise_hold_segments: int = knob(
+        1, help="With noise_hold_sigma: the episode is cut into this many equal time segments and the held "
+        "offset is redrawn at the start of each (1: one offset for the whole episode). Explores sequences "
+        "(speed up, then move over) that one constant offset cannot.", range=AT_LEAST_1)
     noise_correlation: float | None = knob(
         None, help="Step-to-step correlation rho of the exploration noise (AR(1), stationary sigma kept): 0 "
         "independent draws, 0.9 deviations held for ~10 steps " + _THE_WORLDS.format(0) + ".",

@@ -111,7 +111,8 @@ class Trainer:
     def exploration_noise(self, n_episodes: int, T: int) -> np.ndarray:
         """(n_episodes, T, N, action_dim) Gaussian noise, sigma per dimension; with noise_correlation
         rho > 0 an AR(1) process along time with the same stationary sigma; plus, with noise_hold_sigma,
-        one offset per episode and NPC held over every step."""
+        one offset per episode and NPC held over every step (noise_hold_segments > 1: redrawn at the start
+        of each of that many equal segments)."""
         world, rho = self.world, self.cfg.noise_correlation
         noise = self.rng_noise.normal(0.0, 1.0, size=(n_episodes, T, world.n, world.action_dim))
         if rho > 0:  # sustained deviations get explored, not only 0.5 s jitters
@@ -119,7 +120,9 @@ class Trainer:
                 noise[:, t] = rho * noise[:, t - 1] + np.sqrt(1.0 - rho * rho) * noise[:, t]
         noise = noise * self.noise_scale
         if self.hold_scale is not None:  # drawn only when set: the paper's noise stream stays as it was
-            noise += self.rng_noise.normal(0.0, 1.0, size=(n_episodes, 1, world.n, world.action_dim)) * self.hold_scale
+            S = min(self.cfg.noise_hold_segments, T)
+            held = self.rng_noise.normal(0.0, 1.0, size=(n_episodes, S, world.n, world.action_dim)) * self.hold_scale
+            noise += held[:, (np.arange(T) * S) // T]  # segment s covers steps [s T / S, (s + 1) T / S)
         return noise
 
     def run_round(self, n_episodes: int) -> Episodes:

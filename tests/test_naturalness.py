@@ -398,6 +398,13 @@ def test_held_noise_adds_one_offset_per_episode_and_npc():
     assert np.array_equal(make(noise_hold_sigma=0.0).exploration_noise(500, 40), plain)
     with pytest.raises(ConfigError, match="noise_hold_sigma has 3 values"):
         make(noise_hold_sigma=[0.1, 0.1, 0.1])
+    seg = make(noise_hold_sigma=[0.3, 0.1], noise_hold_segments=4).exploration_noise(500, 40) - plain
+    assert np.allclose(seg[:, :10], seg[:, :1]) and np.allclose(seg[:, 30:], seg[:, 30:31])  # 4 segments of 10 steps
+    assert not np.allclose(seg[:, 9], seg[:, 10])  # redrawn at each segment's start
+    assert seg[:, ::10].std(axis=(0, 1, 2)) == pytest.approx([0.3, 0.1], rel=0.1)
+    assert np.array_equal(make(noise_hold_sigma=[0.3, 0.1], noise_hold_segments=1).exploration_noise(500, 40), held)
+    with pytest.raises(ConfigError, match="noise_hold_segments"):
+        make(noise_hold_segments=0)
 
 
 def _toward_player(obs, t):
