@@ -104,12 +104,13 @@ def test_a_run_reloads_with_the_world_it_trained_in(tmp_path):
     run.mkdir()
     train = TrainConfig(world="driving", **TINY).to_dict()
     world = make_world("driving", 1).cfg.to_dict()
-    old = {k: v for k, v in world.items() if k not in ("npc_control", "npc_side_gap", "npc_follow")}
+    old = {k: v for k, v in world.items() if k not in ("npc_control", "npc_side_gap", "npc_follow", "npc_rear_brake")}
     (run / "config.json").write_text(json.dumps({"train": train, "world": {**old, "rock_spacing": 12.0}}))
     cfg = TrainConfig.from_run(run)
     assert cfg.world_config["npc_control"] == "direct" and cfg.world_config["rock_spacing"] == 12.0
     assert cfg.world_config["npc_side_gap"] == 0.0  # the side guard came later: off for runs saved before it
     assert cfg.world_config["npc_follow"] == "lane"
+    assert cfg.world_config["npc_rear_brake"] == 0.0
     assert make_world("driving", 1, cfg.world_config).cfg.rock_spacing == 12.0
 
 
@@ -160,6 +161,7 @@ def test_paper_preset_resolves_to_the_documented_values():
     assert make_world("driving", 1).cfg.npc_side_gap == 0.4  # the default's side guard (docs/driving.md)
     assert make_world("driving", 1).cfg.npc_follow == "path"  # and its IDM follows the car on its path
     assert w.cfg.npc_follow == "lane"
+    assert (make_world("driving", 1).cfg.npc_rear_brake, w.cfg.npc_rear_brake) == (2.0, 0.0)  # the rear guard
     # the driving preset keeps the budget its results were measured at; the default trains longer
     assert TrainConfig(world="driving", **preset("paper", "driving")).episodes == 2500
     shipped = TrainConfig(world="driving")

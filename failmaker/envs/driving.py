@@ -19,7 +19,8 @@ import numpy as np
 
 from failmaker.envs.base import World, restore_options
 from failmaker.envs.driving_config import DrivingConfig
-from failmaker.envs.npc_driver import idm_acceleration, lane_centre, leader, side_guard, track_reference
+from failmaker.envs.npc_driver import (idm_acceleration, lane_centre, leader, pressed_from_behind, rear_guard, side_guard,
+                                       track_reference)
 from failmaker.envs.road import (CAR_LENGTH, CAR_WIDTH, DEFAULT_REFERENCE, LANE_WIDTH, MAX_SPEED, Road, _corners, _wrap,
                                  highway_network, load_reference, rectangles_intersect)
 from failmaker.envs.road import careful_reference, write_reference_csv  # noqa: F401  (re-exported)
@@ -57,9 +58,10 @@ class DrivingWorld(World):
     grid_npcs = (1, 2)
     npc_obs_grows = True  # own and player features first, then the other NPCs (npc_obs)
     paper_options = {"npc_control": "direct", "npc_reference": "reference",  # raw actions, one reference path
-                     "npc_side_gap": 0.0, "npc_follow": "lane"}
+                     "npc_side_gap": 0.0, "npc_follow": "lane", "npc_rear_brake": 0.0}
     paper_train = {"episodes": 2500}  # the paper gives no driving M; its preset keeps the budget it was measured at
-    saved_before = {"npc_control": "direct", "npc_reference": "reference", "npc_side_gap": 0.0, "npc_follow": "lane"}
+    saved_before = {"npc_control": "direct", "npc_reference": "reference", "npc_side_gap": 0.0, "npc_follow": "lane",
+                    "npc_rear_brake": 0.0}
     length_unit = 20.0  # catalog distances in units of 20 m, four car lengths
     frame_rate = 4  # GIFs at twice real time (dt = 0.5 s)
 
@@ -316,6 +318,8 @@ class DrivingWorld(World):
         k = self.road.curvature(s_pre)
         kappa = k / (1.0 - k * d_target)
         _, steer = track_reference(v, d, _wrap(self.heading[:, 1:] - self.road_h[:, 1:]), kappa, v_target, d_target, 0.0)
+        if c.npc_rear_brake > 0:
+            v_target = rear_guard(v, v_target, pressed_from_behind(self.s, self.d, self.speed, self.present), c.npc_rear_brake)
         gap, v_ahead = leader(self.s, self.d, self.speed, self.present, d_target if c.npc_follow == "path" else None)
         acc = idm_acceleration(v, v_target, gap, v_ahead)
         return np.stack([np.clip(acc / c.npc_accel, -1, 1), np.clip(steer / c.npc_steer, -1, 1)], axis=2)

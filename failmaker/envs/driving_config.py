@@ -67,6 +67,10 @@ class DrivingConfig:
     # the nearest one ahead around its lateral setpoint ("path": a driver drifting toward the other
     # lane brakes for the car it drifts behind; the default since 2026-12-15, results/driving/follow_path.md)
     npc_follow: str = "path"
+    # "target"/"residual" NPCs: the hardest an NPC brakes for its own (lower) speed setpoint while a
+    # car follows it in its lane inside that car's IDM gap, m/s^2 (highway-env's MOBIL lets a lane
+    # change impose 2 m/s^2 on the new follower); braking for the car ahead is never limited; 0: off
+    npc_rear_brake: float = 2.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.npcs, int) or self.npcs < 1:
@@ -108,6 +112,8 @@ class DrivingConfig:
             raise ConfigError(f"npc_side_gap must be in [0, {LANE_WIDTH - CAR_WIDTH}] m (0: off), got {self.npc_side_gap!r}")
         if not 0 <= self.npc_side_lookahead <= 10:
             raise ConfigError(f"npc_side_lookahead must be in [0, 10] s, got {self.npc_side_lookahead!r}")
+        if not 0 <= self.npc_rear_brake <= 10:
+            raise ConfigError(f"npc_rear_brake must be in [0, 10] m/s^2 (0: off), got {self.npc_rear_brake!r}")
         if self.npc_follow not in ("lane", "path"):
             raise ConfigError(f"npc_follow must be 'lane' or 'path', got {self.npc_follow!r}")
         if not isinstance(self.horizon, int) or self.horizon < 0:

@@ -65,6 +65,26 @@ def idm_acceleration(v, v_target, gap, v_ahead):
     return a_max * (free - inter)
 
 
+def pressed_from_behind(s, d, speed, present):
+    """(B, N) some present car follows NPC i in its lane band closer than that car's IDM desired
+    gap s* (the gap under which its IDM brakes for NPC i): a hard brake of NPC i would make it brake."""
+    a_max, b_comf, s0, t_gap = IDM["a_max"], IDM["b_comf"], IDM["s0"], IDM["t_gap"]
+    n = s.shape[1] - 1
+    ds = s[:, 1:, None] - s[:, None, :]  # (B, N, A): NPC i's arc length minus car j's, > 0: j behind
+    v_j, v_i = speed[:, None, :], speed[:, 1:, None]
+    s_star = s0 + np.maximum(v_j * t_gap + v_j * (v_j - v_i) / (2 * np.sqrt(a_max * b_comf)), 0.0)
+    behind = (np.abs(d[:, None, :] - d[:, 1:, None]) < LANE_BAND) & (ds > 0) & _others(present, n)
+    return (behind & (ds - CAR_LENGTH < s_star)).any(axis=2)
+
+
+def rear_guard(v, v_target, pressed, brake):
+    """(B, N) desired speeds raised so that IDM's free-road term brakes NPC i at most `brake` m/s^2
+    while it is pressed from behind: it slows down for its own setpoint gently, as a driver with a car
+    close behind does (the braking its car ahead asks for is left whole)."""
+    v_floor = v / (1.0 + brake / IDM["a_max"]) ** 0.25  # a_max (1 - (v / v_floor)^4) = -brake
+    return np.where(pressed, np.maximum(v_target, v_floor), v_target)
+
+
 def side_guard(s, d, speed, present, d_target, gap, lookahead):
     """(B, N) lateral setpoints kept CAR_WIDTH + gap (centre to centre) from every present car
     alongside: within a car length + 1 m along the road, now or at some time within `lookahead`

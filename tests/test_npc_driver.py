@@ -1,0 +1,67 @@
+"""The driving NPCs' own driver (envs/npc_driver.py): the rear guard."""
+
+import numpy as np
+import pytest
+
+from failmaker.envs import make_world
+from failmaker.envs.npc_driver import IDM, pressed_from_behind, rear_guard
+from failmaker.errors import ConfigError
+from tests.driving_helpers import place
+
+
+def _slow_down(rear_brake, cars):
+    """NPC 1's normalised acceleration when it asks for half the reference speed (a0 = -1)."""
+    w = make_world("driving", len(cars) - 1, {"npc_rear_brake": rear_brake}, batch=1)
+    w.reset(place(w, cars))
+    a = np.zeros((1, len(cars) - 1, 2))
+    a[0, 0, 0] = -1.0
+    return w.npc_target_action(a)[0, 0, 0] * w.cfg.npc_accel, w
+
+
+def test_an_npc_with_a_car_close_behind_slows_down_for_its_setpoint_gently():
+    """The player 15 m behind at 14 m/s: with the guard NPC 1 brakes at the guard's 2 m/s^2, not
+    at its full 4; with nobody within the player's IDM gap (60 m back) it brakes fully."""
+    near = [(100.0, -2.0, 14.0), (115.0, -2.0, 14.0)]
+    free = [(40.0, -2.0, 14.0), (115.0, -2.0, 14.0)]
+    assert _slow_down(0.0, near)[0] == pytest.approx(-4.0)
+    acc, w = _slow_down(2.0, near)
+    assert acc == pytest.approx(-2.0, abs=1e-6)
+    assert pressed_from_behind(w.s, w.d, w.speed, w.present).tolist() == [[True]]
+    assert _slow_down(2.0, free)[0] == pytest.approx(-4.0)
+    # a car behind in the other lane does not press it
+    assert _slow_down(2.0, [(100.0, 2.0, 14.0), (115.0, -2.0, 14.0)])[0] == pytest.approx(-4.0)
+
+
+def test_the_guard_never_limits_braking_for_the_car_ahead():
+    """NPC 1 pressed from behind by the player and 8 m behind a standing NPC 2: full braking."""
+    acc, _ = _slow_down(2.0, [(100.0, -2.0, 14.0), (115.0, -2.0, 14.0), (123.0, -2.0, 0.0)])
+    assert acc == pytest.approx(-4.0)
+
+
+def test_rear_guard_is_idm_free_road_braking_of_the_stated_size():
+    v = np.array([[15.0, 15.0, 8.0]])
+    out = rear_guard(v, np.array([[5.0, 14.9, 2.0]]), np.array([[True, True, False]]), 2.0)
+    free = IDM["a_max"] * (1 - (v / out) ** 4)
+    assert free[0, 0] == pytest.approx(-2.0) and out[0, 1] == 14.9 and out[0, 2] == 2.0
+
+
+def test_a_brake_check_that_rear_ends_the_player_stops_with_the_guard():
+    """NPC 1 10 m ahead of the player (the closest start in one lane) at 10 m/s, the player at 15,
+    keeps asking for half the reference speed: without the guard the built-in player runs into it;
+    with it nobody touches, and the player is still late (the slow-down attack stays)."""
+    from failmaker.players import load_player
+    from failmaker.rollout import rollout
+
+    touched = {}
+    for rb in (0.0, 2.0):
+        w = make_world("driving", 1, {"npc_rear_brake": rb}, batch=1)
+        ep = rollout(w, load_player(None, "driving"), place(w, [(30.0, -2.0, 15.0), (40.0, -2.0, 10.0)]),
+                     lambda obs, t: np.array([[[-1.0, 0.0]]]))
+        touched[rb] = bool(ep.touch[0, :, 0, 1].any())
+        assert ep.player_failed[0]
+    assert touched == {0.0: True, 2.0: False}
+
+
+def test_rear_brake_is_checked():
+    with pytest.raises(ConfigError, match="npc_rear_brake"):
+        make_world("driving", 1, {"npc_rear_brake": -1.0})
