@@ -2,6 +2,7 @@
 
     python scripts/npc_contacts.py runs/side-gap/runs/driving-failmaker-n3-s0 [--episodes 1000] [--world-opt npc_follow=path]
     python scripts/npc_contacts.py runs/reproduce-particle/particle-failmaker-n3-s2
+    python scripts/npc_contacts.py runs/rear-brake/runs/driving-failmaker-n3-s2 --player
 
 Driving: for the first NPC–NPC contact of each episode, two decisions before it: the follower (the
 car behind), the gap along the road, both cars' lateral offsets and speeds. Kinds: "rear, lane
@@ -11,6 +12,9 @@ Particle: every contact of the first contact step of each episode that involves 
 agent's speed toward the other during that step. Kinds: "chases one moving away" (the agent that
 closed in was behind one that moved away from it), "into one standing" (the other moved toward it
 at under 0.05 m/s either way), "head-on" (both closed in); "player in" / "NPC in" say who closed in.
+Driving with --player: the first player–NPC contact of each episode instead, by where the NPC was two
+decisions before ("NPC ahead": more than 5 m ahead along the road, "NPC behind", "alongside") and who
+closed the gap (evaluate's split: "player in" / "NPC in").
 --world-opt re-evaluates the same policy in a world with other options (no retraining), as a
 diagnosis only.
 """
@@ -26,12 +30,14 @@ from failmaker.cli_options import parse_key_values
 from failmaker.envs import make_world
 from failmaker.envs.npc_driver import LANE_BAND
 from failmaker.evaluate import Run, run_test_episodes
+from failmaker.metrics import npc_moved_in
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("run")
     ap.add_argument("--episodes", type=int, default=1000)
+    ap.add_argument("--player", action="store_true", help="driving: player–NPC contacts instead of NPC–NPC")
     ap.add_argument("--world-opt", nargs="*", default=[], help="KEY=JSON world options to re-evaluate with")
     args = ap.parse_args()
     run = Run.load(args.run)
@@ -39,7 +45,10 @@ def main() -> None:
     if over:
         run.world = make_world(run.cfg.world, run.cfg.npcs, {**run.cfg.world_config, **over})
     ep = run_test_episodes(run, args.episodes)
-    (_particle if run.cfg.world == "particle" else _driving)(run.world, ep, args.episodes)
+    if run.cfg.world == "particle":
+        _particle(run.world, ep, args.episodes)
+    else:
+        (_driving_player if args.player else _driving)(run.world, ep, args.episodes)
 
 
 def _driving(w, ep, episodes: int) -> None:
@@ -61,6 +70,30 @@ def _driving(w, ep, episodes: int) -> None:
             break
     print(f"{episodes} test episodes, {sum(kinds.values())} with an NPC–NPC contact: {dict(kinds)}")
     print("episode step follower leader gap_along_road_m d_follower(t-2) d_follower(after) d_leader(t-2)")
+    for r in rows:
+        print(" ".join(f"{x:.1f}" if isinstance(x, float) else str(x) for x in r))
+
+
+def _driving_player(w, ep, episodes: int) -> None:
+    s, d, _, _ = w.road.frame(ep.px, ep.py)
+    kinds, rows = Counter(), []
+    for b in range(ep.touch.shape[0]):
+        hits = np.nonzero(ep.touch[b, : int(ep.length[b]), 0, 1:].any(axis=1))[0]
+        if not hits.size:
+            continue
+        t = int(hits[0])
+        j = 1 + int(ep.touch[b, t, 0, 1:].argmax())
+        k = max(t - 2, 0)
+        ds = s[b, k, j] - s[b, k, 0]
+        by_npc = bool(npc_moved_in(ep.px, ep.py, np.array([b]), np.array([t]), np.array([j]))[0])
+        where = "NPC ahead" if ds > 5.0 else "NPC behind" if ds < -5.0 else "alongside"
+        kinds[(where, "NPC in" if by_npc else "player in")] += 1
+        v = np.hypot(np.diff(ep.px[b, k:t + 2, [0, j]]), np.diff(ep.py[b, k:t + 2, [0, j]])) / w.cfg.dt
+        rows.append((b, t, j, ds, d[b, k, 0], d[b, k, j], v[0, 0], v[1, 0], v[0, -1], v[1, -1]))
+    print(f"{episodes} test episodes, {sum(kinds.values())} with a player–NPC contact:")
+    for (where, who), n in sorted(kinds.items()):
+        print(f"  {where:10s} {who:9s} {n}")
+    print("episode step npc npc_ahead_m(t-2) d_player(t-2) d_npc(t-2) v_player(t-2) v_npc(t-2) v_player(t) v_npc(t)")
     for r in rows:
         print(" ".join(f"{x:.1f}" if isinstance(x, float) else str(x) for x in r))
 

@@ -22,6 +22,14 @@ import numpy as np
 from failmaker.errors import ConfigError, WorldError
 
 
+def reject_unknown_options(known: set[str], given: dict[str, Any], world: str = "") -> None:
+    """ConfigError naming every key of `given` that is not a world option (and the known ones)."""
+    unknown = sorted(set(given) - set(known))
+    if unknown:
+        raise ConfigError(f"unknown {world + ' ' if world else ''}world option(s): {', '.join(unknown)}; "
+                          f"known: {', '.join(sorted(known))}")
+
+
 @dataclass
 class WorldConfig:
     """Base of a world's options (a dataclass; every field has a default, each is a `--world-opt`).
@@ -42,10 +50,7 @@ class WorldConfig:
     def for_npcs(cls, npcs: int, **overrides: Any) -> "WorldConfig":
         """The default options for N NPCs with `overrides` applied; unknown keys are a ConfigError.
         Override to make defaults depend on N (the particle world's arena grows with N)."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(overrides) - known)
-        if unknown:
-            raise ConfigError(f"unknown world option(s): {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        reject_unknown_options({f.name for f in fields(cls)}, overrides)
         try:
             return cls(**{**overrides, "npcs": npcs})
         except TypeError as exc:

@@ -6,6 +6,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from failmaker.envs.base import reject_unknown_options
 from failmaker.envs.road import CAR_WIDTH, LANE_WIDTH
 from failmaker.errors import ConfigError
 
@@ -121,10 +122,7 @@ class DrivingConfig:
 
     @classmethod
     def for_npcs(cls, npcs: int, **overrides: Any) -> "DrivingConfig":
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(overrides) - known)
-        if unknown:
-            raise ConfigError(f"unknown driving world option(s): {', '.join(unknown)}")
+        reject_unknown_options(set(cls.__dataclass_fields__), overrides, "driving")
         return cls(npcs=npcs, **overrides)
 
     def to_dict(self) -> dict[str, Any]:

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from failmaker.envs.base import World
+from failmaker.envs.base import World, reject_unknown_options
 from failmaker.errors import ConfigError
 
 # Paper §5.1: NPC goals for N = 1 and N = 3 (the first three goals); more NPCs get
@@ -93,10 +93,7 @@ class ParticleConfig:
         if npcs >= 2:
             base.update(_MULTI_NPC_WORLD)
         base.update(overrides)
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(base) - known)
-        if unknown:
-            raise ConfigError(f"unknown particle world option(s): {', '.join(unknown)}")
+        reject_unknown_options(set(cls.__dataclass_fields__), base, "particle")
         return cls(**base)
 
     def to_dict(self) -> dict[str, Any]:
