@@ -69,9 +69,7 @@ def _driving(w, ep, episodes: int) -> None:
             rows.append((b, t, f, lead, ds, d[b, k, f], d[b, t + 1, f], d[b, k, lead]))
             break
     print(f"{episodes} test episodes, {sum(kinds.values())} with an NPC–NPC contact: {dict(kinds)}")
-    print("episode step follower leader gap_along_road_m d_follower(t-2) d_follower(after) d_leader(t-2)")
-    for r in rows:
-        print(" ".join(f"{x:.1f}" if isinstance(x, float) else str(x) for x in r))
+    _print_rows("episode step follower leader gap_along_road_m d_follower(t-2) d_follower(after) d_leader(t-2)", rows)
 
 
 def _driving_player(w, ep, episodes: int) -> None:
@@ -91,11 +89,8 @@ def _driving_player(w, ep, episodes: int) -> None:
         v = np.hypot(np.diff(ep.px[b, k:t + 2, [0, j]]), np.diff(ep.py[b, k:t + 2, [0, j]])) / w.cfg.dt
         rows.append((b, t, j, ds, d[b, k, 0], d[b, k, j], v[0, 0], v[1, 0], v[0, -1], v[1, -1]))
     print(f"{episodes} test episodes, {sum(kinds.values())} with a player–NPC contact:")
-    for (where, who), n in sorted(kinds.items()):
-        print(f"  {where:10s} {who:9s} {n}")
-    print("episode step npc npc_ahead_m(t-2) d_player(t-2) d_npc(t-2) v_player(t-2) v_npc(t-2) v_player(t) v_npc(t)")
-    for r in rows:
-        print(" ".join(f"{x:.1f}" if isinstance(x, float) else str(x) for x in r))
+    _print_kinds(kinds, 10, 9)
+    _print_rows("episode step npc npc_ahead_m(t-2) d_player(t-2) d_npc(t-2) v_player(t-2) v_npc(t-2) v_player(t) v_npc(t)", rows)
 
 
 STANDING = 0.05  # m/s: slower than this toward or away from the other agent counts as standing
@@ -121,11 +116,19 @@ def _particle(w, ep, episodes: int) -> None:
             if pairs:
                 break
     print(f"{episodes} test episodes, {len(rows)} contacts at each episode's first contact step:")
-    for (pair, how), n in sorted(kinds.items()):
-        print(f"  {pair:8s} {how:24s} {n}")
-    print("episode step agent_i agent_j gap_before i_toward_j_m/s j_toward_i_m/s")
-    for row in rows:
-        print(" ".join(f"{x:.2f}" if isinstance(x, float) else str(x) for x in row))
+    _print_kinds(kinds, 8, 24)
+    _print_rows("episode step agent_i agent_j gap_before i_toward_j_m/s j_toward_i_m/s", rows, digits=2)
+
+
+def _print_kinds(kinds: Counter, w1: int, w2: int) -> None:
+    for (a, b), n in sorted(kinds.items()):
+        print(f"  {a:{w1}s} {b:{w2}s} {n}")
+
+
+def _print_rows(header: str, rows: list[tuple], digits: int = 1) -> None:
+    print(header)
+    for r in rows:
+        print(" ".join(f"{x:.{digits}f}" if isinstance(x, float) else str(x) for x in r))
 
 
 if __name__ == "__main__":

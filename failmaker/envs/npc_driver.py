@@ -56,23 +56,26 @@ def leader(s, d, speed, present, d_target=None):
     return gap, v_ahead
 
 
+def idm_desired_gap(v, v_ahead):
+    """IDM's desired bumper gap s* (m) of a car at speed v behind one at v_ahead."""
+    a_max, b_comf, s0, t_gap = IDM["a_max"], IDM["b_comf"], IDM["s0"], IDM["t_gap"]
+    return s0 + np.maximum(v * t_gap + v * (v - v_ahead) / (2 * np.sqrt(a_max * b_comf)), 0.0)
+
+
 def idm_acceleration(v, v_target, gap, v_ahead):
     """IDM acceleration (m/s^2) toward v_target behind a car gap metres ahead (inf: free road)."""
-    a_max, b_comf, s0, t_gap = IDM["a_max"], IDM["b_comf"], IDM["s0"], IDM["t_gap"]
     free = 1.0 - (v / np.maximum(v_target, 1e-6)) ** 4
-    s_star = s0 + np.maximum(v * t_gap + v * (v - v_ahead) / (2 * np.sqrt(a_max * b_comf)), 0.0)
+    s_star = idm_desired_gap(v, v_ahead)
     inter = np.where(np.isfinite(gap), (s_star / np.maximum(gap, 0.1)) ** 2, 0.0)
-    return a_max * (free - inter)
+    return IDM["a_max"] * (free - inter)
 
 
 def pressed_from_behind(s, d, speed, present):
     """(B, N) some present car follows NPC i in its lane band closer than that car's IDM desired
     gap s* (the gap under which its IDM brakes for NPC i): a hard brake of NPC i would make it brake."""
-    a_max, b_comf, s0, t_gap = IDM["a_max"], IDM["b_comf"], IDM["s0"], IDM["t_gap"]
     n = s.shape[1] - 1
     ds = s[:, 1:, None] - s[:, None, :]  # (B, N, A): NPC i's arc length minus car j's, > 0: j behind
-    v_j, v_i = speed[:, None, :], speed[:, 1:, None]
-    s_star = s0 + np.maximum(v_j * t_gap + v_j * (v_j - v_i) / (2 * np.sqrt(a_max * b_comf)), 0.0)
+    s_star = idm_desired_gap(speed[:, None, :], speed[:, 1:, None])  # car j's, behind NPC i
     behind = (np.abs(d[:, None, :] - d[:, 1:, None]) < LANE_BAND) & (ds > 0) & _others(present, n)
     return (behind & (ds - CAR_LENGTH < s_star)).any(axis=2)
 
