@@ -47,11 +47,13 @@ FALLBACK_TRAIN = {"episodes": 5000, "hidden": (64, 64)}
 PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "keep", "noise_correlation": 0.0,
                "select_every": 0, "select_npc_penalty": 0.0, "player_failure_end": "terminal",
                "actor_anchor": 0.0, "share_actor": False, "twin_critics": False, "target_noise": 0.0,
-               "revert_below": 0.0, "warm_start": "", "actor_delay": 0, "psrbp_mode": "paper"}
+               "revert_below": 0.0, "warm_start": "", "actor_delay": 0, "psrbp_mode": "paper", "warm_candidates": 1,
+               "warm_restarts": 1}
 # the knobs of fine-tuning a warm start: a world's train_defaults["warm"] gives their defaults
 # for a warm-started run (a cold run keeps the plain defaults); warm_start "n1" trains its
 # source with them at the cold defaults
-WARM_KNOBS = ("actor_delay", "actor_anchor")
+WARM_KNOBS = ("actor_delay", "actor_anchor", "warm_candidates", "warm_restarts")
+WARM_CANDIDATES_KEPT = 8  # validated actors a run with select_every keeps for runs warm-started from it
 WARM_N1 = "n1"  # warm_start: this configuration's one-NPC run, next to the run folder
 
 
@@ -157,6 +159,9 @@ class TrainConfig:
     method: str = knob("failmaker", help=f"Method (a Table 1 row), one of: {', '.join(METHODS)}.",
                        choices=tuple(METHODS))
     seed: int = knob(0, help="Seed of everything random in the run.", range=NON_NEGATIVE)
+    restart: int = knob(0, help="An independent repeat of this configuration and seed: r > 0 draws the run's "
+                        "random streams from (seed, r) (0: from the seed alone); warm_restarts trains "
+                        "one-NPC restarts 1, 2, ...", range=NON_NEGATIVE)
     player: str | None = knob(None, help="Player under test: module:Class or path/to/file.py:Class "
                               "(default: the world's built-in player).")
     episodes: int = knob(0, help="Training episodes M; 0: the world's budget (its train_defaults), "
@@ -268,6 +273,19 @@ class TrainConfig:
         "select_every the started policy is validated at episode 0 too; empty: none, the paper. Ignored with one "
         "NPC " + _THE_WORLDS.format("none") + "; a warm-started run's actor_delay and actor_anchor default to "
         "the world's train_defaults['warm'].")
+    warm_candidates: int | None = knob(
+        None, help="With warm_start and select_every: how many of the source run's best validated policies "
+        "(its delivered one first, at most 8) are played on this run's validation episodes at episode 0; the run "
+        "starts from the one that scores best here, so an attack that works for one NPC but not for several is "
+        "not the only one handed on (1: the delivered policy; default: the world's; paper: 1).", range=AT_LEAST_1)
+    warm_restarts: int | None = knob(
+        None, help="With warm_start 'n1' and select_every: train this many one-NPC runs (the source and its "
+        "restarts 1 .. R-1, folders <source>-r<k>) and start from the best of all their candidates on this run's "
+        "validation episodes: the attack a lone NPC settles on differs by run, and one that works alone may not "
+        "work for several NPCs (1: the source alone; default: the world's; paper: 1).", range=AT_LEAST_1)
+    warm_npcs: int = knob(
+        0, help="With warm_start: how many NPCs start from the source (NPC j < warm_npcs as its NPC j mod n); the "
+        "others start as in a cold run (0: all).", range=NON_NEGATIVE)
     actor_delay: int | None = knob(
         None, help="Network updates that train the critics only before the actors start learning "
         "(0: both from the first, the paper); with warm_start the critics first learn the started policy's value "
@@ -289,8 +307,12 @@ class TrainConfig:
         defaults = {**FALLBACK_TRAIN, **world_spec(self.world).train_defaults}
         if self.warm_start is None:
             self.warm_start = defaults.get("warm_start", "")
-        if self.warm_start == WARM_N1 and self.npcs == 1:
-            self.warm_start = ""  # a one-NPC run is its own source
+        own_source = self.warm_start == WARM_N1 and self.npcs == 1
+        if own_source:
+            self.warm_start = ""  # a one-NPC run is its own source (so its warm knobs mean nothing)
+        if not self.warm_start:
+            self.warm_npcs = 0
+        asked_candidates, asked_restarts = self.warm_candidates, self.warm_restarts
         if self.warm_start:  # a warm-started run: its fine-tuning knobs' defaults
             defaults = {**defaults, **{k: v for k, v in defaults.get("warm", {}).items() if k in WARM_KNOBS}}
         for name, paper in PAPER_TRAIN.items():
@@ -315,6 +337,19 @@ class TrainConfig:
             raise ConfigError(f"K must be in [1, npcs={self.npcs}], got {self.K}")
         if self.select_every and not self.select_episodes:
             raise ConfigError("select_every needs select_episodes >= 1")
+        if self.warm_candidates > WARM_CANDIDATES_KEPT:
+            raise ConfigError(f"warm_candidates {self.warm_candidates}: a run keeps its {WARM_CANDIDATES_KEPT} best "
+                              "validated policies, choose at most that many")
+        if self.warm_candidates > 1 and not (self.warm_start and self.select_every):
+            if asked_candidates is not None and not own_source:
+                raise ConfigError(f"warm_candidates {self.warm_candidates} needs warm_start and select_every >= 1 "
+                                  "(the candidates are chosen on validation episodes)")
+            self.warm_candidates = 1  # a world default that has nothing to choose on
+        if self.warm_restarts > 1 and not (self.warm_start == WARM_N1 and self.select_every):
+            if asked_restarts is not None and not own_source:
+                raise ConfigError(f"warm_restarts {self.warm_restarts} needs warm_start 'n1' and select_every >= 1 "
+                                  "(the restarts' policies are chosen on validation episodes)")
+            self.warm_restarts = 1
         if self.revert_below and not self.select_every:
             raise ConfigError("revert_below needs select_every >= 1 (it goes back to the best validated policy)")
         self.hidden = tuple(int(h) for h in self.hidden)
@@ -377,4 +412,14 @@ class TrainConfig:
     def default_out(self) -> str:
         from failmaker.envs.registry import world_spec
 
-        return f"runs/{world_spec(self.world).name}-{self.method}-n{self.npcs}-s{self.seed}"
+        return (f"runs/{world_spec(self.world).name}-{self.method}-n{self.npcs}-s{self.seed}"
+                + (f"-r{self.restart}" if self.restart else ""))
+
+    @property
+    def stream_seed(self) -> int:
+        """What the run's random streams are drawn from: the seed, or (seed, restart) for a restart."""
+        import numpy as np
+
+        if not self.restart:
+            return self.seed
+        return int(np.random.SeedSequence([self.seed, self.restart]).generate_state(1, np.uint64)[0] >> 1)

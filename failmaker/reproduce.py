@@ -59,8 +59,10 @@ def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], t
     return evaluate(out, test_episodes, scenarios=False)
 
 
-def prepare_source(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], test_episodes: int) -> dict:
-    """Train (or resume, or reuse) the one-NPC source of a warm-started cell that the grid does not hold."""
+def prepare_source(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], test_episodes: int,
+                   restart: int = 0) -> dict:
+    """Train (or resume, or reuse) a one-NPC source (or its restart) of a warm-started cell that the
+    grid does not hold."""
     import torch
 
     from failmaker.train import finish_run
@@ -68,8 +70,8 @@ def prepare_source(world: str, cell: Cell, runs_dir: str, overrides: dict[str, A
 
     torch.set_num_threads(1)
     cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
-    src = source_config(cfg)
-    finish_run(src, source_path(cfg, Path(runs_dir) / cell.folder(world)), progress=False)
+    src = source_config(cfg, restart)
+    finish_run(src, source_path(cfg, Path(runs_dir) / cell.folder(world), restart), progress=False)
     return {}
 
 
@@ -83,13 +85,14 @@ def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], 
     from tqdm import tqdm
 
     cells = [Cell(m, n, s) for n in npcs for m in methods for s in seeds]
-    deps: dict[tuple, tuple] = {}  # job -> the job it waits for; a job: ("cell" | "source", Cell)
+    deps: dict[tuple, list] = {}  # job -> the jobs it waits for; a job: ("cell", Cell) or ("source", Cell, restart)
     make = lambda c: TrainConfig(world=world, method=c.method, npcs=c.npcs, seed=c.seed, **overrides)
     for c in cells:
         cfg = make(c) if c.npcs > 1 else None
         if cfg is not None and cfg.warm_start == WARM_N1:
             src = Cell(c.method, 1, c.seed)
-            deps[("cell", c)] = ("cell", src) if src in cells else ("source", src)
+            deps[("cell", c)] = [("cell", src) if src in cells else ("source", src, 0),
+                                 *(("source", src, r) for r in range(1, cfg.warm_restarts))]
             if src in cells:  # the grid's N=1 cell must be the source run: say so before anything trains
                 from failmaker.train import config_differences
                 from failmaker.warm_start import source_config
@@ -100,12 +103,12 @@ def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], 
                                       f"({', '.join(differ)} differ; a source trains with actor_delay and "
                                       "actor_anchor at their cold defaults where they hold the warm ones); pass "
                                       "other values, or warm_start=\"\" for a cold grid")
-    sources = {d: c for (_, c), d in deps.items() if d[0] == "source"}  # one N >= 2 cell per source job
+    sources = {d: c for (_, c), ds in deps.items() for d in ds if d[0] == "source"}  # one N >= 2 cell per source
     # what others wait for first, then longest first (more NPCs cost more per update)
-    needed = set(deps.values())
+    needed = {d for ds in deps.values() for d in ds}
     jobs = sorted([*sources, *(("cell", c) for c in cells)], key=lambda j: (j not in needed, -j[1].npcs))
     root = str(Path(runs_dir).resolve())
-    call = lambda j: ((prepare_source, (world, sources[j], root, overrides, test_episodes)) if j[0] == "source"
+    call = lambda j: ((prepare_source, (world, sources[j], root, overrides, test_episodes, j[2])) if j[0] == "source"
                       else (run_cell, (world, j[1], root, overrides, test_episodes)))
     results: dict[Cell, dict] = {}
     bar = tqdm(total=len(cells), disable=not progress, unit="run", desc=f"{_short(world)} grid")
@@ -127,7 +130,7 @@ def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], 
     with backend:
         waiting, finished = list(jobs), set()
         while waiting or backend.running:
-            for j in [j for j in waiting if deps.get(j) is None or deps[j] in finished]:
+            for j in [j for j in waiting if all(d in finished for d in deps.get(j, []))]:
                 waiting.remove(j)
                 backend.submit(j, *call(j))
             j, r = backend.next_done()

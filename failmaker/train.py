@@ -21,6 +21,7 @@ from failmaker.errors import CheckpointError, ConfigError
 from failmaker.io import save_checkpoint, write_json, write_text
 from failmaker.players import load_player
 from failmaker.rollout import Episodes, replay_policy, rollout
+from failmaker.warm_start import keep_candidate, start_warm
 
 CURVE_WINDOW = 100  # Figure 3: failure rate over the previous 100 episodes
 
@@ -30,7 +31,7 @@ def build_agent(cfg: TrainConfig, world, device: str | None = None, precision: s
     mcfg = MADDPGConfig(hidden=cfg.hidden, lr=cfg.lr, actor_lr=cfg.actor_lr, gamma=cfg.gamma, tau=cfg.tau, grad_clip=cfg.grad_clip,
                         actor_zero_last=cfg.actor_zero_init, actor_anchor=cfg.actor_anchor,
                         share_actor=cfg.share_actor, twin_critics=cfg.twin_critics, target_noise=cfg.target_noise)
-    return MADDPG(world.n, world.npc_obs_dim, world.state_dim, world.action_dim, mcfg, seed=cfg.seed,
+    return MADDPG(world.n, world.npc_obs_dim, world.state_dim, world.action_dim, mcfg, seed=cfg.stream_seed,
                   device=device or cfg.device, precision=precision or cfg.precision)
 
 
@@ -67,12 +68,12 @@ class Trainer:
         self.progress = progress
         self.world = make_world(cfg.world, cfg.npcs, cfg.world_config)
         self.player = load_player(cfg.player, cfg.world)
-        ss = np.random.SeedSequence(cfg.seed)
+        ss = np.random.SeedSequence(cfg.stream_seed)
         env_ss, noise_ss, sample_ss = ss.spawn(3)
         self.rng_env = np.random.default_rng(env_ss)
         self.rng_noise = np.random.default_rng(noise_ss)
         self.rng_sample = np.random.default_rng(sample_ss)
-        torch.manual_seed(cfg.seed)
+        torch.manual_seed(cfg.stream_seed)
         self.agent = build_agent(cfg, self.world)
         sig = np.atleast_1d(np.asarray(cfg.noise_sigma, dtype=float))
         if sig.size not in (1, self.world.action_dim):
@@ -104,6 +105,8 @@ class Trainer:
         self.selected: dict | None = None  # {"episode", "score", "maddpg"} of the best policy so far
         self.validations: list[list[float]] = []  # [episode, score] of every validation, for the summary
         self.reverts: list[int] = []  # episodes at which revert_below sent the learner back to the best policy
+        self.candidates: list[dict] = []  # the best validated actors, for runs warm-started from this one
+        self.warm_choice: list[list] = []  # ["<source folder>@<episode>", score here] of each warm-start candidate
         self._val_init = (self.world.sample_initial_states(np.random.default_rng([cfg.seed, 7919]), cfg.select_episodes)
                           if cfg.select_every else None)
 
@@ -217,19 +220,21 @@ class Trainer:
         warm = None
         if cfg.warm_start and self.episode == 0:  # checked before the run folder is written
             from failmaker.config import WARM_N1
-            from failmaker.warm_start import check_world, source_actors, source_config, source_path
+            from failmaker.warm_start import check_world, source_candidates, source_config, source_path
 
             check_world(cfg, self.world)
-            path = source_path(cfg, self.out)
-            if cfg.warm_start == WARM_N1:
-                if self.progress:
-                    tqdm.write(f"warm start: first the one-NPC run {path}")
-                try:
-                    finish_run(source_config(cfg), path, self.progress)
-                except ConfigError as exc:
-                    raise ConfigError(f"warm_start 'n1' (the one-NPC run {path}): {exc}; or pass --warm-start '' "
-                                      "to start cold") from None
-            warm = source_actors(cfg, self.world, path)
+            warm = []
+            for r in range(cfg.warm_restarts if cfg.warm_start == WARM_N1 else 1):
+                path = source_path(cfg, self.out, r)
+                if cfg.warm_start == WARM_N1:
+                    if self.progress:
+                        tqdm.write(f"warm start: first the one-NPC run {path}")
+                    try:
+                        finish_run(source_config(cfg, r), path, self.progress)
+                    except ConfigError as exc:
+                        raise ConfigError(f"warm_start 'n1' (the one-NPC run {path}): {exc}; or pass --warm-start '' "
+                                          "to start cold") from None
+                warm += source_candidates(cfg, self.world, path)
         if self.out is not None and self.episode == 0 and not self._resumed:
             self._prepare_out()
         start = time.perf_counter() - self._wall_before
@@ -237,7 +242,7 @@ class Trainer:
                    dynamic_ncols=True, desc=f"{cfg.method} n{cfg.npcs} s{cfg.seed}")
         next_ckpt = (self.episode // cfg.checkpoint_every + 1) * cfg.checkpoint_every
         if warm is not None:  # (a resumed run that had a checkpoint holds its actors already)
-            self.agent.warm_start_actors(*warm)
+            start_warm(self, warm)
             if cfg.select_every:
                 self.validate()  # the started policy competes for delivery too
         while self.episode < cfg.episodes:
@@ -262,6 +267,9 @@ class Trainer:
             summary["validation_scores"] = self.validations
             if self.cfg.revert_below:
                 summary["reverts"] = self.reverts
+        if self.warm_choice:
+            summary["warm_candidates"] = self.warm_choice  # ["<source>@<episode>", score here], delivered first
+            summary["warm_started_from"] = max(self.warm_choice, key=lambda c: c[1])[0]  # ties: the earlier listed
         if self.out is not None:
             self.save("latest.pt", wall)
         if self.selected is not None:  # deliver the best validated policy (latest.pt keeps the last, to resume)
@@ -275,14 +283,9 @@ class Trainer:
         """Score the deterministic policy on the held-out initial states; keep it if best so far."""
         import copy
 
-        ep = rollout(self.world, self.player, self._val_init, lambda obs, t: self.agent.act(obs))
-        if self.cfg.spec.adversarial:
-            # natural failure %, less a price on validation episodes in which an NPC failed
-            npc_failed = ep.npc_failed.any(axis=1).mean()
-            score = float(100.0 * (ep.natural_failed.mean() - self.cfg.select_npc_penalty * npc_failed))
-        else:  # Good Agent: its own objective, r_hat summed over the played steps
-            score = float((ep.r_hat * ep.active[:, :, None]).sum(axis=1).mean())
+        score = self.validation_score()
         self.validations.append([self.episode, round(score, 4)])
+        keep_candidate(self.candidates, self.episode, round(score, 4), self.agent.actors.state_dict())
         if self.selected is None or score >= self.selected["score"]:  # ties: the later, more trained policy
             self.selected = {"episode": self.episode, "score": round(score, 4),
                              "maddpg": copy.deepcopy(self.agent.state_dict())}
@@ -290,6 +293,15 @@ class Trainer:
             self.agent.load_state_dict(copy.deepcopy(self.selected["maddpg"]))  # the collapse is undone
             self.reverts.append(self.episode)
         return score
+
+    def validation_score(self) -> float:
+        """The deterministic policy's score on the held-out initial states (higher is better)."""
+        ep = rollout(self.world, self.player, self._val_init, lambda obs, t: self.agent.act(obs))
+        if self.cfg.spec.adversarial:
+            # natural failure %, less a price on validation episodes in which an NPC failed
+            npc_failed = ep.npc_failed.any(axis=1).mean()
+            return float(100.0 * (ep.natural_failed.mean() - self.cfg.select_npc_penalty * npc_failed))
+        return float((ep.r_hat * ep.active[:, :, None]).sum(axis=1).mean())  # Good Agent: r_hat summed
 
     def _prepare_out(self) -> None:
         out = self.out
@@ -309,7 +321,8 @@ class Trainer:
             "update_credit": self._update_credit, "wall_time_s": float(wall_s),
             "rng": json.dumps([g.bit_generator.state for g in (self.rng_env, self.rng_noise, self.rng_sample)]),
             "curve": json.dumps(self.curve), "history": hist, "validations": json.dumps(self.validations),
-            "reverts": json.dumps(self.reverts),
+            "reverts": json.dumps(self.reverts), "candidates": self.candidates,
+            "warm_choice": json.dumps(self.warm_choice),
             "config": json.dumps(self.cfg.to_dict(), sort_keys=True),
             **({"selected": self.selected} if self.selected is not None else {}),
         })
@@ -356,6 +369,8 @@ class Trainer:
             trainer.selected = ck.get("selected")
             trainer.validations = json.loads(ck.get("validations", "[]"))
             trainer.reverts = json.loads(ck.get("reverts", "[]"))
+            trainer.candidates = list(ck.get("candidates", []))
+            trainer.warm_choice = json.loads(ck.get("warm_choice", "[]"))
         except (KeyError, ValueError, TypeError, RuntimeError) as exc:
             raise CheckpointError(f"{ckpt_path} is incomplete or corrupted: {type(exc).__name__}: {exc}") from None
         return trainer

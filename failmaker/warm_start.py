@@ -5,6 +5,10 @@ no more NPCs. NPC j of the new run starts as the source's NPC j mod n_src; the o
 features the source did not have (the extra NPCs') start at zero weight, so at the first
 step every NPC acts exactly as the source NPC would with the others unseen. It needs a world
 whose NPC observation with N NPCs begins with its one-NPC observation (`npc_obs_grows`).
+
+A run with select_every keeps the actors of its best validated policies (`keep_candidate`); a
+run started from it can try several of them on its own validation episodes (warm_candidates),
+because the best attack for one NPC need not be the best start for two.
 """
 
 from __future__ import annotations
@@ -13,31 +17,33 @@ from pathlib import Path
 
 import torch
 
-from failmaker.config import WARM_N1, TrainConfig
+from failmaker.config import WARM_CANDIDATES_KEPT, WARM_N1, TrainConfig
 from failmaker.errors import CheckpointError, ConfigError
 
 
-def source_config(cfg: TrainConfig) -> TrainConfig:
-    """The configuration of warm_start "n1"'s source: this one with one NPC, no warm start, and the
-    fine-tuning knobs at their cold defaults where they hold the warm ones."""
+def source_config(cfg: TrainConfig, restart: int = 0) -> TrainConfig:
+    """The configuration of warm_start "n1"'s source (or of its restart r): this one with one NPC,
+    no warm start, and the fine-tuning knobs at their cold defaults where they hold the warm ones."""
     from failmaker.config import WARM_KNOBS
     from failmaker.envs.registry import world_spec
 
     warm = world_spec(cfg.world).train_defaults.get("warm", {})
-    d = {**cfg.to_dict(), "npcs": 1, "K": None, "warm_start": ""}
+    d = {**cfg.to_dict(), "npcs": 1, "K": None, "warm_start": "", "warm_npcs": 0, "warm_candidates": None,
+         "warm_restarts": None, "restart": restart}
     for k in WARM_KNOBS:
         if k in warm and d[k] == warm[k]:
             d[k] = None
     return TrainConfig.from_dict(d)
 
 
-def source_path(cfg: TrainConfig, out: Path | None = None) -> Path:
+def source_path(cfg: TrainConfig, out: Path | None = None, restart: int = 0) -> Path:
     """cfg.warm_start with "{seed}" and "{method}" filled in (a sweep: one source per cell); "n1":
-    the one-NPC run's folder next to `out`, named as `failmaker train` and the grids name runs."""
+    the one-NPC run's folder (or its restart's) next to `out`, named as `failmaker train` and the
+    grids name runs."""
     if cfg.warm_start == WARM_N1:
         if out is None:
             raise ConfigError("warm_start 'n1' trains its source next to the run folder: the run needs one")
-        return Path(out).parent / Path(source_config(cfg).default_out()).name
+        return Path(out).parent / Path(source_config(cfg, restart).default_out()).name
     try:
         return Path(cfg.warm_start.format(seed=cfg.seed, method=cfg.method))
     except (KeyError, IndexError, ValueError) as exc:
@@ -52,8 +58,28 @@ def check_world(cfg: TrainConfig, world) -> None:
                           "which warm starts need")
 
 
-def source_actors(cfg: TrainConfig, world, path: Path) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-    """The source run's delivered actors (weights, biases per layer, stacked over its NPCs), checked."""
+def keep_candidate(candidates: list[dict], episode: int, score: float, actors: dict,
+                   keep: int = WARM_CANDIDATES_KEPT) -> None:
+    """Keep a validated policy's actors among the run's `keep` best (ties: the later), best first,
+    so that a run warm-started from this one can choose among them (warm_candidates)."""
+    candidates.append({"episode": int(episode), "score": float(score),
+                       "actors": {k: v.detach().clone() for k, v in actors.items()}})
+    candidates.sort(key=lambda c: (c["score"], c["episode"]), reverse=True)
+    del candidates[keep:]
+
+
+def _layers(actors: dict, n_layers: int, where: str) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    try:
+        return ([actors[f"weights.{k}"].float() for k in range(n_layers)],
+                [actors[f"biases.{k}"].float() for k in range(n_layers)])
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise CheckpointError(f"{where} holds no actors of {n_layers} layers ({type(exc).__name__}: {exc})") from None
+
+
+def source_candidates(cfg: TrainConfig, world, path: Path) -> list[tuple[str, list[torch.Tensor], list[torch.Tensor]]]:
+    """The source run's delivered actors and, up to cfg.warm_candidates in all, its next-best
+    validated ones: ("<source folder>@<episode>", weights, biases per layer stacked over its
+    NPCs), checked."""
     from failmaker.envs import make_world
     from failmaker.io import load_checkpoint
 
@@ -78,15 +104,34 @@ def source_actors(cfg: TrainConfig, world, path: Path) -> tuple[list[torch.Tenso
     if differ:
         raise ConfigError(f"{where}: world options differ ({', '.join(differ[:6])}); the actions would mean "
                           "something else")
-    ck = load_checkpoint(path / "checkpoints" / "final.pt")
-    try:
-        actors = ck["maddpg"]["actors"]
-        n_layers = len(cfg.hidden) + 1
-        weights = [actors[f"weights.{k}"].float() for k in range(n_layers)]
-        biases = [actors[f"biases.{k}"].float() for k in range(n_layers)]
-    except (KeyError, TypeError, AttributeError) as exc:
-        raise CheckpointError(f"{path / 'checkpoints' / 'final.pt'} holds no actors of {n_layers} layers "
-                              f"({type(exc).__name__}: {exc})") from None
-    if weights[0].shape[1] != make_world(cfg.world, 1, cfg.world_config).npc_obs_dim:
-        raise CheckpointError(f"{where}: its actors read {weights[0].shape[1]} features, not the one-NPC observation")
-    return weights, biases
+    final = path / "checkpoints" / "final.pt"
+    ck = load_checkpoint(final)
+    n_layers = len(cfg.hidden) + 1
+    sel, maddpg, cands = ck.get("selected"), ck.get("maddpg"), ck.get("candidates")
+    delivered = int(sel["episode"]) if isinstance(sel, dict) and "episode" in sel else -1
+    label = lambda e: f"{path.name}@{e}"
+    out = [(label(delivered), *_layers(maddpg.get("actors") if isinstance(maddpg, dict) else None, n_layers, str(final)))]
+    # a run saved before candidates were kept offers its delivered policy alone
+    for c in cands if isinstance(cands, list) else []:
+        if len(out) >= cfg.warm_candidates:
+            break
+        if isinstance(c, dict) and c.get("episode") != delivered:
+            out.append((label(int(c["episode"])), *_layers(c.get("actors"), n_layers, f"{final} (candidate)")))
+    for _, weights, _ in out:
+        if weights[0].shape[1] != make_world(cfg.world, 1, cfg.world_config).npc_obs_dim:
+            raise CheckpointError(f"{where}: its actors read {weights[0].shape[1]} features, not the one-NPC observation")
+    return out
+
+
+def start_warm(trainer, candidates: list) -> None:
+    """Start the trainer's NPC actors (its first cfg.warm_npcs, 0: all) from the candidate that
+    scores best on its validation episodes (ties: the earlier listed, the delivered policy first)."""
+    count = trainer.cfg.warm_npcs
+    if len(candidates) > 1 and trainer._val_init is not None:
+        scores = []
+        for name, weights, biases in candidates:
+            trainer.agent.warm_start_actors(weights, biases, count)
+            scores.append(trainer.validation_score())
+            trainer.warm_choice.append([name, round(scores[-1], 4)])
+        candidates = [candidates[scores.index(max(scores))]]
+    trainer.agent.warm_start_actors(*candidates[0][1:], count)

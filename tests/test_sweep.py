@@ -67,6 +67,22 @@ def test_a_warm_started_grid_trains_each_one_npc_source_first(tmp_path):
     assert 'training config N=2: as N=1 but `{"K": 2, "warm_start": "n1"}`' in (tmp_path / "h" / "table1.md").read_text()
 
 
+def test_warm_restarts_train_extra_one_npc_runs_and_the_best_candidate_of_all_starts(tmp_path):
+    over = {**TINY, "warm_start": "n1", "warm_restarts": 2, "select_every": 64, "select_episodes": 8}
+    sweep("particle", ["failmaker"], [1, 2], [0], tmp_path / "g", workers=2, overrides=over, progress=False,
+          test_episodes=10)
+    runs = tmp_path / "g" / "runs"
+    assert sorted(p.name for p in runs.iterdir()) == [
+        "particle-failmaker-n1-s0", "particle-failmaker-n1-s0-r1", "particle-failmaker-n2-s0"]
+    assert TrainConfig.from_run(runs / "particle-failmaker-n1-s0-r1").restart == 1
+    curve = lambda name: (runs / name / "curve.csv").read_text()
+    assert curve("particle-failmaker-n1-s0") != curve("particle-failmaker-n1-s0-r1")  # an independent run
+    summary = json.loads((runs / "particle-failmaker-n2-s0" / "train_summary.json").read_text())
+    tried = [name.split("@")[0] for name, _ in summary["warm_candidates"]]
+    assert tried == ["particle-failmaker-n1-s0", "particle-failmaker-n1-s0-r1"]
+    assert summary["validation_scores"][0][1] == max(score for _, score in summary["warm_candidates"])
+
+
 def test_a_grid_whose_n1_cells_cannot_be_the_sources_is_refused_before_training(tmp_path):
     r = subprocess.run([sys.executable, "-m", "failmaker.cli", "sweep", "--world", "driving", "--npcs", "1", "2",
                         "--methods", "good", "--episodes", "32", "--out", str(tmp_path / "g"), "--quiet",

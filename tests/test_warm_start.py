@@ -27,11 +27,11 @@ def source(tmp_path_factory):
 
 def test_every_npc_starts_as_the_source_npc_with_the_others_unseen(source):
     from failmaker.evaluate import Run
-    from failmaker.warm_start import source_actors, source_path
+    from failmaker.warm_start import source_candidates, source_path
 
     cfg = TrainConfig(method="failmaker", npcs=3, seed=1, warm_start=str(source / "n1-s{seed}"), **TINY)
     t = Trainer(cfg, None, progress=False)
-    t.agent.warm_start_actors(*source_actors(cfg, t.world, source_path(cfg)))
+    t.agent.warm_start_actors(*source_candidates(cfg, t.world, source_path(cfg))[0][1:])
     src = Run.load(source / "n1-s1")  # {seed} is this run's seed
     assert source_path(TrainConfig(method="good", seed=4, warm_start="x/{method}-s{seed}")).as_posix() == "x/good-s4"
     obs = np.random.default_rng(0).normal(size=(7, 3, t.world.npc_obs_dim))  # whatever the other NPCs do
@@ -92,6 +92,7 @@ def test_a_warm_started_run_resumes_exactly_without_its_source(source, tmp_path)
     resumed = Trainer.resume(broken, progress=False)
     resumed.train()
     assert resumed.curve == full.curve and resumed.validations == full.validations
+    assert [(c["episode"], c["score"]) for c in resumed.candidates] == [(c["episode"], c["score"]) for c in full.candidates]
     assert all(torch.equal(a, b) for a, b in zip(resumed.agent.actors.parameters(), full.agent.actors.parameters()))
 
 
@@ -151,13 +152,85 @@ def test_driving_warm_starts_two_npcs_from_one_by_default_and_the_paper_preset_d
     from failmaker.warm_start import source_config
 
     d2, d1 = TrainConfig(world="driving", npcs=2), TrainConfig(world="driving", npcs=1)
-    assert (d2.warm_start, d2.actor_delay, d2.actor_anchor) == ("n1", 1000, 0.1)
-    assert (d1.warm_start, d1.actor_delay, d1.actor_anchor) == ("", 0, 0.0)
+    assert (d2.warm_start, d2.actor_delay, d2.actor_anchor, d2.warm_candidates) == ("n1", 1000, 0.1, 1)
+    assert (d1.warm_start, d1.actor_delay, d1.actor_anchor, d1.warm_candidates) == ("", 0, 0.0, 1)
     assert source_config(d2).digest() == d1.digest()  # the source is the default one-NPC run
     paper = TrainConfig(world="driving", npcs=2, **preset("paper", "driving"))
-    assert (paper.warm_start, paper.actor_delay, paper.actor_anchor) == ("", 0, 0.0)
+    assert (paper.warm_start, paper.actor_delay, paper.actor_anchor, paper.warm_candidates) == ("", 0, 0.0, 1)
     assert TrainConfig(world="particle", npcs=3).warm_start == ""  # particle policies do not transfer
     cold = TrainConfig(world="driving", npcs=2, warm_start="")
     assert (cold.actor_delay, cold.actor_anchor) == (0, 0.0)
     mine = TrainConfig(world="driving", npcs=2, actor_anchor=0.5)  # a user's value holds for the source too
     assert mine.actor_anchor == 0.5 and source_config(mine).actor_anchor == 0.5
+
+
+def test_a_warm_start_begins_from_the_source_candidate_that_scores_best_here(tmp_path):
+    """The source keeps its best validated actors; the new run plays several on its own validation
+    episodes and starts from the best, the source's delivered policy first among equals."""
+    from failmaker.config import WARM_CANDIDATES_KEPT
+
+    sel = dict(select_every=32, select_episodes=8)
+    src = Trainer(TrainConfig(method="failmaker", npcs=1, **sel, **{**TINY, "episodes": 160}), tmp_path / "src",
+                  progress=False)
+    src.train()
+    kept = [c["episode"] for c in src.candidates]
+    assert len(kept) == min(len(src.validations), WARM_CANDIDATES_KEPT)
+    assert kept[0] == src.selected["episode"]  # best first: the delivered policy
+    assert [c["score"] for c in src.candidates] == sorted((s for _, s in src.validations), reverse=True)[:len(kept)]
+    cfg = TrainConfig(method="failmaker", npcs=2, warm_start=str(tmp_path / "src"), warm_candidates=3, **sel, **TINY)
+    t = Trainer(cfg, tmp_path / "n2", progress=False)
+    summary = t.train()
+    tried = summary["warm_candidates"]
+    assert [e for e, _ in tried] == [f"src@{e}" for e in kept[:3]]  # the delivered one, then the next best
+    best = max(s for _, s in tried)
+    assert summary["warm_started_from"] == next(e for e, s in tried if s == best)
+    assert summary["validation_scores"][0] == [0, best]  # episode 0 plays the policy it started from
+    one = Trainer(TrainConfig(method="failmaker", npcs=2, warm_start=str(tmp_path / "src"), **sel, **TINY),
+                  tmp_path / "n2-one", progress=False).train()
+    assert "warm_candidates" not in one and one["validation_scores"][0] == [0, tried[0][1]]
+
+
+@pytest.mark.parametrize("change,match", [
+    (dict(warm_candidates=9), "at most that many"),
+    (dict(warm_candidates=2, select_every=0), "needs warm_start and select_every"),
+    (dict(warm_candidates=2, warm_start=""), "needs warm_start and select_every"),
+    (dict(warm_candidates=0), "warm_candidates"),
+    (dict(warm_restarts=2, select_every=0), "needs warm_start 'n1' and select_every"),
+    (dict(warm_restarts=2, warm_start="runs/x"), "needs warm_start 'n1' and select_every"),
+])
+def test_bad_warm_candidates_are_named(change, match):
+    with pytest.raises(ConfigError, match=match):
+        TrainConfig(**{**dict(world="driving", npcs=2, select_every=250), **change})
+
+
+def test_driving_without_validation_quietly_offers_the_delivered_policy_alone():
+    assert TrainConfig(world="driving", npcs=2, select_every=0).warm_candidates == 1
+    assert TrainConfig(world="driving", npcs=1, warm_restarts=2).warm_restarts == 1  # a source: nothing to restart
+
+
+def test_a_restart_is_another_run_of_the_same_configuration_and_seed():
+    base = TrainConfig(method="failmaker", seed=3)
+    r1, r2 = TrainConfig(method="failmaker", seed=3, restart=1), TrainConfig(method="failmaker", seed=3, restart=2)
+    assert base.stream_seed == 3 and len({base.stream_seed, r1.stream_seed, r2.stream_seed}) == 3
+    assert r1.stream_seed == TrainConfig(method="failmaker", seed=3, restart=1).stream_seed  # deterministic
+    assert r1.default_out().endswith("-n1-s3-r1") and base.default_out().endswith("-n1-s3")
+
+
+def test_warm_npcs_starts_only_the_first_npcs_from_the_source(source):
+    from failmaker.warm_start import source_candidates, source_path
+
+    def actors(**kw):
+        cfg = TrainConfig(method="failmaker", npcs=3, seed=1, warm_start=str(source / "n1-s{seed}"), **kw, **TINY)
+        t = Trainer(cfg, None, progress=False)
+        cold = [p.detach().clone() for p in t.agent.actors.parameters()]
+        t.agent.warm_start_actors(*source_candidates(cfg, t.world, source_path(cfg))[0][1:], cfg.warm_npcs)
+        return cold, list(t.agent.actors.parameters())
+
+    cold, one = actors(warm_npcs=1)
+    _, every = actors()
+    for c, o, e in zip(cold, one, every):
+        assert torch.equal(o[0], e[0])  # NPC 1 as the source
+        assert torch.equal(o[1:], c[1:]) and not torch.equal(e[1:], c[1:])  # the others as a cold run
+    from failmaker.warm_start import source_config
+    mine = TrainConfig(world="driving", npcs=2, warm_npcs=1, warm_candidates=2)
+    assert source_config(mine).digest() == TrainConfig(world="driving", npcs=1).digest()  # the same source

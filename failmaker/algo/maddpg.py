@@ -219,20 +219,23 @@ class MADDPG:
                 torch._foreach_lerp_(list(tgt.parameters()), list(net.parameters()), cfg.tau)
         return {"critic_loss": critic_loss.item() / n, "actor_loss": actor_loss.item() / n}
 
-    def warm_start_actors(self, weights: list[torch.Tensor], biases: list[torch.Tensor]) -> None:
+    def warm_start_actors(self, weights: list[torch.Tensor], biases: list[torch.Tensor], count: int = 0) -> None:
         """Actors and target actors from another run's (layers stacked over its n_src NPCs): NPC j
-        copies source j mod n_src; first-layer inputs beyond the source's start at zero weight."""
+        copies source j mod n_src; first-layer inputs beyond the source's start at zero weight.
+        count > 0: only NPCs j < count; the others keep their own initialisation."""
         with torch.no_grad():
             for net in (self.actors, self.target_actors):
-                pick = torch.arange(net.weights[0].shape[0]) % weights[0].shape[0]
+                n = net.weights[0].shape[0]
+                pick = torch.arange(min(count, n) if count else n)
+                src = pick % weights[0].shape[0]
                 for k, (w, b) in enumerate(zip(net.weights, net.biases)):
-                    sw, sb = weights[k][pick].to(w), biases[k][pick].to(b)
+                    sw, sb = weights[k][src].to(w), biases[k][src].to(b)
                     fits = sw.shape[2] == w.shape[2] and sw.shape[1] <= w.shape[1] if k == 0 else sw.shape[1:] == w.shape[1:]
                     if not fits:
                         raise ValueError(f"layer {k}: source {tuple(sw.shape[1:])}, this actor {tuple(w.shape[1:])}")
-                    w.zero_()
-                    w[:, :sw.shape[1]] = sw
-                    b.copy_(sb)
+                    w[pick] = 0.0
+                    w[pick, :sw.shape[1]] = sw
+                    b[pick] = sb
         self.anchor_actors = copy.deepcopy(self.target_actors)
 
     # ------------------------------------------------------------ persistence
