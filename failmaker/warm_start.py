@@ -7,8 +7,10 @@ step every NPC acts exactly as the source NPC would with the others unseen. It n
 whose NPC observation with N NPCs begins with its one-NPC observation (`npc_obs_grows`).
 
 A run with select_every keeps the actors of its best validated policies (`keep_candidate`); a
-run started from it can try several of them on its own validation episodes (warm_candidates),
-because the best attack for one NPC need not be the best start for two.
+run started from it tries several on its own validation episodes and starts from the best
+(`start_warm`): those of independent restarts of the one-NPC run (warm_restarts) and a source's
+next-best ones (warm_candidates), because the best attack for one NPC need not be the best
+start for two. Restarts validate on the source's held-out states (drawn from the seed alone).
 """
 
 from __future__ import annotations
