@@ -282,7 +282,8 @@ class TrainConfig:
         None, help="With warm_start 'n1' and select_every: train this many one-NPC runs (the source and its "
         "restarts 1 .. R-1, folders <source>-r<k>) and start from the best of all their candidates on this run's "
         "validation episodes: the attack a lone NPC settles on differs by run, and one that works alone may not "
-        "work for several NPCs (1: the source alone; default: the world's; paper: 1).", range=AT_LEAST_1)
+        "work for several NPCs (1: the source alone; default: the world's; driving: 3 with a warm start, else "
+        "1; paper: 1).", range=AT_LEAST_1)
     warm_npcs: int = knob(
         0, help="With warm_start: how many NPCs start from the source (NPC j < warm_npcs as its NPC j mod n); the "
         "others start as in a cold run (0: all).", range=NON_NEGATIVE)
