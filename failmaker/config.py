@@ -275,9 +275,9 @@ class TrainConfig:
         "the world's train_defaults['warm'].")
     warm_candidates: int | None = knob(
         None, help="With warm_start and select_every: how many of the source run's best validated policies "
-        "(its delivered one first, at most 8) are played on this run's validation episodes at episode 0; the run "
-        "starts from the one that scores best here, so an attack that works for one NPC but not for several is "
-        "not the only one handed on (1: the delivered policy; default: the world's; paper: 1).", range=AT_LEAST_1)
+        f"(its delivered one first, at most {WARM_CANDIDATES_KEPT}) are played on this run's validation episodes "
+        "at episode 0; the run starts from the one that scores best here, so an attack that works for one NPC but "
+        "not for several is not the only one handed on (1: the delivered policy; default: the world's; paper: 1).", range=AT_LEAST_1)
     warm_restarts: int | None = knob(
         None, help="With warm_start 'n1' and select_every: train this many one-NPC runs (the source and its "
         "restarts 1 .. R-1, folders <source>-r<k>) and start from the best of all their candidates on this run's "
@@ -341,16 +341,15 @@ class TrainConfig:
         if self.warm_candidates > WARM_CANDIDATES_KEPT:
             raise ConfigError(f"warm_candidates {self.warm_candidates}: a run keeps its {WARM_CANDIDATES_KEPT} best "
                               "validated policies, choose at most that many")
-        if self.warm_candidates > 1 and not (self.warm_start and self.select_every):
-            if asked_candidates is not None and not own_source:
-                raise ConfigError(f"warm_candidates {self.warm_candidates} needs warm_start and select_every >= 1 "
-                                  "(the candidates are chosen on validation episodes)")
-            self.warm_candidates = 1  # a world default that has nothing to choose on
-        if self.warm_restarts > 1 and not (self.warm_start == WARM_N1 and self.select_every):
-            if asked_restarts is not None and not own_source:
-                raise ConfigError(f"warm_restarts {self.warm_restarts} needs warm_start 'n1' and select_every >= 1 "
-                                  "(the restarts' policies are chosen on validation episodes)")
-            self.warm_restarts = 1
+        # candidates are chosen on validation episodes: without them a world default quietly means 1
+        for name, asked, usable, needs in (
+                ("warm_candidates", asked_candidates, bool(self.warm_start), "warm_start"),
+                ("warm_restarts", asked_restarts, self.warm_start == WARM_N1, "warm_start 'n1'")):
+            if getattr(self, name) > 1 and not (usable and self.select_every):
+                if asked is not None and not own_source:
+                    raise ConfigError(f"{name} {getattr(self, name)} needs {needs} and select_every >= 1 "
+                                      "(the candidates are chosen on validation episodes)")
+                setattr(self, name, 1)
         if self.revert_below and not self.select_every:
             raise ConfigError("revert_below needs select_every >= 1 (it goes back to the best validated policy)")
         self.hidden = tuple(int(h) for h in self.hidden)

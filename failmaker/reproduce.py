@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from failmaker.config import METHOD_LABELS, METHODS, WARM_N1, TrainConfig
+from failmaker.config import METHOD_LABELS, METHODS, WARM_KNOBS, WARM_N1, TrainConfig
 from failmaker.errors import ConfigError
 from failmaker.io import read_json, write_bytes, write_json, write_text
 
@@ -100,8 +100,8 @@ def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], 
                 differ = config_differences(make(src), source_config(cfg))
                 if differ:
                     raise ConfigError(f"warm_start 'n1': the grid's N=1 cells are not the N={c.npcs} cells' sources "
-                                      f"({', '.join(differ)} differ; a source trains with actor_delay and "
-                                      "actor_anchor at their cold defaults where they hold the warm ones); pass "
+                                      f"({', '.join(differ)} differ; a source trains with {', '.join(WARM_KNOBS)} "
+                                      "at their cold defaults where they hold the warm ones); pass "
                                       "other values, or warm_start=\"\" for a cold grid")
     sources = {d: c for (_, c), ds in deps.items() for d in ds if d[0] == "source"}  # one N >= 2 cell per source
     # what others wait for first, then longest first (more NPCs cost more per update)

@@ -224,7 +224,7 @@ class Trainer:
 
             check_world(cfg, self.world)
             warm = []
-            for r in range(cfg.warm_restarts if cfg.warm_start == WARM_N1 else 1):
+            for r in range(cfg.warm_restarts):  # (TrainConfig keeps it 1 unless warm_start is "n1")
                 path = source_path(cfg, self.out, r)
                 if cfg.warm_start == WARM_N1:
                     if self.progress:
