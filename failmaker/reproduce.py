@@ -46,7 +46,8 @@ def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], t
     import torch
 
     from failmaker.evaluate import eval_path, evaluate
-    from failmaker.train import check_same_config, finish_run
+    from failmaker.run_folder import check_same_config
+    from failmaker.train import finish_run
 
     torch.set_num_threads(1)  # one core per worker
     out = Path(runs_dir) / cell.folder(world)
@@ -94,7 +95,7 @@ def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], 
             deps[("cell", c)] = [("cell", src) if src in cells else ("source", src, 0),
                                  *(("source", src, r) for r in range(1, cfg.warm_restarts))]
             if src in cells:  # the grid's N=1 cell must be the source run: say so before anything trains
-                from failmaker.train import config_differences
+                from failmaker.run_folder import config_differences
                 from failmaker.warm_start import source_config
 
                 differ = config_differences(make(src), source_config(cfg))

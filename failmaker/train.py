@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import csv
-import io
-import json
 import time
 from functools import partial
 from pathlib import Path
@@ -17,13 +14,12 @@ from failmaker.algo.credit import allocate_adversarial_reward, identify_contribu
 from failmaker.algo.maddpg import MADDPG, MADDPGConfig
 from failmaker.config import TrainConfig
 from failmaker.envs import make_world
-from failmaker.errors import CheckpointError, ConfigError
-from failmaker.io import save_checkpoint, write_json, write_text
+from failmaker.errors import ConfigError
+from failmaker.io import write_json
 from failmaker.players import load_player
-from failmaker.rollout import Episodes, replay_policy, rollout
+from failmaker.rollout import Episodes, rollout
+from failmaker.run_folder import CURVE_WINDOW, RunFolder, check_same_config
 from failmaker.warm_start import keep_candidate, start_warm
-
-CURVE_WINDOW = 100  # Figure 3: failure rate over the previous 100 episodes
 
 
 def build_agent(cfg: TrainConfig, world, device: str | None = None, precision: str | None = None) -> MADDPG:
@@ -59,8 +55,9 @@ def transitions(world, player, ep: Episodes, reward: np.ndarray,
     return rows, b
 
 
-class Trainer:
-    """Trains the NPCs of one run. `train()` runs M episodes and writes the run folder."""
+class Trainer(RunFolder):
+    """Trains the NPCs of one run. `train()` runs M episodes and writes the run folder (RunFolder:
+    config, checkpoints, resume)."""
 
     def __init__(self, cfg: TrainConfig, out: Path | None, progress: bool = True):
         self.cfg = cfg
@@ -131,7 +128,7 @@ class Trainer:
     def run_round(self, n_episodes: int) -> Episodes:
         """Lines 2-21 of Algorithm 1 for n_episodes episodes simulated at once."""
         cfg, world = self.cfg, self.world
-        T, N = world.cfg.horizon, world.n
+        T = world.cfg.horizon
         init = world.sample_initial_states(self.rng_env, n_episodes)
         noise = self.exploration_noise(n_episodes, T)
         ep = rollout(world, self.player, init, lambda obs, t: self.agent.act(obs) + noise[:, t])
@@ -302,135 +299,6 @@ class Trainer:
             npc_failed = ep.npc_failed.any(axis=1).mean()
             return float(100.0 * (ep.natural_failed.mean() - self.cfg.select_npc_penalty * npc_failed))
         return float((ep.r_hat * ep.active[:, :, None]).sum(axis=1).mean())  # Good Agent: r_hat summed
-
-    def _prepare_out(self) -> None:
-        out = self.out
-        if (out / "config.json").exists():
-            raise ConfigError(f"run folder {out} already holds a run; pass another --out or --resume it "
-                              "(nothing was overwritten)")
-        out.mkdir(parents=True, exist_ok=True)
-        write_json(out / "config.json", {"train": self.cfg.to_dict(), "world": self.world.cfg.to_dict(),
-                                         "config_hash": self.cfg.digest()})
-
-    def save(self, name: str, wall_s: float = 0.0) -> None:
-        """Everything needed to continue exactly: networks, optimizers, RNG states, counters,
-        the learning curve and the episode history the replay buffers are rebuilt from."""
-        hist = self._history_tensors()
-        save_checkpoint(self.out / "checkpoints" / name, {
-            "maddpg": self.agent.state_dict(), "episode": self.episode, "updates": self.updates,
-            "update_credit": self._update_credit, "wall_time_s": float(wall_s),
-            "rng": json.dumps([g.bit_generator.state for g in (self.rng_env, self.rng_noise, self.rng_sample)]),
-            "curve": json.dumps(self.curve), "history": hist, "validations": json.dumps(self.validations),
-            "reverts": json.dumps(self.reverts), "candidates": self.candidates,
-            "warm_choice": json.dumps(self.warm_choice),
-            "config": json.dumps(self.cfg.to_dict(), sort_keys=True),
-            **({"selected": self.selected} if self.selected is not None else {}),
-        })
-        write_text(self.out / "curve.csv", curve_csv(self.curve, self.world.n))
-
-    def _history_tensors(self) -> dict[str, torch.Tensor]:
-        if not self.history:
-            return {}
-        cat = lambda xs: torch.from_numpy(np.concatenate(xs))
-        out = {k: cat([h[0][k] for h in self.history]) for k in self.history[0][0]}
-        out["act"] = cat([h[1] for h in self.history])
-        out["classes"] = cat([h[2] for h in self.history])
-        out["round_sizes"] = torch.tensor([len(h[2]) for h in self.history])
-        return out
-
-    @classmethod
-    def resume(cls, out: Path, progress: bool = True) -> "Trainer":
-        """Continue a run from checkpoints/latest.pt with its saved config; the replay buffers
-        are rebuilt by replaying the logged episodes, so the run goes on exactly as if it had
-        never stopped."""
-        from failmaker.io import load_checkpoint
-
-        out = Path(out)
-        cfg = TrainConfig.from_run(out)
-        trainer = cls(cfg, out, progress)
-        trainer._resumed = True
-        ckpt_path = out / "checkpoints" / "latest.pt"
-        if not ckpt_path.exists():  # killed before the first checkpoint: start over, same config
-            return trainer
-        ck = load_checkpoint(ckpt_path)
-        same = lambda d: {k: v for k, v in d.items() if k != "world_config"}  # the world: checked by replay below
-        if same(json.loads(ck["config"])) != same(cfg.to_dict()):
-            raise CheckpointError(f"{ckpt_path} was written by another config than {out / 'config.json'}")
-        try:
-            trainer.agent.load_state_dict(ck["maddpg"])
-            states = json.loads(ck["rng"])
-            for g, st in zip((trainer.rng_env, trainer.rng_noise, trainer.rng_sample), states):
-                g.bit_generator.state = st
-            trainer.curve = json.loads(ck["curve"])
-            trainer.episode, trainer.updates = int(ck["episode"]), int(ck["updates"])
-            trainer._update_credit = float(ck["update_credit"])
-            trainer._wall_before = float(ck.get("wall_time_s", 0.0))
-            trainer._rebuild(ck["history"])
-            trainer.selected = ck.get("selected")
-            trainer.validations = json.loads(ck.get("validations", "[]"))
-            trainer.reverts = json.loads(ck.get("reverts", "[]"))
-            trainer.candidates = list(ck.get("candidates", []))
-            trainer.warm_choice = json.loads(ck.get("warm_choice", "[]"))
-        except (KeyError, ValueError, TypeError, RuntimeError) as exc:
-            raise CheckpointError(f"{ckpt_path} is incomplete or corrupted: {type(exc).__name__}: {exc}") from None
-        return trainer
-
-    def _rebuild(self, hist: dict[str, torch.Tensor]) -> None:
-        if not hist:
-            return
-        sizes = hist["round_sizes"].tolist()
-        state_keys = [k for k in hist if k not in ("act", "classes", "round_sizes")]
-        start = 0
-        for n in sizes:
-            init = {k: hist[k][start:start + n].numpy() for k in state_keys}
-            act, classes = hist["act"][start:start + n].numpy(), hist["classes"][start:start + n].numpy()
-            ep = rollout(self.world, self.player, init, replay_policy(act))
-            logged = [r["player_failed"] for r in self.curve[start:start + n]]
-            if ep.player_failed.astype(int).tolist() != logged:
-                raise CheckpointError("replaying the logged episodes does not give the logged failures: "
-                                      "the player or the world changed since the checkpoint")
-            self.store(ep, classes)
-            self.history.append((init, act, classes))
-            start += n
-        if start != self.episode:
-            raise CheckpointError(f"checkpoint history holds {start} episodes, its counter says {self.episode}")
-
-
-def curve_csv(curve: list[dict], n: int) -> str:
-    """Per-episode learning curve with the rolling 100-episode failure rates of Figure 3."""
-    buf = io.StringIO()
-    cols = ["episode", "player_failed", *[f"npc{i + 1}_failed" for i in range(n)],
-            "player_fail_rate_100", "npc_fail_rate_100", "contributor_classes"]
-    w = csv.DictWriter(buf, fieldnames=cols)
-    w.writeheader()
-    p = np.array([r["player_failed"] for r in curve], dtype=float)
-    q = np.array([max(r[f"npc{i + 1}_failed"] for i in range(n)) for r in curve], dtype=float)
-    cp, cq = np.concatenate([[0], np.cumsum(p)]), np.concatenate([[0], np.cumsum(q)])
-    for j, r in enumerate(curve):
-        lo = max(0, j + 1 - CURVE_WINDOW)
-        span = j + 1 - lo
-        w.writerow({**r, "player_fail_rate_100": f"{100 * (cp[j + 1] - cp[lo]) / span:.2f}",
-                    "npc_fail_rate_100": f"{100 * (cq[j + 1] - cq[lo]) / span:.2f}"})
-    return buf.getvalue()
-
-
-def config_differences(have: TrainConfig, want: TrainConfig) -> list[str]:
-    """The training options, then the world options ("world.KEY", as resolved), on which two configs differ."""
-    strip = lambda d: {k: v for k, v in d.items() if k != "world_config"}
-    world = lambda c: make_world(c.world, c.npcs, c.world_config).cfg.to_dict()
-    a, b = strip(have.to_dict()), strip(want.to_dict())
-    diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-    wa, wb = world(have), world(want)
-    return diff + sorted(f"world.{k}" for k in set(wa) | set(wb) if wa.get(k) != wb.get(k))
-
-
-def check_same_config(out: Path, want: TrainConfig) -> None:
-    """A grid re-run reuses or resumes a cell only if it holds the same training config and world."""
-    diff = config_differences(TrainConfig.from_run(out), want)
-    if diff:
-        raise ConfigError(f"{out} holds a run of another configuration ({', '.join(diff[:6])}"
-                          f"{', ...' if len(diff) > 6 else ''} differ); pass another --out (nothing was overwritten)")
-
 
 def finish_run(cfg: TrainConfig, out: Path, progress: bool = True) -> None:
     """Make `out` a finished run of cfg: train it, go on from its last checkpoint if it was killed,
