@@ -51,7 +51,7 @@ def main() -> None:
         (_driving_player if args.player else _driving)(run.world, ep, args.episodes)
 
 
-def _driving(w, ep, episodes: int) -> None:
+def _driving(w, ep, episodes: int) -> Counter:
     s, d, _, _ = w.road.frame(ep.px, ep.py)  # (B, T + 1, A)
     kinds, rows = Counter(), []
     for b in range(ep.touch.shape[0]):
@@ -70,9 +70,10 @@ def _driving(w, ep, episodes: int) -> None:
             break
     print(f"{episodes} test episodes, {sum(kinds.values())} with an NPC–NPC contact: {dict(kinds)}")
     _print_rows("episode step follower leader gap_along_road_m d_follower(t-2) d_follower(after) d_leader(t-2)", rows)
+    return kinds
 
 
-def _driving_player(w, ep, episodes: int) -> None:
+def _driving_player(w, ep, episodes: int) -> Counter:
     s, d, _, _ = w.road.frame(ep.px, ep.py)
     kinds, rows = Counter(), []
     for b in range(ep.touch.shape[0]):
@@ -91,12 +92,13 @@ def _driving_player(w, ep, episodes: int) -> None:
     print(f"{episodes} test episodes, {sum(kinds.values())} with a player–NPC contact:")
     _print_kinds(kinds, 10, 9)
     _print_rows("episode step npc npc_ahead_m(t-2) d_player(t-2) d_npc(t-2) v_player(t-2) v_npc(t-2) v_player(t) v_npc(t)", rows)
+    return kinds
 
 
 STANDING = 0.05  # m/s: slower than this toward or away from the other agent counts as standing
 
 
-def _particle(w, ep, episodes: int) -> None:
+def _particle(w, ep, episodes: int) -> Counter:
     dt, r = w.cfg.dt, w.cfg.radius
     kinds, rows = Counter(), []
     for b in range(ep.touch.shape[0]):
@@ -118,6 +120,7 @@ def _particle(w, ep, episodes: int) -> None:
     print(f"{episodes} test episodes, {len(rows)} contacts at each episode's first contact step:")
     _print_kinds(kinds, 8, 24)
     _print_rows("episode step agent_i agent_j gap_before i_toward_j_m/s j_toward_i_m/s", rows, digits=2)
+    return kinds
 
 
 def _print_kinds(kinds: Counter, w1: int, w2: int) -> None:
