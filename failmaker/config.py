@@ -48,7 +48,7 @@ PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "ke
                "select_every": 0, "select_npc_penalty": 0.0, "player_failure_end": "terminal",
                "actor_anchor": 0.0, "share_actor": False, "twin_critics": False, "target_noise": 0.0,
                "revert_below": 0.0, "warm_start": "", "actor_delay": 0, "psrbp_mode": "paper", "warm_candidates": 1,
-               "warm_restarts": 1}
+               "warm_restarts": 1, "ci_mode": "replay"}
 # the knobs of fine-tuning a warm start: a world's train_defaults["warm"] gives their defaults
 # for a warm-started run (a cold run keeps the plain defaults); warm_start "n1" trains its
 # source with them at the cold defaults
@@ -64,7 +64,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": {
         "train": {"beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25, "eta_switch": 2500,
                   "lr": 0.01, "actor_lr": 0.0, "gamma": 0.95, "tau": 0.01, "batch_size": 1024, "buffer_size": 1_000_000,
-                  "updates_per_episode": 1.0, "noise_sigma": 0.2, "noise_hold_sigma": 0.0, "noise_hold_segments": 1, "ci_mode": "replay",
+                  "updates_per_episode": 1.0, "noise_sigma": 0.2, "noise_hold_sigma": 0.0, "noise_hold_segments": 1,
                   **PAPER_TRAIN},
         # and each world's options at the paper's reading: its WorldSpec's paper_options
         # (and paper_train: the budget the world's paper-preset results were measured with)
@@ -175,8 +175,10 @@ class TrainConfig:
     beta: float = knob(2.0, help="Contribution function exp(-beta d) (eq. 4).", range=POSITIVE)
     w_base: float = knob(0.9, help="w(k) = w_base^(k-1).", range=UNIT)
     K: int | None = knob(None, help="CI depth K, at most N (default: 1 for N=1, else 2).", range=AT_LEAST_1)
-    ci_mode: str = knob("replay", help="CI re-runs: 'replay' (the recorded actions, open-loop) or 'closed-loop'.",
-                        choices=("replay", "closed-loop"))
+    ci_mode: str | None = knob(
+        None, help="CI re-runs: 'replay' (the kept NPCs replay their recorded actions, open-loop) or 'closed-loop' "
+        "(they act again by their policies with the episode's noise) (default: the world's; particle "
+        "'closed-loop', driving 'replay').", choices=("replay", "closed-loop"))
     eta_before: float = knob(0.5, help="PS-RBP share of a minibatch from D+ before eta_switch episodes.", range=UNIT)
     eta_after: float = knob(0.25, help="PS-RBP share of a minibatch from D+ from eta_switch episodes on.", range=UNIT)
     eta_switch: int = knob(2500, help="Episode at which the PS-RBP share changes from eta_before to eta_after.",

@@ -151,7 +151,7 @@ def test_paper_preset_resolves_to_the_documented_values():
                   "player_failure_end": "terminal", "failed_npc_credit": "keep", "actor_anchor": 0.0,
                   "actor_zero_init": False, "select_every": 0, "select_npc_penalty": 0.0, "share_actor": False,
                   "twin_critics": False, "target_noise": 0.0,
-                  "psrbp_mode": "paper", "warm_start": "", "actor_delay": 0}
+                  "psrbp_mode": "paper", "warm_start": "", "actor_delay": 0, "ci_mode": "replay"}
     for world in ("particle", "driving"):
         cfg = TrainConfig(world=world, **preset("paper", world))
         assert {k: getattr(cfg, k) for k in documented} == documented
@@ -168,6 +168,25 @@ def test_paper_preset_resolves_to_the_documented_values():
     assert (shipped.episodes, shipped.select_every, shipped.select_npc_penalty) == (5000, 250, 1.0)
     with pytest.raises(ConfigError, match="unknown preset"):
         preset("fast")
+    # CI re-runs: the particle default lets the kept NPCs act again; driving replays
+    assert (TrainConfig(world="particle").ci_mode, TrainConfig(world="driving").ci_mode) == ("closed-loop", "replay")
+
+
+def test_ci_mode_changes_training_only_where_ci_runs_with_several_npcs():
+    """One NPC: every failure's NPC is class 1 either way; no CI (P-Adv): classes are not asked.
+    Two NPCs with CI: the modes give other classes, so other rewards."""
+    curves = {}
+    for method, npcs in (("failmaker", 1), ("p-adv", 2), ("failmaker", 2)):
+        for mode in ("replay", "closed-loop"):
+            t = Trainer(TrainConfig(method=method, npcs=npcs, ci_mode=mode, **{**TINY, "episodes": 128}), None,
+                        progress=False)
+            t.train()
+            nets = [p.detach().clone() for p in (*t.agent.actors.parameters(), *t.agent.critics.parameters())]
+            curves[method, npcs, mode] = [r["contributor_classes"] for r in t.curve], nets
+    same = lambda a, b: a[0] == b[0] and all(np.array_equal(p.numpy(), q.numpy()) for p, q in zip(a[1], b[1]))
+    assert same(curves["failmaker", 1, "replay"], curves["failmaker", 1, "closed-loop"])
+    assert same(curves["p-adv", 2, "replay"], curves["p-adv", 2, "closed-loop"])
+    assert curves["failmaker", 2, "replay"][0] != curves["failmaker", 2, "closed-loop"][0]
 
 
 def test_grid_options_reach_every_cell_and_bad_keys_are_named(tmp_path):

@@ -134,8 +134,11 @@ class ParticleWorld(World):
     default_player = "failmaker.players.particle:GoalSeeker"
     # Paper §5.1: 2 x 64 ReLU MLPs, Table 1's N = 1, 3. Departures, measured on 2 seeds at N = 3
     # (results/particle/ablation.md): an NPC that failed forfeits its adversarial reward, and the
-    # delivered policy is the best of every 1000 episodes on held-out states
-    train_defaults = {"episodes": 15000, "hidden": (64, 64), "failed_npc_credit": "forfeit", "select_every": 1000}
+    # delivered policy is the best of every 1000 episodes on held-out states; CI re-runs let the
+    # kept NPCs act again (a herding particle replayed open-loop without the others misses the
+    # player it no longer meets; results/particle/ci_closed_loop.md)
+    train_defaults = {"episodes": 15000, "hidden": (64, 64), "failed_npc_credit": "forfeit", "select_every": 1000,
+                      "ci_mode": "closed-loop"}
     grid_npcs = (1, 3)
     npc_obs_grows = True  # own and player features first, then the other NPCs (npc_obs)
     paper_options = {"npc_keep_out": 0.0, "npc_headway": False}  # the paper's NPCs move freely
