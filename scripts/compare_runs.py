@@ -7,7 +7,11 @@ Each LABEL=ROOT names a folder holding `<world>-<method>-n<N>-s<seed>` runs eval
 `failmaker evaluate` (eval/episodes1000-seed2019.json), or a table1.json that `failmaker reproduce`
 or `sweep` wrote (its per-seed evaluations; an older one: `git show COMMIT:results/...json > f.json`);
 a missing run is a dash. A label given several roots (one per grid) takes each seed from the first
-root that has it.
+root that has it. Several --method values: a row per label and method; --natural-mean adds the
+natural failure % averaged over the seeds a row has.
+
+    python scripts/compare_runs.py table=results/particle/table1.json --world particle --npcs 3 \
+        --method p-adv p-adv-psrbp failmaker --natural-mean
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from failmaker.config import METHOD_LABELS
 from failmaker.io import read_json
 
 COLUMNS = ("player failure %", "worst NPC failure %", "natural failure %", "NPC personal return",
@@ -55,12 +60,14 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("roots", nargs="+", help="LABEL=ROOT")
     ap.add_argument("--world", default="driving")
-    ap.add_argument("--method", default="failmaker")
+    ap.add_argument("--method", nargs="+", default=["failmaker"])
     ap.add_argument("--npcs", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--npc-contacts", action="store_true", help="add a column: the worst NPC's contacts with other NPCs")
+    ap.add_argument("--natural-mean", action="store_true", help="add a column: natural failure %% over the row's seeds")
     args = ap.parse_args()
-    columns = COLUMNS + ((NPC_CONTACTS,) if args.npc_contacts else ())
+    columns = COLUMNS + ((NPC_CONTACTS,) if args.npc_contacts else ()) + (
+        ("natural failure % (mean)",) if args.natural_mean else ())
     roots = []
     for spec in args.roots:
         label, sep, root = spec.rpartition("=")  # a label may hold "=", a path does not
@@ -74,12 +81,18 @@ def main() -> None:
     labels = list(dict.fromkeys(label for label, _ in roots))  # a label may name several roots
     for n in args.npcs:
         for label in labels:
-            evals = [None] * len(args.seeds)
-            for lab, root in roots:  # per seed, the first of the label's roots that has it
-                if lab == label:
-                    evals = [e or f for e, f in zip(evals, evaluations(root, args.world, args.method, n, args.seeds))]
-            if any(e is not None for e in evals):
-                print(f"| {n} | {label} | " + " | ".join(row(evals, args.npc_contacts)) + " |")
+            for method in args.method:
+                evals = [None] * len(args.seeds)
+                for lab, root in roots:  # per seed, the first of the label's roots that has it
+                    if lab == label:
+                        evals = [e or f for e, f in zip(evals, evaluations(root, args.world, method, n, args.seeds))]
+                if not any(e is not None for e in evals):
+                    continue
+                cells = row(evals, args.npc_contacts)
+                if args.natural_mean:
+                    cells.append(f"{np.mean([e['natural_failure_pct'] for e in evals if e is not None]):.1f}")
+                name = label if len(args.method) == 1 else f"{label}, {METHOD_LABELS.get(method, method)}"
+                print(f"| {n} | {name} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
