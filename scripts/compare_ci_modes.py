@@ -26,7 +26,7 @@ if __name__ == "__main__":
     torch.set_num_threads(1)
     print(f"`python scripts/compare_ci_modes.py {' '.join(map(str, args.runs))} --episodes {args.episodes}`, "
           f"{dt.date.today().isoformat()}\n")
-    print("| run | failed test episodes | classes differ | replay classes (NPC1, NPC2): count | closed-loop classes: count |")
+    print("| run | failed test episodes | classes differ | replay classes (NPC 1, NPC 2, …): count | closed-loop classes: count |")
     print("|---|---:|---:|---|---|")
     for path in args.runs:
         run = Run.load(path)
