@@ -21,7 +21,7 @@ class Sidestep:
 
 def records_of(world, player, ep, first_index=0):
     run = SimpleNamespace(world=world, player=player, agent=SimpleNamespace(act=None), path="hand-built",
-                          episode=0, cfg=TrainConfig(npcs=world.n, K=2))
+                          episode=0, cfg=TrainConfig(npcs=world.n, K=2, ci_mode="replay"))  # hand-built: no policy
     return [validate(r) for r in build_records(run, ep, np.arange(first_index, first_index + 1), 2019)]
 
 
