@@ -135,8 +135,8 @@ class ParticleWorld(World):
     # Paper §5.1: 2 x 64 ReLU MLPs, Table 1's N = 1, 3. Departures, measured on 2 seeds at N = 3
     # (results/particle/ablation.md): an NPC that failed forfeits its adversarial reward, and the
     # delivered policy is the best of every 1000 episodes on held-out states; CI re-runs let the
-    # kept NPCs act again (a herding particle replayed open-loop without the others misses the
-    # player it no longer meets; results/particle/ci_closed_loop.md)
+    # kept NPCs act again by their policies (FailMaker N = 3 more natural on all six seeds
+    # measured, results/particle/ci_closed_loop.md)
     train_defaults = {"episodes": 15000, "hidden": (64, 64), "failed_npc_credit": "forfeit", "select_every": 1000,
                       "ci_mode": "closed-loop"}
     grid_npcs = (1, 3)
