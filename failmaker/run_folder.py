@@ -20,6 +20,11 @@ from failmaker.rollout import replay_policy, rollout
 CURVE_WINDOW = 100  # Figure 3: failure rate over the previous 100 episodes
 
 
+def _train_options(d: dict) -> dict:
+    """A saved training config without its world overrides (the world is compared as resolved)."""
+    return {k: v for k, v in d.items() if k != "world_config"}
+
+
 class RunFolder:
     """The Trainer's persistence (a mixin: it reads and sets the Trainer's state)."""
 
@@ -73,8 +78,7 @@ class RunFolder:
         if not ckpt_path.exists():  # killed before the first checkpoint: start over, same config
             return trainer
         ck = load_checkpoint(ckpt_path)
-        same = lambda d: {k: v for k, v in d.items() if k != "world_config"}  # the world: checked by replay below
-        if same(json.loads(ck["config"])) != same(cfg.to_dict()):
+        if _train_options(json.loads(ck["config"])) != _train_options(cfg.to_dict()):  # the world: by replay below
             raise CheckpointError(f"{ckpt_path} was written by another config than {out / 'config.json'}")
         try:
             trainer.agent.load_state_dict(ck["maddpg"])
@@ -136,9 +140,8 @@ def curve_csv(curve: list[dict], n: int) -> str:
 
 def config_differences(have: TrainConfig, want: TrainConfig) -> list[str]:
     """The training options, then the world options ("world.KEY", as resolved), on which two configs differ."""
-    strip = lambda d: {k: v for k, v in d.items() if k != "world_config"}
     world = lambda c: make_world(c.world, c.npcs, c.world_config).cfg.to_dict()
-    a, b = strip(have.to_dict()), strip(want.to_dict())
+    a, b = _train_options(have.to_dict()), _train_options(want.to_dict())
     diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
     wa, wb = world(have), world(want)
     return diff + sorted(f"world.{k}" for k in set(wa) | set(wb) if wa.get(k) != wb.get(k))
