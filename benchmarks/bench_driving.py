@@ -74,6 +74,23 @@ def highway_env_steps_per_s(npcs: int = 2, seconds: float = 3.0) -> float:
     return n / (time.perf_counter() - start)
 
 
+def highway_player_steps_per_s(fast: bool, batch: int = 32, seconds: float = 3.0) -> float:
+    """Env steps/s of N=1 rollouts with highway-env's IDMVehicle as the player, through the adapter's
+    indexed rocks and lazily looked-up NPC lanes (fast) or highway-env's own Road and Vehicle."""
+    from failmaker.rollout import rollout
+
+    world = make_world("driving", 1, batch=batch)
+    player = load_player("highway_env.vehicle.behavior:IDMVehicle", "driving")
+    player.impl.fast = fast
+    init = world.sample_initial_states(np.random.default_rng(0), batch)
+    rng = np.random.default_rng(1)
+    n, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        ep = rollout(world, player, init, lambda o, t: rng.uniform(-0.2, 0.2, size=o.shape[:2] + (2,)))
+        n += int(ep.length.sum())
+    return n / (time.perf_counter() - start)
+
+
 def training(npcs: int = 2, seed: int = 0, episodes: int = 0, precision: str = "auto") -> dict:
     cfg = TrainConfig(world="driving", npcs=npcs, method="failmaker", seed=seed, episodes=episodes, precision=precision, warm_start="")
     tr = Trainer(cfg, None, progress=False)
@@ -99,6 +116,12 @@ def main() -> None:
         print(f"driving N=2 env steps/s at B={b:5d}: {v:12,.0f}")
     res["highway_env_steps_per_s"] = v = highway_env_steps_per_s(seconds=secs)
     print(f"driving N=2 env steps/s with highway-env's own objects (one copy): {v:12,.0f}")
+    for fast in (False, True):
+        res[f"idm_player_steps_per_s_{'fast' if fast else 'plain'}"] = v = highway_player_steps_per_s(fast, seconds=secs)
+        how = "indexed rocks, lazy NPC lanes" if fast else "highway-env's own objects"
+        print(f"driving N=1 env steps/s, IDMVehicle player ({how}): {v:10,.0f}")
+    res["idm_player_speedup"] = r = res["idm_player_steps_per_s_fast"] / res["idm_player_steps_per_s_plain"]
+    print(f"IDMVehicle player speed-up: {r:.2f}x")
     if not args.skip_train:
         res["training_n2"] = r = training(episodes=64 if q else 0)
         print(f"default FailMaker N=2 driving training ({r['episodes']} episodes, seed 0, 1 thread, {r['precision']}): "

@@ -10,7 +10,7 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 EXPECT = {  # a line each figure prints
     "bench_core.py": ["MADDPG update, driving N=2", "ratio", "fp32 / auto wall time"],
     "bench_ratios.py": ["MADDPG update N=8", "CI re-simulation"],
-    "bench_driving.py": ["highway-env's own objects", "driving training"],
+    "bench_driving.py": ["highway-env's own objects", "IDMVehicle player speed-up", "driving training"],
     "scripted_good_agents.py": ["N>=2 world"],
     "bench_grid.py": ["one at a time with"],
     "pettingzoo_adapter.py": ["env steps/s", "CI / rollout"],

@@ -168,6 +168,61 @@ def test_highway_env_vehicle_class_as_player():
     assert not (ep.touch[0, :, 0].any())
 
 
+@pytest.mark.parametrize("vehicle", ["IDMVehicle", "AggressiveVehicle"])
+def test_highway_player_fast_path_drives_exactly_as_highway_envs_own_objects(vehicle):
+    # the adapter's rock index and lazily looked-up NPC lanes must not change one action
+    world = make_world("driving", 2, batch=8)
+    init = world.sample_initial_states(np.random.default_rng(5), 8)
+    runs = []
+    for fast in (True, False):
+        player = load_player(f"highway_env.vehicle.behavior:{vehicle}", "driving")
+        player.impl.fast = fast
+        rng = np.random.default_rng(1)
+        runs.append(rollout(world, player, init, lambda o, t: rng.uniform(-0.6, 0.6, size=o.shape[:2] + (2,)),
+                            horizon=30))
+    fast, plain = runs
+    assert np.array_equal(fast.obs0, plain.obs0) and np.array_equal(fast.obs, plain.obs)
+    assert np.array_equal(fast.player_fail_step, plain.player_fail_step)
+    assert np.abs(np.diff(fast.obs0[:, :, 4], axis=1)).max() > 0.5  # the player's speed changed: it did act
+
+
+def test_rock_index_finds_the_same_neighbours_as_highway_envs_search():
+    # the driving world keeps its rocks off the lanes, so put rocks (two at the same spot: a tie) on them here
+    from highway_env.road.road import Road as HighwayRoad
+    from highway_env.vehicle.kinematics import Vehicle
+    from highway_env.vehicle.objects import Obstacle
+
+    from failmaker.players.highway import _fast_classes
+
+    rock_road, observed = _fast_classes()
+    net, _ = make_world("driving", 1).highway_road()
+    lanes = [(f, t, i) for f, d in net.graph.items() for t, ls in d.items() for i in range(len(ls))]
+    rng = np.random.default_rng(0)
+    rocks = []
+    for index in rng.choice(len(lanes), 40):
+        lane = net.get_lane(lanes[index])
+        rocks.append(Obstacle(None, lane.position(rng.uniform(0, lane.length), rng.uniform(-2.5, 2.5))))
+    rocks.append(Obstacle(None, rocks[0].position.copy()))
+    fast, plain = rock_road(network=net, road_objects=rocks), HighwayRoad(network=net, road_objects=rocks)
+    found = 0
+    for _ in range(300):
+        lane = net.get_lane(lanes[rng.integers(len(lanes))])
+        cars = [lane.position(rng.uniform(0, lane.length), rng.uniform(-2, 2)) for _ in range(3)]
+        for road, cls in ((fast, observed), (plain, Vehicle)):
+            road.vehicles = [cls(road, p, heading=0.0, speed=10.0) for p in cars]
+        for index in [None, *lanes]:
+            got = fast.neighbour_vehicles(fast.vehicles[0], index)
+            want = plain.neighbour_vehicles(plain.vehicles[0], index)
+            for g, w in zip(got, want):
+                assert (g is None) == (w is None)
+                if w is not None:
+                    assert np.array_equal(g.position, w.position)
+                    if isinstance(w, Obstacle):  # the same rock objects: ties must break as highway-env's do
+                        assert g is w
+                        found += 1
+    assert found > 100  # rocks were found as neighbours, not only cars
+
+
 def test_reference_file_is_the_scripts_output_and_bad_files_are_named(tmp_path):
     out = tmp_path / "ref.csv"
     subprocess.run([sys.executable, "scripts/make_reference.py", "-o", str(out)], check=True,

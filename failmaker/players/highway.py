@@ -7,6 +7,11 @@ every simulation step (highway-env's vehicles act at the simulation rate: its st
 controller is unstable at 2 Hz), so behaviour state that highway-env keeps between steps (a lane change in
 progress, MOBIL's timer) does not carry over: lane changes are off (`enable_lane_change`),
 and the vehicle keeps the lane it is in.
+
+Rebuilding the scene is most of a rollout's time, so two lookups are made cheaper without
+changing any result (tests/test_driving.py compares with highway-env's own objects): an NPC's
+closest lane is looked up only if the player's rule reads it, and the search for the vehicle
+ahead and behind on a lane visits only the rocks that can be the nearest (rocks do not move).
 """
 
 from __future__ import annotations
@@ -14,6 +19,8 @@ from __future__ import annotations
 import numpy as np
 
 from failmaker.errors import PlayerError
+
+_UNSET = object()
 
 
 def is_highway_vehicle_class(target) -> bool:
@@ -24,12 +31,98 @@ def is_highway_vehicle_class(target) -> bool:
     return isinstance(target, type) and issubclass(target, Vehicle)
 
 
+def _fast_classes():
+    """(Road that searches only the nearest rocks, Vehicle with a lazily looked-up lane), built on first use
+    so that importing the players does not import highway-env."""
+    global _CLASSES
+    if _CLASSES is not None:
+        return _CLASSES
+    from highway_env.road.road import Road
+    from highway_env.vehicle.kinematics import Vehicle
+
+    class RockIndexedRoad(Road):
+        """Road whose neighbour_vehicles skips the rocks that cannot be the nearest ahead or behind.
+
+        Per lane, the rocks on it (highway-env's own on_lane test, margin 1) and their longitudinal
+        coordinates are computed once; a search keeps, in their original order, only the rocks at
+        the smallest coordinate >= s and at the largest < s, so highway-env's loop and its tie
+        rules pick the same object as over all rocks.
+        """
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self._rocks, self._by_lane = self.objects, {}  # the adapter never changes its rocks
+
+        def _on_lane(self, lane_index, lane):
+            if lane_index not in self._by_lane:
+                rows = []
+                for j, o in enumerate(self._rocks):
+                    s_o, lat_o = lane.local_coordinates(o.position)
+                    if lane.on_lane(o.position, s_o, lat_o, margin=1):
+                        rows.append((j, s_o))
+                self._by_lane[lane_index] = rows
+            return self._by_lane[lane_index]
+
+        def neighbour_vehicles(self, vehicle, lane_index=None):
+            index = lane_index or vehicle.lane_index
+            if not index or self.neighbour_vehicles_connected_lanes or self.objects is not self._rocks:
+                return super().neighbour_vehicles(vehicle, lane_index)
+            lane = self.network.get_lane(index)
+            s = lane.local_coordinates(vehicle.position)[0]
+            rows = self._on_lane(index, lane)
+            ahead = [s_o for _, s_o in rows if s <= s_o]
+            behind = [s_o for _, s_o in rows if s_o < s]
+            keep = {min(ahead)} if ahead else set()
+            if behind:
+                keep.add(max(behind))
+            everything = self.objects
+            self.objects = [self._rocks[j] for j, s_o in rows if s_o in keep]
+            try:
+                return super().neighbour_vehicles(vehicle, lane_index)
+            finally:
+                self.objects = everything
+
+    class ObservedVehicle(Vehicle):
+        """An NPC as the player sees it: its closest lane is looked up on first read, not when built."""
+
+        def __init__(self, road, position, heading, speed):
+            super().__init__(None, position, heading=heading, speed=speed)
+            self.road, self._lane_index, self._lane = road, _UNSET, _UNSET
+
+        @property
+        def lane_index(self):
+            if self._lane_index is _UNSET:
+                self._lane_index = self.road.network.get_closest_lane_index(self.position, self.heading)
+            return self._lane_index
+
+        @lane_index.setter
+        def lane_index(self, value):
+            self._lane_index = value
+
+        @property
+        def lane(self):
+            if self._lane is _UNSET:
+                self._lane = self.road.network.get_lane(self.lane_index)
+            return self._lane
+
+        @lane.setter
+        def lane(self, value):
+            self._lane = value
+
+    _CLASSES = (RockIndexedRoad, ObservedVehicle)
+    return _CLASSES
+
+
+_CLASSES = None
+
+
 class HighwayVehiclePlayer:
     acts_every_substep = True  # highway-env vehicles act at the simulation rate (World.player_substep)
 
-    def __init__(self, vehicle_class: type, target_speed: float | None = None):
+    def __init__(self, vehicle_class: type, target_speed: float | None = None, fast: bool = True):
         self.vehicle_class = vehicle_class
         self.target_speed = target_speed  # None: the reference speed at the current time
+        self.fast = fast  # False: highway-env's own Road and Vehicle (the reference the fast path is checked against)
         self.world = None
         self._no_lane_change = "enable_lane_change" in vehicle_class.__init__.__code__.co_varnames
 
@@ -40,18 +133,18 @@ class HighwayVehiclePlayer:
         if self.world is world:
             return
         from highway_env.road.road import Road
+        from highway_env.vehicle.kinematics import Vehicle
 
+        road_class, self._other_class = _fast_classes() if self.fast else (Road, Vehicle)
         net, rocks = world.highway_road()
         self.world = world
-        self.road = Road(network=net, vehicles=[], road_objects=rocks, np_random=np.random.RandomState(0))
+        self.road = road_class(network=net, vehicles=[], road_objects=rocks, np_random=np.random.RandomState(0))
         self.goal = f"n{len(world.road.segments)}"
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         if self.world is None:
             raise PlayerError(f"{self.vehicle_class.__name__}: the player was not bound to a driving world")
-        from highway_env.vehicle.kinematics import Vehicle
-
-        w = self.world
+        w, other = self.world, self._other_class
         out = np.empty((obs.shape[0], 2))
         for b, o in enumerate(obs):
             kwargs = {"heading": float(o[3]), "speed": float(o[4])}
@@ -66,8 +159,8 @@ class HighwayVehiclePlayer:
             for j in range(w.n):
                 base = 13 + 8 * j
                 if o[base + 6] > 0.5:
-                    v = Vehicle(self.road, np.array([o[base], o[base + 1]]), heading=float(o[base + 2]),
-                                speed=float(o[base + 3]))
+                    v = other(self.road, np.array([o[base], o[base + 1]]), heading=float(o[base + 2]),
+                              speed=float(o[base + 3]))
                     v.crashed = bool(o[base + 7] > 0.5)
                     others.append(v)
             self.road.vehicles = [me, *others]
