@@ -5,13 +5,14 @@ The env follows the contract of docs/worlds.md ("A PettingZoo environment as a w
 inside it, `reset(seed=, options={"npcs_present": [...]})` starts an episode with some NPCs,
 `step(actions)` returns the five PettingZoo dicts and each NPC's info says who failed.
 
-`world_class("module:Class")` builds (once per env class) a subclass of `PettingZooWorld` whose
-class attributes (name, Config, hit_kinds, action_dim, ...) are read from the env class, so the
+`world_class("module:Class")` (envs/pettingzoo_build.py) builds, once per env class, a subclass of
+`PettingZooWorld` whose class attributes (name, Config, hit_kinds, action_dim, ...) are read from the env class, so the
 registry (envs/registry.py) treats it like any other world. `PettingZooWorld` holds B copies of
 the env and steps them one after the other in this process, or, with the world option
 `env_workers=W`, in W worker processes (copy b in worker b % W; same episodes either way), or
-with `env_ray=ADDRESS` in Ray actors; the runners are in envs/pettingzoo_workers.py, and what is
-read from the env class (options, failure kinds, spaces) in envs/pettingzoo_spec.py.
+with `env_ray=ADDRESS` in Ray actors; the runners are in envs/pettingzoo_workers.py, what is
+read from the env class (options, failure kinds, spaces) in envs/pettingzoo_spec.py, and the env's
+own drawing of a recorded episode in envs/pettingzoo_draw.py.
 
 - Initial state: a PettingZoo episode is named by its reset seed, so `sample_initial_states`
   returns {"seed": (B, A)}: one integer seed per copy (a float array, the seed repeated in
@@ -32,13 +33,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from failmaker.envs.base import World, WorldConfig, restore_options
-from failmaker.envs.pettingzoo_spec import (CONTRACT_DOC, RAY, WORKERS, _action_scaling, _close, _config_class,
-                                            _construct, _failure_kinds, _flatdim, _possible_agents, _short_name,
-                                            _space, _xy)
+from failmaker.envs.base import World, WorldConfig
+from failmaker.envs.pettingzoo_spec import (CONTRACT_DOC, RAY, WORKERS, _action_scaling, _construct, _flatdim,
+                                            _possible_agents, _space, _xy)
 from failmaker.envs.pettingzoo_workers import _InProcess, _RayActors, _Workers
 from failmaker.errors import WorldError
-from failmaker.plugins import import_target
 
 REQUIRED_INFO = ("player_failed", "npc_failed", "player_distance")
 ABSENT_DISTANCE = 1e6  # player_npc_distance of an absent NPC: far away (eq. 4's g is 0)
@@ -392,32 +391,10 @@ class PettingZooWorld(World):
     # ---- drawing ----------------------------------------------------------------------------------
     @classmethod
     def frames(cls, record: dict, size: int = 360) -> list[np.ndarray]:
-        """The env's own drawing where it has one (`metadata["render_modes"]` holds "rgb_array" and
-        the constructor takes `render_mode`): the record replayed in one env copy built with
-        render_mode="rgb_array", a frame after reset and after each step, at the env's size.
-        Else the default dots and paths."""
-        import inspect
+        """The env's own drawing where it has one (envs/pettingzoo_draw.py), else the default dots and paths."""
+        from failmaker.envs.pettingzoo_draw import env_frames
 
-        env_cls = cls.env_class
-        modes = (getattr(env_cls, "metadata", None) or {}).get("render_modes", ())
-        if "rgb_array" not in modes or "render_mode" not in inspect.signature(env_cls).parameters:
-            return super().frames(record, size)
-        n = int(record["world"]["npcs"])
-        cfg = cls.Config.for_npcs(n, **restore_options(getattr(cls, "saved_before", {}), record["world"]["config"]))
-        world = cls(cfg)  # the action scaling of these options
-        env = _construct(env_cls, {**world.env_kwargs(), "render_mode": "rgb_array"}, world.label)
-        ids = [a for i, a in enumerate(world.agent_ids) if record["present"][i + 1]]
-        env.reset(seed=int(record["initial_state"]["seed"][0]), options={"npcs_present": ids})
-        out = [_rgb(env.render(), world.label)]
-        for t, acts in enumerate(record["actions"]["npcs"]):
-            if not env.agents:
-                break
-            env.step({a: world._env_action(world.index[a], np.asarray(acts[world.index[a]], dtype=np.float64))
-                      for a in ids if a in env.agents})
-            out.append(_rgb(env.render(), world.label))
-        _close(env)
-        world.close()
-        return out
+        return env_frames(cls, record) or super().frames(record, size)
 
     def _info_at(self, x: np.ndarray, y: np.ndarray, now: np.ndarray, k: int) -> np.ndarray:
         """`now` (the current state's values) where no state of this episode has positions (x, y),
@@ -434,54 +411,3 @@ class PettingZooWorld(World):
             if found.all():
                 break
         return out
-
-
-def _rgb(img: Any, label: str) -> np.ndarray:
-    a = np.asarray(img)
-    if a.ndim != 3 or a.shape[2] not in (3, 4):
-        raise WorldError(f"{label}: render() with render_mode='rgb_array' gave {a.shape}, expected (H, W, 3)")
-    return np.ascontiguousarray(a[:, :, :3], dtype=np.uint8)
-
-
-# ------------------------------------------------------------------------------ the class builder
-_CLASSES: dict[str, type] = {}
-
-
-def world_class(target: str) -> type:
-    """The PettingZooWorld subclass for the ParallelEnv `target` ('module:Class' or
-    '/abs/path/file.py:Class'); built once per target. Its Config has a field for each
-    constructor parameter of the env with a JSON-able default (besides npcs, render_mode)."""
-    if target in _CLASSES:
-        return _CLASSES[target]
-    env_cls = import_target(target, "PettingZoo env", WorldError)
-    if not isinstance(env_cls, type):
-        raise WorldError(f"PettingZoo env {target!r}: {env_cls!r} is not a class")
-    label = f"PettingZoo env {env_cls.__name__} ({target})"
-    for m in ("reset", "step", "observation_space", "action_space"):
-        if not callable(getattr(env_cls, m, None)):
-            raise WorldError(f"{label}: has no {m}(); it must be a PettingZoo ParallelEnv ({CONTRACT_DOC})")
-    config_cls, options = _config_class(env_cls, label)
-    kinds = _failure_kinds(env_cls, label)
-    # the NPC action size, a class attribute of a world: from one env built with npcs=1 and the defaults
-    probe = _construct(env_cls, {"npcs": 1, **{k: getattr(config_cls(npcs=1), k) for k in options}}, label)
-    ids = _possible_agents(probe, label)
-    if not ids:
-        raise WorldError(f"{label}: built with npcs=1 it has no possible_agents ({CONTRACT_DOC})")
-    low, _, _ = _action_scaling([_space(probe, "action_space", a, label) for a in ids], ids, label)
-    _close(probe)
-    attrs = {
-        "env_class": env_cls, "env_target": target, "env_options": options,
-        "name": _short_name(env_cls), "Config": config_cls,
-        "hit_kinds": kinds, "hit_text": dict(getattr(env_cls, "failure_text", {}) or {}),
-        "action_dim": int(low.shape[1]),
-        "train_defaults": dict(getattr(env_cls, "train_defaults", {}) or {}),
-        "grid_npcs": tuple(getattr(env_cls, "grid_npcs", (1,))),
-        "__module__": __name__,
-        "__doc__": f"FailMaker world of the PettingZoo env {env_cls.__module__}.{env_cls.__qualname__}.",
-    }
-    for key in ("length_unit", "frame_rate", "saved_before"):
-        if hasattr(env_cls, key):
-            attrs[key] = getattr(env_cls, key)
-    cls = type(f"PettingZooWorld_{env_cls.__name__}", (PettingZooWorld,), attrs)
-    _CLASSES[target] = cls
-    return cls

@@ -97,7 +97,7 @@ def world_spec(world: str) -> WorldSpec:
     if key in BUILTIN:
         cls = import_target(BUILTIN[key], "world", WorldError)
     elif key.startswith(PETTINGZOO):
-        from failmaker.envs.pettingzoo_world import world_class
+        from failmaker.envs.pettingzoo_build import world_class
 
         cls = world_class(key[len(PETTINGZOO):])
     elif ":" in key:
