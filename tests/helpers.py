@@ -1,6 +1,8 @@
 import numpy as np
 
+from failmaker.envs import make_world
 from failmaker.envs.particle import ParticleConfig, ParticleWorld
+from failmaker.evaluate import test_initial_states
 from failmaker.players import load_player
 from failmaker.rollout import replay_policy, rollout
 
@@ -65,3 +67,13 @@ def full_and_crashed(cfg, root, episode):
     with pytest.raises(KeyboardInterrupt):
         broken.train()
     return full, root / "broken"
+
+
+def same_zero_action_episodes(world, npcs, option, values, episodes):
+    """Zero-action NPCs against the built-in player, once per value of a world option: the same episodes?"""
+    eps = []
+    for v in values:
+        w = make_world(world, npcs, {option: v}, batch=1)
+        eps.append(rollout(w, load_player(None, world), test_initial_states(w, episodes),
+                           lambda obs, t: np.zeros(obs.shape[:2] + (2,))))
+    return all(np.array_equal(eps[0].px, e.px) and np.array_equal(eps[0].py, e.py) for e in eps[1:])
