@@ -146,8 +146,7 @@ def test_twin_critics_target_takes_the_smaller_of_the_two_target_critics():
     agent = MADDPG(N, OBS, X, ACT, MADDPGConfig(hidden=(16, 16), twin_critics=True), seed=0, dtype=torch.float64)
     assert agent.critics.weights[0].shape[0] == 2 * N
     t = agent._tensors(random_batch(np.random.default_rng(7)))
-    idx = torch.arange(N)
-    r, notdone = t["r"][idx, :, idx], 0.95 * (1.0 - t["done"])
+    notdone = 0.95 * (1.0 - t["done"])
     with torch.no_grad():
         agent.target_critics.biases[-1][N:] += 100.0  # Q2' far above Q1': the target follows Q1'
         y_hi = agent.td_target(t)
