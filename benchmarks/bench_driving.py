@@ -76,7 +76,8 @@ def highway_env_steps_per_s(npcs: int = 2, seconds: float = 3.0) -> float:
 
 def highway_player_steps_per_s(fast: bool, batch: int = 32, seconds: float = 3.0) -> float:
     """Env steps/s of N=1 rollouts with highway-env's IDMVehicle as the player, through the adapter's
-    indexed rocks and lazily looked-up NPC lanes (fast) or highway-env's own Road and Vehicle."""
+    pruned closest-lane search, indexed rocks and lazily looked-up NPC lanes (fast) or highway-env's own
+    Road and Vehicle."""
     from failmaker.rollout import rollout
 
     world = make_world("driving", 1, batch=batch)
@@ -118,7 +119,7 @@ def main() -> None:
     print(f"driving N=2 env steps/s with highway-env's own objects (one copy): {v:12,.0f}")
     for fast in (False, True):
         res[f"idm_player_steps_per_s_{'fast' if fast else 'plain'}"] = v = highway_player_steps_per_s(fast, seconds=secs)
-        how = "indexed rocks, lazy NPC lanes" if fast else "highway-env's own objects"
+        how = "pruned lane search, indexed rocks, lazy NPC lanes" if fast else "highway-env's own objects"
         print(f"driving N=1 env steps/s, IDMVehicle player ({how}): {v:10,.0f}")
     res["idm_player_speedup"] = r = res["idm_player_steps_per_s_fast"] / res["idm_player_steps_per_s_plain"]
     print(f"IDMVehicle player speed-up: {r:.2f}x")

@@ -186,6 +186,25 @@ def test_highway_player_fast_path_drives_exactly_as_highway_envs_own_objects(veh
     assert np.abs(np.diff(fast.obs0[:, :, 4], axis=1)).max() > 0.5  # the player's speed changed: it did act
 
 
+@pytest.mark.parametrize("step", [1.0, 25.0])  # the default sampling, and one so coarse that the slack matters
+def test_pruned_lane_search_finds_highway_envs_closest_lane(step):
+    from failmaker.players.highway import _fast_classes
+
+    net, _ = make_world("driving", 1).highway_road()
+    pruned = type("Coarse", (_fast_classes()[0],), {"STEP": step}).of(net)
+    assert pruned is not net
+    lanes = [net.get_lane((a, b, i)) for a, to in net.graph.items() for b, ls in to.items() for i in range(len(ls))]
+    rng = np.random.default_rng(0)
+    for k in range(3000):
+        lane = lanes[rng.integers(len(lanes))]
+        s = rng.uniform(-20, lane.length + 20)
+        p = lane.position(s, rng.uniform(-8, 8)) if k % 10 else rng.uniform(-50, 250, size=2)
+        if k % 7 == 0:
+            p = lane.position(lane.length, rng.choice([-2.0, 2.0]))  # a lane's end: a tie between two lanes
+        h = None if k % 5 == 0 else float(lane.heading_at(s) + rng.normal(0, 0.5))
+        assert pruned.get_closest_lane_index(p, h) == net.get_closest_lane_index(p, h)
+
+
 def test_rock_index_finds_the_same_neighbours_as_highway_envs_search():
     # the driving world keeps its rocks off the lanes, so put rocks (two at the same spot: a tie) on them here
     from highway_env.road.road import Road as HighwayRoad
@@ -194,7 +213,7 @@ def test_rock_index_finds_the_same_neighbours_as_highway_envs_search():
 
     from failmaker.players.highway import _fast_classes
 
-    rock_road, observed = _fast_classes()
+    _, rock_road, observed = _fast_classes()
     net, _ = make_world("driving", 1).highway_road()
     lanes = [(f, t, i) for f, d in net.graph.items() for t, ls in d.items() for i in range(len(ls))]
     rng = np.random.default_rng(0)

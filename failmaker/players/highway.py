@@ -10,8 +10,9 @@ and the vehicle keeps the lane it is in.
 
 Rebuilding the scene is most of a rollout's time, so two lookups are made cheaper without
 changing any result (tests/test_driving.py compares with highway-env's own objects): an NPC's
-closest lane is looked up only if the player's rule reads it, and the search for the vehicle
-ahead and behind on a lane visits only the rocks that can be the nearest (rocks do not move).
+closest lane is looked up only if the player's rule reads it, the player's own closest lane is
+searched among the lanes that can be closest, and the search for the vehicle ahead and behind on
+a lane visits only the rocks that can be the nearest (rocks do not move).
 """
 
 from __future__ import annotations
@@ -32,13 +33,56 @@ def is_highway_vehicle_class(target) -> bool:
 
 
 def _fast_classes():
-    """(Road that searches only the nearest rocks, Vehicle with a lazily looked-up lane), built on first use
-    so that importing the players does not import highway-env."""
+    """(RoadNetwork with a pruned closest-lane search, Road that searches only the nearest rocks, Vehicle
+    with a lazily looked-up lane), built on first use so that importing the players does not import
+    highway-env."""
     global _CLASSES
     if _CLASSES is not None:
         return _CLASSES
-    from highway_env.road.road import Road
+    from highway_env.road.lane import CircularLane, StraightLane
+    from highway_env.road.road import Road, RoadNetwork
     from highway_env.vehicle.kinematics import Vehicle
+
+    class PrunedNetwork(RoadNetwork):
+        """RoadNetwork whose get_closest_lane_index evaluates highway-env's distance_with_heading only on
+        lanes that can beat the best one found so far.
+
+        For straight and circular lanes |lateral| + longitudinal overshoot (+ a heading term >= 0) is
+        at least the Euclidean distance to the nearest point of the lane's centre line, and every such
+        point lies within half a sample step of a centre-line sample: so (distance to the nearest
+        sample - half a step) bounds a lane's distance from below. Lanes are tried by that bound, and
+        the first lane (highway-env's order) of least distance wins, as np.argmin picks it.
+        """
+
+        STEP = 1.0  # m between centre-line samples
+
+        @classmethod
+        def of(cls, net: RoadNetwork) -> RoadNetwork:
+            lanes = [(index, net.get_lane(index)) for index in
+                     ((a, b, i) for a, to in net.graph.items() for b, ls in to.items() for i in range(len(ls)))]
+            if not lanes or any(type(lane) not in (StraightLane, CircularLane) for _, lane in lanes):
+                return net  # the bound is shown for these two lane kinds only
+            out = cls()
+            out.graph = net.graph
+            out._indexes = [index for index, _ in lanes]
+            out._lanes = [lane for _, lane in lanes]
+            m = max(2, int(np.ceil(max(lane.length for _, lane in lanes) / cls.STEP)) + 1)
+            out._samples = np.array([[lane.position(s, 0.0) for s in np.linspace(0.0, lane.length, m)]
+                                     for _, lane in lanes])  # (L, m, 2)
+            out._slack = np.array([lane.length / (m - 1) / 2.0 for _, lane in lanes]) + 1e-6
+            return out
+
+        def get_closest_lane_index(self, position, heading=None):
+            gap = np.sqrt(((self._samples - np.asarray(position, dtype=np.float64)) ** 2).sum(axis=2)).min(axis=1)
+            bound = gap - self._slack
+            best, best_i = np.inf, -1
+            for i in np.argsort(bound, kind="stable"):
+                if bound[i] > best:
+                    break
+                d = self._lanes[i].distance_with_heading(position, heading)
+                if d < best or (d == best and i < best_i):
+                    best, best_i = d, i
+            return self._indexes[best_i]
 
     class RockIndexedRoad(Road):
         """Road whose neighbour_vehicles skips the rocks that cannot be the nearest ahead or behind.
@@ -109,7 +153,7 @@ def _fast_classes():
         def lane(self, value):
             self._lane = value
 
-    _CLASSES = (RockIndexedRoad, ObservedVehicle)
+    _CLASSES = (PrunedNetwork, RockIndexedRoad, ObservedVehicle)
     return _CLASSES
 
 
@@ -135,8 +179,12 @@ class HighwayVehiclePlayer:
         from highway_env.road.road import Road
         from highway_env.vehicle.kinematics import Vehicle
 
-        road_class, self._other_class = _fast_classes() if self.fast else (Road, Vehicle)
         net, rocks = world.highway_road()
+        if self.fast:
+            network_class, road_class, self._other_class = _fast_classes()
+            net = network_class.of(net)
+        else:
+            road_class, self._other_class = Road, Vehicle
         self.world = world
         self.road = road_class(network=net, vehicles=[], road_objects=rocks, np_random=np.random.RandomState(0))
         self.goal = f"n{len(world.road.segments)}"
