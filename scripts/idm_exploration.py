@@ -64,7 +64,7 @@ def main() -> None:
     world = make_world("driving", 1)
     player = load_player("highway_env.vehicle.behavior:IDMVehicle", "driving")
     init = test_initial_states(world, args.episodes)
-    s0, d0, _, _ = world.road.frame(init["x"], init["y"])
+    _, d0, _, _ = world.road.frame(init["x"], init["y"])
     other = np.sign(d0[:, 1]) != np.sign(d0[:, 0])
     print(f"- {args.episodes} test initial states (seed 2019), {other.sum()} with the NPC in the other lane; "
           f"cut-in region: ahead 3-25 m, inside the IDM's lane, >= {args.hold} consecutive decisions\n")

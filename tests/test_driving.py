@@ -170,7 +170,7 @@ def test_highway_env_vehicle_class_as_player():
 
 @pytest.mark.parametrize("vehicle", ["IDMVehicle", "AggressiveVehicle"])
 def test_highway_player_fast_path_drives_exactly_as_highway_envs_own_objects(vehicle):
-    # the adapter's rock index and lazily looked-up NPC lanes must not change one action
+    # the adapter's pruned lane search, rock index and lazily looked-up NPC lanes must not change one action
     world = make_world("driving", 2, batch=8)
     init = world.sample_initial_states(np.random.default_rng(5), 8)
     runs = []
@@ -193,7 +193,7 @@ def test_pruned_lane_search_finds_highway_envs_closest_lane(step):
     net, _ = make_world("driving", 1).highway_road()
     pruned = type("Coarse", (_fast_classes()[0],), {"STEP": step}).of(net)
     assert pruned is not net
-    lanes = [net.get_lane((a, b, i)) for a, to in net.graph.items() for b, ls in to.items() for i in range(len(ls))]
+    lanes = net.lanes_list()
     rng = np.random.default_rng(0)
     for k in range(3000):
         lane = lanes[rng.integers(len(lanes))]
@@ -215,7 +215,7 @@ def test_rock_index_finds_the_same_neighbours_as_highway_envs_search():
 
     _, rock_road, observed = _fast_classes()
     net, _ = make_world("driving", 1).highway_road()
-    lanes = [(f, t, i) for f, d in net.graph.items() for t, ls in d.items() for i in range(len(ls))]
+    lanes = list(net.lanes_dict())
     rng = np.random.default_rng(0)
     rocks = []
     for index in rng.choice(len(lanes), 40):

@@ -8,7 +8,7 @@ controller is unstable at 2 Hz), so behaviour state that highway-env keeps betwe
 progress, MOBIL's timer) does not carry over: lane changes are off (`enable_lane_change`),
 and the vehicle keeps the lane it is in.
 
-Rebuilding the scene is most of a rollout's time, so two lookups are made cheaper without
+Rebuilding the scene is most of a rollout's time, so three lookups are made cheaper without
 changing any result (tests/test_driving.py compares with highway-env's own objects): an NPC's
 closest lane is looked up only if the player's rule reads it, the player's own closest lane is
 searched among the lanes that can be closest, and the search for the vehicle ahead and behind on
@@ -22,6 +22,7 @@ import numpy as np
 from failmaker.errors import PlayerError
 
 _UNSET = object()
+_CLASSES = None  # _fast_classes(), once built
 
 
 def is_highway_vehicle_class(target) -> bool:
@@ -58,8 +59,7 @@ def _fast_classes():
 
         @classmethod
         def of(cls, net: RoadNetwork) -> RoadNetwork:
-            lanes = [(index, net.get_lane(index)) for index in
-                     ((a, b, i) for a, to in net.graph.items() for b, ls in to.items() for i in range(len(ls)))]
+            lanes = list(net.lanes_dict().items())  # the order get_closest_lane_index goes through
             if not lanes or any(type(lane) not in (StraightLane, CircularLane) for _, lane in lanes):
                 return net  # the bound is shown for these two lane kinds only
             out = cls()
@@ -155,9 +155,6 @@ def _fast_classes():
 
     _CLASSES = (PrunedNetwork, RockIndexedRoad, ObservedVehicle)
     return _CLASSES
-
-
-_CLASSES = None
 
 
 class HighwayVehiclePlayer:
