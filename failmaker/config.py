@@ -65,7 +65,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "train": {"beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25, "eta_switch": 2500,
                   "lr": 0.01, "actor_lr": 0.0, "gamma": 0.95, "tau": 0.01, "batch_size": 1024, "buffer_size": 1_000_000,
                   "updates_per_episode": 1.0, "noise_sigma": 0.2, "noise_hold_sigma": 0.0, "noise_hold_segments": 1,
-                  **PAPER_TRAIN},
+                  "restarts": 1, **PAPER_TRAIN},
         # and each world's options at the paper's reading: its WorldSpec's paper_options
         # (and paper_train: the budget the world's paper-preset results were measured with)
     },
@@ -162,6 +162,11 @@ class TrainConfig:
     restart: int = knob(0, help="An independent repeat of this configuration and seed: r > 0 draws the run's "
                         "random streams from (seed, r) (0: from the seed alone); warm_restarts trains "
                         "one-NPC restarts 1, 2, ...", range=NON_NEGATIVE)
+    restarts: int = knob(1, help="With select_every: train this run and R-1 independent restarts of it (restarts 1 .. "
+                         "R-1, folders <run>-r<k>) and deliver the policy that scores best on the validation episodes "
+                         "(shared by all restarts): which attack a run settles on can differ by its random streams, "
+                         "and a user runs one seed (1: the run alone, the paper; R runs cost R times as long).",
+                         range=AT_LEAST_1)
     player: str | None = knob(None, help="Player under test: module:Class or path/to/file.py:Class "
                               "(default: the world's built-in player).")
     episodes: int = knob(0, help="Training episodes M; 0: the world's budget (its train_defaults), "
@@ -352,6 +357,12 @@ class TrainConfig:
                     raise ConfigError(f"{name} {getattr(self, name)} needs {needs} and select_every >= 1 "
                                       "(the candidates are chosen on validation episodes)")
                 setattr(self, name, 1)
+        if self.restarts > 1 and not self.select_every:
+            raise ConfigError(f"restarts {self.restarts} needs select_every >= 1 (the delivered run is chosen on "
+                              "validation episodes)")
+        if self.restarts > 1 and self.restart:
+            raise ConfigError(f"restart {self.restart} with restarts {self.restarts}: a restart is one run; "
+                              "restarts belongs to restart 0")
         if self.revert_below and not self.select_every:
             raise ConfigError("revert_below needs select_every >= 1 (it goes back to the best validated policy)")
         self.hidden = tuple(int(h) for h in self.hidden)

@@ -9,7 +9,6 @@ import platform
 import shlex
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ import numpy as np
 from failmaker.config import METHOD_LABELS, METHODS, WARM_KNOBS, WARM_N1, TrainConfig
 from failmaker.errors import ConfigError
 from failmaker.io import read_json, write_bytes, write_json, write_text
+from failmaker.job_backends import PoolJobs, RayJobs, SerialJobs
 
 TEST_EPISODES = 1000
 
@@ -76,24 +76,36 @@ def prepare_source(world: str, cell: Cell, runs_dir: str, overrides: dict[str, A
     return {}
 
 
-def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], runs_dir: Path,
-             workers: int, overrides: dict[str, Any], test_episodes: int = TEST_EPISODES,
-             progress: bool = True, ray_address: str | None = None) -> dict[Cell, dict]:
-    """Run every (method, N, seed) cell on a local process pool, or as Ray tasks when
-    `ray_address` is given ("local" starts a Ray instance on this machine). A cell warm-started
-    from its one-NPC run (warm_start "n1") waits for that run: the grid's N=1 cell, or a source
-    job the grid adds (trained, not tabulated)."""
-    from tqdm import tqdm
+def prepare_restart(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], k: int) -> dict:
+    """Train (or resume, or reuse) restart k of a cell with restarts, in its own job."""
+    import torch
 
+    from failmaker.restarts import restart_config, restart_path
+    from failmaker.train import finish_run
+
+    torch.set_num_threads(1)
+    cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
+    finish_run(restart_config(cfg, k), restart_path(Path(runs_dir) / cell.folder(world), k), progress=False)
+    return {}
+
+
+def job_graph(world: str, methods: list[str], npcs: list[int], seeds: list[int],
+              overrides: dict[str, Any]) -> tuple[list[Cell], list[tuple], dict[tuple, list], dict[tuple, Cell]]:
+    """The grid's cells and jobs in the order they start, what each job waits for, and the N >= 2
+    cell whose configuration each source job trains from. A job: ("cell", Cell), ("source", Cell,
+    restart) (a one-NPC source or its restart that the grid does not hold) or ("restart", Cell, k)."""
     cells = [Cell(m, n, s) for n in npcs for m in methods for s in seeds]
-    deps: dict[tuple, list] = {}  # job -> the jobs it waits for; a job: ("cell", Cell) or ("source", Cell, restart)
+    deps: dict[tuple, list] = {}
     make = lambda c: TrainConfig(world=world, method=c.method, npcs=c.npcs, seed=c.seed, **overrides)
     for c in cells:
         cfg = make(c) if c.npcs > 1 else None
         if cfg is not None and cfg.warm_start == WARM_N1:
             src = Cell(c.method, 1, c.seed)
-            deps[("cell", c)] = [("cell", src) if src in cells else ("source", src, 0),
-                                 *(("source", src, r) for r in range(1, cfg.warm_restarts))]
+            # its restarts 1, 2, ...: those warm_restarts plays and those the source's restarts choose among
+            src_restarts = [("source", src, r) for r in range(1, max(cfg.warm_restarts, cfg.restarts))]
+            if src not in cells:
+                deps[("source", src, 0)] = [j for j in src_restarts if j[2] < cfg.restarts]
+            deps[("cell", c)] = [("cell", src) if src in cells else ("source", src, 0), *src_restarts]
             if src in cells:  # the grid's N=1 cell must be the source run: say so before anything trains
                 from failmaker.run_folder import config_differences
                 from failmaker.warm_start import source_config
@@ -104,12 +116,36 @@ def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], 
                                       f"({', '.join(differ)} differ; a source trains with {', '.join(WARM_KNOBS)} "
                                       "at their cold defaults where they hold the warm ones); pass "
                                       "other values, or warm_start=\"\" for a cold grid")
-    sources = {d: c for (_, c), ds in deps.items() for d in ds if d[0] == "source"}  # one N >= 2 cell per source
+    sources = {d: j[1] for j, ds in deps.items() for d in ds if d[0] == "source"}  # one N >= 2 cell per source
+    restarts = []  # a cell's restarts train side by side, after what the cell waits for
+    for c in cells:
+        for k in range(1, make(c).restarts):
+            restarts.append(("restart", c, k))
+            deps[restarts[-1]] = list(deps.get(("cell", c), []))
+            deps.setdefault(("cell", c), []).append(restarts[-1])
+    # a grid N=1 cell's restart k is also restart k of the N >= 2 cells' source: one job
+    same = {("source", j[1], j[2]): j for j in restarts}
+    deps = {j: [same.get(d, d) for d in ds] for j, ds in deps.items()}
+    sources = {d: c for d, c in sources.items() if d not in same}
     # what others wait for first, then longest first (more NPCs cost more per update)
     needed = {d for ds in deps.values() for d in ds}
-    jobs = sorted([*sources, *(("cell", c) for c in cells)], key=lambda j: (j not in needed, -j[1].npcs))
+    jobs = sorted([*sources, *restarts, *(("cell", c) for c in cells)], key=lambda j: (j not in needed, -j[1].npcs))
+    return cells, jobs, deps, sources
+
+
+def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], runs_dir: Path,
+             workers: int, overrides: dict[str, Any], test_episodes: int = TEST_EPISODES,
+             progress: bool = True, ray_address: str | None = None) -> dict[Cell, dict]:
+    """Run every (method, N, seed) cell on a local process pool, or as Ray tasks when
+    `ray_address` is given ("local" starts a Ray instance on this machine). A cell warm-started
+    from its one-NPC run (warm_start "n1") waits for that run: the grid's N=1 cell, or a source
+    job the grid adds (trained, not tabulated)."""
+    from tqdm import tqdm
+
+    cells, jobs, deps, sources = job_graph(world, methods, npcs, seeds, overrides)
     root = str(Path(runs_dir).resolve())
     call = lambda j: ((prepare_source, (world, sources[j], root, overrides, test_episodes, j[2])) if j[0] == "source"
+                      else (prepare_restart, (world, j[1], root, overrides, j[2])) if j[0] == "restart"
                       else (run_cell, (world, j[1], root, overrides, test_episodes)))
     results: dict[Cell, dict] = {}
     bar = tqdm(total=len(cells), disable=not progress, unit="run", desc=f"{_short(world)} grid")
@@ -123,11 +159,11 @@ def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], 
         bar.update(1)
 
     if ray_address is not None:
-        backend = _RayJobs(workers, ray_address)
+        backend = RayJobs(workers, ray_address)
     elif workers <= 1:
-        backend = _SerialJobs()
+        backend = SerialJobs()
     else:
-        backend = _PoolJobs(workers)
+        backend = PoolJobs(workers)
     with backend:
         waiting, finished = list(jobs), set()
         while waiting or backend.running:
@@ -139,81 +175,6 @@ def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], 
             done(j, r)
     bar.close()
     return results
-
-
-class _SerialJobs:
-    """Jobs run one after another, in this process."""
-
-    def __init__(self):
-        self.running: list = []
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-    def submit(self, job, fn, args) -> None:
-        self.running.append((job, fn, args))
-
-    def next_done(self):
-        job, fn, args = self.running.pop(0)
-        return job, fn(*args)
-
-
-class _PoolJobs(_SerialJobs):
-    """Jobs on a local process pool, one core per worker."""
-
-    def __init__(self, workers: int):
-        self.pool = ProcessPoolExecutor(max_workers=workers)
-        self.futures: dict = {}
-
-    @property
-    def running(self):
-        return self.futures
-
-    def __exit__(self, *exc):
-        self.pool.shutdown(cancel_futures=True)
-        return False
-
-    def submit(self, job, fn, args) -> None:
-        self.futures[self.pool.submit(fn, *args)] = job
-
-    def next_done(self):
-        f = next(as_completed(self.futures))
-        return self.futures.pop(f), f.result()
-
-
-class _RayJobs(_PoolJobs):
-    """Ray tasks, one CPU each. On a cluster the run folders must be on a shared filesystem."""
-
-    def __init__(self, workers: int, address: str):
-        try:
-            import ray
-        except ImportError:
-            raise ConfigError("--ray needs Ray: pip install -e '.[ray]'") from None
-        self.ray, self.futures = ray, {}
-        self.started = not ray.is_initialized()
-        if self.started:
-            if address == "local":
-                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-            else:
-                ray.init(address=address, include_dashboard=False, log_to_driver=False)
-        self.tasks: dict = {}
-
-    def __exit__(self, *exc):
-        if self.started:
-            self.ray.shutdown()
-        return False
-
-    def submit(self, job, fn, args) -> None:
-        if fn not in self.tasks:
-            self.tasks[fn] = self.ray.remote(num_cpus=1)(fn)
-        self.futures[self.tasks[fn].remote(*args)] = job
-
-    def next_done(self):
-        ready, _ = self.ray.wait(list(self.futures), num_returns=1)
-        return self.futures.pop(ready[0]), self.ray.get(ready[0])
 
 
 def _ms(values: list[float]) -> dict[str, float]:

@@ -214,6 +214,10 @@ class Trainer(RunFolder):
         from tqdm import tqdm
 
         cfg = self.cfg
+        if cfg.restarts > 1 and self.episode == 0:  # the restarts first: this folder is written once they are
+            from failmaker.restarts import train_restarts
+
+            train_restarts(cfg, self.out, self.progress)
         warm = None
         if cfg.warm_start and self.episode == 0:  # checked before the run folder is written
             from failmaker.config import WARM_N1
@@ -271,10 +275,33 @@ class Trainer(RunFolder):
             self.save("latest.pt", wall)
         if self.selected is not None:  # deliver the best validated policy (latest.pt keeps the last, to resume)
             self.agent.load_state_dict(self.selected["maddpg"])
+        if cfg.restarts > 1:
+            summary.update(self.deliver_best_restart())
         if self.out is not None:
             self.save("final.pt", wall)
             write_json(self.out / "train_summary.json", summary)
         return summary
+
+    def deliver_best_restart(self) -> dict:
+        """With restarts: score each restart's delivered policy on this run's validation episodes and
+        deliver the best (ties: the lower restart, this run first); returns the summary's entries."""
+        import copy
+
+        from failmaker.restarts import restart_path, restart_policies
+
+        best = {**self.selected, "restart": 0}
+        scores = [[str(self.out.name), self.selected["score"]]]
+        for k, maddpg, sel in restart_policies(self.cfg, self.out):
+            self.agent.load_state_dict(maddpg)
+            score = round(self.validation_score(), 4)
+            scores.append([restart_path(self.out, k).name, score])
+            if score > best["score"]:
+                best = {"episode": int(sel.get("episode", -1)), "score": score, "maddpg": copy.deepcopy(maddpg),
+                        "restart": k}
+        self.agent.load_state_dict(best["maddpg"])
+        self.selected = best
+        return {"restarts": scores, "selected_restart": best["restart"], "selected_episode": best["episode"],
+                "selected_score": best["score"]}
 
     def validate(self) -> float:
         """Score the deterministic policy on the held-out initial states; keep it if best so far."""

@@ -1,0 +1,109 @@
+import json
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from failmaker.config import TrainConfig
+from failmaker.errors import ConfigError
+from failmaker.reproduce import Cell, job_graph, sweep
+from failmaker.train import Trainer
+from failmaker.warm_start import source_config
+
+TINY = dict(episodes=96, parallel_episodes=32, batch_size=64, warmup=64, hidden=(8,), checkpoint_every=32,
+            select_every=32, select_episodes=8)
+
+
+def actors(run):
+    return torch.load(run / "checkpoints" / "final.pt", weights_only=True)["maddpg"]["actors"]
+
+
+def same(a, b):
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.parametrize("kw, msg", [
+    (dict(restarts=2, select_every=0), "restarts 2 needs select_every"),
+    (dict(restarts=2, select_every=32, restart=1), "a restart is one run"),
+    (dict(restarts=0), "restarts"),
+])
+def test_restarts_that_cannot_be_chosen_among_are_refused(kw, msg):
+    with pytest.raises(ConfigError, match=msg):
+        TrainConfig(**kw)
+
+
+def test_a_run_with_restarts_delivers_the_best_of_them_on_the_shared_validation_episodes(tmp_path):
+    out = tmp_path / "run"
+    trainer = Trainer(TrainConfig(method="failmaker", seed=0, restarts=3, **TINY), out, progress=False)
+    summary = trainer.train()
+    names = [n for n, _ in summary["restarts"]]
+    assert names == ["run", "run-r1", "run-r2"]
+    for k in (1, 2):
+        cfg = TrainConfig.from_run(tmp_path / f"run-r{k}")
+        assert (cfg.restart, cfg.restarts, cfg.seed) == (k, 1, 0)
+    curves = {(tmp_path / n / "curve.csv").read_text() for n in names}
+    assert len(curves) == 3  # independent runs
+    # the validation episodes are shared: each restart scores here what it scored in its own run
+    for name, score in summary["restarts"][1:]:
+        own = json.loads((tmp_path / name / "train_summary.json").read_text())
+        assert score == pytest.approx(own["selected_score"])
+    scores = [s for _, s in summary["restarts"]]
+    k = summary["selected_restart"]
+    assert summary["selected_score"] == max(scores) and k == scores.index(max(scores))  # ties: the lower restart
+    if k:
+        assert same(actors(out), actors(tmp_path / f"run-r{k}"))
+
+
+def test_the_delivered_policy_is_the_best_scoring_restart_s(tmp_path, monkeypatch):
+    # a score that tells the policies apart (the tiny runs' validation often ties)
+    monkeypatch.setattr(Trainer, "validation_score",
+                        lambda self: float(sum(p.detach().sum() for p in self.agent.actors.parameters())))
+    out = tmp_path / "run"
+    summary = Trainer(TrainConfig(method="failmaker", seed=3, restarts=3, **TINY), out, progress=False).train()
+    scores = [s for _, s in summary["restarts"]]
+    k = scores.index(max(scores))
+    assert summary["selected_restart"] == k != 0 and len(set(scores)) == 3  # (seed 3: a restart wins)
+    assert same(actors(out), actors(tmp_path / f"run-r{k}"))
+    assert not same(actors(out), torch.load(out / "checkpoints" / "latest.pt", weights_only=True)["selected"]
+                        ["maddpg"]["actors"])
+
+
+def test_a_grid_trains_restarts_as_their_own_jobs_and_a_source_s_restarts_once():
+    over = {**TINY, "warm_start": "n1", "warm_restarts": 3, "restarts": 2}
+    c2, s1 = Cell("failmaker", 2, 0), Cell("failmaker", 1, 0)
+    cells, jobs, deps, sources = job_graph("particle", ["failmaker"], [2], [0], over)
+    assert set(jobs) == {("source", s1, 0), ("source", s1, 1), ("source", s1, 2), ("restart", c2, 1), ("cell", c2)}
+    assert deps[("source", s1, 0)] == [("source", s1, 1)]  # the source delivers the best of its 2 restarts
+    assert deps[("restart", c2, 1)] == [("source", s1, 0), ("source", s1, 1), ("source", s1, 2)]
+    assert deps[("cell", c2)] == [*deps[("restart", c2, 1)], ("restart", c2, 1)]
+    assert all(d in jobs for ds in deps.values() for d in ds)
+    # with the N = 1 cell in the grid its restart 1 is the source's restart 1: one job, not two
+    cells, jobs, deps, sources = job_graph("particle", ["failmaker"], [1, 2], [0], over)
+    assert set(jobs) == {("cell", s1), ("restart", s1, 1), ("source", s1, 2), ("restart", c2, 1), ("cell", c2)}
+    assert deps[("cell", s1)] == [("restart", s1, 1)]
+    assert source_config(TrainConfig(npcs=2, **over)).restarts == 2
+    assert source_config(TrainConfig(npcs=2, **over), 1).restarts == 1
+
+
+def test_a_sweep_with_restarts(tmp_path):
+    res = sweep("particle", ["failmaker"], [1], [0, 1], tmp_path / "g", workers=2, overrides={**TINY, "restarts": 2},
+                progress=False, test_episodes=10)
+    runs = tmp_path / "g" / "runs"
+    assert sorted(p.name for p in runs.iterdir()) == [
+        "particle-failmaker-n1-s0", "particle-failmaker-n1-s0-r1", "particle-failmaker-n1-s1",
+        "particle-failmaker-n1-s1-r1"]
+    assert len(res["table"]["N=1"]["failmaker"]["per_seed"]) == 2  # the restarts are trained, not tabulated
+    for s in (0, 1):
+        summary = json.loads((runs / f"particle-failmaker-n1-s{s}" / "train_summary.json").read_text())
+        assert [n for n, _ in summary["restarts"]] == [f"particle-failmaker-n1-s{s}", f"particle-failmaker-n1-s{s}-r1"]
+
+
+def test_train_cli_says_which_restart_it_delivered(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "failmaker.cli", "train", "--episodes", "64", "--hidden", "8",
+                        "--batch-size", "64", "--warmup", "64", "--select-every", "32", "--select-episodes", "8",
+                        "--restarts", "2", "--out", str(tmp_path / "run"), "--quiet"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "delivered the policy of run" in r.stdout and "of 0..1" in r.stdout
+    assert (tmp_path / "run-r1" / "checkpoints" / "final.pt").is_file()
