@@ -78,7 +78,11 @@ class RunFolder:
         if not ckpt_path.exists():  # killed before the first checkpoint: start over, same config
             return trainer
         ck = load_checkpoint(ckpt_path)
-        if _train_options(json.loads(ck["config"])) != _train_options(cfg.to_dict()):  # the world: by replay below
+        try:  # through TrainConfig, so that a knob added since the checkpoint was written reads as its default
+            saved = TrainConfig.from_dict(json.loads(ck["config"])).to_dict()
+        except (ConfigError, TypeError, ValueError) as exc:
+            raise CheckpointError(f"{ckpt_path}: its config does not load ({exc})") from None
+        if _train_options(saved) != _train_options(cfg.to_dict()):  # the world: by replay below
             raise CheckpointError(f"{ckpt_path} was written by another config than {out / 'config.json'}")
         try:
             trainer.agent.load_state_dict(ck["maddpg"])

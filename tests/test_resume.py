@@ -111,3 +111,25 @@ def test_resume_with_reverts_continues_exactly(tmp_path):
     resumed.train()
     assert resumed.reverts == full.reverts and resumed.validations == full.validations
     assert resumed.curve == full.curve and same_agent(resumed, full)
+
+
+def test_a_run_checkpointed_before_a_knob_existed_resumes_with_it_at_its_default(tmp_path):
+    import json
+
+    from failmaker.io import save_checkpoint, write_json
+
+    cfg = TrainConfig(method="failmaker", **CFG)
+    full, broken = full_and_crashed(cfg, tmp_path, 160)
+    old = lambda d: {k: v for k, v in d.items() if k != "restarts"}  # as written before `restarts` was added
+    ck = load_checkpoint(broken / "checkpoints" / "latest.pt")
+    save_checkpoint(broken / "checkpoints" / "latest.pt", {**ck, "config": json.dumps(old(json.loads(ck["config"])))})
+    meta = json.loads((broken / "config.json").read_text())
+    write_json(broken / "config.json", {**meta, "train": old(meta["train"])})
+    resumed = Trainer.resume(broken, progress=False)
+    resumed.train()
+    assert resumed.curve == full.curve and same_agent(resumed, full)
+    # a knob at another value than its default is still another config
+    save_checkpoint(broken / "checkpoints" / "latest.pt", {**ck, "config": json.dumps({**json.loads(ck["config"]),
+                                                                                      "restarts": 2})})
+    with pytest.raises(CheckpointError, match="another config"):
+        Trainer.resume(broken, progress=False)
