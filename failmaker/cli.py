@@ -99,7 +99,9 @@ def train(
     typer.echo(f"trained {trainer.episode} episodes -> {out}  (last 100: player failure {p:.1f}%, NPC failure {q:.1f}%)")
     chosen = (trainer.selected or {}).get("restart")
     if trainer.cfg.restarts > 1 and chosen is not None:
-        typer.echo(f"delivered the policy of {out.name + (f'-r{chosen}' if chosen else '')} (restart {chosen} of "
+        from failmaker.restarts import restart_path
+
+        typer.echo(f"delivered the policy of {(restart_path(out, chosen) if chosen else out).name} (restart {chosen} of "
                    f"0..{trainer.cfg.restarts - 1}; validation score {trainer.selected['score']:.1f})")
     typer.echo(f"next: failmaker evaluate {out} --episodes 1000")
 

@@ -96,10 +96,10 @@ def job_graph(world: str, methods: list[str], npcs: list[int], seeds: list[int],
     restart) (a one-NPC source or its restart that the grid does not hold) or ("restart", Cell, k)."""
     cells = [Cell(m, n, s) for n in npcs for m in methods for s in seeds]
     deps: dict[tuple, list] = {}
-    make = lambda c: TrainConfig(world=world, method=c.method, npcs=c.npcs, seed=c.seed, **overrides)
+    cfgs = {c: TrainConfig(world=world, method=c.method, npcs=c.npcs, seed=c.seed, **overrides) for c in cells}
     for c in cells:
-        cfg = make(c) if c.npcs > 1 else None
-        if cfg is not None and cfg.warm_start == WARM_N1:
+        cfg = cfgs[c]
+        if c.npcs > 1 and cfg.warm_start == WARM_N1:
             src = Cell(c.method, 1, c.seed)
             # its restarts 1, 2, ...: those warm_restarts plays and those the source's restarts choose among
             src_restarts = [("source", src, r) for r in range(1, max(cfg.warm_restarts, cfg.restarts))]
@@ -110,7 +110,7 @@ def job_graph(world: str, methods: list[str], npcs: list[int], seeds: list[int],
                 from failmaker.run_folder import config_differences
                 from failmaker.warm_start import source_config
 
-                differ = config_differences(make(src), source_config(cfg))
+                differ = config_differences(cfgs[src], source_config(cfg))
                 if differ:
                     raise ConfigError(f"warm_start 'n1': the grid's N=1 cells are not the N={c.npcs} cells' sources "
                                       f"({', '.join(differ)} differ; a source trains with {', '.join(WARM_KNOBS)} "
@@ -119,7 +119,7 @@ def job_graph(world: str, methods: list[str], npcs: list[int], seeds: list[int],
     sources = {d: j[1] for j, ds in deps.items() for d in ds if d[0] == "source"}  # one N >= 2 cell per source
     restarts = []  # a cell's restarts train side by side, after what the cell waits for
     for c in cells:
-        for k in range(1, make(c).restarts):
+        for k in range(1, cfgs[c].restarts):
             restarts.append(("restart", c, k))
             deps[restarts[-1]] = list(deps.get(("cell", c), []))
             deps.setdefault(("cell", c), []).append(restarts[-1])

@@ -2,7 +2,7 @@
 
 Restart k of a run is the same configuration and seed with its random streams drawn from
 (seed, k) (TrainConfig.stream_seed), trained in the folder <run>-r<k>. Which attack a run
-settles on can depend on those streams alone (results/driving/idm_restarts.md), and a user
+settles on can depend on those streams alone (results/driving/warm_restarts.md), and a user
 runs one seed; so a run with restarts R trains restarts 1 .. R-1 first, then itself, and
 delivers the policy that scores best on the validation episodes, which every restart shares
 (they are drawn from the seed alone). Each restart is a plain run: it can be evaluated,

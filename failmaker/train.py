@@ -290,7 +290,7 @@ class Trainer(RunFolder):
         from failmaker.restarts import restart_path, restart_policies
 
         best = {**self.selected, "restart": 0}
-        scores = [[str(self.out.name), self.selected["score"]]]
+        scores = [[self.out.name, self.selected["score"]]]
         for k, maddpg, sel in restart_policies(self.cfg, self.out):
             self.agent.load_state_dict(maddpg)
             score = round(self.validation_score(), 4)

@@ -8,6 +8,7 @@ import torch
 from failmaker.config import TrainConfig
 from failmaker.errors import ConfigError
 from failmaker.reproduce import Cell, job_graph, sweep
+from failmaker.restarts import restart_config
 from failmaker.train import Trainer
 from failmaker.warm_start import source_config
 
@@ -84,6 +85,9 @@ def test_a_grid_trains_restarts_as_their_own_jobs_and_a_source_s_restarts_once()
     assert deps[("cell", s1)] == [("restart", s1, 1)]
     assert source_config(TrainConfig(npcs=2, **over)).restarts == 2
     assert source_config(TrainConfig(npcs=2, **over), 1).restarts == 1
+    # the source's restart k (what warm_restarts plays) is the same run as restart k of the source
+    src = TrainConfig(npcs=2, **over)
+    assert restart_config(source_config(src), 1).to_dict() == source_config(src, 1).to_dict()
 
 
 def test_a_sweep_with_restarts(tmp_path):
