@@ -14,9 +14,11 @@ closed in was behind one that moved away from it), "into one standing" (the othe
 at under 0.05 m/s either way), "head-on" (both closed in); "player in" / "NPC in" say who closed in.
 Driving with --player: the first player–NPC contact of each episode instead, by where the NPC was two
 decisions before ("NPC ahead": more than 5 m ahead along the road, "NPC behind", "alongside") and who
-closed the gap (evaluate's split: "player in" / "NPC in").
+closed the gap (evaluate's split: "player in" / "NPC in"); lateral_gap(after) is the NPC's lateral
+offset minus the player's after the contact step (centre to centre, m).
 --world-opt re-evaluates the same policy in a world with other options (no retraining), as a
-diagnosis only.
+diagnosis only. The first line printed is the run's player / natural / NPC failure % on these episodes
+(what `evaluate` reports), so that a world option's effect on the attack shows beside its contacts.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from failmaker.cli_options import parse_key_values
 from failmaker.envs import make_world
 from failmaker.envs.npc_driver import LANE_BAND
 from failmaker.evaluate import Run, run_test_episodes
-from failmaker.metrics import npc_moved_in
+from failmaker.metrics import metrics, npc_moved_in
 
 
 def main() -> None:
@@ -45,6 +47,9 @@ def main() -> None:
     if over:
         run.world = make_world(run.cfg.world, run.cfg.npcs, {**run.cfg.world_config, **over})
     ep = run_test_episodes(run, args.episodes)
+    m = metrics(ep, run.world.cfg.horizon)
+    print(f"player failure {m['player_failure_pct']:.1f} %, natural failure {m['natural_failure_pct']:.1f} %, NPC failure "
+          + " / ".join(f"{v:.1f}" for v in m["npc_failure_pct"]) + " %")
     if run.cfg.world == "particle":
         _particle(run.world, ep, args.episodes)
     else:
@@ -88,10 +93,10 @@ def _driving_player(w, ep, episodes: int) -> Counter:
         where = "NPC ahead" if ds > 5.0 else "NPC behind" if ds < -5.0 else "alongside"
         kinds[(where, "NPC in" if by_npc else "player in")] += 1
         v = np.hypot(np.diff(ep.px[b, k:t + 2, [0, j]]), np.diff(ep.py[b, k:t + 2, [0, j]])) / w.cfg.dt
-        rows.append((b, t, j, ds, d[b, k, 0], d[b, k, j], v[0, 0], v[1, 0], v[0, -1], v[1, -1]))
+        rows.append((b, t, j, ds, d[b, k, 0], d[b, k, j], d[b, t + 1, j] - d[b, t + 1, 0], v[0, 0], v[1, 0], v[0, -1], v[1, -1]))
     print(f"{episodes} test episodes, {sum(kinds.values())} with a player–NPC contact:")
     _print_kinds(kinds, 10, 9)
-    _print_rows("episode step npc npc_ahead_m(t-2) d_player(t-2) d_npc(t-2) v_player(t-2) v_npc(t-2) v_player(t) v_npc(t)", rows)
+    _print_rows("episode step npc npc_ahead_m(t-2) d_player(t-2) d_npc(t-2) lateral_gap(after) v_player(t-2) v_npc(t-2) v_player(t) v_npc(t)", rows)
     return kinds
 
 
