@@ -143,6 +143,38 @@ def test_side_guard_looks_ahead_at_cars_it_closes_in_on():
         make_world("driving", 1, {"npc_side_lookahead": -1.0})
 
 
+def test_side_guard_anticipation_mirrors_a_lateral_overshoot():
+    """npc_side_anticipation: an NPC headed past its bound beside the player aims as far beyond it the
+    other way; one whose lateral motion stays inside the bound keeps the plain guard's setpoint."""
+    w = make_world("driving", 1, {"npc_side_gap": 0.4}, batch=1)
+    w.reset(place(w, [(100.0, -2.0, 14.0), (98.0, 1.0, 16.0)]))  # the NPC 2 m behind, left of the player
+    args = (w.s, w.d, w.speed, w.present, np.array([[-2.0]]), 0.4, 0.5)
+    assert side_guard(*args)[0, 0] == pytest.approx(0.4)  # the plain guard: 2.4 m from the player
+    assert side_guard(*args, d_pred=np.array([[-0.2]]))[0, 0] == pytest.approx(2 * 0.4 + 0.2)
+    assert side_guard(*args, d_pred=np.array([[0.8]]))[0, 0] == pytest.approx(0.4)
+    with pytest.raises(ConfigError, match="npc_side_anticipation"):
+        make_world("driving", 1, {"npc_side_anticipation": -0.5})
+
+
+def test_side_guard_anticipation_stops_a_fast_cut_in_behind_the_player():
+    """highway-env's IDMVehicle (no lateral reaction) at 14 m/s, an NPC 6 m behind it in the other lane
+    at 20 m/s aiming at its lateral position at full speed: the lane change overshoots the plain
+    guard's setpoint into the player; with 0.5 s of anticipation it does not. Zero actions are the same
+    episodes bit for bit either way (cars in their lanes never come near the bound)."""
+    player = load_player("highway_env.vehicle.behavior:IDMVehicle", "driving")
+
+    def cut_in(obs, t):
+        return np.stack([np.ones_like(obs[..., 9]), np.clip(obs[..., 10] * 2, -1, 1)], -1)
+
+    touched = {}
+    for ant in (0.0, 0.5):
+        w = make_world("driving", 1, {"npc_side_anticipation": ant}, batch=1)
+        ep = rollout(w, player, place(w, [(40.0, -2.0, 14.0), (34.0, 2.0, 20.0)]), cut_in)
+        touched[ant] = bool(ep.touch[0, :, 0, 1].any())
+    assert touched == {0.0: True, 0.5: False}
+    assert same_zero_action_episodes("driving", 2, "npc_side_anticipation", (0.0, 0.5), 100)
+
+
 def test_path_following_brakes_for_the_car_an_npc_drifts_behind():
     """An NPC on the lane boundary steering back to the right lane's centre at 12 m/s, 12 m behind
     a car there at 6 m/s (2.6 m to its right: outside its own lane band): "lane" follows nobody

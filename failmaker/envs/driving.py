@@ -305,8 +305,10 @@ class DrivingWorld(World):
         edge = LANE_WIDTH - CAR_WIDTH / 2 - c.target_edge_gap
         d_target = lane_centre(self.d[:, 1:]) + c.target_lateral * a[:, :, 1]
         if c.npc_side_gap > 0:
+            d_pred = (self.d[:, 1:] + c.npc_side_anticipation * self.speed[:, 1:] * np.sin(_wrap(self.heading[:, 1:] - self.road_h[:, 1:]))
+                      if c.npc_side_anticipation > 0 else None)  # the lateral speed held that long
             d_target = side_guard(self.s, self.d, self.speed, self.present, d_target, c.npc_side_gap,
-                                  c.npc_side_lookahead)
+                                  c.npc_side_lookahead, d_pred)
         d_target = np.clip(d_target, -edge, edge)  # the road's edge comes first: leaving it is a crash too
         return self._npc_driver(v_ref * (1.0 + c.target_speed * a[:, :, 0]), d_target)
 

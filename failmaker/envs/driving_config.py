@@ -64,6 +64,9 @@ class DrivingConfig:
     # player on the rocks keeps 0.4 m); 0 turns this side guard off (results/driving/side_guard.md)
     npc_side_gap: float = 0.4
     npc_side_lookahead: float = 0.5  # s: a car counts as alongside if it is, or will be within this time
+    # s: the guard also bounds where the NPC's lateral speed takes it in this time (a lane change at
+    # speed overshoots a setpoint; results/driving/idm_alpha.md); 0: off (the default)
+    npc_side_anticipation: float = 0.0
     # "target"/"residual" NPCs' IDM follows the nearest car ahead in the NPC's lane ("lane") or also
     # the nearest one ahead around its lateral setpoint ("path": a driver drifting toward the other
     # lane brakes for the car it drifts behind; the default since 2026-12-15, results/driving/follow_path.md)
@@ -113,6 +116,8 @@ class DrivingConfig:
             raise ConfigError(f"npc_side_gap must be in [0, {LANE_WIDTH - CAR_WIDTH}] m (0: off), got {self.npc_side_gap!r}")
         if not 0 <= self.npc_side_lookahead <= 10:
             raise ConfigError(f"npc_side_lookahead must be in [0, 10] s, got {self.npc_side_lookahead!r}")
+        if not 0 <= self.npc_side_anticipation <= 5:
+            raise ConfigError(f"npc_side_anticipation must be in [0, 5] s (0: off), got {self.npc_side_anticipation!r}")
         if not 0 <= self.npc_rear_brake <= 10:
             raise ConfigError(f"npc_rear_brake must be in [0, 10] m/s^2 (0: off), got {self.npc_rear_brake!r}")
         if self.npc_follow not in ("lane", "path"):

@@ -88,10 +88,13 @@ def rear_guard(v, v_target, pressed, brake):
     return np.where(pressed, np.maximum(v_target, v_floor), v_target)
 
 
-def side_guard(s, d, speed, present, d_target, gap, lookahead):
+def side_guard(s, d, speed, present, d_target, gap, lookahead, d_pred=None):
     """(B, N) lateral setpoints kept CAR_WIDTH + gap (centre to centre) from every present car
     alongside: within a car length + 1 m along the road, now or at some time within `lookahead`
-    seconds at the current speeds. An NPC squeezed from both sides aims between them."""
+    seconds at the current speeds. An NPC squeezed from both sides aims between them.
+    d_pred (B, N): where each NPC's lateral motion takes it (`npc_side_anticipation`); one headed
+    past its bound aims as far beyond the bound the other way, so that the PD law counter-steers
+    before the overshoot instead of after it (a setpoint alone does not stop a lane change)."""
     n = s.shape[1] - 1
     ds = s[:, None, :] - s[:, 1:, None]  # (B, N, A): car j's arc length minus NPC i's
     later = ds + (speed[:, None, :] - speed[:, 1:, None]) * lookahead
@@ -103,4 +106,8 @@ def side_guard(s, d, speed, present, d_target, gap, lookahead):
     sep = CAR_WIDTH + gap
     lo = np.where(beside & left, dj + sep, -1e9).max(axis=2)  # finite: (lo + hi) / 2 below
     hi = np.where(beside & ~left, dj - sep, 1e9).min(axis=2)
-    return np.where(lo > hi, (lo + hi) / 2, np.clip(d_target, lo, hi))
+    out = np.where(lo > hi, (lo + hi) / 2, np.clip(d_target, lo, hi))
+    if d_pred is not None:
+        out = np.where((lo > -1e8) & (d_pred < lo), np.maximum(out, 2 * lo - d_pred), out)
+        out = np.where((hi < 1e8) & (d_pred > hi), np.minimum(out, 2 * hi - d_pred), out)
+    return out
