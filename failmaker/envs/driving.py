@@ -196,7 +196,7 @@ class DrivingWorld(World):
         out = np.empty((B, n, self.npc_obs_dim))
         out[:, :, 0] = (d - d_ref) / 2
         out[:, :, 1] = d / 4
-        out[:, :, 2] = _wrap(self.heading[:, 1:] - self.road_h[:, 1:])
+        out[:, :, 2] = self._npc_heading_error()
         out[:, :, 3] = self.speed[:, 1:] / 15
         out[:, :, 4] = self.kappa[:, 1:] * R
         out[:, :, 5] = self.road.curvature(s + 15.0) * R
@@ -305,12 +305,16 @@ class DrivingWorld(World):
         edge = LANE_WIDTH - CAR_WIDTH / 2 - c.target_edge_gap
         d_target = lane_centre(self.d[:, 1:]) + c.target_lateral * a[:, :, 1]
         if c.npc_side_gap > 0:
-            d_pred = (self.d[:, 1:] + c.npc_side_anticipation * self.speed[:, 1:] * np.sin(_wrap(self.heading[:, 1:] - self.road_h[:, 1:]))
+            d_pred = (self.d[:, 1:] + c.npc_side_anticipation * self.speed[:, 1:] * np.sin(self._npc_heading_error())
                       if c.npc_side_anticipation > 0 else None)  # the lateral speed held that long
             d_target = side_guard(self.s, self.d, self.speed, self.present, d_target, c.npc_side_gap,
                                   c.npc_side_lookahead, d_pred)
         d_target = np.clip(d_target, -edge, edge)  # the road's edge comes first: leaving it is a crash too
         return self._npc_driver(v_ref * (1.0 + c.target_speed * a[:, :, 0]), d_target)
+
+    def _npc_heading_error(self) -> np.ndarray:
+        """(B, N) each NPC's heading minus the road's, wrapped to [-pi, pi)."""
+        return _wrap(self.heading[:, 1:] - self.road_h[:, 1:])
 
     def _npc_driver(self, v_target: np.ndarray, d_target: np.ndarray) -> np.ndarray:
         """(B, N, 2) normalised [acceleration, steering] of the NPCs' lane-keeping IDM driver
@@ -320,7 +324,7 @@ class DrivingWorld(World):
         s_pre = s + v * c.dt / 2  # curvature half a decision ahead: the action is held for dt
         k = self.road.curvature(s_pre)
         kappa = k / (1.0 - k * d_target)
-        _, steer = track_reference(v, d, _wrap(self.heading[:, 1:] - self.road_h[:, 1:]), kappa, v_target, d_target, 0.0)
+        _, steer = track_reference(v, d, self._npc_heading_error(), kappa, v_target, d_target, 0.0)
         if c.npc_rear_brake > 0:
             v_target = rear_guard(v, v_target, pressed_from_behind(self.s, self.d, self.speed, self.present), c.npc_rear_brake)
         gap, v_ahead = leader(self.s, self.d, self.speed, self.present, d_target if c.npc_follow == "path" else None)

@@ -108,6 +108,6 @@ def side_guard(s, d, speed, present, d_target, gap, lookahead, d_pred=None):
     hi = np.where(beside & ~left, dj - sep, 1e9).min(axis=2)
     out = np.where(lo > hi, (lo + hi) / 2, np.clip(d_target, lo, hi))
     if d_pred is not None:
-        out = np.where((lo > -1e8) & (d_pred < lo), np.maximum(out, 2 * lo - d_pred), out)
-        out = np.where((hi < 1e8) & (d_pred > hi), np.minimum(out, 2 * hi - d_pred), out)
+        out = np.where(d_pred < lo, np.maximum(out, 2 * lo - d_pred), out)  # no car that side: lo = -1e9
+        out = np.where(d_pred > hi, np.minimum(out, 2 * hi - d_pred), out)
     return out
