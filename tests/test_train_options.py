@@ -119,7 +119,7 @@ def seen_config(monkeypatch):
 
 def test_a_preset_is_kept_unless_a_flag_is_given(seen_config, tmp_path):
     base = ["--world", "driving", "--out", str(tmp_path / "r")]
-    assert seen_config(*base).alpha == 100.0  # the driving world's default
+    assert seen_config(*base).alpha == 300.0  # the driving world's default
     cfg = seen_config(*base, "--preset", "paper")
     assert (cfg.alpha, cfg.failed_npc_credit, cfg.actor_zero_init, cfg.select_every) == (30.0, "keep", False, 0)
     assert cfg.world_config["npc_control"] == "direct"

@@ -61,7 +61,7 @@ def test_builtin_specs_carry_what_the_name_checks_carried():
     assert (p.length_unit, d.length_unit) == (1.0, 20.0)
     assert (p.grid_npcs, d.grid_npcs) == ((1, 3), (1, 2))
     assert TrainConfig(world="particle").episodes == 15000 and TrainConfig(world="driving").hidden == (256, 256, 256)
-    assert TrainConfig(world="driving").alpha == 100.0 and TrainConfig(world="particle").alpha == 30.0
+    assert TrainConfig(world="driving").alpha == 300.0 and TrainConfig(world="particle").alpha == 30.0
     assert d.paper_options == {"npc_control": "direct", "npc_reference": "reference", "npc_side_gap": 0.0,
                                "npc_follow": "lane", "npc_rear_brake": 0.0}
 

@@ -47,11 +47,11 @@ class DrivingWorld(World):
     hit_text = HIT_TEXT
     default_player = "failmaker.players.driving:ReferenceTracker"
     # Paper §5.2: 3 x 256 ReLU MLPs, Table 1's N = 1, 2. With the default NPC control (setpoints
-    # of a lane-keeping driver) actors start at that driver, alpha 100 makes a natural attack
+    # of a lane-keeping driver) actors start at that driver, alpha 300 makes a natural attack
     # worth its r_hat cost, forfeit keeps a crash from ever paying, and the delivered policy is the
     # best of every 250 episodes by natural failure % less NPC failure %; 5000 episodes, so
     # that PS-RBP's switch at 2500 is used (results/driving/ablation.md; docs/method.md says why)
-    train_defaults = {"episodes": 5000, "hidden": (256, 256, 256), "alpha": 100.0, "failed_npc_credit": "forfeit",
+    train_defaults = {"episodes": 5000, "hidden": (256, 256, 256), "alpha": 300.0, "failed_npc_credit": "forfeit",
                       "actor_zero_init": True, "select_every": 250, "select_npc_penalty": 1.0,
                       # N >= 2 starts from the best of three N = 1 runs on N >= 2 validation, critics first,
                       # held near it (results/driving/warm_start.md, warm_restarts.md)
