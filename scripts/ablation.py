@@ -23,7 +23,7 @@ from failmaker.precision import describe
 
 
 def natural_long(*extra: str, credit: str = "forfeit", episodes: int = 5000) -> list[str]:
-    """--config values of variant natural-long (the driving defaults of 2026-12-14, alpha 100; 300 since 2026-12-19), then `extra`."""
+    """--config values of variant natural-long (the driving defaults of 2026-12-14, alpha 100), then `extra`."""
     return ["actor_zero_init=true", "alpha=100", f"failed_npc_credit={credit}", "select_every=250",
             "select_npc_penalty=1", f"episodes={episodes}", *extra]
 
@@ -87,7 +87,7 @@ VARIANTS: dict[str, tuple[str, list[str], list[str]]] = {
     "natural-long-nopen": ("natural, trained 5000 episodes (PS-RBP's eta switch at 2500 used)",
                            ["actor_zero_init=true", "alpha=100", "failed_npc_credit=forfeit", "select_every=250",
                             "episodes=5000"], ["npc_control=target", "npc_reference=own_lane"]),
-    "natural-long": ("natural-pen, trained 5000 episodes (the driving defaults of 2026-12-14; alpha 300 since 2026-12-19)", natural_long(),
+    "natural-long": ("natural-pen, trained 5000 episodes (the driving defaults of 2026-12-14, alpha 100)", natural_long(),
                      OWN_LANE_TARGET),
     "natural-long-upe2": ("natural-long, and 2 network updates per training episode (updates_per_episode=2)",
                           natural_long("updates_per_episode=2"), OWN_LANE_TARGET),
