@@ -423,10 +423,13 @@ class TrainConfig:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
 
     def default_out(self) -> str:
-        from failmaker.envs.registry import world_spec
+        from pathlib import Path
 
-        return (f"runs/{world_spec(self.world).name}-{self.method}-n{self.npcs}-s{self.seed}"
-                + (f"-r{self.restart}" if self.restart else ""))
+        from failmaker.envs.registry import world_spec
+        from failmaker.restarts import restart_path
+
+        run = Path("runs") / f"{world_spec(self.world).name}-{self.method}-n{self.npcs}-s{self.seed}"
+        return str(restart_path(run, self.restart) if self.restart else run)
 
     @property
     def stream_seed(self) -> int:

@@ -13,7 +13,7 @@ from failmaker.envs import make_world
 from failmaker.errors import CheckpointError, ConfigError
 from failmaker.io import load_checkpoint, write_json
 from failmaker.players import load_player
-from failmaker.metrics import failure_kinds, mean_ci, metrics, personal_return, wilson  # noqa: F401 (re-exported)
+from failmaker.metrics import metrics
 from failmaker.rollout import Episodes, rollout
 
 TEST_SEED = 2019  # test episode k starts from rho drawn with default_rng([TEST_SEED, k])

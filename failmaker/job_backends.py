@@ -7,6 +7,7 @@ from __future__ import annotations
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from failmaker.errors import ConfigError
+from failmaker.ray_session import start_ray
 
 
 class SerialJobs:
@@ -61,12 +62,7 @@ class RayJobs(PoolJobs):
         except ImportError:
             raise ConfigError("--ray needs Ray: pip install -e '.[ray]'") from None
         self.ray, self.futures = ray, {}
-        self.started = not ray.is_initialized()
-        if self.started:
-            if address == "local":
-                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-            else:
-                ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        self.started = start_ray(ray, address, num_cpus=workers)
         self.tasks: dict = {}
 
     def __exit__(self, *exc):

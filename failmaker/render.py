@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -56,9 +57,7 @@ def write_animation(record: dict, path: Path, fps: int | None = None, imgs: list
         try:
             iio.imwrite(tmp, np.stack(imgs), fps=fps, codec="libx264", plugin="pyav")
         except Exception:
-            try:
-                import imageio_ffmpeg  # noqa: F401
-            except ImportError:
+            if importlib.util.find_spec("imageio_ffmpeg") is None:
                 raise ConfigError("MP4 needs imageio-ffmpeg: pip install imageio-ffmpeg (or write a .gif)") from None
             import imageio
 

@@ -60,32 +60,23 @@ def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], t
     return evaluate(out, test_episodes, scenarios=False)
 
 
-def prepare_source(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], test_episodes: int,
-                   restart: int = 0) -> dict:
-    """Train (or resume, or reuse) a one-NPC source (or its restart) of a warm-started cell that the
-    grid does not hold."""
+def prepare_job(world: str, kind: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], k: int) -> dict:
+    """Train (or resume, or reuse) a run a cell waits for, in its own job: kind "source" is the
+    one-NPC source (k = 0) or its restart k of a warm-started cell that the grid does not hold;
+    kind "restart" is restart k of a cell with restarts."""
     import torch
 
+    from failmaker.restarts import restart_config, restart_path
     from failmaker.train import finish_run
     from failmaker.warm_start import source_config, source_path
 
     torch.set_num_threads(1)
     cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
-    src = source_config(cfg, restart)
-    finish_run(src, source_path(cfg, Path(runs_dir) / cell.folder(world), restart), progress=False)
-    return {}
-
-
-def prepare_restart(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], k: int) -> dict:
-    """Train (or resume, or reuse) restart k of a cell with restarts, in its own job."""
-    import torch
-
-    from failmaker.restarts import restart_config, restart_path
-    from failmaker.train import finish_run
-
-    torch.set_num_threads(1)
-    cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
-    finish_run(restart_config(cfg, k), restart_path(Path(runs_dir) / cell.folder(world), k), progress=False)
+    folder = Path(runs_dir) / cell.folder(world)
+    if kind == "source":
+        finish_run(source_config(cfg, k), source_path(cfg, folder, k), progress=False)
+    else:
+        finish_run(restart_config(cfg, k), restart_path(folder, k), progress=False)
     return {}
 
 
@@ -144,9 +135,8 @@ def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], 
 
     cells, jobs, deps, sources = job_graph(world, methods, npcs, seeds, overrides)
     root = str(Path(runs_dir).resolve())
-    call = lambda j: ((prepare_source, (world, sources[j], root, overrides, test_episodes, j[2])) if j[0] == "source"
-                      else (prepare_restart, (world, j[1], root, overrides, j[2])) if j[0] == "restart"
-                      else (run_cell, (world, j[1], root, overrides, test_episodes)))
+    call = lambda j: ((prepare_job, (world, j[0], sources[j] if j[0] == "source" else j[1], root, overrides, j[2]))
+                      if j[0] != "cell" else (run_cell, (world, j[1], root, overrides, test_episodes)))
     results: dict[Cell, dict] = {}
     bar = tqdm(total=len(cells), disable=not progress, unit="run", desc=f"{_short(world)} grid")
 

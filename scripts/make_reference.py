@@ -11,7 +11,8 @@ default road; tests/test_driving.py checks the shipped file equals its output.
 import argparse
 from pathlib import Path
 
-from failmaker.envs.driving import DEFAULT_REFERENCE, DrivingConfig, Road, careful_reference, write_reference_csv
+from failmaker.envs.driving import DrivingConfig
+from failmaker.envs.road import DEFAULT_REFERENCE, Road, careful_reference, write_reference_csv
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -88,7 +88,7 @@ def test_terminal_reward_without_advra():
 
 def test_who_drove_into_whom_on_hand_built_contacts():
     """The NPC that closes the gap is told apart from a player that backs into a standing NPC."""
-    from failmaker.evaluate import failure_kinds
+    from failmaker.metrics import failure_kinds
     from tests.helpers import scripted
 
     # NPC 1 drives down at a player that stands still near it

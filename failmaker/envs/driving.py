@@ -23,7 +23,6 @@ from failmaker.envs.npc_driver import (idm_acceleration, lane_centre, leader, pr
                                        track_reference)
 from failmaker.envs.road import (CAR_LENGTH, CAR_WIDTH, DEFAULT_REFERENCE, LANE_WIDTH, MAX_SPEED, Road, _corners, _wrap,
                                  highway_network, load_reference, rectangles_intersect)
-from failmaker.envs.road import careful_reference, write_reference_csv  # noqa: F401  (re-exported)
 from failmaker.errors import ConfigError
 
 # hit codes of `step` (0: none); the names are the failure types of the results

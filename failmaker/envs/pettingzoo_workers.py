@@ -13,6 +13,7 @@ from typing import Any
 
 from failmaker.errors import WorldError
 from failmaker.plugins import import_target
+from failmaker.ray_session import start_ray
 
 
 def _run_jobs(envs: dict, make, cmd: str, jobs: list) -> list:
@@ -193,13 +194,9 @@ class _RayActors:
             raise WorldError(f"{label}: env_ray needs Ray: pip install 'failmaker[ray]'") from None
         self.label, self.ray, self.actors, self.started = label, ray, [], False
         try:
-            if not ray.is_initialized():
-                path = {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}}
-                if address == "local":
-                    ray.init(include_dashboard=False, log_to_driver=False, runtime_env=path)
-                else:
-                    ray.init(address=address, include_dashboard=False, log_to_driver=False, runtime_env=path)
-                self.started = True
+            # the hosts import the user's world module from wherever this process found it
+            path = {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}}
+            self.started = start_ray(ray, address, runtime_env=path)
             W = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
             host = ray.remote(num_cpus=0, scheduling_strategy="SPREAD")(_EnvHost)
             self.actors = [host.remote(target, kwargs) for _ in range(W)]
