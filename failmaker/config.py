@@ -52,7 +52,7 @@ PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "ke
 # the knobs of fine-tuning a warm start: a world's train_defaults["warm"] gives their defaults
 # for a warm-started run (a cold run keeps the plain defaults); warm_start "n1" trains its
 # source with them at the cold defaults
-WARM_KNOBS = ("actor_delay", "actor_anchor", "warm_candidates", "warm_restarts")
+WARM_KNOBS = ("actor_delay", "actor_anchor", "warm_candidates", "warm_restarts", "psrbp_mode")
 WARM_CANDIDATES_KEPT = 8  # validated actors a run with select_every keeps for runs warm-started from it
 WARM_N1 = "n1"  # warm_start: this configuration's one-NPC run, next to the run folder
 
