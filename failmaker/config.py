@@ -192,7 +192,8 @@ class TrainConfig:
         None, help="PS-RBP's minibatch: 'paper' (a share eta of it from D+, the episodes the player survived, "
         "whatever the buffers hold) or 'toward_failures' (at most D+'s share of the stored rows: the partition "
         "only raises the share of failures, and once failures are the common case samples uniformly) "
-        + _THE_WORLDS.format("paper") + ".", choices=("paper", "toward_failures"))
+        "(default: the world's, for a cold and a warm-started run; driving: 'toward_failures' cold, 'paper' warm; "
+        "'paper' for a method without PS-RBP and in the paper).", choices=("paper", "toward_failures"))
     lr: float = knob(0.01, help="Learning rate (Adam) of actors and critics.", range=POSITIVE)
     actor_lr: float = knob(0.0, help="The actors' learning rate when it differs from the critics' (0: lr, as in "
                            "the paper); a slower actor follows a critic that has caught up with it.",
@@ -323,6 +324,8 @@ class TrainConfig:
         asked_candidates, asked_restarts = self.warm_candidates, self.warm_restarts
         if self.warm_start:  # a warm-started run: its fine-tuning knobs' defaults
             defaults = {**defaults, **{k: v for k, v in defaults.get("warm", {}).items() if k in WARM_KNOBS}}
+        if self.method in METHODS and not METHODS[self.method].psrbp:
+            defaults = {**defaults, "psrbp_mode": PAPER_TRAIN["psrbp_mode"]}  # no partition: nothing to choose
         for name, paper in PAPER_TRAIN.items():
             if getattr(self, name) is None:
                 setattr(self, name, defaults.get(name, paper))
