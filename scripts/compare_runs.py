@@ -31,9 +31,23 @@ COLUMNS = ("player failure %", "worst NPC failure %", "natural failure %", "NPC 
 
 
 NPC_CONTACTS = "NPC–NPC contacts % (worst NPC)"
+SELECTION = "validation score: first → delivered (@ episode)"
 
 
-def row(evals: list[dict | None], npc_contacts: bool = False) -> list[str]:
+def selection(e: dict) -> str:
+    """What training added to the policy it began with, by the run's own validation score
+    (a warm-started run's first score is its source's on this run's validation episodes)."""
+    f = Path(e.get("run", "")) / "train_summary.json"
+    if not f.is_file():
+        return "–"
+    t = read_json(f)
+    scores = t.get("validation_scores") or []
+    if not scores or "selected_episode" not in t:
+        return "–"
+    return f"{scores[0][1]:.1f} → {t['selected_score']:.1f} (@{t['selected_episode']})"
+
+
+def row(evals: list[dict | None], npc_contacts: bool = False, select: bool = False) -> list[str]:
     def per_seed(f) -> str:
         return " / ".join("–" if e is None else f(e) for e in evals)
     split = ("npc_drove_in", "player_drove_in")
@@ -44,7 +58,8 @@ def row(evals: list[dict | None], npc_contacts: bool = False) -> list[str]:
             per_seed(lambda e: f"{np.mean(e['personal_return']):.1f}"),
             per_seed(kinds),
             per_seed(lambda e: f"{e['failure_kinds']['player'].get('npc_drove_in', 0.0):.1f}")] + (
-        [per_seed(lambda e: f"{max(k.get('npc', 0.0) for k in e['failure_kinds']['npc']):.1f}")] if npc_contacts else [])
+        [per_seed(lambda e: f"{max(k.get('npc', 0.0) for k in e['failure_kinds']['npc']):.1f}")] if npc_contacts else []) + (
+        [per_seed(selection)] if select else [])
 
 
 def evaluations(root: Path, world: str, method: str, n: int, seeds: list[int]) -> list[dict | None]:
@@ -65,8 +80,10 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--npc-contacts", action="store_true", help="add a column: the worst NPC's contacts with other NPCs")
     ap.add_argument("--natural-mean", action="store_true", help="add a column: natural failure %% over the row's seeds")
+    ap.add_argument("--selection", action="store_true", help="add a column: the run's first and delivered validation "
+                    "score (its train_summary.json, where the run folder is still there)")
     args = ap.parse_args()
-    columns = COLUMNS + ((NPC_CONTACTS,) if args.npc_contacts else ()) + (
+    columns = COLUMNS + ((NPC_CONTACTS,) if args.npc_contacts else ()) + ((SELECTION,) if args.selection else ()) + (
         ("natural failure % (mean)",) if args.natural_mean else ())
     roots = []
     for spec in args.roots:
@@ -88,7 +105,7 @@ def main() -> None:
                         evals = [e or f for e, f in zip(evals, evaluations(root, args.world, method, n, args.seeds))]
                 if not any(e is not None for e in evals):
                     continue
-                cells = row(evals, args.npc_contacts)
+                cells = row(evals, args.npc_contacts, args.selection)
                 if args.natural_mean:
                     cells.append(f"{np.mean([e['natural_failure_pct'] for e in evals if e is not None]):.1f}")
                 name = label if len(args.method) == 1 else f"{label}, {METHOD_LABELS.get(method, method)}"
