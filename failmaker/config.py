@@ -52,7 +52,7 @@ PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "ke
 # the knobs of fine-tuning a warm start: a world's train_defaults["warm"] gives their defaults
 # for a warm-started run (a cold run keeps the plain defaults); warm_start "n1" trains its
 # source with them at the cold defaults
-WARM_KNOBS = ("actor_delay", "actor_anchor", "warm_candidates", "warm_restarts", "psrbp_mode")
+WARM_KNOBS = ("actor_delay", "actor_anchor", "warm_candidates", "warm_restarts")
 WARM_CANDIDATES_KEPT = 8  # validated actors a run with select_every keeps for runs warm-started from it
 WARM_N1 = "n1"  # warm_start: this configuration's one-NPC run, next to the run folder
 
@@ -192,8 +192,7 @@ class TrainConfig:
         None, help="PS-RBP's minibatch: 'paper' (a share eta of it from D+, the episodes the player survived, "
         "whatever the buffers hold) or 'toward_failures' (at most D+'s share of the stored rows: the partition "
         "only raises the share of failures, and once failures are the common case samples uniformly) "
-        "(default: the world's, for a cold and a warm-started run; driving: 'toward_failures' cold, 'paper' warm; "
-        "'paper' for a method without PS-RBP and in the paper).", choices=("paper", "toward_failures"))
+        + _THE_WORLDS.format("paper") + ".", choices=("paper", "toward_failures"))
     lr: float = knob(0.01, help="Learning rate (Adam) of actors and critics.", range=POSITIVE)
     actor_lr: float = knob(0.0, help="The actors' learning rate when it differs from the critics' (0: lr, as in "
                            "the paper); a slower actor follows a critic that has caught up with it.",
@@ -324,8 +323,6 @@ class TrainConfig:
         asked_candidates, asked_restarts = self.warm_candidates, self.warm_restarts
         if self.warm_start:  # a warm-started run: its fine-tuning knobs' defaults
             defaults = {**defaults, **{k: v for k, v in defaults.get("warm", {}).items() if k in WARM_KNOBS}}
-        if self.method in METHODS and not METHODS[self.method].psrbp:
-            defaults = {**defaults, "psrbp_mode": PAPER_TRAIN["psrbp_mode"]}  # no partition: nothing to choose
         for name, paper in PAPER_TRAIN.items():
             if getattr(self, name) is None:
                 setattr(self, name, defaults.get(name, paper))

@@ -166,24 +166,6 @@ def test_driving_warm_starts_two_npcs_from_one_by_default_and_the_paper_preset_d
     assert mine.actor_anchor == 0.5 and source_config(mine).actor_anchor == 0.5
 
 
-def test_driving_psrbp_mode_is_capped_cold_and_the_papers_warm():
-    """PS-RBP's sampler is a warm knob: a cold one-NPC run caps the D+ share, the warm-started run
-    from it uses the paper's eta; methods without PS-RBP and the paper preset keep 'paper'."""
-    from failmaker.config import preset
-    from failmaker.warm_start import source_config
-
-    d1, d2 = TrainConfig(world="driving", npcs=1), TrainConfig(world="driving", npcs=2)
-    assert (d1.psrbp_mode, d2.psrbp_mode, source_config(d2).psrbp_mode) == ("toward_failures", "paper", "toward_failures")
-    assert TrainConfig(world="driving", npcs=2, warm_start="").psrbp_mode == "toward_failures"  # a cold N = 2 run
-    assert TrainConfig(world="driving", npcs=1, method="p-adv-psrbp").psrbp_mode == "toward_failures"
-    for m in ("good", "p-adv-advra-ci"):  # no partition: the saved config does not depend on the world's choice
-        assert TrainConfig(world="driving", npcs=1, method=m).psrbp_mode == "paper"
-    assert TrainConfig(world="driving", npcs=1, **preset("paper", "driving")).psrbp_mode == "paper"
-    assert TrainConfig(world="particle", npcs=1).psrbp_mode == "paper"
-    mine = TrainConfig(world="driving", npcs=2, psrbp_mode="toward_failures")  # a user's value holds for both
-    assert mine.psrbp_mode == "toward_failures" and source_config(mine).psrbp_mode == "toward_failures"
-
-
 def test_a_warm_start_begins_from_the_source_candidate_that_scores_best_here(tmp_path):
     """The source keeps its best validated actors; the new run plays several on its own validation
     episodes and starts from the best, the source's delivered policy first among equals."""

@@ -54,8 +54,7 @@ class DrivingWorld(World):
                       "actor_zero_init": True, "select_every": 250, "select_npc_penalty": 1.0,
                       # N >= 2 starts from the best of three N = 1 runs on N >= 2 validation, critics first,
                       # held near it (results/driving/warm_start.md, warm_restarts.md)
-                      "warm_start": "n1", "psrbp_mode": "toward_failures",
-                      "warm": {"actor_delay": 1000, "actor_anchor": 0.1, "warm_restarts": 3, "psrbp_mode": "paper"}}
+                      "warm_start": "n1", "warm": {"actor_delay": 1000, "actor_anchor": 0.1, "warm_restarts": 3}}
     grid_npcs = (1, 2)
     npc_obs_grows = True  # own and player features first, then the other NPCs (npc_obs)
     paper_options = {"npc_control": "direct", "npc_reference": "reference",  # raw actions, one reference path
