@@ -47,7 +47,7 @@ def highway_env_steps_per_s(npcs: int = 2, seconds: float = 3.0) -> float:
     from highway_env.road.road import Road
     from highway_env.vehicle.kinematics import Vehicle
 
-    from failmaker.envs.driving import highway_network
+    from failmaker.envs.road import highway_network
 
     world = make_world("driving", npcs, batch=1)
     player = load_player(None, "driving")

@@ -11,9 +11,9 @@ import pytest
 from failmaker.algo.credit import identify_contributors
 from failmaker.envs import make_world
 from failmaker.parallel_env import make_env
-from failmaker.envs.driving import (CAR_LENGTH, CAR_WIDTH, DEFAULT_REFERENCE, DrivingConfig, DrivingWorld, Road,
-                                    highway_network, load_reference, rectangles_intersect)
-from failmaker.envs.road import careful_reference
+from failmaker.envs.driving import DrivingConfig, DrivingWorld
+from failmaker.envs.road import (CAR_LENGTH, CAR_WIDTH, DEFAULT_REFERENCE, Road, careful_reference, highway_network,
+                                 load_reference, rectangles_intersect)
 from failmaker.errors import ConfigError
 from failmaker.players import load_player
 from failmaker.rollout import replay_policy, rollout
