@@ -8,7 +8,9 @@ Each LABEL=ROOT names a folder holding `<world>-<method>-n<N>-s<seed>` runs eval
 or `sweep` wrote (its per-seed evaluations; an older one: `git show COMMIT:results/...json > f.json`);
 a missing run is a dash. A label given several roots (one per grid) takes each seed from the first
 root that has it. Several --method values: a row per label and method; --natural-mean adds the
-natural failure % averaged over the seeds a row has.
+natural failure % averaged over the seeds a row has. --restarts R puts in each seed's place what
+`--restarts R` delivers from that run and its restarts <run>-r1 .. -r(R-1) (each evaluated): the
+one with the best validation score (ties: the lower restart), as the trainer chooses.
 
     python scripts/compare_runs.py table=results/particle/table1.json --world particle --npcs 3 \
         --method p-adv p-adv-psrbp failmaker --natural-mean
@@ -32,6 +34,23 @@ COLUMNS = ("player failure %", "worst NPC failure %", "natural failure %", "NPC 
 
 NPC_CONTACTS = "NPC–NPC contacts % (worst NPC)"
 SELECTION = "validation score: first → delivered (@ episode)"
+RESTARTS = "restarts' validation scores (delivered *)"
+
+
+def best_restart(e: dict, restarts: int) -> tuple[dict | None, str]:
+    """What restarts=R delivers from run e and its restarts: the best selected validation score
+    (train_summary.json; the trainer's deliver_best_restart keeps the first of a tie). None if a
+    restart or its 1000-episode evaluation is missing."""
+    run = Path(e.get("run", ""))
+    found = []
+    for k in range(restarts):
+        folder = run if k == 0 else run.parent / f"{run.name}-r{k}"
+        summary, ev = folder / "train_summary.json", folder / "eval" / "episodes1000-seed2019.json"
+        if not (summary.is_file() and ev.is_file()):
+            return None, f"{folder.name} missing"
+        found.append((read_json(summary)["selected_score"], read_json(ev)))
+    pick = max(range(restarts), key=lambda k: (found[k][0], -k))
+    return found[pick][1], " ".join(f"{s:.1f}{'*' if k == pick else ''}" for k, (s, _) in enumerate(found))
 
 
 def selection(e: dict) -> str:
@@ -80,10 +99,15 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--npc-contacts", action="store_true", help="add a column: the worst NPC's contacts with other NPCs")
     ap.add_argument("--natural-mean", action="store_true", help="add a column: natural failure %% over the row's seeds")
+    ap.add_argument("--restarts", type=int, default=1, help="each seed: what restarts=R delivers from the run and "
+                    "its restarts (all evaluated), with a column of their validation scores")
     ap.add_argument("--selection", action="store_true", help="add a column: the run's first and delivered validation "
                     "score (its train_summary.json, where the run folder is still there)")
     args = ap.parse_args()
+    if args.restarts < 1:
+        ap.error("--restarts must be >= 1")
     columns = COLUMNS + ((NPC_CONTACTS,) if args.npc_contacts else ()) + ((SELECTION,) if args.selection else ()) + (
+        (RESTARTS,) if args.restarts > 1 else ()) + (
         ("natural failure % (mean)",) if args.natural_mean else ())
     roots = []
     for spec in args.roots:
@@ -105,7 +129,12 @@ def main() -> None:
                         evals = [e or f for e, f in zip(evals, evaluations(root, args.world, method, n, args.seeds))]
                 if not any(e is not None for e in evals):
                     continue
+                picks = [best_restart(e, args.restarts) if e is not None and args.restarts > 1 else (e, "–")
+                         for e in evals]
+                evals = [e for e, _ in picks]
                 cells = row(evals, args.npc_contacts, args.selection)
+                if args.restarts > 1:
+                    cells.append(" / ".join(why for _, why in picks))
                 if args.natural_mean:
                     cells.append(f"{np.mean([e['natural_failure_pct'] for e in evals if e is not None]):.1f}")
                 name = label if len(args.method) == 1 else f"{label}, {METHOD_LABELS.get(method, method)}"
