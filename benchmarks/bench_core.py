@@ -77,8 +77,9 @@ def training(world: str, npcs: int, precision: str, episodes: int | None = None,
     """Wall time of one default FailMaker training and the test failure % it reaches."""
     from failmaker.evaluate import Run, metrics, run_test_episodes
 
-    # the training loop alone, started cold (a default driving run with N >= 2 first trains its N = 1 source)
-    cfg = TrainConfig(world=world, npcs=npcs, seed=seed, precision=precision, warm_start="",
+    # the training loop of one run, started cold (a default driving run with N >= 2 first trains its
+    # N = 1 source; one with N = 1 its two restarts)
+    cfg = TrainConfig(world=world, npcs=npcs, seed=seed, precision=precision, warm_start="", restarts=1,
                       **({"episodes": episodes} if episodes else {}))
     t = Trainer(cfg, None, progress=False)
     start = time.perf_counter()

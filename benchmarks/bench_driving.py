@@ -93,7 +93,8 @@ def highway_player_steps_per_s(fast: bool, batch: int = 32, seconds: float = 3.0
 
 
 def training(npcs: int = 2, seed: int = 0, episodes: int = 0, precision: str = "auto") -> dict:
-    cfg = TrainConfig(world="driving", npcs=npcs, method="failmaker", seed=seed, episodes=episodes, precision=precision, warm_start="")
+    cfg = TrainConfig(world="driving", npcs=npcs, method="failmaker", seed=seed, episodes=episodes, precision=precision, warm_start="",
+                      restarts=1)  # one run's training (a default N = 1 run is three)
     tr = Trainer(cfg, None, progress=False)
     start = time.perf_counter()
     tr.train()

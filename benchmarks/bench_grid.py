@@ -23,8 +23,8 @@ def _train(world: str, npcs: int, seed: int, episodes: int, threads: int, precis
     from failmaker.config import TrainConfig
     from failmaker.train import Trainer
 
-    t = Trainer(TrainConfig(world=world, npcs=npcs, seed=seed, episodes=episodes, precision=precision, warm_start=""), None,
-                progress=False)
+    t = Trainer(TrainConfig(world=world, npcs=npcs, seed=seed, episodes=episodes, precision=precision, warm_start="",
+                            restarts=1), None, progress=False)
     start = time.perf_counter()
     t.train()
     return time.perf_counter() - start

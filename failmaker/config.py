@@ -48,11 +48,11 @@ PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "ke
                "select_every": 0, "select_npc_penalty": 0.0, "player_failure_end": "terminal",
                "actor_anchor": 0.0, "share_actor": False, "twin_critics": False, "target_noise": 0.0,
                "revert_below": 0.0, "warm_start": "", "actor_delay": 0, "psrbp_mode": "paper", "warm_candidates": 1,
-               "warm_restarts": 1, "ci_mode": "replay"}
+               "warm_restarts": 1, "ci_mode": "replay", "restarts": 1}
 # the knobs of fine-tuning a warm start: a world's train_defaults["warm"] gives their defaults
 # for a warm-started run (a cold run keeps the plain defaults); warm_start "n1" trains its
 # source with them at the cold defaults
-WARM_KNOBS = ("actor_delay", "actor_anchor", "warm_candidates", "warm_restarts")
+WARM_KNOBS = ("actor_delay", "actor_anchor", "warm_candidates", "warm_restarts", "restarts")
 WARM_CANDIDATES_KEPT = 8  # validated actors a run with select_every keeps for runs warm-started from it
 WARM_N1 = "n1"  # warm_start: this configuration's one-NPC run, next to the run folder
 
@@ -65,7 +65,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "train": {"beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25, "eta_switch": 2500,
                   "lr": 0.01, "actor_lr": 0.0, "gamma": 0.95, "tau": 0.01, "batch_size": 1024, "buffer_size": 1_000_000,
                   "updates_per_episode": 1.0, "noise_sigma": 0.2, "noise_hold_sigma": 0.0, "noise_hold_segments": 1,
-                  "restarts": 1, **PAPER_TRAIN},
+                  **PAPER_TRAIN},
         # and each world's options at the paper's reading: its WorldSpec's paper_options
         # (and paper_train: the budget the world's paper-preset results were measured with)
     },
@@ -162,11 +162,13 @@ class TrainConfig:
     restart: int = knob(0, help="An independent repeat of this configuration and seed: r > 0 draws the run's "
                         "random streams from (seed, r) (0: from the seed alone); warm_restarts trains "
                         "one-NPC restarts 1, 2, ...", range=NON_NEGATIVE)
-    restarts: int = knob(1, help="With select_every: train this run and R-1 independent restarts of it (restarts 1 .. "
-                         "R-1, folders <run>-r<k>) and deliver the policy that scores best on the validation episodes "
-                         "(shared by all restarts): which attack a run settles on can differ by its random streams, "
-                         "and a user runs one seed (1: the run alone, the paper; R runs cost R times as long).",
-                         range=AT_LEAST_1)
+    restarts: int | None = knob(
+        None, help="With select_every: train this run and R-1 independent restarts of it (restarts 1 .. R-1, folders "
+        "<run>-r<k>) and deliver the policy that scores best on the validation episodes (shared by all restarts): "
+        "which attack a run settles on can differ by its random streams, and a user runs one seed (1: the run "
+        "alone, the paper; R runs cost R times as long; default: the world's; driving: 3 for a run that starts "
+        "cold, 1 for one warm-started from them, whose warm_restarts already chooses among them).",
+        range=AT_LEAST_1)
     player: str | None = knob(None, help="Player under test: module:Class or path/to/file.py:Class "
                               "(default: the world's built-in player).")
     episodes: int = knob(0, help="Training episodes M; 0: the world's budget (its train_defaults), "
@@ -321,6 +323,9 @@ class TrainConfig:
         if not self.warm_start:
             self.warm_npcs = 0
         asked_candidates, asked_restarts = self.warm_candidates, self.warm_restarts
+        asked_runs = self.restarts
+        if self.restart and self.restarts is None:
+            self.restarts = 1  # a restart is one run
         if self.warm_start:  # a warm-started run: its fine-tuning knobs' defaults
             defaults = {**defaults, **{k: v for k, v in defaults.get("warm", {}).items() if k in WARM_KNOBS}}
         for name, paper in PAPER_TRAIN.items():
@@ -357,6 +362,8 @@ class TrainConfig:
                     raise ConfigError(f"{name} {getattr(self, name)} needs {needs} and select_every >= 1 "
                                       "(the candidates are chosen on validation episodes)")
                 setattr(self, name, 1)
+        if self.restarts > 1 and not self.select_every and asked_runs is None:
+            self.restarts = 1  # a world default without validation episodes to choose on
         if self.restarts > 1 and not self.select_every:
             raise ConfigError(f"restarts {self.restarts} needs select_every >= 1 (the delivered run is chosen on "
                               "validation episodes)")

@@ -91,17 +91,18 @@ def job_graph(world: str, methods: list[str], npcs: list[int], seeds: list[int],
     for c in cells:
         cfg = cfgs[c]
         if c.npcs > 1 and cfg.warm_start == WARM_N1:
-            src = Cell(c.method, 1, c.seed)
+            from failmaker.warm_start import source_config
+
+            src, src_cfg = Cell(c.method, 1, c.seed), source_config(cfg)
             # its restarts 1, 2, ...: those warm_restarts plays and those the source's restarts choose among
-            src_restarts = [("source", src, r) for r in range(1, max(cfg.warm_restarts, cfg.restarts))]
+            src_restarts = [("source", src, r) for r in range(1, max(cfg.warm_restarts, src_cfg.restarts))]
             if src not in cells:
-                deps[("source", src, 0)] = [j for j in src_restarts if j[2] < cfg.restarts]
+                deps[("source", src, 0)] = [j for j in src_restarts if j[2] < src_cfg.restarts]
             deps[("cell", c)] = [("cell", src) if src in cells else ("source", src, 0), *src_restarts]
             if src in cells:  # the grid's N=1 cell must be the source run: say so before anything trains
                 from failmaker.run_folder import config_differences
-                from failmaker.warm_start import source_config
 
-                differ = config_differences(cfgs[src], source_config(cfg))
+                differ = config_differences(cfgs[src], src_cfg)
                 if differ:
                     raise ConfigError(f"warm_start 'n1': the grid's N=1 cells are not the N={c.npcs} cells' sources "
                                       f"({', '.join(differ)} differ; a source trains with {', '.join(WARM_KNOBS)} "
@@ -110,9 +111,10 @@ def job_graph(world: str, methods: list[str], npcs: list[int], seeds: list[int],
     sources = {d: j[1] for j, ds in deps.items() for d in ds if d[0] == "source"}  # one N >= 2 cell per source
     restarts = []  # a cell's restarts train side by side, after what the cell waits for
     for c in cells:
+        before = list(deps.get(("cell", c), []))
         for k in range(1, cfgs[c].restarts):
             restarts.append(("restart", c, k))
-            deps[restarts[-1]] = list(deps.get(("cell", c), []))
+            deps[restarts[-1]] = list(before)
             deps.setdefault(("cell", c), []).append(restarts[-1])
     # a grid N=1 cell's restart k is also restart k of the N >= 2 cells' source: one job
     same = {("source", j[1], j[2]): j for j in restarts}

@@ -34,7 +34,8 @@ def train_restarts(cfg: TrainConfig, out: Path | None, progress: bool = True) ->
     from failmaker.train import finish_run
 
     if out is None:
-        raise ConfigError(f"restarts {cfg.restarts} trains its restarts next to the run folder: the run needs one")
+        raise ConfigError(f"restarts {cfg.restarts} trains its restarts next to the run folder: the run needs one "
+                          "(or restarts=1)")
     for k in range(1, cfg.restarts):
         if progress:
             from tqdm import tqdm

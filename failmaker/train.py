@@ -289,6 +289,9 @@ class Trainer(RunFolder):
 
         from failmaker.restarts import restart_path, restart_policies
 
+        if self.selected is None:  # a run shorter than select_every: its last policy, validated now
+            self.selected = {"episode": self.episode, "score": round(self.validation_score(), 4),
+                             "maddpg": copy.deepcopy(self.agent.state_dict())}
         best = {**self.selected, "restart": 0}
         scores = [[self.out.name, self.selected["score"]]]
         for k, maddpg, sel in restart_policies(self.cfg, self.out):

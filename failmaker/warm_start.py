@@ -113,7 +113,12 @@ def source_candidates(cfg: TrainConfig, world, path: Path) -> list[tuple[str, li
     sel, maddpg, cands = ck.get("selected"), ck.get("maddpg"), ck.get("candidates")
     delivered = int(sel["episode"]) if isinstance(sel, dict) and "episode" in sel else -1
     label = lambda e: f"{path.name}@{e}"
-    out = [(label(delivered), *_layers(maddpg.get("actors") if isinstance(maddpg, dict) else None, n_layers, str(final)))]
+    actors = maddpg.get("actors") if isinstance(maddpg, dict) else None
+    if isinstance(sel, dict) and 0 < int(sel.get("restart", 0)) < cfg.warm_restarts and isinstance(cands, list) and cands:
+        # a source with restarts delivers one of them, which this run reads from its own folder
+        # (warm_restarts): the source offers its own best validated actors (its first kept candidate)
+        delivered, actors = int(cands[0]["episode"]), cands[0].get("actors")
+    out = [(label(delivered), *_layers(actors, n_layers, str(final)))]
     # a run saved before candidates were kept offers its delivered policy alone
     for c in cands if isinstance(cands, list) else []:
         if len(out) >= cfg.warm_candidates:

@@ -18,7 +18,7 @@ TINY = dict(world="driving", episodes=64, parallel_episodes=32, batch_size=64, w
 @pytest.fixture(scope="module")
 def driving_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("dr") / "run"
-    train(TrainConfig(method="attacker", npcs=2, warm_start="", **TINY), out, progress=False)  # a cold run
+    train(TrainConfig(method="attacker", npcs=2, warm_start="", restarts=1, **TINY), out, progress=False)  # one cold run
     m = evaluate(out, 60)
     return out, m
 

@@ -69,7 +69,7 @@ def test_paper_preset_resolves_to_the_documented_values():
                   "player_failure_end": "terminal", "failed_npc_credit": "keep", "actor_anchor": 0.0,
                   "actor_zero_init": False, "select_every": 0, "select_npc_penalty": 0.0, "share_actor": False,
                   "twin_critics": False, "target_noise": 0.0,
-                  "psrbp_mode": "paper", "warm_start": "", "actor_delay": 0, "ci_mode": "replay"}
+                  "psrbp_mode": "paper", "warm_start": "", "actor_delay": 0, "ci_mode": "replay", "restarts": 1}
     for world in ("particle", "driving"):
         cfg = TrainConfig(world=world, **preset("paper", world))
         assert {k: getattr(cfg, k) for k in documented} == documented

@@ -90,6 +90,47 @@ def test_a_grid_trains_restarts_as_their_own_jobs_and_a_source_s_restarts_once()
     assert restart_config(source_config(src), 1).to_dict() == source_config(src, 1).to_dict()
 
 
+def test_runs_shorter_than_select_every_choose_among_their_last_policies(tmp_path):
+    cfg = TrainConfig(method="failmaker", seed=0, restarts=2, **{**TINY, "episodes": 32, "select_every": 64})
+    summary = Trainer(cfg, tmp_path / "run", progress=False).train()
+    assert [n for n, _ in summary["restarts"]] == ["run", "run-r1"] and summary["selected_restart"] in (0, 1)
+    assert summary["selected_score"] == max(s for _, s in summary["restarts"])
+
+
+def test_a_cell_s_restarts_train_side_by_side():
+    over = {**TINY, "restarts": 3}
+    c = Cell("failmaker", 1, 0)
+    cells, jobs, deps, sources = job_graph("particle", ["failmaker"], [1], [0], over)
+    assert deps[("restart", c, 1)] == deps[("restart", c, 2)] == []
+    assert deps[("cell", c)] == [("restart", c, 1), ("restart", c, 2)]
+
+
+def test_a_source_with_restarts_offers_its_own_policy_where_warm_restarts_reads_the_others(tmp_path, monkeypatch):
+    from failmaker.envs import make_world
+    from failmaker.warm_start import source_candidates
+
+    monkeypatch.setattr(Trainer, "validation_score",  # as above: seed 3, a restart wins
+                        lambda self: float(sum(p.detach().sum() for p in self.agent.actors.parameters())))
+    src = tmp_path / "src"
+    summary = Trainer(TrainConfig(method="failmaker", seed=3, restarts=3, **TINY), src, progress=False).train()
+    assert summary["selected_restart"] != 0
+    ck = torch.load(src / "checkpoints" / "final.pt", weights_only=True)
+    own = ck["candidates"][0]  # this run's own best validated actors
+    best = max(summary["validation_scores"], key=lambda v: (v[1], v[0]))
+    assert own["episode"] == best[0]
+    cfg, world = TrainConfig(method="failmaker", npcs=2, seed=3, warm_start=str(src), **TINY), make_world("particle", 2)
+    # a path warm start reads this folder alone: it gets the delivered policy (the winning restart's)
+    label, weights, _ = source_candidates(cfg, world, src)[0]
+    assert label == f"src@{ck['selected']['episode']}"
+    assert torch.equal(weights[0], ck["maddpg"]["actors"]["weights.0"])
+    # warm_restarts (warm_start 'n1') reads the restarts from their own folders: this one offers its own
+    cfg.warm_restarts = 3
+    label, weights, _ = source_candidates(cfg, world, src)[0]
+    assert label == f"src@{own['episode']}"
+    assert torch.equal(weights[0], own["actors"]["weights.0"])
+    assert not torch.equal(own["actors"]["weights.0"], ck["maddpg"]["actors"]["weights.0"])
+
+
 def test_a_sweep_with_restarts(tmp_path):
     res = sweep("particle", ["failmaker"], [1], [0, 1], tmp_path / "g", workers=2, overrides={**TINY, "restarts": 2},
                 progress=False, test_episodes=10)

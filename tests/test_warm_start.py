@@ -154,10 +154,16 @@ def test_driving_warm_starts_two_npcs_from_one_by_default_and_the_paper_preset_d
     d2, d1 = TrainConfig(world="driving", npcs=2), TrainConfig(world="driving", npcs=1)
     assert (d2.warm_start, d2.actor_delay, d2.actor_anchor, d2.warm_candidates, d2.warm_restarts) == ("n1", 1000, 0.1, 1, 3)
     assert (d1.warm_start, d1.actor_delay, d1.actor_anchor, d1.warm_candidates, d1.warm_restarts) == ("", 0, 0.0, 1, 1)
+    # one NPC: the best of three runs; N = 2 chooses among those three already (warm_restarts)
+    assert (d1.restarts, d2.restarts) == (3, 1)
     assert source_config(d2).digest() == d1.digest()  # the source is the default one-NPC run
+    assert source_config(d2, 1).restarts == 1 and TrainConfig(world="driving", restart=1).restarts == 1
+    assert TrainConfig(world="driving", select_every=0).restarts == 1  # nothing to choose on
     paper = TrainConfig(world="driving", npcs=2, **preset("paper", "driving"))
     assert (paper.warm_start, paper.actor_delay, paper.actor_anchor, paper.warm_candidates, paper.warm_restarts) == (
         "", 0, 0.0, 1, 1)
+    assert paper.restarts == 1 and TrainConfig(world="driving", npcs=1, **preset("paper", "driving")).restarts == 1
+    assert TrainConfig(world="particle").restarts == 1
     assert TrainConfig(world="driving", npcs=2, select_every=0).warm_restarts == 1  # nothing to choose on
     assert TrainConfig(world="particle", npcs=3).warm_start == ""  # particle policies do not transfer
     cold = TrainConfig(world="driving", npcs=2, warm_start="")
