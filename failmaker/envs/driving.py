@@ -52,9 +52,8 @@ class DrivingWorld(World):
     # that PS-RBP's switch at 2500 is used (results/driving/ablation.md; docs/method.md says why)
     train_defaults = {"episodes": 5000, "hidden": (256, 256, 256), "alpha": 300.0, "failed_npc_credit": "forfeit",
                       "actor_zero_init": True, "select_every": 250, "select_npc_penalty": 1.0,
-                      # N = 1 delivers the best of three runs on validation (a seed's plateau, ablation.md);
-                      # N >= 2 starts from the best of them on N >= 2 validation, critics first, held near it
-                      # (results/driving/warm_start.md, warm_restarts.md)
+                      # N = 1: the best of three runs; N >= 2 starts from the best of them on its validation,
+                      # critics first, held near it (results/driving/ablation.md, warm_start.md, warm_restarts.md)
                       "restarts": 3, "warm_start": "n1",
                       "warm": {"actor_delay": 1000, "actor_anchor": 0.1, "warm_restarts": 3, "restarts": 1}}
     grid_npcs = (1, 2)
