@@ -26,7 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from failmaker.config import METHOD_LABELS
+from failmaker.evaluate import eval_path
 from failmaker.io import read_json
+from failmaker.restarts import restart_path
 
 COLUMNS = ("player failure %", "worst NPC failure %", "natural failure %", "NPC personal return",
            "player failed by (% of episodes)", "an NPC drove into the player %")
@@ -44,8 +46,8 @@ def best_restart(e: dict, restarts: int) -> tuple[dict | None, str]:
     run = Path(e.get("run", ""))
     found = []
     for k in range(restarts):
-        folder = run if k == 0 else run.parent / f"{run.name}-r{k}"
-        summary, ev = folder / "train_summary.json", folder / "eval" / "episodes1000-seed2019.json"
+        folder = restart_path(run, k) if k else run
+        summary, ev = folder / "train_summary.json", eval_path(folder, 1000)
         if not (summary.is_file() and ev.is_file()):
             return None, f"{folder.name} missing"
         found.append((read_json(summary)["selected_score"], read_json(ev)))
@@ -86,7 +88,7 @@ def evaluations(root: Path, world: str, method: str, n: int, seeds: list[int]) -
         cell = read_json(root)["table"].get(f"N={n}", {}).get(method)
         by_seed = {e["seed"]: e for e in (cell or {}).get("per_seed", [])}
         return [by_seed.get(s) for s in seeds]
-    files = [root / f"{world}-{method}-n{n}-s{s}" / "eval" / "episodes1000-seed2019.json" for s in seeds]
+    files = [eval_path(root / f"{world}-{method}-n{n}-s{s}", 1000) for s in seeds]
     return [read_json(f) if f.exists() else None for f in files]
 
 
