@@ -11,7 +11,7 @@ import numpy as np
 from failmaker.config import TrainConfig
 from failmaker.envs import make_world
 from failmaker.errors import CheckpointError, ConfigError
-from failmaker.io import load_checkpoint, write_json
+from failmaker.io import load_checkpoint, read_json, write_json
 from failmaker.players import load_player
 from failmaker.metrics import metrics
 from failmaker.rollout import Episodes, rollout
@@ -29,6 +29,7 @@ class Run:
     player: Any
     agent: Any
     episode: int
+    finished: bool = True  # False: no final.pt yet, so the policy is latest.pt's
 
     @classmethod
     def load(cls, path: Path, checkpoint: str = "final.pt", player: str | None = None,
@@ -46,7 +47,8 @@ class Run:
         cfg = TrainConfig.from_run(path)
         world = make_world(cfg.world, cfg.npcs, cfg.world_config)
         ckpt_path = path / "checkpoints" / checkpoint
-        if not ckpt_path.exists() and checkpoint == "final.pt":
+        finished = checkpoint != "final.pt" or ckpt_path.exists()
+        if not finished:
             ckpt_path = path / "checkpoints" / "latest.pt"  # an unfinished run: its last checkpoint
         ckpt = load_checkpoint(ckpt_path)
         if device is None:
@@ -58,7 +60,8 @@ class Run:
             agent.load_state_dict(ckpt["maddpg"])
         except (RuntimeError, KeyError, ValueError) as exc:
             raise CheckpointError(f"checkpoint {ckpt_path} does not match the run's config: {exc}") from None
-        return cls(path, cfg, world, load_player(player or cfg.player, cfg.world), agent, int(ckpt.get("episode", 0)))
+        return cls(path, cfg, world, load_player(player or cfg.player, cfg.world), agent, int(ckpt.get("episode", 0)),
+                   finished)
 
 
 def test_initial_states(world, episodes: int, seed: int = TEST_SEED, start: int = 0) -> dict[str, np.ndarray]:
@@ -79,14 +82,15 @@ def evaluate(path: Path, episodes: int = 1000, seed: int = TEST_SEED, player: st
              save: bool = True, scenarios: bool = True, device: str | None = None,
              precision: str | None = None) -> dict[str, Any]:
     """Test a run; with `save`, write eval/…json and (with `scenarios`) one scenario record per
-    failed test episode under RUN/scenarios/. Another player or precision than the run's is
-    printed, never saved over the run's own evaluation."""
+    failed test episode under RUN/scenarios/. Another player or precision than the run's, or an
+    unfinished run (its latest.pt), is printed, never saved as the run's own evaluation."""
     run = Run.load(path, player=player, device=device, precision=precision)
     ep = run_test_episodes(run, episodes, seed)
     out = {"run": str(path), "method": run.cfg.method, "npcs": run.cfg.npcs, "seed": run.cfg.seed,
-           "test_seed": seed, "trained_episodes": run.episode, "device": run.agent.device.type,
+           "test_seed": seed, "trained_episodes": run.episode, "episodes_to_train": run.cfg.episodes,
+           "finished": run.finished, "device": run.agent.device.type,
            "precision": run.agent.precision, **metrics(ep, run.world.cfg.horizon)}
-    own = player is None and run.agent.precision == run.cfg.precision
+    own = player is None and run.agent.precision == run.cfg.precision and run.finished
     if save and own:  # one file per (episodes, test seed): a re-run rewrites the same numbers
         write_json(eval_path(path, episodes, seed), out)
         if scenarios:
@@ -101,11 +105,29 @@ def eval_path(run: Path, episodes: int, seed: int = TEST_SEED) -> Path:
     return Path(run) / "eval" / f"episodes{episodes}-seed{seed}.json"
 
 
+def saved_evaluation(run: Path, episodes: int, seed: int = TEST_SEED) -> dict[str, Any] | None:
+    """The run's saved evaluation on these test episodes, or None if there is none or it is of
+    fewer training episodes than the run's config asks for (saved from an unfinished run before
+    evaluate stopped saving those, or before `--resume` trained on)."""
+    f = eval_path(run, episodes, seed)
+    if not f.is_file():
+        return None
+    m = read_json(f, "evaluation")
+    if not isinstance(m, dict) or m.get("finished") is False:
+        return None
+    if int(m.get("trained_episodes", -1)) < TrainConfig.from_run(run).episodes:
+        return None
+    return m
+
+
 def format_row(m: dict[str, Any]) -> str:
     ci = m["ci95"]
-    lines = [f"{m['method']}  N={m['npcs']}  seed={m['seed']}  over {m['episodes']} test episodes",
-             f"  player failure   {m['player_failure_pct']:6.2f}%  [{ci['player_failure_pct'][0]:.2f}, {ci['player_failure_pct'][1]:.2f}]",
-             f"  natural failure  {m['natural_failure_pct']:6.2f}%  [{ci['natural_failure_pct'][0]:.2f}, {ci['natural_failure_pct'][1]:.2f}]"]
+    lines = [f"{m['method']}  N={m['npcs']}  seed={m['seed']}  over {m['episodes']} test episodes"]
+    if m.get("finished") is False:
+        lines.append(f"  UNFINISHED RUN: its last checkpoint (latest.pt, {m['trained_episodes']} of "
+                     f"{m['episodes_to_train']} training episodes); not saved")
+    lines += [f"  player failure   {m['player_failure_pct']:6.2f}%  [{ci['player_failure_pct'][0]:.2f}, {ci['player_failure_pct'][1]:.2f}]",
+              f"  natural failure  {m['natural_failure_pct']:6.2f}%  [{ci['natural_failure_pct'][0]:.2f}, {ci['natural_failure_pct'][1]:.2f}]"]
     k = m["failure_kinds"]
     contact = ("npc", "npc_drove_in", "player_drove_in")
     lines.append("    player failed by: " + ", ".join(f"{name} {v:.2f}%" for name, v in k["player"].items()

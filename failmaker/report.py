@@ -25,16 +25,14 @@ def _data_uri(data: bytes, mime: str) -> str:
 
 def _eval_for(run: Path, episodes: int) -> dict:
     """The run's saved evaluation (largest one), else evaluate it now (which also writes scenarios)."""
-    from failmaker.evaluate import evaluate
-
-    from failmaker.evaluate import eval_path
+    from failmaker.evaluate import evaluate, saved_evaluation
 
     index = run / "scenarios" / "index.json"
     if index.exists():  # the evaluation the saved scenarios came from
         meta = json.loads(index.read_text())
-        saved = eval_path(run, meta.get("episodes") or 0, meta.get("test_seed") or 0)
-        if saved.exists():
-            return json.loads(saved.read_text())
+        saved = saved_evaluation(run, meta.get("episodes") or 0, meta.get("test_seed") or 0)
+        if saved is not None:
+            return saved
     return evaluate(run, episodes)
 
 

@@ -45,7 +45,7 @@ def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], t
     """Train (resuming a broken run, skipping a finished one) and evaluate one cell; returns its eval JSON."""
     import torch
 
-    from failmaker.evaluate import eval_path, evaluate
+    from failmaker.evaluate import evaluate, saved_evaluation
     from failmaker.run_folder import check_same_config
     from failmaker.train import finish_run
 
@@ -54,8 +54,9 @@ def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], t
     cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
     if (out / "config.json").exists():
         check_same_config(out, cfg)
-    if eval_path(out, test_episodes).exists():
-        return {**read_json(eval_path(out, test_episodes)), "reused": True}
+        saved = saved_evaluation(out, test_episodes)
+        if saved is not None and (out / "checkpoints" / "final.pt").exists():
+            return {**saved, "reused": True}
     finish_run(cfg, out, progress=False)
     return evaluate(out, test_episodes, scenarios=False)
 

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from failmaker.io import read_json, write_text
+from failmaker.evaluate import saved_evaluation
+from failmaker.io import write_text
 from failmaker.precision import describe
 
 
@@ -193,13 +194,15 @@ def sweep_cmd(variant: str, n: int, seeds: list[int], root: Path, workers: int, 
 def cell(root: Path, variant: str, world: str, method: str, n: int, seeds: list[int]) -> list[dict] | None:
     out = []
     for s in seeds:
-        f = root / f"{variant}-n{n}" / "runs" / f"{world}-{method}-n{n}-s{s}" / "eval" / "episodes1000-seed2019.json"
+        name = f"{world}-{method}-n{n}-s{s}"
+        run = root / f"{variant}-n{n}" / "runs" / name
         if variant == "default":
-            f = Path(f"runs/reproduce-{world}") / f"{world}-{method}-n{n}-s{s}" / "eval" / "episodes1000-seed2019.json"
-        if variant == "paper" and method == "failmaker" and not f.exists():  # the same runs as the precision table's bf16
-            f = Path("runs/precision") / f"{world}-n{n}-bf16" / "runs" / f"{world}-{method}-n{n}-s{s}" / "eval" / "episodes1000-seed2019.json"
-        if f.exists():  # a row averages the seeds it has; its last column names them
-            out.append(read_json(f))
+            run = Path(f"runs/reproduce-{world}") / name
+        if variant == "paper" and method == "failmaker" and not run.is_dir():  # the same runs as the precision table's bf16
+            run = Path("runs/precision") / f"{world}-n{n}-bf16" / "runs" / name
+        ev = saved_evaluation(run, 1000) if (run / "config.json").is_file() else None
+        if ev is not None:  # a row averages the seeds it has; its last column names them
+            out.append(ev)
     return out or None
 
 

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from failmaker.config import METHOD_LABELS
-from failmaker.evaluate import eval_path
+from failmaker.evaluate import saved_evaluation
 from failmaker.io import read_json
 from failmaker.restarts import restart_path
 
@@ -47,10 +47,10 @@ def best_restart(e: dict, restarts: int) -> tuple[dict | None, str]:
     found = []
     for k in range(restarts):
         folder = restart_path(run, k) if k else run
-        summary, ev = folder / "train_summary.json", eval_path(folder, 1000)
-        if not (summary.is_file() and ev.is_file()):
+        summary, ev = folder / "train_summary.json", saved_evaluation(folder, 1000) if (folder / "config.json").is_file() else None
+        if not summary.is_file() or ev is None:
             return None, f"{folder.name} missing"
-        found.append((read_json(summary)["selected_score"], read_json(ev)))
+        found.append((read_json(summary)["selected_score"], ev))
     pick = max(range(restarts), key=lambda k: (found[k][0], -k))
     return found[pick][1], " ".join(f"{s:.1f}{'*' if k == pick else ''}" for k, (s, _) in enumerate(found))
 
@@ -88,8 +88,8 @@ def evaluations(root: Path, world: str, method: str, n: int, seeds: list[int]) -
         cell = read_json(root)["table"].get(f"N={n}", {}).get(method)
         by_seed = {e["seed"]: e for e in (cell or {}).get("per_seed", [])}
         return [by_seed.get(s) for s in seeds]
-    files = [eval_path(root / f"{world}-{method}-n{n}-s{s}", 1000) for s in seeds]
-    return [read_json(f) if f.exists() else None for f in files]
+    folders = [root / f"{world}-{method}-n{n}-s{s}" for s in seeds]
+    return [saved_evaluation(f, 1000) if (f / "config.json").is_file() else None for f in folders]
 
 
 def main() -> None:

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from failmaker.evaluate import saved_evaluation
 from failmaker.io import read_json, write_text
 from failmaker.precision import describe
 
@@ -51,7 +52,9 @@ def rows(world: str, n: int, precision: str, seeds: list[int], root: Path) -> di
     per = []
     for s in seeds:
         run = out / "runs" / f"{world}-failmaker-n{n}-s{s}"
-        ev = read_json(run / "eval" / "episodes1000-seed2019.json", "evaluation")
+        ev = saved_evaluation(run, 1000)
+        if ev is None:
+            sys.exit(f"{run}: no evaluation of the finished run (failmaker evaluate {run} --episodes 1000)")
         wall = read_json(run / "train_summary.json", "train summary")["wall_time_s"]
         per.append({"seed": s, "player": ev["player_failure_pct"], "npc": ev["npc_failure_pct"],
                     "natural": ev["natural_failure_pct"], "wall": wall, "precision": ev.get("precision")})
