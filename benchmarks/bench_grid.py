@@ -1,5 +1,7 @@
 """How a grid should use the cores: two runs at once with 1 torch thread each, or one run at a
 time with 2 threads? Two FailMaker trainings (seeds 0 and 1) both ways, wall time for the pair.
+And one run with restarts=3 (the driving default for a cold run): its two restarts one after
+another before it (`--workers 1`) or beside it in background processes (`--workers` = cores).
 
     python benchmarks/bench_grid.py                 # particle N=3 and driving N=2, 600 / 200 episodes
     python benchmarks/bench_grid.py --quick         # tiny sizes (the test suite runs it)
@@ -45,6 +47,35 @@ def pair(world: str, npcs: int, episodes: int, precision: str, cores: int) -> di
     return {"parallel_1_thread": parallel, "serial_n_threads": serial}
 
 
+def _restarts(world: str, npcs: int, episodes: int, precision: str, workers: int) -> float:
+    import tempfile
+    from pathlib import Path
+
+    import torch
+
+    torch.set_num_threads(1)
+    from failmaker.config import TrainConfig
+    from failmaker.train import Trainer
+
+    cfg = TrainConfig(world=world, npcs=npcs, seed=0, episodes=episodes, precision=precision, warm_start="",
+                      restarts=3, select_every=max(1, episodes // 4))
+    with tempfile.TemporaryDirectory() as d:
+        t = Trainer(cfg, Path(d) / "run", progress=False, workers=workers)
+        start = time.perf_counter()
+        t.train()
+        return time.perf_counter() - start
+
+
+def restarts(world: str, npcs: int, episodes: int, precision: str, cores: int) -> dict[str, float]:
+    from concurrent.futures import ProcessPoolExecutor
+
+    out = {}
+    for name, workers in (("serial", 1), ("beside", cores)):  # a fresh process each (not a daemon: it has children)
+        with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
+            out[name] = pool.submit(_restarts, world, npcs, episodes, precision, workers).result()
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
@@ -59,6 +90,10 @@ def main() -> None:
         print(f"{world} N={n}, 2 trainings of {eps} episodes: {cores} at once with 1 thread each "
               f"{r['parallel_1_thread']:.1f} s | one at a time with {cores} threads {r['serial_n_threads']:.1f} s | "
               f"ratio {r['serial_n_threads'] / r['parallel_1_thread']:.2f}x")
+    world, n, eps = "driving", 1, 32 if args.quick else 200
+    r = restarts(world, n, eps, args.precision, cores)
+    print(f"{world} N={n}, one run of {eps} episodes with restarts=3: restarts before it (--workers 1) "
+          f"{r['serial']:.1f} s | beside it (--workers {cores}) {r['beside']:.1f} s | ratio {r['serial'] / r['beside']:.2f}x")
 
 
 if __name__ == "__main__":

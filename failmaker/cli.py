@@ -58,6 +58,9 @@ def train(
     world_opt: List[str] = typer.Option([], help="World option KEY=JSON, e.g. --world-opt horizon=30."),
     continue_after_failure: bool = typer.Option(False, help="Keep the episode running after the player fails."),
     threads: int = typer.Option(1, help="torch threads (1 is fastest for these small networks when runs share cores)."),
+    workers: Optional[int] = typer.Option(None, help="Processes for the run's restarts and warm-start sources, each "
+                                          "a run of its own trained beside this one (results do not change; "
+                                          "default: the CPU cores this process may use, divided by --threads)."),
     ray: Optional[str] = typer.Option(None, help="A PettingZoo world's env copies as Ray actors at this address "
                                       "('local': this machine; 'auto', 'ray://host:10001'); --world-opt "
                                       "env_workers=W actors (default: every CPU Ray reports)."),
@@ -84,14 +87,18 @@ def train(
         cfg = TrainConfig(**{**knobs, **given}, world_config=wopts)
         from failmaker.train import Trainer
 
+        if workers is None:
+            workers = max(1, len(os.sched_getaffinity(0)) // max(1, threads))
+        if workers < 1:
+            raise ConfigError(f"--workers must be >= 1, got {workers}")
         if resume is not None:
-            trainer, out = Trainer.resume(resume, progress=not quiet), resume
+            trainer, out = Trainer.resume(resume, progress=not quiet, workers=workers), resume
             if (resume / "checkpoints" / "final.pt").exists() and trainer.episode >= trainer.cfg.episodes:
                 typer.echo(f"{resume} already finished its {trainer.cfg.episodes} episodes; nothing to do")
                 raise typer.Exit(0)
         else:
             out = out or Path(cfg.default_out())
-            trainer = Trainer(cfg, out, progress=not quiet)
+            trainer = Trainer(cfg, out, progress=not quiet, workers=workers)
         trainer.train()
     except FailMakerError as exc:
         _fail(exc)

@@ -64,7 +64,7 @@ class RunFolder:
         return out
 
     @classmethod
-    def resume(cls, out: Path, progress: bool = True):
+    def resume(cls, out: Path, progress: bool = True, workers: int = 1):
         """Continue a run from checkpoints/latest.pt with its saved config; the replay buffers
         are rebuilt by replaying the logged episodes, so the run goes on exactly as if it had
         never stopped."""
@@ -72,7 +72,7 @@ class RunFolder:
 
         out = Path(out)
         cfg = TrainConfig.from_run(out)
-        trainer = cls(cfg, out, progress)
+        trainer = cls(cfg, out, progress, workers)
         trainer._resumed = True
         ckpt_path = out / "checkpoints" / "latest.pt"
         if not ckpt_path.exists():  # killed before the first checkpoint: start over, same config

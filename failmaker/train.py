@@ -59,10 +59,11 @@ class Trainer(RunFolder):
     """Trains the NPCs of one run. `train()` runs M episodes and writes the run folder (RunFolder:
     config, checkpoints, resume)."""
 
-    def __init__(self, cfg: TrainConfig, out: Path | None, progress: bool = True):
+    def __init__(self, cfg: TrainConfig, out: Path | None, progress: bool = True, workers: int = 1):
         self.cfg = cfg
         self.out = Path(out) if out is not None else None
         self.progress = progress
+        self.workers = workers  # processes for this run's restarts and warm-start sources (results do not change)
         self.world = make_world(cfg.world, cfg.npcs, cfg.world_config)
         self.player = load_player(cfg.player, cfg.world)
         ss = np.random.SeedSequence(cfg.stream_seed)
@@ -211,13 +212,22 @@ class Trainer(RunFolder):
 
     # ------------------------------------------------------------- full run
     def train(self) -> dict:
+        cfg = self.cfg
+        pool = None
+        if cfg.restarts > 1:  # the unfinished restarts first (or beside this run, with workers)
+            from failmaker.restarts import train_restarts
+
+            pool = train_restarts(cfg, self.out, self.progress, self.workers)
+        try:
+            return self._train(pool)
+        finally:
+            if pool is not None:
+                pool.shutdown(wait=False, cancel_futures=True)  # (after an error; a running restart finishes)
+
+    def _train(self, pool) -> dict:
         from tqdm import tqdm
 
         cfg = self.cfg
-        if cfg.restarts > 1 and self.episode == 0:  # the restarts first: this folder is written once they are
-            from failmaker.restarts import train_restarts
-
-            train_restarts(cfg, self.out, self.progress)
         warm = None
         if cfg.warm_start and self.episode == 0:  # checked before the run folder is written
             from failmaker.config import WARM_N1
@@ -231,7 +241,7 @@ class Trainer(RunFolder):
                     if self.progress:
                         tqdm.write(f"warm start: first the one-NPC run {path}")
                     try:
-                        finish_run(source_config(cfg, r), path, self.progress)
+                        finish_run(source_config(cfg, r), path, self.progress, self.workers)
                     except ConfigError as exc:
                         raise ConfigError(f"warm_start 'n1' (the one-NPC run {path}): {exc}; or pass --warm-start '' "
                                           "to start cold") from None
@@ -276,6 +286,9 @@ class Trainer(RunFolder):
         if self.selected is not None:  # deliver the best validated policy (latest.pt keeps the last, to resume)
             self.agent.load_state_dict(self.selected["maddpg"])
         if cfg.restarts > 1:
+            from failmaker.restarts import finish_restarts
+
+            finish_restarts(pool, cfg, self.out, self.progress)
             summary.update(self.deliver_best_restart())
         if self.out is not None:
             self.save("final.pt", wall)
@@ -330,7 +343,7 @@ class Trainer(RunFolder):
             return float(100.0 * (ep.natural_failed.mean() - self.cfg.select_npc_penalty * npc_failed))
         return float((ep.r_hat * ep.active[:, :, None]).sum(axis=1).mean())  # Good Agent: r_hat summed
 
-def finish_run(cfg: TrainConfig, out: Path, progress: bool = True) -> None:
+def finish_run(cfg: TrainConfig, out: Path, progress: bool = True, workers: int = 1) -> None:
     """Make `out` a finished run of cfg: train it, go on from its last checkpoint if it was killed,
     or keep it if it is finished (a run of another config there: ConfigError, nothing overwritten)."""
     out = Path(out)
@@ -338,7 +351,8 @@ def finish_run(cfg: TrainConfig, out: Path, progress: bool = True) -> None:
         check_same_config(out, cfg)
     if (out / "checkpoints" / "final.pt").exists():
         return
-    trainer = Trainer.resume(out, progress) if (out / "config.json").exists() else Trainer(cfg, out, progress)
+    trainer = Trainer.resume(out, progress, workers) if (out / "config.json").exists() else \
+        Trainer(cfg, out, progress, workers)
     trainer.train()
 
 

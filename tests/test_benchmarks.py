@@ -12,7 +12,7 @@ EXPECT = {  # a line each figure prints
     "bench_ratios.py": ["MADDPG update N=8", "CI re-simulation"],
     "bench_driving.py": ["highway-env's own objects", "IDMVehicle player speed-up", "driving training"],
     "scripted_good_agents.py": ["N>=2 world"],
-    "bench_grid.py": ["one at a time with"],
+    "bench_grid.py": ["one at a time with", "beside it (--workers"],
     "pettingzoo_adapter.py": ["env steps/s", "CI / rollout"],
 }
 

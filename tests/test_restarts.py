@@ -152,3 +152,43 @@ def test_train_cli_says_which_restart_it_delivered(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "delivered the policy of run" in r.stdout and "of 0..1" in r.stdout
     assert (tmp_path / "run-r1" / "checkpoints" / "final.pt").is_file()
+
+
+def test_restarts_trained_in_background_processes_are_the_same_runs(tmp_path):
+    cfg = TrainConfig(method="failmaker", seed=1, restarts=3, **TINY)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # results depend on the thread count: the workers take the caller's
+    try:
+        serial = Trainer(cfg, tmp_path / "a" / "run", progress=False).train()
+        side = Trainer(cfg, tmp_path / "b" / "run", progress=False, workers=3).train()
+    finally:
+        torch.set_num_threads(threads)
+    assert [s for _, s in serial["restarts"]] == [s for _, s in side["restarts"]]
+    assert serial["selected_restart"] == side["selected_restart"]
+    for name in ("run", "run-r1", "run-r2"):
+        assert same(actors(tmp_path / "a" / name), actors(tmp_path / "b" / name))
+        assert (tmp_path / "a" / name / "curve.csv").read_text() == (tmp_path / "b" / name / "curve.csv").read_text()
+
+
+def test_a_restart_folder_of_another_config_is_refused_before_anything_trains(tmp_path):
+    Trainer(TrainConfig(method="p-adv", seed=0, **TINY), tmp_path / "run-r1", progress=False).train()
+    with pytest.raises(ConfigError, match="another configuration"):
+        Trainer(TrainConfig(method="failmaker", seed=0, restarts=2, **TINY), tmp_path / "run", progress=False,
+                workers=2).train()
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_resumed_run_trains_the_restarts_it_lost(tmp_path):
+    from tests.helpers import crash_at
+
+    cfg = TrainConfig(method="failmaker", seed=0, restarts=2, **TINY)
+    t = Trainer(cfg, tmp_path / "run", progress=False)
+    crash_at(t, 64)
+    with pytest.raises(KeyboardInterrupt):
+        t.train()
+    import shutil
+
+    shutil.rmtree(tmp_path / "run-r1")  # as if its background process had died with the run
+    summary = Trainer.resume(tmp_path / "run", progress=False).train()
+    assert (tmp_path / "run-r1" / "checkpoints" / "final.pt").exists()
+    assert [n for n, _ in summary["restarts"]] == ["run", "run-r1"]
