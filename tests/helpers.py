@@ -53,20 +53,27 @@ def crash_at(trainer, episode):
     trainer.run_round = crash
 
 
-def full_and_crashed(cfg, root, episode):
-    """An uninterrupted run of cfg in root/full and the same run killed at `episode` (crash_at) in
-    root/broken; returns the finished Trainer and the broken run's folder."""
+def crashed_run(cfg, out, episode):
+    """Train cfg into `out` and kill it at `episode` (crash_at); returns `out`."""
     import pytest
 
     from failmaker.train import Trainer
 
-    full = Trainer(cfg, root / "full", progress=False)
-    full.train()
-    broken = Trainer(cfg, root / "broken", progress=False)
+    broken = Trainer(cfg, out, progress=False)
     crash_at(broken, episode)
     with pytest.raises(KeyboardInterrupt):
         broken.train()
-    return full, root / "broken"
+    return out
+
+
+def full_and_crashed(cfg, root, episode):
+    """An uninterrupted run of cfg in root/full and the same run killed at `episode` (crash_at) in
+    root/broken; returns the finished Trainer and the broken run's folder."""
+    from failmaker.train import Trainer
+
+    full = Trainer(cfg, root / "full", progress=False)
+    full.train()
+    return full, crashed_run(cfg, root / "broken", episode)
 
 
 def same_zero_action_episodes(world, npcs, option, values, episodes):

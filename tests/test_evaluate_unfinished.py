@@ -6,10 +6,7 @@ import sys
 from failmaker.config import TrainConfig
 from failmaker.evaluate import eval_path, evaluate, format_row, saved_evaluation
 from failmaker.reproduce import Cell, run_cell
-from failmaker.train import Trainer
-from tests.helpers import crash_at
-
-import pytest
+from tests.helpers import crashed_run
 
 CFG = dict(episodes=192, batch_size=64, warmup=64, hidden=(16, 16), checkpoint_every=64, select_every=0,
            parallel_episodes=32)
@@ -18,11 +15,7 @@ CFG = dict(episodes=192, batch_size=64, warmup=64, hidden=(16, 16), checkpoint_e
 def broken_run(root):
     """A p-adv N=1 run killed after its checkpoint at episode 128 of 192."""
     cfg = TrainConfig(method="p-adv", npcs=1, seed=0, **CFG)
-    t = Trainer(cfg, root / "particle-p-adv-n1-s0", progress=False)
-    crash_at(t, 160)
-    with pytest.raises(KeyboardInterrupt):
-        t.train()
-    return cfg, root / "particle-p-adv-n1-s0"
+    return cfg, crashed_run(cfg, root / "particle-p-adv-n1-s0", 160)
 
 
 def test_evaluating_an_unfinished_run_says_so_and_saves_nothing(tmp_path):

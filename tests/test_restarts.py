@@ -179,14 +179,11 @@ def test_a_restart_folder_of_another_config_is_refused_before_anything_trains(tm
 
 
 def test_a_resumed_run_trains_the_restarts_it_lost(tmp_path):
-    from tests.helpers import crash_at
-
-    cfg = TrainConfig(method="failmaker", seed=0, restarts=2, **TINY)
-    t = Trainer(cfg, tmp_path / "run", progress=False)
-    crash_at(t, 64)
-    with pytest.raises(KeyboardInterrupt):
-        t.train()
     import shutil
+
+    from tests.helpers import crashed_run
+
+    crashed_run(TrainConfig(method="failmaker", seed=0, restarts=2, **TINY), tmp_path / "run", 64)
 
     shutil.rmtree(tmp_path / "run-r1")  # as if its background process had died with the run
     summary = Trainer.resume(tmp_path / "run", progress=False).train()
