@@ -5,6 +5,7 @@ another before it (`--workers 1`) or beside it in background processes (`--worke
 
     python benchmarks/bench_grid.py                 # particle N=3 and driving N=2, 600 / 200 episodes
     python benchmarks/bench_grid.py --quick         # tiny sizes (the test suite runs it)
+    python benchmarks/bench_grid.py --restarts-only # only the run with restarts
 
 Run it on an otherwise idle machine: it uses every core it is given.
 """
@@ -80,12 +81,13 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--precision", default="auto")
+    ap.add_argument("--restarts-only", action="store_true")
     args = ap.parse_args()
     cores = min(2, os.cpu_count() or 1)
     cases = [("particle", 3, 64 if args.quick else 600), ("driving", 2, 32 if args.quick else 200)]
     print(f"# {dt.datetime.now().isoformat(timespec='seconds')}  {os.cpu_count()} cores, precision {args.precision}"
           f"{'  (--quick: tiny sizes, figures meaningless)' if args.quick else ''}")
-    for world, n, eps in cases:
+    for world, n, eps in [] if args.restarts_only else cases:
         r = pair(world, n, eps, args.precision, cores)
         print(f"{world} N={n}, 2 trainings of {eps} episodes: {cores} at once with 1 thread each "
               f"{r['parallel_1_thread']:.1f} s | one at a time with {cores} threads {r['serial_n_threads']:.1f} s | "
