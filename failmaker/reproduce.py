@@ -46,13 +46,14 @@ def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], t
     import torch
 
     from failmaker.evaluate import evaluate, saved_evaluation
+    from failmaker.restarts import adoptable
     from failmaker.run_folder import check_same_config
     from failmaker.train import finish_run
 
     torch.set_num_threads(1)  # one core per worker
     out = Path(runs_dir) / cell.folder(world)
     cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
-    if (out / "config.json").exists():
+    if (out / "config.json").exists() and not adoptable(out, cfg):
         check_same_config(out, cfg)
         saved = saved_evaluation(out, test_episodes)
         if saved is not None and (out / "checkpoints" / "final.pt").exists():

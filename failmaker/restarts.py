@@ -7,10 +7,15 @@ runs one seed; so a run with restarts R trains restarts 1 .. R-1 first, then its
 delivers the policy that scores best on the validation episodes, which every restart shares
 (they are drawn from the seed alone). Each restart is a plain run: it can be evaluated,
 resumed or reused like any other.
+
+A finished run of the same configuration with restarts 1 trained exactly what restart 0 trains,
+so a grid or warm start that asks for restarts R > 1 adopts it (`adopt_one_run`) instead of
+training it again: its restarts are trained and the best of all is delivered in place.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from failmaker.config import TrainConfig
@@ -97,6 +102,60 @@ def finish_restarts(pool, cfg: TrainConfig, out: Path, progress: bool = True) ->
         finally:
             pool.shutdown(cancel_futures=True)
     train_restarts(cfg, out, progress)
+
+
+BEFORE_RESTARTS = "before-restarts"  # where an adopted run's evaluations of its own policy go
+
+
+def adoptable(out: Path, cfg: TrainConfig) -> bool:
+    """Does `out` hold a finished run of cfg but for restarts 1 (or an adoption cut short)?"""
+    from failmaker.run_folder import config_differences
+
+    if cfg.restarts <= 1 or not (out / "checkpoints" / "final.pt").is_file() or \
+            not (out / "checkpoints" / "latest.pt").is_file():
+        return False
+    have = TrainConfig.from_run(out)
+    return have.restarts == 1 and config_differences(have, cfg) == ["restarts"]
+
+
+def adopt_one_run(cfg: TrainConfig, out: Path, progress: bool = True, workers: int = 1) -> dict:
+    """Make the finished one-run folder `out` (adoptable) restart 0 of cfg: train or reuse its
+    restarts, deliver the best of all on the shared validation episodes (the run's own policy is
+    latest.pt's `selected`, as it was delivered), and rewrite final.pt, train_summary.json and,
+    last, config.json. Evaluations, scenarios and the catalog of the run's own policy move to
+    <out>/before-restarts/ when another restart is delivered. Returns the summary's new entries."""
+    import shutil
+
+    from failmaker.io import load_checkpoint, read_json, save_checkpoint, write_json
+    from failmaker.train import Trainer
+
+    out = Path(out)
+    latest = load_checkpoint(out / "checkpoints" / "latest.pt")
+    if not isinstance(latest.get("selected"), dict):
+        raise CheckpointError(f"{out}: latest.pt holds no validated policy to deliver; train the run again")
+    if progress:
+        from tqdm import tqdm
+
+        tqdm.write(f"restarts: {out} is a finished run of this config with restarts 1; adopting it as restart 0")
+    finish_restarts(train_restarts(cfg, out, progress, workers), cfg, out, progress)
+    t = Trainer(cfg, out, progress=False)  # (writes nothing: only its agent and validation episodes are used)
+    t.selected, t.episode = latest["selected"], int(latest["episode"])
+    entries = t.deliver_best_restart()
+    if entries["selected_restart"] != 0:
+        for name in ("eval", "scenarios", "catalog.json"):
+            if (out / name).exists():
+                (out / BEFORE_RESTARTS).mkdir(exist_ok=True)
+                shutil.move(str(out / name), str(out / BEFORE_RESTARTS / name))
+    final = load_checkpoint(out / "checkpoints" / "final.pt")
+    stamp = json.dumps(cfg.to_dict(), sort_keys=True)
+    save_checkpoint(out / "checkpoints" / "final.pt",
+                    {**final, "maddpg": t.agent.state_dict(), "selected": t.selected, "config": stamp})
+    save_checkpoint(out / "checkpoints" / "latest.pt", {**latest, "config": stamp})
+    summary_path = out / "train_summary.json"
+    write_json(summary_path, {**(read_json(summary_path) if summary_path.is_file() else {}), **entries})
+    meta = read_json(out / "config.json", "run config")
+    write_json(out / "config.json", {**meta, "train": cfg.to_dict(), "config_hash": cfg.digest()})
+    return entries
 
 
 def restart_policies(cfg: TrainConfig, out: Path) -> list[tuple[int, dict, dict]]:

@@ -345,9 +345,15 @@ class Trainer(RunFolder):
 
 def finish_run(cfg: TrainConfig, out: Path, progress: bool = True, workers: int = 1) -> None:
     """Make `out` a finished run of cfg: train it, go on from its last checkpoint if it was killed,
-    or keep it if it is finished (a run of another config there: ConfigError, nothing overwritten)."""
+    keep it if it is finished, or adopt a finished run of cfg with restarts 1 as its restart 0
+    (a run of another config there: ConfigError, nothing overwritten)."""
     out = Path(out)
     if (out / "config.json").exists():
+        from failmaker.restarts import adoptable, adopt_one_run
+
+        if adoptable(out, cfg):  # a finished one-run folder of cfg: restart 0 of it
+            adopt_one_run(cfg, out, progress, workers)
+            return
         check_same_config(out, cfg)
     if (out / "checkpoints" / "final.pt").exists():
         return

@@ -189,3 +189,47 @@ def test_a_resumed_run_trains_the_restarts_it_lost(tmp_path):
     summary = Trainer.resume(tmp_path / "run", progress=False).train()
     assert (tmp_path / "run-r1" / "checkpoints" / "final.pt").exists()
     assert [n for n, _ in summary["restarts"]] == ["run", "run-r1"]
+
+
+@pytest.mark.parametrize("seed", [1, 3])  # (with the score below seed 3 delivers a restart, seed 1 itself)
+def test_a_finished_one_run_folder_is_adopted_as_restart_0_as_if_trained_with_restarts(tmp_path, monkeypatch, seed):
+    from failmaker.evaluate import eval_path, evaluate
+    from failmaker.train import finish_run
+
+    monkeypatch.setattr(Trainer, "validation_score",
+                        lambda self: float(sum(p.detach().sum() for p in self.agent.actors.parameters())))
+    want = TrainConfig(method="failmaker", seed=seed, restarts=3, **TINY)
+    direct = Trainer(want, tmp_path / "a" / "run", progress=False).train()
+    one = tmp_path / "b" / "run"
+    Trainer(TrainConfig(method="failmaker", seed=seed, restarts=1, **TINY), one, progress=False).train()
+    evaluate(one, 8)
+    curve = (one / "curve.csv").read_text()
+    with pytest.raises(ConfigError, match="another configuration"):  # another knob than restarts: refused
+        finish_run(TrainConfig(method="failmaker", seed=seed, restarts=3, **{**TINY, "lr": 0.02}), one, False)
+    finish_run(want, one, progress=False)
+    summary = json.loads((one / "train_summary.json").read_text())
+    assert summary["restarts"] == direct["restarts"] and summary["selected_restart"] == direct["selected_restart"]
+    assert TrainConfig.from_run(one).restarts == 3 and (one / "curve.csv").read_text() == curve
+    for name in ("run", "run-r1", "run-r2"):
+        assert same(actors(tmp_path / "a" / name), actors(tmp_path / "b" / name))
+    moved = direct["selected_restart"] != 0  # the own policy's evaluation describes it no more
+    assert eval_path(one, 8).exists() != moved and (one / "before-restarts" / "eval").exists() == moved
+    assert (seed == 3) == moved
+    resumed = Trainer.resume(one, progress=False)  # latest.pt agrees with config.json
+    assert resumed.episode == TINY["episodes"]
+    finish_run(want, one, progress=False)  # now a finished run of want: kept as it is
+    assert json.loads((one / "train_summary.json").read_text()) == summary
+
+
+def test_a_grid_adopts_a_one_run_cell_and_tests_what_it_delivers(tmp_path, monkeypatch):
+    from failmaker.reproduce import run_cell
+
+    monkeypatch.setattr(Trainer, "validation_score",  # seed 3: a restart wins
+                        lambda self: float(sum(p.detach().sum() for p in self.agent.actors.parameters())))
+    first = run_cell("particle", Cell("failmaker", 1, 3), str(tmp_path), {**TINY, "restarts": 1}, 8)
+    again = run_cell("particle", Cell("failmaker", 1, 3), str(tmp_path), {**TINY, "restarts": 2}, 8)
+    run = tmp_path / "particle-failmaker-n1-s3"
+    assert not again.get("reused") and TrainConfig.from_run(run).restarts == 2
+    assert json.loads((run / "train_summary.json").read_text())["selected_restart"] == 1
+    assert json.loads((run / "before-restarts" / "eval" / "episodes8-seed2019.json").read_text()) == first
+    assert same(actors(run), actors(tmp_path / "particle-failmaker-n1-s3-r1"))
