@@ -39,6 +39,8 @@ def train_restarts(cfg: TrainConfig, out: Path | None, progress: bool = True, wo
     With workers >= 2 they train in up to workers - 1 background processes while the caller trains
     restart 0 (the same runs: each has its own streams and folder); returns that pool, for
     `finish_restarts`, or None when they were trained here, one after another."""
+    import multiprocessing
+
     from failmaker.run_folder import check_same_config
     from failmaker.train import finish_run
 
@@ -52,8 +54,6 @@ def train_restarts(cfg: TrainConfig, out: Path | None, progress: bool = True, wo
             check_same_config(path, restart_config(cfg, k))
         if not (path / "checkpoints" / "final.pt").exists():
             todo.append(k)
-    import multiprocessing
-
     if workers >= 2 and todo and not multiprocessing.current_process().daemon:  # (a daemon may not have children)
         from concurrent.futures import ProcessPoolExecutor
 
