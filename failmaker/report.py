@@ -42,7 +42,9 @@ def _curve_png(run: Path, n: int) -> bytes:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    with (run / "curve.csv").open() as fh:
+    from failmaker.restarts import delivered_run
+
+    with (delivered_run(run) / "curve.csv").open() as fh:  # the delivered policy's training (a restart's, if chosen)
         rows = list(csv.DictReader(fh))
     ep = [int(r["episode"]) for r in rows]
     fig, ax = plt.subplots(figsize=(6.4, 3.2), dpi=110)

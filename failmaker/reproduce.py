@@ -267,6 +267,8 @@ def figure3(runs_dir: Path, world: str, methods: list[str], seeds: list[int], np
 
     import matplotlib
 
+    from failmaker.restarts import delivered_run
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -274,7 +276,7 @@ def figure3(runs_dir: Path, world: str, methods: list[str], seeds: list[int], np
     for m in methods:
         curves = []
         for s in seeds:
-            path = runs_dir / Cell(m, npcs, s).folder(world) / "curve.csv"
+            path = delivered_run(runs_dir / Cell(m, npcs, s).folder(world)) / "curve.csv"  # a restart's, if chosen
             if path.exists():
                 with path.open() as fh:
                     curves.append([float(r["player_fail_rate_100"]) for r in csv.DictReader(fh)])

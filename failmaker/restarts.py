@@ -104,6 +104,18 @@ def finish_restarts(pool, cfg: TrainConfig, out: Path, progress: bool = True) ->
     train_restarts(cfg, out, progress)
 
 
+def delivered_run(run: Path) -> Path:
+    """The folder whose training made the policy `run` delivers: restart k's when the run chose it
+    (train_summary.json `selected_restart`), else the run itself (its curve.csv is that run's)."""
+    from failmaker.io import read_json
+
+    run = Path(run)
+    f = run / "train_summary.json"
+    k = read_json(f, "train summary").get("selected_restart") if f.is_file() else None
+    chosen = restart_path(run, k) if isinstance(k, int) and k > 0 else run
+    return chosen if chosen.is_dir() else run
+
+
 BEFORE_RESTARTS = "before-restarts"  # where an adopted run's evaluations of its own policy go
 
 

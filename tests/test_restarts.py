@@ -8,7 +8,7 @@ import torch
 from failmaker.config import TrainConfig
 from failmaker.errors import ConfigError
 from failmaker.reproduce import Cell, job_graph, sweep
-from failmaker.restarts import restart_config
+from failmaker.restarts import delivered_run, restart_config
 from failmaker.train import Trainer
 from failmaker.warm_start import source_config
 
@@ -54,6 +54,7 @@ def test_a_run_with_restarts_delivers_the_best_of_them_on_the_shared_validation_
     assert summary["selected_score"] == max(scores) and k == scores.index(max(scores))  # ties: the lower restart
     if k:
         assert same(actors(out), actors(tmp_path / f"run-r{k}"))
+    assert delivered_run(out) == (tmp_path / f"run-r{k}" if k else out)
 
 
 def test_the_delivered_policy_is_the_best_scoring_restart_s(tmp_path, monkeypatch):
@@ -66,6 +67,7 @@ def test_the_delivered_policy_is_the_best_scoring_restart_s(tmp_path, monkeypatc
     k = scores.index(max(scores))
     assert summary["selected_restart"] == k != 0 and len(set(scores)) == 3  # (seed 3: a restart wins)
     assert same(actors(out), actors(tmp_path / f"run-r{k}"))
+    assert delivered_run(out) == tmp_path / f"run-r{k}"  # whose curve.csv the figures draw
     assert not same(actors(out), torch.load(out / "checkpoints" / "latest.pt", weights_only=True)["selected"]
                         ["maddpg"]["actors"])
 
