@@ -200,7 +200,7 @@ def cell(root: Path, variant: str, world: str, method: str, n: int, seeds: list[
             run = Path(f"runs/reproduce-{world}") / name
         if variant == "paper" and method == "failmaker" and not run.is_dir():  # the same runs as the precision table's bf16
             run = Path("runs/precision") / f"{world}-n{n}-bf16" / "runs" / name
-        ev = saved_evaluation(run, 1000) if (run / "config.json").is_file() else None
+        ev = saved_evaluation(run, 1000)  # (None: no evaluation there)
         if ev is not None:  # a row averages the seeds it has; its last column names them
             out.append(ev)
     return out or None

@@ -47,7 +47,7 @@ def best_restart(e: dict, restarts: int) -> tuple[dict | None, str]:
     found = []
     for k in range(restarts):
         folder = restart_path(run, k) if k else run
-        summary, ev = folder / "train_summary.json", saved_evaluation(folder, 1000) if (folder / "config.json").is_file() else None
+        summary, ev = folder / "train_summary.json", saved_evaluation(folder, 1000)
         if not summary.is_file() or ev is None:
             return None, f"{folder.name} missing"
         found.append((read_json(summary)["selected_score"], ev))
@@ -89,7 +89,7 @@ def evaluations(root: Path, world: str, method: str, n: int, seeds: list[int]) -
         by_seed = {e["seed"]: e for e in (cell or {}).get("per_seed", [])}
         return [by_seed.get(s) for s in seeds]
     folders = [root / f"{world}-{method}-n{n}-s{s}" for s in seeds]
-    return [saved_evaluation(f, 1000) if (f / "config.json").is_file() else None for f in folders]
+    return [saved_evaluation(f, 1000) for f in folders]
 
 
 def main() -> None:
