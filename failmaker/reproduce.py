@@ -46,19 +46,17 @@ def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], t
     import torch
 
     from failmaker.evaluate import evaluate, saved_evaluation
-    from failmaker.restarts import adoptable
-    from failmaker.run_folder import check_same_config
-    from failmaker.train import finish_run
+    from failmaker.train import finish_run, run_state
 
     torch.set_num_threads(1)  # one core per worker
     out = Path(runs_dir) / cell.folder(world)
     cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
-    if (out / "config.json").exists() and not adoptable(out, cfg):
-        check_same_config(out, cfg)
+    state = run_state(cfg, out)
+    if state == "finished":
         saved = saved_evaluation(out, test_episodes)
-        if saved is not None and (out / "checkpoints" / "final.pt").exists():
+        if saved is not None:
             return {**saved, "reused": True}
-    finish_run(cfg, out, progress=False)
+    finish_run(cfg, out, progress=False, state=state)
     return evaluate(out, test_episodes, scenarios=False)
 
 

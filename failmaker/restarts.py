@@ -59,20 +59,14 @@ def train_restarts(cfg: TrainConfig, out: Path | None, progress: bool = True, wo
 
         import torch
 
-        if progress:
-            from tqdm import tqdm
-
-            tqdm.write(f"restarts: training {', '.join(restart_path(out, k).name for k in todo)} in "
-                       f"{min(workers - 1, len(todo))} background process(es) beside this run")
+        _say(f"restarts: training {', '.join(restart_path(out, k).name for k in todo)} in "
+             f"{min(workers - 1, len(todo))} background process(es) beside this run", progress)
         pool = ProcessPoolExecutor(min(workers - 1, len(todo)), mp_context=multiprocessing.get_context("spawn"))
         pool.futures = [pool.submit(_train_one, restart_config(cfg, k), restart_path(out, k), torch.get_num_threads())
                         for k in todo]
         return pool
     for k in todo:
-        if progress:
-            from tqdm import tqdm
-
-            tqdm.write(f"restarts: first restart {k} of {cfg.restarts - 1}, {restart_path(out, k)}")
+        _say(f"restarts: first restart {k} of {cfg.restarts - 1}, {restart_path(out, k)}", progress)
         finish_run(restart_config(cfg, k), restart_path(out, k), progress)
     return None
 
@@ -87,21 +81,26 @@ def _train_one(cfg: TrainConfig, out: Path, threads: int) -> None:
     finish_run(cfg, out, progress=False)
 
 
-def finish_restarts(pool, cfg: TrainConfig, out: Path, progress: bool = True) -> None:
-    """Wait for the background restarts (their errors are raised here), then train or resume any
-    restart still unfinished (a resumed run's: its earlier processes are gone)."""
-    if pool is not None:
-        try:
-            if progress:
-                from tqdm import tqdm
+def finish_restarts(pool, progress: bool = True) -> None:
+    """Wait for train_restarts' background restarts (their errors are raised here); None: nothing
+    to wait for (they were trained before this run, or were finished already)."""
+    if pool is None:
+        return
+    try:
+        if not all(f.done() for f in pool.futures):
+            _say("restarts: waiting for the background restarts", progress)
+        for f in pool.futures:
+            f.result()
+    finally:
+        pool.shutdown(cancel_futures=True)
 
-                if not all(f.done() for f in pool.futures):
-                    tqdm.write("restarts: waiting for the background restarts")
-            for f in pool.futures:
-                f.result()
-        finally:
-            pool.shutdown(cancel_futures=True)
-    train_restarts(cfg, out, progress)
+
+def _say(msg: str, progress: bool) -> None:
+    """A line beside the progress bars (tqdm.write keeps them intact)."""
+    if progress:
+        from tqdm import tqdm
+
+        tqdm.write(msg)
 
 
 def delivered_run(run: Path) -> Path:
@@ -145,11 +144,8 @@ def adopt_one_run(cfg: TrainConfig, out: Path, progress: bool = True, workers: i
     latest = load_checkpoint(out / "checkpoints" / "latest.pt")
     if not isinstance(latest.get("selected"), dict):
         raise CheckpointError(f"{out}: latest.pt holds no validated policy to deliver; train the run again")
-    if progress:
-        from tqdm import tqdm
-
-        tqdm.write(f"restarts: {out} is a finished run of this config with restarts 1; adopting it as restart 0")
-    finish_restarts(train_restarts(cfg, out, progress, workers), cfg, out, progress)
+    _say(f"restarts: {out} is a finished run of this config with restarts 1; adopting it as restart 0", progress)
+    finish_restarts(train_restarts(cfg, out, progress, workers), progress)
     t = Trainer(cfg, out, progress=False)  # (writes nothing: only its agent and validation episodes are used)
     t.selected, t.episode = latest["selected"], int(latest["episode"])
     entries = t.deliver_best_restart()

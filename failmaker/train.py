@@ -288,7 +288,7 @@ class Trainer(RunFolder):
         if cfg.restarts > 1:
             from failmaker.restarts import finish_restarts
 
-            finish_restarts(pool, cfg, self.out, self.progress)
+            finish_restarts(pool, self.progress)
             summary.update(self.deliver_best_restart())
         if self.out is not None:
             self.save("final.pt", wall)
@@ -343,23 +343,35 @@ class Trainer(RunFolder):
             return float(100.0 * (ep.natural_failed.mean() - self.cfg.select_npc_penalty * npc_failed))
         return float((ep.r_hat * ep.active[:, :, None]).sum(axis=1).mean())  # Good Agent: r_hat summed
 
-def finish_run(cfg: TrainConfig, out: Path, progress: bool = True, workers: int = 1) -> None:
-    """Make `out` a finished run of cfg: train it, go on from its last checkpoint if it was killed,
-    keep it if it is finished, or adopt a finished run of cfg with restarts 1 as its restart 0
-    (a run of another config there: ConfigError, nothing overwritten)."""
+
+def run_state(cfg: TrainConfig, out: Path) -> str:
+    """What `out` holds for cfg: "new" (no run), "unfinished", "finished", or "adopt" (a finished run
+    of cfg but for restarts 1, which becomes its restart 0). A run of another config: ConfigError."""
     out = Path(out)
     if (out / "config.json").exists():
-        from failmaker.restarts import adoptable, adopt_one_run
+        from failmaker.restarts import adoptable
 
-        if adoptable(out, cfg):  # a finished one-run folder of cfg: restart 0 of it
-            adopt_one_run(cfg, out, progress, workers)
-            return
+        if adoptable(out, cfg):
+            return "adopt"
         check_same_config(out, cfg)
-    if (out / "checkpoints" / "final.pt").exists():
-        return
-    trainer = Trainer.resume(out, progress, workers) if (out / "config.json").exists() else \
-        Trainer(cfg, out, progress, workers)
-    trainer.train()
+        return "finished" if (out / "checkpoints" / "final.pt").exists() else "unfinished"
+    return "finished" if (out / "checkpoints" / "final.pt").exists() else "new"  # (a final.pt is never overwritten)
+
+
+def finish_run(cfg: TrainConfig, out: Path, progress: bool = True, workers: int = 1, state: str | None = None) -> None:
+    """Make `out` a finished run of cfg: train it, go on from its last checkpoint if it was killed,
+    keep it if it is finished, or adopt a finished run of cfg with restarts 1 as its restart 0
+    (a run of another config there: ConfigError, nothing overwritten). `state`: run_state's answer,
+    where the caller has it."""
+    out = Path(out)
+    state = state or run_state(cfg, out)
+    if state == "adopt":
+        from failmaker.restarts import adopt_one_run
+
+        adopt_one_run(cfg, out, progress, workers)
+    elif state != "finished":
+        trainer = Trainer.resume(out, progress, workers) if state == "unfinished" else Trainer(cfg, out, progress, workers)
+        trainer.train()
 
 
 def train(cfg: TrainConfig, out: Path | None = None, progress: bool = True) -> Trainer:
