@@ -9,7 +9,8 @@ from typing import Any, List, Optional
 
 import typer
 
-from failmaker.config import METHODS, TrainConfig, preset as get_preset
+from failmaker.config import TrainConfig, preset as get_preset
+from failmaker.methods import METHODS
 from failmaker.cli_options import config_value, expand_multi_values, parse_key_values, with_config_options
 from failmaker.errors import ConfigError, FailMakerError
 

@@ -2,42 +2,14 @@
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import json
-import numbers
-import types
-import typing
-from dataclasses import MISSING, asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 from failmaker.errors import ConfigError
-
-
-@dataclass(frozen=True)
-class Method:
-    """Which of the paper's ideas a method uses (Table 1 rows)."""
-
-    personal: bool  # r_hat in the reward
-    adversarial: bool  # alpha * r_bar in the reward
-    advra: bool  # AdvRA spreads r_bar over steps (else 1 at the failure step)
-    ci: bool  # CI picks contributors (else every NPC is a class-1 contributor)
-    psrbp: bool  # D+/D- partition (else one buffer)
-
-
-METHODS: dict[str, Method] = {
-    "good": Method(personal=True, adversarial=False, advra=False, ci=False, psrbp=False),
-    "attacker": Method(personal=False, adversarial=True, advra=False, ci=False, psrbp=False),
-    "p-adv": Method(personal=True, adversarial=True, advra=False, ci=False, psrbp=False),
-    "p-adv-advra": Method(personal=True, adversarial=True, advra=True, ci=False, psrbp=False),
-    "p-adv-advra-ci": Method(personal=True, adversarial=True, advra=True, ci=True, psrbp=False),
-    "p-adv-psrbp": Method(personal=True, adversarial=True, advra=False, ci=False, psrbp=True),
-    "failmaker": Method(personal=True, adversarial=True, advra=True, ci=True, psrbp=True),
-}
-METHOD_LABELS = {
-    "good": "Good Agent", "attacker": "Attacker", "p-adv": "P-Adv", "p-adv-advra": "P-Adv_AdvRA",
-    "p-adv-advra-ci": "P-Adv_AdvRA_CI", "p-adv-psrbp": "P-Adv_PS-RBP", "failmaker": "FailMaker-AdvRL",
-}
+from failmaker.knobs import AT_LEAST_1, NON_NEGATIVE, POSITIVE, UNIT, Range, check_number, field_type, knob
+from failmaker.methods import METHODS, Method
 
 
 # A world's training defaults (episodes, network sizes, knobs whose TrainConfig default is None)
@@ -87,63 +59,6 @@ def preset(name: str, world: str = "particle") -> dict[str, Any]:
     if unknown:
         raise ConfigError(f"world {world!r}: paper_train names no training option: {', '.join(unknown)}")
     return {**PRESETS[name]["train"], **spec.paper_train, "world_config": dict(spec.paper_options)}
-
-
-@dataclass(frozen=True)
-class Range:
-    """The valid values of a numeric TrainConfig field (of each entry, for a list field)."""
-
-    lo: float | None = None
-    hi: float | None = None
-    lo_open: bool = False  # lo itself is not valid
-    hi_open: bool = False
-
-    def __contains__(self, v: float) -> bool:  # written so that NaN is outside
-        return ((self.lo is None or (v > self.lo if self.lo_open else v >= self.lo))
-                and (self.hi is None or (v < self.hi if self.hi_open else v <= self.hi)))
-
-    def __str__(self) -> str:
-        if self.hi is None:
-            return f"{'>' if self.lo_open else '>='} {self.lo:g}"
-        return f"in {'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}{')' if self.hi_open else ']'}"
-
-
-POSITIVE, NON_NEGATIVE, AT_LEAST_1, UNIT = Range(0, lo_open=True), Range(0), Range(1), Range(0, 1)
-
-
-def knob(default: Any = MISSING, *, help: str, range: Range | None = None, choices: tuple[str, ...] | None = None,
-         flag: bool = True, **kw: Any) -> Any:
-    """A TrainConfig field with its help text (the `train` flag's, generated from it), the valid range
-    of a numeric field, the valid values of a string field; flag=False: no `train` flag of its own."""
-    return field(default=default, metadata={"help": help, "range": range, "choices": choices, "flag": flag}, **kw)
-
-
-@functools.lru_cache(maxsize=None)
-def knob_type(name: str) -> tuple[type, str]:
-    """A TrainConfig field's value type (int, float, str, bool, dict) and shape: "one" (one value),
-    "many" (a tuple of them: hidden) or "one-or-many" (one value or a list: noise_sigma)."""
-    hint = typing.get_type_hints(TrainConfig)[name]
-    union = typing.get_origin(hint) in (typing.Union, types.UnionType)
-    options = [t for t in (typing.get_args(hint) if union else (hint,)) if t is not type(None)]
-    if typing.get_origin(options[0]) is dict:
-        return dict, "one"
-    one = [t for t in options if typing.get_origin(t) is None]
-    many = [typing.get_args(t)[0] for t in options if typing.get_origin(t) in (list, tuple)]
-    return (one or many)[0], "one" if not many else "many" if not one else "one-or-many"
-
-
-def _check_knob(name: str, value: Any, rng: Range) -> None:
-    """ConfigError unless the numeric field `name` holds a number in rng (a list field: one or more)."""
-    kind, shape = knob_type(name)
-    number = numbers.Integral if kind is int else numbers.Real
-    listed = isinstance(value, (list, tuple))
-    values = list(value) if listed else [value]
-    if (shape == "one" and listed) or (shape == "many" and not listed) or not values or not all(
-            isinstance(v, number) and not isinstance(v, bool) and v in rng for v in values):
-        one, some = ("an integer", "integers") if kind is int else ("a number", "numbers")
-        want = {"one": f"{one} {rng}", "many": f"one or more {some} {rng}",
-                "one-or-many": f"{one} {rng} or a list of such {some}"}[shape]
-        raise ConfigError(f"{name} must be {want}, got {value!r}")
 
 
 _THE_WORLDS = "(default: the world's; paper: {})"
@@ -342,8 +257,8 @@ class TrainConfig:
             if choices is not None and value not in choices:
                 raise ConfigError(f"unknown {f.name} {value!r}; choose one of {', '.join(choices)}")
             if rng is not None:
-                _check_knob(f.name, value, rng)
-                if knob_type(f.name)[0] is float:  # 1 and 1.0 of a float knob: one value, one config hash
+                check_number(TrainConfig, f.name, value, rng)
+                if field_type(TrainConfig, f.name)[0] is float:  # 1 and 1.0 of a float knob: one value, one config hash
                     setattr(self, f.name, [float(v) for v in value] if isinstance(value, (list, tuple))
                             else float(value))
         if self.K > self.npcs:
@@ -446,3 +361,8 @@ class TrainConfig:
         if not self.restart:
             return self.seed
         return int(np.random.SeedSequence([self.seed, self.restart]).generate_state(1, np.uint64)[0] >> 1)
+
+
+def knob_type(name: str) -> tuple[type, str]:
+    """A TrainConfig field's value type and shape (knobs.field_type)."""
+    return field_type(TrainConfig, name)

@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from failmaker.config import METHOD_LABELS, METHODS, WARM_KNOBS, WARM_N1, TrainConfig
+from failmaker.config import WARM_KNOBS, WARM_N1, TrainConfig
+from failmaker.methods import METHOD_LABELS, METHODS
 from failmaker.errors import ConfigError
 from failmaker.io import read_json, write_bytes, write_json, write_text
 from failmaker.job_backends import PoolJobs, RayJobs, SerialJobs

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from failmaker.config import METHOD_LABELS
+from failmaker.methods import METHOD_LABELS
 from failmaker.evaluate import saved_evaluation
 from failmaker.io import read_json
 from failmaker.restarts import restart_path

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from failmaker.config import METHODS, TrainConfig
+from failmaker.config import TrainConfig
+from failmaker.methods import METHODS
 from failmaker.errors import CheckpointError, ConfigError
 from failmaker.evaluate import Run, evaluate, run_test_episodes
 from failmaker.train import Trainer, train
