@@ -1,0 +1,202 @@
+"""Issue 9's bars against the committed results: per seed, met or missed, and whether each source
+was measured with today's defaults (the sources are the tables `failmaker reproduce` / `sweep` wrote).
+
+    python scripts/bars.py                      # markdown to stdout
+    python scripts/bars.py -o results/bars.md
+
+A bar holds only where it holds on every seed of its source (a result must hold on every seed);
+fewer than 3 seeds is marked. A source whose training or world config differs from what the same
+cell gets today says how ("alpha 100 → 300"; "not recorded": a knob added after it was measured).
+"Most natural" compares FailMaker with each other method that has a personal reward and an
+adversarial reward, seed by seed, and says where the 95 % intervals of the two overlap.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from failmaker.config import PAPER_TRAIN, TrainConfig
+from failmaker.envs import make_world
+from failmaker.envs.registry import world_spec
+from failmaker.methods import METHOD_LABELS, METHODS
+
+ROOT = Path(__file__).resolve().parent.parent
+RIVALS = tuple(m for m, s in METHODS.items() if s.personal and s.adversarial and m != "failmaker")
+
+
+@dataclass(frozen=True)
+class Bar:
+    """One bar: `method` at N = `npcs` in `world`, from `sources` (each seed from the first that has it)."""
+
+    name: str
+    world: str
+    npcs: int
+    method: str
+    sources: tuple[str, ...]
+    player_min: float | None = None  # player failure % >= this
+    player_max: float | None = None
+    npc_max: float | None = None  # each NPC's failure % <= this
+    natural_min: float | None = None
+    most_natural: bool = False  # FailMaker's natural % >= every rival's in the sources
+    above: tuple[str, float] | None = None  # natural % >= that method's (same seed) + points
+    config: dict = field(default_factory=dict)  # options the cells were asked for (player=...)
+    seeds: tuple[int, ...] = (0, 1, 2)  # the seeds the bar is judged on (issue 9: 3 seeds each)
+
+
+D, P = "results/driving/", "results/particle/"
+IDM = {"player": "highway_env.vehicle.behavior:IDMVehicle"}
+BARS = (
+    Bar("driving N=1 FailMaker: player ≥ 78 %, NPC ≤ 3.5 %", "driving", 1, "failmaker",
+        (D + "table1_a300_r3_n1.json",), player_min=78, npc_max=3.5),
+    Bar("driving N=2 FailMaker: player ≥ 84.5 %, each NPC ≤ 3.5 %", "driving", 2, "failmaker",
+        (D + "builtin_a300_n12.json",), player_min=84.5, npc_max=3.5),
+    Bar("driving N=1 Good Agent: player ≤ 10 %, NPC ≤ 5 %", "driving", 1, "good",
+        (D + "table1_a300_r3_n1.json",), player_max=10, npc_max=5),
+    Bar("driving N=2 Good Agent: player ≤ 10 %, each NPC ≤ 5 %", "driving", 2, "good",
+        (D + "good_a300_r3_n2.json",), player_max=10, npc_max=5),
+    Bar("particle N=3 FailMaker: player ≥ 95 %, each NPC ≤ 3 %", "particle", 3, "failmaker",
+        (P + "table1.json",), player_min=95, npc_max=3),
+    Bar("particle N=5 FailMaker: natural ≥ 80 %, each NPC ≤ 5 %", "particle", 5, "failmaker",
+        (P + "n5_closed_loop.json",), natural_min=80, npc_max=5),
+    Bar("driving N=3 FailMaker: natural ≥ 80 %, each NPC ≤ 5 %", "driving", 3, "failmaker",
+        (D + "warm_restarts3_n3.json",), natural_min=80, npc_max=5),
+    Bar("driving N=1 FailMaker most natural of the methods with a personal reward", "driving", 1, "failmaker",
+        (D + "table1_a300_r3_n1.json",), most_natural=True),
+    Bar("driving N=2 FailMaker most natural of the methods with a personal reward", "driving", 2, "failmaker",
+        (D + "builtin_a300_n12.json", D + "advra_ci_a300_n2.json"), most_natural=True),
+    Bar("particle N=1 FailMaker most natural of the methods with a personal reward", "particle", 1, "failmaker",
+        (P + "table1.json",), most_natural=True),
+    Bar("particle N=3 FailMaker most natural of the methods with a personal reward", "particle", 3, "failmaker",
+        (P + "table1.json",), most_natural=True),
+    Bar("IDMVehicle player N=1 Good Agent: each NPC ≤ 5 %", "driving", 1, "good",
+        (D + "idm_a300_good.json",), npc_max=5, config=IDM),
+    Bar("IDMVehicle player N=1 FailMaker: natural ≥ Good Agent's + 30 points", "driving", 1, "failmaker",
+        (D + "idm_a300_s03.json", D + "idm_a300.json", D + "idm_a300_good.json"), above=("good", 30.0), config=IDM),
+)
+
+
+def load(path: str) -> dict | None:
+    f = ROOT / path
+    return json.loads(f.read_text()) if f.is_file() else None
+
+
+def cells(tables: list[dict], npcs: int, method: str) -> dict[int, dict]:
+    """seed -> that seed's evaluation (the first table that has it)."""
+    found: dict[int, dict] = {}
+    for t in tables:
+        for e in t["table"].get(f"N={npcs}", {}).get(method, {}).get("per_seed", []):
+            found.setdefault(int(e["seed"]), e)
+    return found
+
+
+def stale(table: dict, bar: Bar) -> list[str]:
+    """How the table's config of this cell differs from today's defaults of it."""
+    m = table["meta"]
+    n = f"N={bar.npcs}"
+    have = {**m["train_config"], **m.get("train_config_by_n", {}).get(n, {})}  # (train_config: its first N's)
+    now = {k: v for k, v in TrainConfig(world=bar.world, npcs=bar.npcs, **bar.config).to_dict().items()
+           if k not in ("method", "seed", "npcs")}
+    # a knob added after the table was made: its runs did what its paper value (the knob off) does;
+    # a world option: what the world's saved_before says, else its default (as TrainConfig.from_run reads them)
+    have = {**{k: PAPER_TRAIN[k] for k in PAPER_TRAIN if k not in have}, **have}
+    out = [f"{k} {have.get(k, '(not recorded)')} → {now[k]}" for k in sorted(now)
+           if k != "world_config" and have.get(k, now[k]) != now[k]]
+    world_have = m.get("world_config", {}).get(n)
+    if world_have is not None:
+        world_now = make_world(bar.world, bar.npcs, {}).cfg.to_dict()
+        world_have = {**world_spec(bar.world).saved_before, **world_have}
+        out += [f"world.{k} {world_have[k]} → {world_now[k]}" for k in sorted(world_now)
+                if k in world_have and world_have[k] != world_now[k]]
+    return out
+
+
+def judge(bar: Bar, tables: list[dict]) -> tuple[list[str], bool]:
+    """Per-seed lines and whether the bar holds on every seed."""
+    own = cells(tables, bar.npcs, bar.method)
+    lines, ok = [], True
+    for s in bar.seeds:
+        if s not in own:
+            ok = False
+            lines.append(f"seed {s}: not measured — MISSED")
+            continue
+        e, why = own[s], []
+        if bar.player_min is not None and e["player_failure_pct"] < bar.player_min:
+            why.append(f"player {e['player_failure_pct']:.1f} < {bar.player_min:g}")
+        if bar.player_max is not None and e["player_failure_pct"] > bar.player_max:
+            why.append(f"player {e['player_failure_pct']:.1f} > {bar.player_max:g}")
+        if bar.npc_max is not None and max(e["npc_failure_pct"]) > bar.npc_max:
+            why.append(f"worst NPC {max(e['npc_failure_pct']):.1f} > {bar.npc_max:g}")
+        if bar.natural_min is not None and e["natural_failure_pct"] < bar.natural_min:
+            why.append(f"natural {e['natural_failure_pct']:.1f} < {bar.natural_min:g}")
+        text = (f"player {e['player_failure_pct']:.1f}, worst NPC {max(e['npc_failure_pct']):.1f}, "
+                f"natural {e['natural_failure_pct']:.1f}")
+        if bar.most_natural:
+            rivals = {m: cells(tables, bar.npcs, m).get(s) for m in RIVALS}
+            rivals = {m: r for m, r in rivals.items() if r is not None}
+            if not rivals:
+                why.append("no other method with a personal reward measured on this seed")
+            else:
+                best = max(rivals, key=lambda m: rivals[m]["natural_failure_pct"])
+                r = rivals[best]
+                gap = e["natural_failure_pct"] - r["natural_failure_pct"]
+                text = f"natural {e['natural_failure_pct']:.1f}; best rival {METHOD_LABELS[best]} {r['natural_failure_pct']:.1f}"
+                if gap < 0:
+                    lo, hi = e["ci95"]["natural_failure_pct"], r["ci95"]["natural_failure_pct"]
+                    overlap = "95 % intervals overlap" if lo[1] >= hi[0] else "95 % intervals apart"
+                    why.append(f"behind by {-gap:.1f} ({overlap})")
+                text += f" (of {len(rivals)} measured)"
+        if bar.above is not None:
+            ref = cells(tables, bar.npcs, bar.above[0]).get(s)
+            if ref is None:
+                why.append(f"no {METHOD_LABELS[bar.above[0]]} cell on this seed")
+            else:
+                want = ref["natural_failure_pct"] + bar.above[1]
+                text += f"; {METHOD_LABELS[bar.above[0]]} natural {ref['natural_failure_pct']:.1f}"
+                if e["natural_failure_pct"] < want:
+                    why.append(f"natural {e['natural_failure_pct']:.1f} < {want:.1f}")
+        ok &= not why
+        lines.append(f"seed {s}: {text} — {'met' if not why else 'MISSED: ' + '; '.join(why)}")
+    return lines, ok
+
+
+def report(bars=BARS) -> str:
+    out = ["# Issue 9's bars against the committed results", "",
+           "Made by `python scripts/bars.py -o results/bars.md` from the tables named under each bar "
+           "(their commands and dates are in them); per seed, 1000 test episodes.", ""]
+    for bar in bars:
+        tables, absent = [], []
+        for src in bar.sources:
+            t = load(src)
+            (tables if t is not None else absent).append(t if t is not None else src)
+        lines, ok = judge(bar, tables)
+        verdict = "**met on every seed**" if ok else "**not met**"
+        out += [f"## {bar.name}", "", f"{verdict} (seeds {', '.join(map(str, bar.seeds))})", ""]
+        out += [f"- {line}" for line in lines]
+        for src, t in zip([s for s in bar.sources if load(s) is not None], tables):
+            d = stale(t, bar)
+            out.append(f"- source `{src}` ({t['meta'].get('date', '?')[:10]}): "
+                       + ("today's defaults" if not d else "not today's defaults: " + "; ".join(d)))
+        out += [f"- source `{src}`: not measured (no such file)" for src in absent] + [""]
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-o", "--out", type=Path, help="write the markdown here (default: stdout)")
+    args = ap.parse_args(argv)
+    text = report()
+    if args.out is None:
+        sys.stdout.write(text + "\n")
+    else:
+        tmp = args.out.with_suffix(args.out.suffix + ".tmp")
+        tmp.write_text(text + "\n")
+        tmp.replace(args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,64 @@
+"""scripts/bars.py judges each seed against a bar, names how a source's config differs from
+today's defaults, and reports a seed nobody measured as missed."""
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+from failmaker.config import TrainConfig
+
+_spec = importlib.util.spec_from_file_location("bars", Path(__file__).parent.parent / "scripts" / "bars.py")
+bars = sys.modules["bars"] = importlib.util.module_from_spec(_spec)  # (its dataclass looks itself up)
+_spec.loader.exec_module(bars)
+
+
+def _eval(seed: int, player: float, npc: float, natural: float, ci=(0.0, 100.0)) -> dict:
+    return {"seed": seed, "player_failure_pct": player, "npc_failure_pct": [npc], "natural_failure_pct": natural,
+            "ci95": {"natural_failure_pct": list(ci)}}
+
+
+def _table(tmp_path: Path, name: str, cells: dict, **train) -> str:
+    cfg = {k: v for k, v in TrainConfig(world="particle", npcs=1).to_dict().items()
+           if k not in ("method", "seed", "npcs")}
+    table = {"meta": {"date": "2026-12-20T00:00:00", "train_config": {**cfg, **train}, "world_config": {}},
+             "table": {"N=1": {m: {"per_seed": evals} for m, evals in cells.items()}}}
+    (tmp_path / name).write_text(json.dumps(table))
+    return name
+
+
+def test_a_bar_holds_only_on_every_seed_and_names_the_seed_that_misses(tmp_path, monkeypatch):
+    monkeypatch.setattr(bars, "ROOT", tmp_path)
+    src = _table(tmp_path, "t.json", {"failmaker": [_eval(0, 90, 1, 89), _eval(1, 77.0, 1, 76), _eval(2, 95, 4, 91)]})
+    bar = bars.Bar("b", "particle", 1, "failmaker", (src,), player_min=78, npc_max=3.5)
+    text = bars.report((bar,))
+    assert "**not met**" in text
+    assert "seed 0: player 90.0, worst NPC 1.0, natural 89.0 — met" in text
+    assert "seed 1:" in text and "MISSED: player 77.0 < 78" in text
+    assert "MISSED: worst NPC 4.0 > 3.5" in text
+    assert "today's defaults" in text
+    fixed = _table(tmp_path, "u.json", {"failmaker": [_eval(s, 90, 1, 89) for s in (0, 1, 2)]})
+    assert "**met on every seed**" in bars.report((bars.Bar("b", "particle", 1, "failmaker", (fixed,), player_min=78),))
+
+
+def test_a_missing_seed_misses_and_a_stale_source_says_how(tmp_path, monkeypatch):
+    monkeypatch.setattr(bars, "ROOT", tmp_path)
+    src = _table(tmp_path, "t.json", {"failmaker": [_eval(0, 90, 1, 89), _eval(1, 90, 1, 89)]}, alpha=10.0)
+    text = bars.report((bars.Bar("b", "particle", 1, "failmaker", (src,), player_min=78),))
+    assert "**not met**" in text and "seed 2: not measured — MISSED" in text
+    assert "not today's defaults: alpha 10.0 → 30.0" in text
+    assert "not measured (no such file)" in bars.report((bars.Bar("b", "particle", 1, "failmaker", ("none.json",)),))
+
+
+def test_most_natural_compares_every_rival_seed_by_seed(tmp_path, monkeypatch):
+    monkeypatch.setattr(bars, "ROOT", tmp_path)
+    src = _table(tmp_path, "t.json", {
+        "failmaker": [_eval(0, 99, 0, 99.0, (98.0, 99.5)), _eval(1, 99, 0, 99.0, (98.0, 99.5)), _eval(2, 99, 0, 99, (98, 99.5))],
+        "p-adv": [_eval(0, 100, 0, 100.0, (99.6, 100.0)), _eval(1, 98, 0, 98.0), _eval(2, 99, 0, 99.8, (99.4, 100.0))],
+        "good": [_eval(s, 0, 0, 100.0) for s in (0, 1, 2)],  # no adversarial reward: not a rival
+    })
+    text = bars.report((bars.Bar("b", "particle", 1, "failmaker", (src,), most_natural=True),))
+    assert "seed 0: natural 99.0; best rival P-Adv 100.0 (of 1 measured) — MISSED: behind by 1.0 (95 % intervals apart)" in text
+    assert "seed 1: natural 99.0; best rival P-Adv 98.0 (of 1 measured) — met" in text
+    assert "seed 2:" in text and "behind by 0.8 (95 % intervals overlap)" in text
+    assert "**not met**" in text
