@@ -281,6 +281,22 @@ def report(
 
 
 @app.command()
+def merge(
+    tables: List[str] = typer.Argument(..., help="Two or more table1.json files of reproduce / sweep; FILE:N "
+                                            "(or FILE:1,2) takes only that file's cells of those NPC counts."),
+    out: Path = typer.Option(..., help="Where the merged table1.md and table1.json go."),
+) -> None:
+    """One Table 1 from several grids of the same configuration (run on other machines or days)."""
+    from failmaker.merge import merge as merge_tables
+
+    try:
+        made = merge_tables(list(tables), out)
+    except FailMakerError as exc:
+        _fail(exc)
+    typer.echo(f"{made['meta']['cells']} cells from {len(tables)} tables: {out / 'table1.md'}")
+
+
+@app.command()
 def tradeoff(
     world: str = typer.Option("particle"),
     npcs: int = typer.Option(1),

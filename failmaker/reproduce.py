@@ -181,8 +181,8 @@ def aggregate(results: dict[Cell, dict], methods: list[str], npcs: list[int]) ->
     table: dict[str, Any] = {}
     for n in npcs:
         good_ret = None
-        if "good" in methods:
-            good = [r for c, r in results.items() if c.method == "good" and c.npcs == n]
+        good = [r for c, r in results.items() if c.method == "good" and c.npcs == n]
+        if "good" in methods and good:  # (a merged table may lack Good Agent at some N)
             good_ret = np.mean([np.mean(r["personal_return"]) for r in good])
         for m in methods:
             rs = [r for c, r in sorted(results.items(), key=lambda kv: kv[0].seed) if c.method == m and c.npcs == n]

@@ -19,9 +19,9 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from failmaker.config import PAPER_TRAIN, TrainConfig
+from failmaker.config import TrainConfig
 from failmaker.envs import make_world
-from failmaker.envs.registry import world_spec
+from failmaker.merge import config_at
 from failmaker.methods import METHOD_LABELS, METHODS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -95,20 +95,12 @@ def cells(tables: list[dict], npcs: int, method: str) -> dict[int, dict]:
 
 def stale(table: dict, bar: Bar) -> list[str]:
     """How the table's config of this cell differs from today's defaults of it."""
-    m = table["meta"]
-    n = f"N={bar.npcs}"
-    have = {**m["train_config"], **m.get("train_config_by_n", {}).get(n, {})}  # (train_config: its first N's)
+    have, world_have = config_at(table["meta"], bar.world, bar.npcs)
     now = {k: v for k, v in TrainConfig(world=bar.world, npcs=bar.npcs, **bar.config).to_dict().items()
-           if k not in ("method", "seed", "npcs")}
-    # a knob added after the table was made: its runs did what its paper value (the knob off) does;
-    # a world option: what the world's saved_before says, else its default (as TrainConfig.from_run reads them)
-    have = {**{k: PAPER_TRAIN[k] for k in PAPER_TRAIN if k not in have}, **have}
-    out = [f"{k} {have.get(k, '(not recorded)')} → {now[k]}" for k in sorted(now)
-           if k != "world_config" and have.get(k, now[k]) != now[k]]
-    world_have = m.get("world_config", {}).get(n)
+           if k not in ("method", "seed", "npcs", "world_config")}
+    out = [f"{k} {have.get(k, '(not recorded)')} → {now[k]}" for k in sorted(now) if have.get(k, now[k]) != now[k]]
     if world_have is not None:
         world_now = make_world(bar.world, bar.npcs, {}).cfg.to_dict()
-        world_have = {**world_spec(bar.world).saved_before, **world_have}
         out += [f"world.{k} {world_have[k]} → {world_now[k]}" for k in sorted(world_now)
                 if k in world_have and world_have[k] != world_now[k]]
     return out
