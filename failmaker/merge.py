@@ -22,6 +22,8 @@ from failmaker.io import read_json, write_json, write_text
 from failmaker.methods import METHODS
 from failmaker.reproduce import Cell, _compact, _short, aggregate, markdown
 
+_NEEDED = ("seed", "player_failure_pct", "npc_failure_pct", "natural_failure_pct", "personal_return", "goal_distance",
+           "failure_kinds")  # what aggregate reads of each per-seed evaluation
 _VOLATILE = ("device", "precision")  # resolved per machine; compared, but named in the error as such
 
 
@@ -29,6 +31,14 @@ def _source(path: Path) -> dict:
     t = read_json(path, "table")
     if not isinstance(t, dict) or not isinstance(t.get("meta"), dict) or not isinstance(t.get("table"), dict):
         raise ConfigError(f"{path}: not a table1.json of `failmaker reproduce` or `sweep` (no meta and table)")
+    for key, by_method in t["table"].items():
+        if not (key.startswith("N=") and key[2:].isdigit()) or not isinstance(by_method, dict):
+            raise ConfigError(f"{path}: table entry {key!r} is not 'N=<NPC count>' with methods under it")
+        for method, entry in by_method.items():
+            for e in entry.get("per_seed", []) if isinstance(entry, dict) else [None]:
+                lacks = [k for k in _NEEDED if not isinstance(e, dict) or k not in e]
+                if lacks or not isinstance(e.get("seed"), int):
+                    raise ConfigError(f"{path}: a {key} {method} evaluation lacks {', '.join(lacks) or 'an integer seed'}")
     return t
 
 

@@ -85,3 +85,15 @@ def test_a_file_can_give_only_some_npc_counts_and_overlaps_come_from_the_first(t
     made = merge([a, d], tmp_path / "out2")
     assert made["table"]["N=1"]["failmaker"]["per_seed"][0]["player_failure_pct"] == 90.0  # a's, the first given
     assert made["meta"]["overlaps"] and "failmaker N=1 seed 0" in made["meta"]["overlaps"][0]
+
+
+def test_a_file_that_is_not_a_table_is_named(tmp_path):
+    a = _table(tmp_path / "a.json", {("failmaker", 1): [(0, 90.0)]})
+    bad = json.loads(Path(a).read_text())
+    del bad["table"]["N=1"]["failmaker"]["per_seed"][0]["natural_failure_pct"]
+    (tmp_path / "bad.json").write_text(json.dumps(bad))
+    with pytest.raises(ConfigError, match="bad.json: a N=1 failmaker evaluation lacks natural_failure_pct"):
+        merge([a, str(tmp_path / "bad.json")], tmp_path / "out")
+    (tmp_path / "junk.json").write_text("[1, 2]")
+    result = CliRunner().invoke(app, ["merge", a, str(tmp_path / "junk.json"), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2 and "not a table1.json" in result.output and "Traceback" not in result.output
