@@ -62,3 +62,10 @@ def test_most_natural_compares_every_rival_seed_by_seed(tmp_path, monkeypatch):
     assert "seed 1: natural 99.0; best rival P-Adv 98.0 (of 1 measured) — met" in text
     assert "seed 2:" in text and "behind by 0.8 (95 % intervals overlap)" in text
     assert "**not met**" in text
+
+
+def test_the_committed_bars_file_is_the_scripts_output():
+    """results/bars.md is made, never typed: regenerate it (scripts/bars.py -o results/bars.md)
+    when a result or a default changes."""
+    committed = (Path(__file__).parent.parent / "results" / "bars.md").read_text()
+    assert committed == bars.report() + "\n"
