@@ -1,4 +1,5 @@
-"""`failmaker` command line: train, evaluate, reproduce."""
+"""`failmaker` command line: train, check-world, evaluate, tradeoff, reproduce, sweep; the commands on
+finished runs (replay, render, catalog, regress, report, merge) are in cli_results."""
 
 from __future__ import annotations
 
@@ -11,7 +12,8 @@ import typer
 
 from failmaker.config import TrainConfig, preset as get_preset
 from failmaker.methods import METHODS
-from failmaker.cli_options import config_value, expand_multi_values, parse_key_values, with_config_options
+from failmaker import cli_results
+from failmaker.cli_options import config_value, expand_multi_values, fail, parse_key_values, with_config_options
 from failmaker.errors import ConfigError, FailMakerError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -28,11 +30,6 @@ def _hardware(device: str, precision: str) -> dict[str, str]:
     dev = resolve_device(device)
     resolve_precision(precision, dev, ())  # validates the name without probing
     return {"device": dev, "precision": precision}
-
-
-def _fail(exc: FailMakerError) -> None:
-    typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
-    raise typer.Exit(2)
 
 
 def _ray_world_option(address: str, world: str) -> str:
@@ -102,7 +99,7 @@ def train(
             trainer = Trainer(cfg, out, progress=not quiet, workers=workers)
         trainer.train()
     except FailMakerError as exc:
-        _fail(exc)
+        fail(exc)
     p, q = trainer.recent_rates()
     typer.echo(f"trained {trainer.episode} episodes -> {out}  (last 100: player failure {p:.1f}%, NPC failure {q:.1f}%)")
     chosen = (trainer.selected or {}).get("restart")
@@ -130,7 +127,7 @@ def check_world(
     try:
         results = run_checks(world, npcs, parse_key_values(world_opt), player, episodes, seed)
     except FailMakerError as exc:
-        _fail(exc)
+        fail(exc)
     typer.echo(format_results(results))
     ok = all(r.ok for r in results)
     typer.echo(f"{world}: " + ("every point holds" if ok else
@@ -159,141 +156,8 @@ def evaluate(
     try:
         m = run_eval(run, episodes, test_seed, player, device=device, precision=precision)
     except FailMakerError as exc:
-        _fail(exc)
+        fail(exc)
     typer.echo(json.dumps(m) if as_json else format_row(m))
-
-
-@app.command()
-def replay(
-    scenario: Path = typer.Argument(..., help="A scenario file (RUN/scenarios/<id>.json)."),
-    player: Optional[str] = typer.Option(None, help="Replay against another player (module:Class)."),
-) -> None:
-    """Re-simulate a scenario and check that the same failure happens at the same step (exit 1 if
-    not; a replay that leaves the recorded trajectory names the first state where it did)."""
-    from failmaker.scenarios import DivergenceError, load_scenario, replay as run_replay
-
-    try:
-        record = load_scenario(scenario)
-        res = run_replay(record, player)
-    except DivergenceError as exc:
-        typer.secho(f"divergence: {exc}", fg=typer.colors.RED, err=True)
-        raise typer.Exit(1)
-    except FailMakerError as exc:
-        _fail(exc)
-    want = record["failure"]
-    got = f"player fails ({res.kind}) at step {res.step}" if res.player_failed else "player does not fail"
-    typer.echo(f"{record['id']}: recorded: player fails ({want['kind']}) at step {want['step']}; replayed: {got}")
-    if player is None:
-        typer.echo("trajectory identical" if res.positions_equal else "trajectory differs")
-    if not (res.same and (player is not None or res.positions_equal)):
-        raise typer.Exit(1)
-
-
-@app.command()
-def render(
-    target: Path = typer.Argument(..., help="A scenario file, or a run folder with --episode."),
-    output: Path = typer.Option(..., "-o", "--output", help="failure.gif or failure.mp4"),
-    episode: Optional[int] = typer.Option(None, help="Test episode K of the run (the episodes `evaluate` runs)."),
-    test_seed: int = typer.Option(2019),
-) -> None:
-    """Draw a scenario: player blue, NPCs red with their contributor class, the failure marked."""
-    from failmaker.render import write_animation
-
-    try:
-        if target.is_dir():
-            if episode is None:
-                raise ConfigError("render RUN needs --episode K (or pass a scenario file)")
-            import numpy as np
-
-            from failmaker.evaluate import Run, run_test_episodes
-            from failmaker.scenarios import build_records
-
-            run = Run.load(target)
-            ep = run_test_episodes(run, 1, test_seed, start=episode)
-            record = build_records(run, ep, np.array([episode]), test_seed, include_successes=True)[0]
-        else:
-            from failmaker.scenarios import load_scenario
-
-            record = load_scenario(target)
-        path = write_animation(record, output)
-    except FailMakerError as exc:
-        _fail(exc)
-    typer.echo(f"wrote {path} ({record['id']}, {record['steps']} steps)")
-
-
-@app.command()
-def catalog(
-    target: Path = typer.Argument(..., help="A run folder (its scenarios/) or a scenarios folder."),
-    as_json: bool = typer.Option(False, "--json", help="Print the modes as JSON."),
-) -> None:
-    """Group the scenario records into failure modes and print a table (also writes catalog.json)."""
-    from failmaker.catalog import catalog as run_catalog, format_catalog
-
-    try:
-        modes = run_catalog(target)
-    except FailMakerError as exc:
-        _fail(exc)
-    typer.echo(json.dumps(modes) if as_json else format_catalog(modes))
-
-
-@app.command()
-def regress(
-    target: Path = typer.Argument(..., help="A run folder, its scenarios/ folder, or one scenario file."),
-    player: str = typer.Option(..., help="The new player version: module:Class or file.py:Class."),
-    junit: Optional[Path] = typer.Option(None, help="Write a JUnit XML report here."),
-    closed_loop: Optional[Path] = typer.Option(None, help="Re-attack with this run's trained NPC policies instead."),
-) -> None:
-    """Replay every saved failure against another player; exit 1 if any still fails."""
-    from failmaker.catalog import regress as run_regress, write_junit
-
-    try:
-        verdicts = run_regress(target, player, closed_loop)
-        if junit is not None:
-            write_junit(junit, verdicts, player)
-    except FailMakerError as exc:
-        _fail(exc)
-    for v in verdicts:
-        typer.echo(f"{'FAIL' if v.still_fails else 'pass'}  {v.id}: {v.outcome} ({v.detail})")
-    n_fail = sum(v.still_fails for v in verdicts)
-    typer.echo(f"{len(verdicts) - n_fail} now pass, {n_fail} still fail" + (f"; JUnit: {junit}" if junit else ""))
-    if n_fail:
-        raise typer.Exit(1)
-
-
-@app.command()
-def report(
-    runs: List[Path] = typer.Argument(..., help="One or more run folders."),
-    output: Path = typer.Option(Path("report.html"), "-o", "--output"),
-    tradeoff: Optional[Path] = typer.Option(None, help="A `failmaker tradeoff` output folder to include."),
-    episodes: int = typer.Option(1000, help="Test episodes for runs not evaluated yet."),
-) -> None:
-    """One self-contained HTML report: rates with CIs, naturalness, curves, failure modes, gallery, contributors."""
-    import torch
-
-    from failmaker.report import report as make_report
-
-    torch.set_num_threads(1)
-    try:
-        path = make_report(list(runs), output, tradeoff, episodes)
-    except FailMakerError as exc:
-        _fail(exc)
-    typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
-
-
-@app.command()
-def merge(
-    tables: List[str] = typer.Argument(..., help="Two or more table1.json files of reproduce / sweep; FILE:N "
-                                            "(or FILE:1,2) takes only that file's cells of those NPC counts."),
-    out: Path = typer.Option(..., help="Where the merged table1.md and table1.json go."),
-) -> None:
-    """One Table 1 from several grids of the same configuration (run on other machines or days)."""
-    from failmaker.merge import merge as merge_tables
-
-    try:
-        made = merge_tables(list(tables), out)
-    except FailMakerError as exc:
-        _fail(exc)
-    typer.echo(f"{made['meta']['cells']} cells from {len(tables)} tables: {out / 'table1.md'}")
 
 
 @app.command()
@@ -321,7 +185,7 @@ def tradeoff(
         TrainConfig(world=world, npcs=npcs, **overrides)
         run_tradeoff(world, npcs, list(alphas), list(seeds), out, workers, overrides, not quiet, test_episodes, ray)
     except FailMakerError as exc:
-        _fail(exc)
+        fail(exc)
     typer.echo((out / "tradeoff.md").read_text())
     typer.echo(f"wrote {out / 'tradeoff.png'}")
 
@@ -352,7 +216,7 @@ def _grid(world: str, methods: List[str], npcs: List[int], seeds: List[int], epi
         res = sweep(world, methods, list(npcs), list(seeds), out, runs, workers, overrides,
                     progress=not quiet, test_episodes=test_episodes, ray_address=ray)
     except FailMakerError as exc:
-        _fail(exc)
+        fail(exc)
     typer.echo((out / "table1.md").read_text())
     typer.echo(f"wrote {out / 'table1.md'}, {out / 'table1.json'}" + (f", {out / 'figure3.png'}" if 1 in npcs else "")
                + f" in {res['meta']['wall_time_s'] / 60:.1f} min")
@@ -382,7 +246,7 @@ def reproduce(
     try:
         spec = world_spec(world)
     except FailMakerError as exc:
-        _fail(exc)
+        fail(exc)
     _grid(world, list(METHODS), npcs or list(spec.grid_npcs), seeds, episodes, out or Path("results") / spec.name,
           runs or Path("runs") / f"reproduce-{spec.name}", workers, ray, test_episodes, quiet, device, precision,
           world_opt, config, preset)
@@ -411,6 +275,9 @@ def sweep(
     """Train and evaluate any grid of methods x NPC counts x seeds; re-runs skip finished cells and resume broken ones."""
     _grid(world, methods, npcs, seeds, episodes, out, runs, workers, ray, test_episodes, quiet, device, precision,
           world_opt, config, preset)
+
+
+cli_results.register(app)
 
 
 def main() -> None:

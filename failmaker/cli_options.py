@@ -11,7 +11,13 @@ from typing import Any, List, Optional
 import typer
 
 from failmaker.config import TrainConfig, knob_type
-from failmaker.errors import ConfigError
+from failmaker.errors import ConfigError, FailMakerError
+
+
+def fail(exc: FailMakerError) -> None:
+    """A user's error: its message in red, exit code 2, no traceback."""
+    typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
+    raise typer.Exit(2)
 
 
 def parse_key_values(opts: List[str], flag: str = "--world-opt") -> dict[str, Any]:
