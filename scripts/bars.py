@@ -93,11 +93,14 @@ def cells(tables: list[dict], npcs: int, method: str) -> dict[int, dict]:
     return found
 
 
+MACHINE = ("device", "precision")  # auto resolves them per machine: stated, not compared
+
+
 def stale(table: dict, bar: Bar) -> list[str]:
     """How the table's config of this cell differs from today's defaults of it."""
     have, world_have = config_at(table["meta"], bar.world, bar.npcs)
     now = {k: v for k, v in TrainConfig(world=bar.world, npcs=bar.npcs, **bar.config).to_dict().items()
-           if k not in ("method", "seed", "npcs", "world_config")}
+           if k not in ("method", "seed", "npcs", "world_config", *MACHINE)}
     out = [f"{k} {have.get(k, '(not recorded)')} → {now[k]}" for k in sorted(now) if have.get(k, now[k]) != now[k]]
     if world_have is not None:
         world_now = make_world(bar.world, bar.npcs, {}).cfg.to_dict()
@@ -170,8 +173,10 @@ def report(bars=BARS) -> str:
         out += [f"- {line}" for line in lines]
         for src, t in zip([s for s in bar.sources if load(s) is not None], tables):
             d = stale(t, bar)
+            train = config_at(t["meta"], bar.world, bar.npcs)[0]
+            ran = f" ({train.get('precision', 'fp32')} on {train.get('device', 'cpu')})"
             out.append(f"- source `{src}` ({t['meta'].get('date', '?')[:10]}): "
-                       + ("today's defaults" if not d else "not today's defaults: " + "; ".join(d)))
+                       + ("today's defaults" if not d else "not today's defaults: " + "; ".join(d)) + ran)
         out += [f"- source `{src}`: not measured (no such file)" for src in absent] + [""]
     return "\n".join(out)
 

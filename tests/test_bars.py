@@ -69,3 +69,14 @@ def test_the_committed_bars_file_is_the_scripts_output():
     when a result or a default changes."""
     committed = (Path(__file__).parent.parent / "results" / "bars.md").read_text()
     assert committed == bars.report() + "\n"
+
+
+def test_the_machine_a_source_ran_on_is_stated_not_held_against_it(tmp_path, monkeypatch):
+    """precision auto resolves per CPU (bf16 with AMX, else fp32): bars.md must read the same on both."""
+    monkeypatch.setattr(bars, "ROOT", tmp_path)
+    src = _table(tmp_path, "t.json", {"failmaker": [_eval(s, 90, 1, 89) for s in (0, 1, 2)]}, precision="bf16")
+    text = bars.report((bars.Bar("b", "particle", 1, "failmaker", (src,), player_min=78),))
+    assert "today's defaults (bf16 on cpu)" in text and "not today's" not in text
+    stale = _table(tmp_path, "u.json", {"failmaker": [_eval(s, 90, 1, 89) for s in (0, 1, 2)]}, precision="fp32", gamma=0.9)
+    text = bars.report((bars.Bar("b", "particle", 1, "failmaker", (stale,), player_min=78),))
+    assert "not today's defaults: gamma 0.9 → 0.95 (fp32 on cpu)" in text
