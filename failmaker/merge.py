@@ -174,6 +174,8 @@ def merge(args: list[str], out: Path) -> dict:
         *[f"- {src['cells']} cells from `{src['path']}`: `{src['command']}` ({src['date']})" for src in meta["merged_from"]],
         *([f"- cells in more than one table, taken from the first: {'; '.join(overlaps)}"] if overlaps else []),
         f"- not measured (a dash, or a row over fewer seeds): {'; '.join(missing)}" if missing else "- every cell measured",
+        *([f"- methods in none of the tables (no row): {', '.join(m for m in METHODS if m not in methods)}"]
+          if len(methods) < len(METHODS) else []),
         f"- seeds: {seeds}; {meta['test_episodes']} test episodes per run",
         f"- training config (all methods{f', N={npcs[0]}' if len(npcs) > 1 else ''}): `{_compact(base)}`",
         *[f"- training config {k}: as N={npcs[0]} but `{_compact(v)}`" for k, v in meta.get("train_config_by_n", {}).items()],

@@ -50,6 +50,7 @@ def test_two_sweeps_make_one_table_with_every_cell_and_their_sources(tmp_path):
     md = (tmp_path / "out" / "table1.md").read_text()
     assert "3 cells from" in md and "4 cells from" in md
     assert "good N=1 (seeds 0, 1)" in md and "good N=3 (seed 1)" in md  # what nobody measured is named
+    assert "methods in none of the tables (no row): attacker, p-adv-advra, p-adv-advra-ci, p-adv-psrbp" in md
     saved = json.loads((tmp_path / "out" / "table1.json").read_text())
     assert saved["table"] == json.loads(json.dumps(t))
 
