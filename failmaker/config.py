@@ -44,6 +44,21 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
+MACHINE_RESOLVED = ("device", "precision")  # `auto` resolves them per machine (bf16 with AMX, cuda with a GPU)
+
+
+def saved_train(train: dict[str, Any]) -> dict[str, Any]:
+    """A saved training config with the knobs added after it was written at the value its run used."""
+    train = dict(train)
+    # runs written before --device/--precision existed trained in float32 on the CPU
+    train.setdefault("device", "cpu")
+    train.setdefault("precision", "fp32")
+    for key, value in PAPER_TRAIN.items():  # knobs added later: such a run used the paper's value
+        if train.get(key) is None:
+            train[key] = value
+    return train
+
+
 def preset(name: str, world: str = "particle") -> dict[str, Any]:
     """TrainConfig keyword arguments of a named configuration in a world (its world options
     under "world_config")."""
@@ -325,13 +340,7 @@ class TrainConfig:
         meta = read_json(path, "run config")
         if not isinstance(meta, dict) or "train" not in meta:
             raise CheckpointError(f"{path} is not a FailMaker run config (no 'train' entry)")
-        train = dict(meta["train"])
-        # runs written before --device/--precision existed trained in float32 on the CPU
-        train.setdefault("device", "cpu")
-        train.setdefault("precision", "fp32")
-        for key, value in PAPER_TRAIN.items():  # knobs added later: such a run used the paper's value
-            if train.get(key) is None:
-                train[key] = value
+        train = saved_train(meta["train"])
         world = meta.get("world")
         if isinstance(world, dict):
             from failmaker.envs.registry import world_spec

@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from failmaker.config import MACHINE_RESOLVED, saved_train
 from failmaker.errors import ConfigError
 from failmaker.io import read_json, write_json, write_text
 from failmaker.methods import METHODS
@@ -24,7 +25,6 @@ from failmaker.reproduce import Cell, _compact, _short, aggregate, markdown
 
 _NEEDED = ("seed", "player_failure_pct", "npc_failure_pct", "natural_failure_pct", "personal_return", "goal_distance",
            "failure_kinds")  # what aggregate reads of each per-seed evaluation
-_VOLATILE = ("device", "precision")  # resolved per machine; compared, but named in the error as such
 
 
 def _source(path: Path) -> dict:
@@ -46,14 +46,10 @@ def config_at(meta: dict, world: str, n: int) -> tuple[dict, dict | None]:
     """A table's training config of its cells at N and their world config (None: not recorded),
     with options added after it was made at the value its runs had (as TrainConfig.from_run reads a
     run: a training knob at the paper's value, a world option at its saved_before value or default)."""
-    from failmaker.config import PAPER_TRAIN
     from failmaker.envs import make_world
     from failmaker.envs.registry import world_spec
 
-    train = {**meta.get("train_config", {}), **meta.get("train_config_by_n", {}).get(f"N={n}", {})}
-    for key, value in PAPER_TRAIN.items():
-        if train.get(key) is None:
-            train[key] = value
+    train = saved_train({**meta.get("train_config", {}), **meta.get("train_config_by_n", {}).get(f"N={n}", {})})
     saved = meta.get("world_config", {}).get(f"N={n}")
     if saved is None:
         return train, None
@@ -130,7 +126,7 @@ def merge(args: list[str], out: Path) -> dict:
             if ref_world is not None and world_cfg is not None:
                 diff += _differences(ref_world, world_cfg, "world.")
             if diff:
-                named = ", ".join(f"{k} {a!r} against {b!r}{' (resolved per machine)' if k in _VOLATILE else ''}"
+                named = ", ".join(f"{k} {a!r} against {b!r}{' (resolved per machine)' if k in MACHINE_RESOLVED else ''}"
                                   for k, a, b in diff[:4])
                 raise ConfigError(f"N={n}: {path} was trained with another configuration than {ref_path}: {named}"
                                   f"{', ...' if len(diff) > 4 else ''}; only alike cells can share a table")

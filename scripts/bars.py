@@ -19,7 +19,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from failmaker.config import TrainConfig
+from failmaker.config import MACHINE_RESOLVED, TrainConfig
 from failmaker.envs import make_world
 from failmaker.merge import config_at
 from failmaker.methods import METHOD_LABELS, METHODS
@@ -96,14 +96,11 @@ def cells(tables: list[dict], npcs: int, method: str) -> dict[int, dict]:
     return found
 
 
-MACHINE = ("device", "precision")  # auto resolves them per machine: stated, not compared
-
-
-def stale(table: dict, bar: Bar) -> list[str]:
-    """How the table's config of this cell differs from today's defaults of it."""
-    have, world_have = config_at(table["meta"], bar.world, bar.npcs)
+def stale(have: dict, world_have: dict | None, bar: Bar) -> list[str]:
+    """How a source's config of this cell (merge.config_at) differs from today's defaults of it; the
+    device and precision `auto` resolves per machine are stated beside it, not compared."""
     now = {k: v for k, v in TrainConfig(world=bar.world, npcs=bar.npcs, **bar.config).to_dict().items()
-           if k not in ("method", "seed", "npcs", "world_config", *MACHINE)}
+           if k not in ("method", "seed", "npcs", "world_config", *MACHINE_RESOLVED)}
     out = [f"{k} {have.get(k, '(not recorded)')} → {now[k]}" for k in sorted(now) if have.get(k, now[k]) != now[k]]
     if world_have is not None:
         world_now = make_world(bar.world, bar.npcs, {}).cfg.to_dict()
@@ -166,21 +163,21 @@ def report(bars=BARS) -> str:
            "Made by `python scripts/bars.py -o results/bars.md` from the tables named under each bar "
            "(their commands and dates are in them); per seed, 1000 test episodes.", ""]
     for bar in bars:
-        tables, absent = [], []
-        for src in bar.sources:
-            t = load(src)
-            (tables if t is not None else absent).append(t if t is not None else src)
+        found = {src: load(src) for src in bar.sources}
+        tables = [t for t in found.values() if t is not None]
         lines, ok = judge(bar, tables)
         verdict = "**met on every seed**" if ok else "**not met**"
         out += [f"## {bar.name}", "", f"{verdict} (seeds {', '.join(map(str, bar.seeds))})", ""]
         out += [f"- {line}" for line in lines]
-        for src, t in zip([s for s in bar.sources if load(s) is not None], tables):
-            d = stale(t, bar)
-            train = config_at(t["meta"], bar.world, bar.npcs)[0]
-            ran = f" ({train.get('precision', 'fp32')} on {train.get('device', 'cpu')})"
+        for src, t in found.items():
+            if t is None:
+                continue
+            have, world_have = config_at(t["meta"], bar.world, bar.npcs)
+            d = stale(have, world_have, bar)
             out.append(f"- source `{src}` ({t['meta'].get('date', '?')[:10]}): "
-                       + ("today's defaults" if not d else "not today's defaults: " + "; ".join(d)) + ran)
-        out += [f"- source `{src}`: not measured (no such file)" for src in absent] + [""]
+                       + ("today's defaults" if not d else "not today's defaults: " + "; ".join(d))
+                       + f" ({have['precision']} on {have['device']})")
+        out += [f"- source `{src}`: not measured (no such file)" for src, t in found.items() if t is None] + [""]
     return "\n".join(out)
 
 
