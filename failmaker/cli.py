@@ -13,11 +13,11 @@ import typer
 from failmaker.config import TrainConfig, preset as get_preset
 from failmaker.methods import METHODS
 from failmaker import cli_results
-from failmaker.cli_options import config_value, expand_multi_values, fail, parse_key_values, with_config_options
-from failmaker.errors import ConfigError, FailMakerError
+from failmaker.cli_options import App, config_value, expand_multi_values, parse_key_values, with_config_options
+from failmaker.errors import ConfigError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  help="Find natural failure scenarios of a rule-based player (FailMaker-AdvRL).")
+app = App(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+          help="Find natural failure scenarios of a rule-based player (FailMaker-AdvRL).")
 
 _RAY_HELP = "Run the grid as Ray tasks: --ray alone starts a local Ray instance, --ray ADDRESS joins a cluster."
 
@@ -69,37 +69,34 @@ def train(
     import torch
 
     torch.set_num_threads(max(1, threads))
-    try:
-        wopts = parse_key_values(world_opt)
-        if ray is not None:
-            wopts["env_ray"] = _ray_world_option(ray, options["world"])
-        if continue_after_failure:
-            wopts["end_on_player_failure"] = False
-        # the options given on the command line (not those left at their defaults) override the preset
-        given = {name: config_value(name, value) for name, value in options.items()
-                 if ctx.get_parameter_source(name).name != "DEFAULT"}  # click's or typer's own ParameterSource
-        knobs: dict[str, Any] = {}
-        if preset is not None:
-            knobs = get_preset(preset, options["world"])
-            wopts = {**knobs.pop("world_config"), **wopts}
-        cfg = TrainConfig(**{**knobs, **given}, world_config=wopts)
-        from failmaker.train import Trainer
+    wopts = parse_key_values(world_opt)
+    if ray is not None:
+        wopts["env_ray"] = _ray_world_option(ray, options["world"])
+    if continue_after_failure:
+        wopts["end_on_player_failure"] = False
+    # the options given on the command line (not those left at their defaults) override the preset
+    given = {name: config_value(name, value) for name, value in options.items()
+             if ctx.get_parameter_source(name).name != "DEFAULT"}  # click's or typer's own ParameterSource
+    knobs: dict[str, Any] = {}
+    if preset is not None:
+        knobs = get_preset(preset, options["world"])
+        wopts = {**knobs.pop("world_config"), **wopts}
+    cfg = TrainConfig(**{**knobs, **given}, world_config=wopts)
+    from failmaker.train import Trainer
 
-        if workers is None:
-            workers = max(1, len(os.sched_getaffinity(0)) // max(1, threads))
-        if workers < 1:
-            raise ConfigError(f"--workers must be >= 1, got {workers}")
-        if resume is not None:
-            trainer, out = Trainer.resume(resume, progress=not quiet, workers=workers), resume
-            if (resume / "checkpoints" / "final.pt").exists() and trainer.episode >= trainer.cfg.episodes:
-                typer.echo(f"{resume} already finished its {trainer.cfg.episodes} episodes; nothing to do")
-                raise typer.Exit(0)
-        else:
-            out = out or Path(cfg.default_out())
-            trainer = Trainer(cfg, out, progress=not quiet, workers=workers)
-        trainer.train()
-    except FailMakerError as exc:
-        fail(exc)
+    if workers is None:
+        workers = max(1, len(os.sched_getaffinity(0)) // max(1, threads))
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    if resume is not None:
+        trainer, out = Trainer.resume(resume, progress=not quiet, workers=workers), resume
+        if (resume / "checkpoints" / "final.pt").exists() and trainer.episode >= trainer.cfg.episodes:
+            typer.echo(f"{resume} already finished its {trainer.cfg.episodes} episodes; nothing to do")
+            raise typer.Exit(0)
+    else:
+        out = out or Path(cfg.default_out())
+        trainer = Trainer(cfg, out, progress=not quiet, workers=workers)
+    trainer.train()
     p, q = trainer.recent_rates()
     typer.echo(f"trained {trainer.episode} episodes -> {out}  (last 100: player failure {p:.1f}%, NPC failure {q:.1f}%)")
     chosen = (trainer.selected or {}).get("restart")
@@ -124,10 +121,7 @@ def check_world(
     independence, presence mask, exact replay. Exit 0 when every point holds, 1 otherwise."""
     from failmaker.check import check_world as run_checks, format_results
 
-    try:
-        results = run_checks(world, npcs, parse_key_values(world_opt), player, episodes, seed)
-    except FailMakerError as exc:
-        fail(exc)
+    results = run_checks(world, npcs, parse_key_values(world_opt), player, episodes, seed)
     typer.echo(format_results(results))
     ok = all(r.ok for r in results)
     typer.echo(f"{world}: " + ("every point holds" if ok else
@@ -153,10 +147,7 @@ def evaluate(
 
     torch.set_num_threads(1)
 
-    try:
-        m = run_eval(run, episodes, test_seed, player, device=device, precision=precision)
-    except FailMakerError as exc:
-        fail(exc)
+    m = run_eval(run, episodes, test_seed, player, device=device, precision=precision)
     typer.echo(json.dumps(m) if as_json else format_row(m))
 
 
@@ -179,13 +170,10 @@ def tradeoff(
     from failmaker.tradeoff import tradeoff as run_tradeoff
 
     out = out or Path("results") / world / f"tradeoff-n{npcs}"
-    try:
-        overrides = {"episodes": episodes} if episodes else {}
-        overrides.update(_hardware(device, precision))
-        TrainConfig(world=world, npcs=npcs, **overrides)
-        run_tradeoff(world, npcs, list(alphas), list(seeds), out, workers, overrides, not quiet, test_episodes, ray)
-    except FailMakerError as exc:
-        fail(exc)
+    overrides = {"episodes": episodes} if episodes else {}
+    overrides.update(_hardware(device, precision))
+    TrainConfig(world=world, npcs=npcs, **overrides)
+    run_tradeoff(world, npcs, list(alphas), list(seeds), out, workers, overrides, not quiet, test_episodes, ray)
     typer.echo((out / "tradeoff.md").read_text())
     typer.echo(f"wrote {out / 'tradeoff.png'}")
 
@@ -196,27 +184,24 @@ def _grid(world: str, methods: List[str], npcs: List[int], seeds: List[int], epi
           config: Optional[List[str]] = None, preset: Optional[str] = None) -> None:
     from failmaker.reproduce import sweep
 
-    try:
-        methods = list(METHODS) if not methods or methods == ["all"] else list(methods)
-        bad = [m for m in methods if m not in METHODS]
-        if bad:
-            raise ConfigError(f"unknown method(s) {', '.join(bad)}; choose from {', '.join(METHODS)} or all")
-        overrides = {} if preset is None else get_preset(preset, world)
-        overrides.update(parse_key_values(config or [], "--config"))
-        if episodes:
-            overrides["episodes"] = episodes
-        if world_opt:
-            overrides["world_config"] = {**overrides.get("world_config", {}), **parse_key_values(world_opt)}
-        overrides.update(_hardware(device, precision))
-        from failmaker.envs import make_world
+    methods = list(METHODS) if not methods or methods == ["all"] else list(methods)
+    bad = [m for m in methods if m not in METHODS]
+    if bad:
+        raise ConfigError(f"unknown method(s) {', '.join(bad)}; choose from {', '.join(METHODS)} or all")
+    overrides = {} if preset is None else get_preset(preset, world)
+    overrides.update(parse_key_values(config or [], "--config"))
+    if episodes:
+        overrides["episodes"] = episodes
+    if world_opt:
+        overrides["world_config"] = {**overrides.get("world_config", {}), **parse_key_values(world_opt)}
+    overrides.update(_hardware(device, precision))
+    from failmaker.envs import make_world
 
-        for n in npcs:  # validate before spawning workers: the training config and the world's options
-            TrainConfig(world=world, npcs=n, **overrides)
-            make_world(world, n, overrides.get("world_config"))
-        res = sweep(world, methods, list(npcs), list(seeds), out, runs, workers, overrides,
-                    progress=not quiet, test_episodes=test_episodes, ray_address=ray)
-    except FailMakerError as exc:
-        fail(exc)
+    for n in npcs:  # validate before spawning workers: the training config and the world's options
+        TrainConfig(world=world, npcs=n, **overrides)
+        make_world(world, n, overrides.get("world_config"))
+    res = sweep(world, methods, list(npcs), list(seeds), out, runs, workers, overrides,
+                progress=not quiet, test_episodes=test_episodes, ray_address=ray)
     typer.echo((out / "table1.md").read_text())
     typer.echo(f"wrote {out / 'table1.md'}, {out / 'table1.json'}" + (f", {out / 'figure3.png'}" if 1 in npcs else "")
                + f" in {res['meta']['wall_time_s'] / 60:.1f} min")
@@ -243,10 +228,7 @@ def reproduce(
     """Table 1 and Figure 3: all seven methods over seeds (a preset of `sweep`)."""
     from failmaker.envs.registry import world_spec
 
-    try:
-        spec = world_spec(world)
-    except FailMakerError as exc:
-        fail(exc)
+    spec = world_spec(world)
     _grid(world, list(METHODS), npcs or list(spec.grid_npcs), seeds, episodes, out or Path("results") / spec.name,
           runs or Path("runs") / f"reproduce-{spec.name}", workers, ray, test_episodes, quiet, device, precision,
           world_opt, config, preset)

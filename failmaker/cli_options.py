@@ -3,6 +3,7 @@ TrainConfig field, and several values after one list flag (`--seeds 0 1 2`)."""
 
 from __future__ import annotations
 
+import functools
 import inspect
 import json
 from dataclasses import Field, fields
@@ -18,6 +19,27 @@ def fail(exc: FailMakerError) -> None:
     """A user's error: its message in red, exit code 2, no traceback."""
     typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
     raise typer.Exit(2)
+
+
+def user_errors(command):
+    """The command with a FailMakerError raised anywhere in it ending in fail()."""
+    @functools.wraps(command)
+    def run(*args, **kwargs):
+        try:
+            return command(*args, **kwargs)
+        except FailMakerError as exc:
+            fail(exc)
+
+    return run
+
+
+class App(typer.Typer):
+    """typer.Typer whose every command reports a user's error by fail(): one place, not one
+    try/except per command."""
+
+    def command(self, *args, **kwargs):
+        register = super().command(*args, **kwargs)
+        return lambda command: register(user_errors(command))
 
 
 def parse_key_values(opts: List[str], flag: str = "--world-opt") -> dict[str, Any]:

@@ -8,8 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from failmaker.cli_options import fail
-from failmaker.errors import ConfigError, FailMakerError
+from failmaker.errors import ConfigError
 
 
 def replay(
@@ -26,8 +25,6 @@ def replay(
     except DivergenceError as exc:
         typer.secho(f"divergence: {exc}", fg=typer.colors.RED, err=True)
         raise typer.Exit(1)
-    except FailMakerError as exc:
-        fail(exc)
     want = record["failure"]
     got = f"player fails ({res.kind}) at step {res.step}" if res.player_failed else "player does not fail"
     typer.echo(f"{record['id']}: recorded: player fails ({want['kind']}) at step {want['step']}; replayed: {got}")
@@ -46,25 +43,22 @@ def render(
     """Draw a scenario: player blue, NPCs red with their contributor class, the failure marked."""
     from failmaker.render import write_animation
 
-    try:
-        if target.is_dir():
-            if episode is None:
-                raise ConfigError("render RUN needs --episode K (or pass a scenario file)")
-            import numpy as np
+    if target.is_dir():
+        if episode is None:
+            raise ConfigError("render RUN needs --episode K (or pass a scenario file)")
+        import numpy as np
 
-            from failmaker.evaluate import Run, run_test_episodes
-            from failmaker.scenarios import build_records
+        from failmaker.evaluate import Run, run_test_episodes
+        from failmaker.scenarios import build_records
 
-            run = Run.load(target)
-            ep = run_test_episodes(run, 1, test_seed, start=episode)
-            record = build_records(run, ep, np.array([episode]), test_seed, include_successes=True)[0]
-        else:
-            from failmaker.scenarios import load_scenario
+        run = Run.load(target)
+        ep = run_test_episodes(run, 1, test_seed, start=episode)
+        record = build_records(run, ep, np.array([episode]), test_seed, include_successes=True)[0]
+    else:
+        from failmaker.scenarios import load_scenario
 
-            record = load_scenario(target)
-        path = write_animation(record, output)
-    except FailMakerError as exc:
-        fail(exc)
+        record = load_scenario(target)
+    path = write_animation(record, output)
     typer.echo(f"wrote {path} ({record['id']}, {record['steps']} steps)")
 
 
@@ -75,10 +69,7 @@ def catalog(
     """Group the scenario records into failure modes and print a table (also writes catalog.json)."""
     from failmaker.catalog import catalog as run_catalog, format_catalog
 
-    try:
-        modes = run_catalog(target)
-    except FailMakerError as exc:
-        fail(exc)
+    modes = run_catalog(target)
     typer.echo(json.dumps(modes) if as_json else format_catalog(modes))
 
 
@@ -91,12 +82,9 @@ def regress(
     """Replay every saved failure against another player; exit 1 if any still fails."""
     from failmaker.catalog import regress as run_regress, write_junit
 
-    try:
-        verdicts = run_regress(target, player, closed_loop)
-        if junit is not None:
-            write_junit(junit, verdicts, player)
-    except FailMakerError as exc:
-        fail(exc)
+    verdicts = run_regress(target, player, closed_loop)
+    if junit is not None:
+        write_junit(junit, verdicts, player)
     for v in verdicts:
         typer.echo(f"{'FAIL' if v.still_fails else 'pass'}  {v.id}: {v.outcome} ({v.detail})")
     n_fail = sum(v.still_fails for v in verdicts)
@@ -117,10 +105,7 @@ def report(
     from failmaker.report import report as make_report
 
     torch.set_num_threads(1)
-    try:
-        path = make_report(list(runs), output, tradeoff, episodes)
-    except FailMakerError as exc:
-        fail(exc)
+    path = make_report(list(runs), output, tradeoff, episodes)
     typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
 
 
@@ -132,10 +117,7 @@ def merge(
     """One Table 1 from several grids of the same configuration (run on other machines or days)."""
     from failmaker.merge import merge as merge_tables
 
-    try:
-        made = merge_tables(list(tables), out)
-    except FailMakerError as exc:
-        fail(exc)
+    made = merge_tables(list(tables), out)
     typer.echo(f"{made['meta']['cells']} cells from {len(tables)} tables: {out / 'table1.md'}")
 
 

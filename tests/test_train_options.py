@@ -135,3 +135,24 @@ def test_a_float_knob_given_as_an_integer_is_saved_as_a_float():
     assert isinstance(a.alpha, float) and isinstance(a.select_npc_penalty, float)
     assert a.to_dict() == b.to_dict() and a.digest() == b.digest()
     assert isinstance(TrainConfig(episodes=64).episodes, int)
+
+
+def test_every_command_reports_a_users_error_with_exit_2(monkeypatch, tmp_path):
+    """cli.App wraps each command: a FailMakerError raised anywhere in one (here after the part a
+    command used to guard) is a red message and exit code 2, not a traceback."""
+    from failmaker.errors import ConfigError
+
+    group = typer.main.get_command(cli.app)
+    assert set(group.commands) >= {"train", "evaluate", "sweep", "replay", "render", "catalog", "regress", "merge"}
+    for name, command in group.commands.items():
+        assert hasattr(command.callback, "__wrapped__"), f"{name} is not wrapped by cli.App"
+
+    def boom(self):
+        raise ConfigError("the player plug-in answered NaN")
+
+    monkeypatch.setattr(Trainer, "train", lambda self: None)
+    monkeypatch.setattr(Trainer, "recent_rates", boom)
+    res = CliRunner().invoke(cli.app, ["train", "--world", "particle", "--out", str(tmp_path / "r"), "--quiet"])
+    assert res.exit_code == 2, res.output
+    assert "error: the player plug-in answered NaN" in res.output
+    assert "Traceback" not in res.output and isinstance(res.exception, SystemExit)
