@@ -22,6 +22,14 @@ def wilson(k: int, n: int, z: float = 1.96) -> list[float]:
     return [round(100 * max(0.0, mid - half), 2), round(100 * min(1.0, mid + half), 2)]
 
 
+def difference_ci(p1: float, ci1: list[float], p2: float, ci2: list[float]) -> list[float]:
+    """95% interval of p1 - p2 (percent) from the two Wilson intervals: Newcombe's hybrid score
+    method (1998, method 10). Two intervals can overlap while this one excludes 0."""
+    lo = p1 - p2 - math.sqrt((p1 - ci1[0]) ** 2 + (ci2[1] - p2) ** 2)
+    hi = p1 - p2 + math.sqrt((ci1[1] - p1) ** 2 + (p2 - ci2[0]) ** 2)
+    return [round(lo, 2), round(hi, 2)]
+
+
 def mean_ci(x: np.ndarray, z: float = 1.96) -> list[float]:
     m, s = float(np.mean(x)), float(np.std(x, ddof=1)) if len(x) > 1 else 0.0
     h = z * s / math.sqrt(len(x))

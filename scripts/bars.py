@@ -8,7 +8,10 @@ A bar holds only where it holds on every seed of its source (a result must hold 
 fewer than 3 seeds is marked. A source whose training or world config differs from what the same
 cell gets today says how ("alpha 100 → 300"; "not recorded": a knob added after it was measured).
 "Most natural" compares FailMaker with each other method that has a personal reward and an
-adversarial reward, seed by seed, and says where the 95 % intervals of the two overlap.
+adversarial reward, seed by seed; where FailMaker is behind, it gives the 95 % interval of the
+difference (Newcombe's, from the two Wilson intervals) and whether it excludes 0. Two intervals can
+overlap while that of their difference excludes 0; and the best rival is the largest of several
+noisy values, so its lead is biased upward (nothing here corrects for that).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from failmaker.config import MACHINE_RESOLVED, TrainConfig
 from failmaker.envs import make_world
 from failmaker.merge import config_at
 from failmaker.methods import METHOD_LABELS, METHODS
+from failmaker.metrics import difference_ci
 
 ROOT = Path(__file__).resolve().parent.parent
 RIVALS = tuple(m for m, s in METHODS.items() if s.personal and s.adversarial and m != "failmaker")
@@ -140,9 +144,10 @@ def judge(bar: Bar, tables: list[dict]) -> tuple[list[str], bool]:
                 gap = e["natural_failure_pct"] - r["natural_failure_pct"]
                 text = f"natural {e['natural_failure_pct']:.1f}; best rival {METHOD_LABELS[best]} {r['natural_failure_pct']:.1f}"
                 if gap < 0:
-                    lo, hi = e["ci95"]["natural_failure_pct"], r["ci95"]["natural_failure_pct"]
-                    overlap = "95 % intervals overlap" if lo[1] >= hi[0] else "95 % intervals apart"
-                    why.append(f"behind by {-gap:.1f} ({overlap})")
+                    lo, hi = difference_ci(e["natural_failure_pct"], e["ci95"]["natural_failure_pct"],
+                                           r["natural_failure_pct"], r["ci95"]["natural_failure_pct"])
+                    why.append(f"behind by {-gap:.1f} (difference 95 % interval {lo:.2f} to {hi:.2f}: "
+                               + ("excludes 0)" if hi < 0 else "includes 0)"))
                 text += f" (of {len(rivals)} measured)"
         if bar.above is not None:
             ref = cells(tables, bar.npcs, bar.above[0]).get(s)

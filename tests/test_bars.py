@@ -54,14 +54,28 @@ def test_most_natural_compares_every_rival_seed_by_seed(tmp_path, monkeypatch):
     monkeypatch.setattr(bars, "ROOT", tmp_path)
     src = _table(tmp_path, "t.json", {
         "failmaker": [_eval(0, 99, 0, 99.0, (98.0, 99.5)), _eval(1, 99, 0, 99.0, (98.0, 99.5)), _eval(2, 99, 0, 99, (98, 99.5))],
-        "p-adv": [_eval(0, 100, 0, 100.0, (99.6, 100.0)), _eval(1, 98, 0, 98.0), _eval(2, 99, 0, 99.8, (99.4, 100.0))],
+        "p-adv": [_eval(0, 100, 0, 100.0, (99.6, 100.0)), _eval(1, 98, 0, 98.0), _eval(2, 99, 0, 99.3, (98.6, 99.7))],
         "good": [_eval(s, 0, 0, 100.0) for s in (0, 1, 2)],  # no adversarial reward: not a rival
     })
     text = bars.report((bars.Bar("b", "particle", 1, "failmaker", (src,), most_natural=True),))
-    assert "seed 0: natural 99.0; best rival P-Adv 100.0 (of 1 measured) — MISSED: behind by 1.0 (95 % intervals apart)" in text
+    # Newcombe: -1 - sqrt(1.0^2 + 0^2) = -2, -1 + sqrt(0.5^2 + 0.4^2) = -0.36
+    assert ("seed 0: natural 99.0; best rival P-Adv 100.0 (of 1 measured) — MISSED: behind by 1.0 "
+            "(difference 95 % interval -2.00 to -0.36: excludes 0)") in text
     assert "seed 1: natural 99.0; best rival P-Adv 98.0 (of 1 measured) — met" in text
-    assert "seed 2:" in text and "behind by 0.8 (95 % intervals overlap)" in text
+    # -0.3 - sqrt(1.0^2 + 0.4^2) = -1.38, -0.3 + sqrt(0.5^2 + 0.7^2) = 0.56: the intervals overlap, and so
+    assert "seed 2:" in text and "behind by 0.3 (difference 95 % interval -1.38 to 0.56: includes 0)" in text
     assert "**not met**" in text
+
+
+def test_the_difference_interval_is_newcombes():
+    """Newcombe (1998), Table II, method 10: 56/70 - 48/80 gives 0.0524 to 0.3339, 9/10 - 3/10 0.1705
+    to 0.8090; and two overlapping intervals whose difference's interval excludes 0."""
+    from failmaker.metrics import difference_ci, wilson
+
+    assert difference_ci(80.0, wilson(56, 70), 60.0, wilson(48, 80)) == [5.24, 33.39]
+    assert difference_ci(90.0, wilson(9, 10), 30.0, wilson(3, 10)) == [17.05, 80.9]
+    a, b = wilson(989, 1000), wilson(998, 1000)
+    assert a[1] > b[0] and difference_ci(98.9, a, 99.8, b)[1] < 0
 
 
 def test_the_committed_bars_file_is_the_scripts_output():
