@@ -67,7 +67,7 @@ BARS = (
     Bar("particle N=5 FailMaker: natural ≥ 80 %, each NPC ≤ 5 %", "particle", 5, "failmaker",
         (P + "n5_closed_loop.json",), natural_min=80, npc_max=5),
     Bar("driving N=3 FailMaker: natural ≥ 80 %, each NPC ≤ 5 %", "driving", 3, "failmaker",
-        (D + "warm_restarts3_n3.json",), natural_min=80, npc_max=5),
+        (D + "failmaker_a300_n13.json",), natural_min=80, npc_max=5),
     Bar("driving N=1 FailMaker most natural of the methods with a personal reward", "driving", 1, "failmaker",
         (D + "table1_a300.json",), most_natural=True),
     Bar("driving N=2 FailMaker most natural of the methods with a personal reward", "driving", 2, "failmaker",
