@@ -55,13 +55,13 @@ D, P = "results/driving/", "results/particle/"
 IDM = {"player": "highway_env.vehicle.behavior:IDMVehicle"}
 BARS = (
     Bar("driving N=1 FailMaker: player ≥ 78 %, NPC ≤ 3.5 %", "driving", 1, "failmaker",
-        (D + "table1_a300_r3_n1.json",), player_min=78, npc_max=3.5),
+        (D + "table1_a300.json",), player_min=78, npc_max=3.5),
     Bar("driving N=2 FailMaker: player ≥ 84.5 %, each NPC ≤ 3.5 %", "driving", 2, "failmaker",
-        (D + "builtin_a300_n12.json",), player_min=84.5, npc_max=3.5),
+        (D + "table1_a300.json",), player_min=84.5, npc_max=3.5),
     Bar("driving N=1 Good Agent: player ≤ 10 %, NPC ≤ 5 %", "driving", 1, "good",
-        (D + "table1_a300_r3_n1.json",), player_max=10, npc_max=5),
+        (D + "table1_a300.json",), player_max=10, npc_max=5),
     Bar("driving N=2 Good Agent: player ≤ 10 %, each NPC ≤ 5 %", "driving", 2, "good",
-        (D + "good_a300_r3_n2.json",), player_max=10, npc_max=5),
+        (D + "table1_a300.json",), player_max=10, npc_max=5),
     Bar("particle N=3 FailMaker: player ≥ 95 %, each NPC ≤ 3 %", "particle", 3, "failmaker",
         (P + "table1.json",), player_min=95, npc_max=3),
     Bar("particle N=5 FailMaker: natural ≥ 80 %, each NPC ≤ 5 %", "particle", 5, "failmaker",

@@ -81,6 +81,7 @@ from highway_env.vehicle.kinematics import Vehicle
 from failmaker.envs.highway_pz_base import _HighwayPZ
 from failmaker.envs.highway_vehicles import BackgroundIDM, NPCVehicle, PlayerIDM, _HighwayScene, _IntersectionScene
 
+
 class IntersectionEnv(_HighwayPZ):
     """highway-env's intersection-multi-agent-v1 with an IDM player and N straight-driving NPCs."""
 

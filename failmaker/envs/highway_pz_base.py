@@ -16,6 +16,7 @@ from highway_env.vehicle.kinematics import Vehicle
 
 from failmaker.envs.highway_vehicles import Kinematics, _HighwayScene
 
+
 class _HighwayPZ(ParallelEnv):
     """What both scenes share: reset with a mask, step, failures, rewards, infos, render."""
 
