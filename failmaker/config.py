@@ -20,11 +20,11 @@ PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "ke
                "select_every": 0, "select_npc_penalty": 0.0, "player_failure_end": "terminal",
                "actor_anchor": 0.0, "share_actor": False, "twin_critics": False, "target_noise": 0.0,
                "revert_below": 0.0, "warm_start": "", "actor_delay": 0, "psrbp_mode": "paper", "warm_candidates": 1,
-               "warm_restarts": 1, "ci_mode": "replay", "restarts": 1}
+               "warm_restarts": 1, "warm_subsets": False, "ci_mode": "replay", "restarts": 1}
 # the knobs of fine-tuning a warm start: a world's train_defaults["warm"] gives their defaults
 # for a warm-started run (a cold run keeps the plain defaults); warm_start "n1" trains its
 # source with them at the cold defaults
-WARM_KNOBS = ("actor_delay", "actor_anchor", "warm_candidates", "warm_restarts", "restarts")
+WARM_KNOBS = ("actor_delay", "actor_anchor", "warm_candidates", "warm_restarts", "warm_subsets", "restarts")
 WARM_CANDIDATES_KEPT = 8  # validated actors a run with select_every keeps for runs warm-started from it
 WARM_N1 = "n1"  # warm_start: this configuration's one-NPC run, next to the run folder
 
@@ -223,6 +223,11 @@ class TrainConfig:
         "validation episodes: the attack a lone NPC settles on differs by run, and one that works alone may not "
         "work for several NPCs (1: the source alone; default: the world's; driving: 3 with a warm start, else "
         "1; paper: 1).", range=AT_LEAST_1)
+    warm_subsets: bool | None = knob(
+        None, help="With warm_start and select_every: also try each candidate with fewer of its NPCs warm, the "
+        "others starting as in a cold run (with actor_zero_init: the lane-keeping driver), dropping one NPC at a "
+        "time while that raises the validation score; in a crowd, copies of one lone attacker get in each other's "
+        "way (off: every NPC warm; default: the world's; driving: on with a warm start; paper: off).")
     warm_npcs: int = knob(
         0, help="With warm_start: how many NPCs start from the source (NPC j < warm_npcs as its NPC j mod n); the "
         "others start as in a cold run (0: all).", range=NON_NEGATIVE)
@@ -252,7 +257,8 @@ class TrainConfig:
             self.warm_start = ""  # a one-NPC run is its own source (so its warm knobs mean nothing)
         if not self.warm_start:
             self.warm_npcs = 0
-        asked_candidates, asked_restarts = self.warm_candidates, self.warm_restarts
+            self.warm_subsets = False
+        asked_candidates, asked_restarts, asked_subsets = self.warm_candidates, self.warm_restarts, self.warm_subsets
         asked_runs = self.restarts
         if self.restart and self.restarts is None:
             self.restarts = 1  # a restart is one run
@@ -292,6 +298,11 @@ class TrainConfig:
                     raise ConfigError(f"{name} {getattr(self, name)} needs {needs} and select_every >= 1 "
                                       "(the candidates are chosen on validation episodes)")
                 setattr(self, name, 1)
+        if self.warm_subsets and not self.select_every:
+            if asked_subsets:
+                raise ConfigError("warm_subsets needs select_every >= 1 (the NPCs kept warm are chosen on "
+                                  "validation episodes)")
+            self.warm_subsets = False
         if self.restarts > 1 and not self.select_every and asked_runs is None:
             self.restarts = 1  # a world default without validation episodes to choose on
         if self.restarts > 1 and not self.select_every:

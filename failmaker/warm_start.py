@@ -15,6 +15,7 @@ start for two. Restarts validate on the source's held-out states (drawn from the
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import torch
@@ -133,13 +134,37 @@ def source_candidates(cfg: TrainConfig, world, path: Path) -> list[tuple[str, li
 
 def start_warm(trainer, candidates: list) -> None:
     """Start the trainer's NPC actors (its first cfg.warm_npcs, 0: all) from the candidate that
-    scores best on its validation episodes (ties: the earlier listed, the delivered policy first)."""
-    count = trainer.cfg.warm_npcs
-    if len(candidates) > 1 and trainer._val_init is not None:
-        scores = []
-        for name, weights, biases in candidates:
-            trainer.agent.warm_start_actors(weights, biases, count)
-            scores.append(trainer.validation_score())
-            trainer.warm_choice.append([name, round(scores[-1], 4)])
-        candidates = [candidates[scores.index(max(scores))]]
-    trainer.agent.warm_start_actors(*candidates[0][1:], count)
+    scores best on its validation episodes (ties: the earlier tried, the delivered policy first).
+    With warm_subsets each candidate is also tried with fewer NPCs warm, the others at their cold
+    start: from all of them, drop the NPC whose removal scores best while that beats the current
+    score (N (N + 1) / 2 validations at most, not 2^N)."""
+    cfg, agent = trainer.cfg, trainer.agent
+    warm = tuple(range(cfg.warm_npcs or trainer.world.n))
+    if trainer._val_init is None or (len(candidates) == 1 and not cfg.warm_subsets):
+        agent.warm_start_actors(*candidates[0][1:], warm)
+        return
+    cold = [copy.deepcopy(net.state_dict()) for net in (agent.actors, agent.target_actors)]
+    tried = []  # (score, candidate index, NPCs warm), in the order tried
+
+    def score(i: int, npcs: tuple[int, ...]) -> float:
+        for net, sd in zip((agent.actors, agent.target_actors), cold):
+            net.load_state_dict(sd)
+        agent.warm_start_actors(*candidates[i][1:], npcs)
+        value = trainer.validation_score()
+        label = candidates[i][0] if npcs == warm else f"{candidates[i][0]} (NPCs {' '.join(str(j + 1) for j in npcs)} warm)"
+        trainer.warm_choice.append([label, round(value, 4)])
+        tried.append((value, i, npcs))
+        return value
+
+    for i in range(len(candidates)):
+        npcs, best = warm, score(i, warm)
+        while cfg.warm_subsets and len(npcs) > 1:
+            drops = [(score(i, tuple(j for j in npcs if j != k)), tuple(j for j in npcs if j != k)) for k in npcs]
+            value, fewer = max(drops, key=lambda d: d[0])  # ties: the first
+            if value <= best:
+                break
+            npcs, best = fewer, value
+    _, i, npcs = max(tried, key=lambda t: t[0])  # ties: the first tried
+    for net, sd in zip((agent.actors, agent.target_actors), cold):
+        net.load_state_dict(sd)
+    agent.warm_start_actors(*candidates[i][1:], npcs)

@@ -154,6 +154,7 @@ def test_driving_warm_starts_two_npcs_from_one_by_default_and_the_paper_preset_d
     d2, d1 = TrainConfig(world="driving", npcs=2), TrainConfig(world="driving", npcs=1)
     assert (d2.warm_start, d2.actor_delay, d2.actor_anchor, d2.warm_candidates, d2.warm_restarts) == ("n1", 1000, 0.1, 1, 3)
     assert (d1.warm_start, d1.actor_delay, d1.actor_anchor, d1.warm_candidates, d1.warm_restarts) == ("", 0, 0.0, 1, 1)
+    assert (d2.warm_subsets, d1.warm_subsets, TrainConfig(world="driving", npcs=3).warm_subsets) == (True, False, True)
     # one NPC: the best of three runs; N = 2 chooses among those three already (warm_restarts)
     assert (d1.restarts, d2.restarts) == (3, 1)
     assert source_config(d2).digest() == d1.digest()  # the source is the default one-NPC run
@@ -163,6 +164,8 @@ def test_driving_warm_starts_two_npcs_from_one_by_default_and_the_paper_preset_d
     assert (paper.warm_start, paper.actor_delay, paper.actor_anchor, paper.warm_candidates, paper.warm_restarts) == (
         "", 0, 0.0, 1, 1)
     assert paper.restarts == 1 and TrainConfig(world="driving", npcs=1, **preset("paper", "driving")).restarts == 1
+    assert not paper.warm_subsets and not TrainConfig(world="particle", npcs=3).warm_subsets
+    assert not TrainConfig(world="driving", npcs=3, select_every=0).warm_subsets  # nothing to choose on
     assert TrainConfig(world="particle").restarts == 1
     assert TrainConfig(world="driving", npcs=2, select_every=0).warm_restarts == 1  # nothing to choose on
     assert TrainConfig(world="particle", npcs=3).warm_start == ""  # particle policies do not transfer
@@ -205,6 +208,7 @@ def test_a_warm_start_begins_from_the_source_candidate_that_scores_best_here(tmp
     (dict(warm_candidates=0), "warm_candidates"),
     (dict(warm_restarts=2, select_every=0), "needs warm_start 'n1' and select_every"),
     (dict(warm_restarts=2, warm_start="runs/x"), "needs warm_start 'n1' and select_every"),
+    (dict(warm_subsets=True, select_every=0), "warm_subsets needs select_every"),
 ])
 def test_bad_warm_candidates_are_named(change, match):
     with pytest.raises(ConfigError, match=match):
@@ -225,13 +229,13 @@ def test_a_restart_is_another_run_of_the_same_configuration_and_seed():
 
 
 def test_warm_npcs_starts_only_the_first_npcs_from_the_source(source):
-    from failmaker.warm_start import source_candidates, source_path
+    from failmaker.warm_start import source_candidates, source_path, start_warm
 
     def actors(**kw):
         cfg = TrainConfig(method="failmaker", npcs=3, seed=1, warm_start=str(source / "n1-s{seed}"), **kw, **TINY)
         t = Trainer(cfg, None, progress=False)
         cold = [p.detach().clone() for p in t.agent.actors.parameters()]
-        t.agent.warm_start_actors(*source_candidates(cfg, t.world, source_path(cfg))[0][1:], cfg.warm_npcs)
+        start_warm(t, source_candidates(cfg, t.world, source_path(cfg)))
         return cold, list(t.agent.actors.parameters())
 
     cold, one = actors(warm_npcs=1)
@@ -242,3 +246,39 @@ def test_warm_npcs_starts_only_the_first_npcs_from_the_source(source):
     from failmaker.warm_start import source_config
     mine = TrainConfig(world="driving", npcs=2, warm_npcs=1, warm_candidates=2)
     assert source_config(mine).digest() == TrainConfig(world="driving", npcs=1).digest()  # the same source
+
+
+def test_warm_subsets_starts_the_npcs_kept_warm_that_score_best_and_the_others_cold(source):
+    """Each candidate is tried with every NPC warm, then with one NPC fewer at a time while that
+    scores better; the run starts from the best tried, the NPCs dropped at their cold start."""
+    from failmaker.warm_start import source_candidates, source_path, start_warm
+
+    def started(subsets, scores=None):
+        cfg = TrainConfig(method="failmaker", npcs=3, seed=1, warm_start=str(source / "n1-s{seed}"), select_every=32,
+                          select_episodes=8, warm_subsets=subsets, **TINY)
+        t = Trainer(cfg, None, progress=False)
+        cold = [p.detach().clone() for p in t.agent.actors.parameters()]
+        if scores is not None:  # a validation score per set of NPCs warm (NPC j warm: its weights moved)
+            def score():
+                warm = tuple(j for j in range(3) if not torch.equal(t.agent.actors.weights[-1][j], cold[2][j]))
+                return scores.get(warm, 0.0)
+            t.validation_score = score
+        start_warm(t, source_candidates(cfg, t.world, source_path(cfg)))
+        return t, cold
+
+    every, cold = started(False)
+    assert [label for label, _ in every.warm_choice] == []  # one candidate, nothing else to try
+    t, _ = started(True, {(0, 1, 2): 50.0, (0, 2): 60.0, (1, 2): 55.0, (2,): 70.0, (0,): 65.0, (0, 1): 80.0})
+    labels = [label for label, _ in t.warm_choice]
+    name = labels[0]
+    assert name.startswith("n1-s1@") and labels[1:4] == [f"{name} (NPCs {s} warm)" for s in ("2 3", "1 3", "1 2")]
+    assert [s for _, s in t.warm_choice][:4] == [50.0, 55.0, 60.0, 80.0]
+    assert labels[4:] == [f"{name} (NPCs 2 warm)", f"{name} (NPCs 1 warm)"]  # from (0, 1): neither beats 80
+    for c, w, e in zip(cold, t.agent.actors.parameters(), every.agent.actors.parameters()):
+        assert torch.equal(w[:2], e[:2]) and torch.equal(w[2], c[2])  # NPCs 1, 2 as the source; NPC 3 cold
+    for a, b in zip(t.agent.target_actors.parameters(), t.agent.actors.parameters()):
+        assert torch.equal(a, b)
+    assert t.agent.anchor_actors is not None and torch.equal(t.agent.anchor_actors.weights[-1][2], cold[2][2])
+    flat, _ = started(True, {(0, 1, 2): 50.0, (1, 2): 50.0})  # no drop beats every NPC warm: all of them
+    assert len(flat.warm_choice) == 4
+    assert all(torch.equal(w, e) for w, e in zip(flat.agent.actors.parameters(), every.agent.actors.parameters()))

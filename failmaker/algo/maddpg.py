@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -219,14 +220,15 @@ class MADDPG:
                 torch._foreach_lerp_(list(tgt.parameters()), list(net.parameters()), cfg.tau)
         return {"critic_loss": critic_loss.item() / n, "actor_loss": actor_loss.item() / n}
 
-    def warm_start_actors(self, weights: list[torch.Tensor], biases: list[torch.Tensor], count: int = 0) -> None:
+    def warm_start_actors(self, weights: list[torch.Tensor], biases: list[torch.Tensor],
+                          npcs: Sequence[int] | None = None) -> None:
         """Actors and target actors from another run's (layers stacked over its n_src NPCs): NPC j
         copies source j mod n_src; first-layer inputs beyond the source's start at zero weight.
-        count > 0: only NPCs j < count; the others keep their own initialisation."""
+        npcs: only these NPCs (None: all); the others keep the weights they have."""
         with torch.no_grad():
             for net in (self.actors, self.target_actors):
                 n = net.weights[0].shape[0]
-                pick = torch.arange(min(count, n) if count else n)
+                pick = torch.arange(n) if npcs is None else torch.as_tensor(sorted(npcs), dtype=torch.long)
                 src = pick % weights[0].shape[0]
                 for k, (w, b) in enumerate(zip(net.weights, net.biases)):
                     sw, sb = weights[k][src].to(w), biases[k][src].to(b)
