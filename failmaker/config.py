@@ -227,7 +227,9 @@ class TrainConfig:
         None, help="With warm_start and select_every: also try each candidate with fewer of its NPCs warm, the "
         "others starting as in a cold run (with actor_zero_init: the lane-keeping driver), dropping one NPC at a "
         "time while that raises the validation score; in a crowd, copies of one lone attacker get in each other's "
-        "way (off: every NPC warm; default: the world's; driving: on with a warm start; paper: off).")
+        "way (off: every NPC warm; default: the world's, off in both built-in worlds: at driving N = 3 it raised "
+        "the start's validation score on two seeds of three but the test natural failure on one, "
+        "results/driving/ablation.md; paper: off).")
     warm_npcs: int = knob(
         0, help="With warm_start: how many NPCs start from the source (NPC j < warm_npcs as its NPC j mod n); the "
         "others start as in a cold run (0: all).", range=NON_NEGATIVE)

@@ -154,7 +154,8 @@ def test_driving_warm_starts_two_npcs_from_one_by_default_and_the_paper_preset_d
     d2, d1 = TrainConfig(world="driving", npcs=2), TrainConfig(world="driving", npcs=1)
     assert (d2.warm_start, d2.actor_delay, d2.actor_anchor, d2.warm_candidates, d2.warm_restarts) == ("n1", 1000, 0.1, 1, 3)
     assert (d1.warm_start, d1.actor_delay, d1.actor_anchor, d1.warm_candidates, d1.warm_restarts) == ("", 0, 0.0, 1, 1)
-    assert (d2.warm_subsets, d1.warm_subsets, TrainConfig(world="driving", npcs=3).warm_subsets) == (True, False, True)
+    assert not d2.warm_subsets and TrainConfig(world="driving", npcs=3, warm_subsets=True).warm_subsets
+    assert not TrainConfig(world="driving", npcs=1, warm_subsets=True).warm_subsets  # a cold run: nothing to warm
     # one NPC: the best of three runs; N = 2 chooses among those three already (warm_restarts)
     assert (d1.restarts, d2.restarts) == (3, 1)
     assert source_config(d2).digest() == d1.digest()  # the source is the default one-NPC run

@@ -55,8 +55,7 @@ class DrivingWorld(World):
                       # N = 1: the best of three runs; N >= 2 starts from the best of them on its validation,
                       # critics first, held near it (results/driving/ablation.md, warm_start.md, warm_restarts.md)
                       "restarts": 3, "warm_start": "n1",
-                      "warm": {"actor_delay": 1000, "actor_anchor": 0.1, "warm_restarts": 3, "warm_subsets": True,
-                               "restarts": 1}}
+                      "warm": {"actor_delay": 1000, "actor_anchor": 0.1, "warm_restarts": 3, "restarts": 1}}
     grid_npcs = (1, 2)
     npc_obs_grows = True  # own and player features first, then the other NPCs (npc_obs)
     paper_options = {"npc_control": "direct", "npc_reference": "reference",  # raw actions, one reference path
