@@ -126,9 +126,11 @@ def source_candidates(cfg: TrainConfig, world, path: Path) -> list[tuple[str, li
             break
         if isinstance(c, dict) and c.get("episode") != delivered:
             out.append((label(int(c["episode"])), *_layers(c.get("actors"), n_layers, f"{final} (candidate)")))
+    src_dim = make_world(cfg.world, src.npcs, src.world_config).npc_obs_dim
     for _, weights, _ in out:
-        if weights[0].shape[1] != make_world(cfg.world, 1, cfg.world_config).npc_obs_dim:
-            raise CheckpointError(f"{where}: its actors read {weights[0].shape[1]} features, not the one-NPC observation")
+        if weights[0].shape[1] != src_dim:
+            raise CheckpointError(f"{where}: its actors read {weights[0].shape[1]} features, not the {src.npcs}-NPC "
+                                  f"observation's {src_dim}")
     return out
 
 

@@ -283,3 +283,19 @@ def test_warm_subsets_starts_the_npcs_kept_warm_that_score_best_and_the_others_c
     flat, _ = started(True, {(0, 1, 2): 50.0, (1, 2): 50.0})  # no drop beats every NPC warm: all of them
     assert len(flat.warm_choice) == 4
     assert all(torch.equal(w, e) for w, e in zip(flat.agent.actors.parameters(), every.agent.actors.parameters()))
+
+
+def test_a_source_with_fewer_npcs_than_the_run_but_more_than_one(source, tmp_path):
+    """N = 3 from a two-NPC run: NPC j as the source's NPC j mod 2, the third NPC's features unseen."""
+    from failmaker.evaluate import Run
+    from failmaker.warm_start import source_candidates
+
+    src = tmp_path / "n2"
+    Trainer(TrainConfig(method="failmaker", npcs=2, **TINY), src, progress=False).train()
+    cfg = TrainConfig(method="failmaker", npcs=3, warm_start=str(src), **TINY)
+    t = Trainer(cfg, None, progress=False)
+    t.agent.warm_start_actors(*source_candidates(cfg, t.world, src)[0][1:])
+    two = Run.load(src)
+    obs = np.random.default_rng(0).normal(size=(5, 3, t.world.npc_obs_dim))
+    seen = obs[:, :2, :two.world.npc_obs_dim]  # NPCs 1, 2 with their first other NPC
+    assert np.allclose(t.agent.act(obs)[:, :2], two.agent.act(seen), atol=1e-6)
