@@ -1,10 +1,10 @@
-"""The driving NPCs' own driver (envs/npc_driver.py): the rear guard."""
+"""The driving NPCs' own driver (envs/npc_driver.py): the rear guard and the merge guard."""
 
 import numpy as np
 import pytest
 
 from failmaker.envs import make_world
-from failmaker.envs.npc_driver import IDM, pressed_from_behind, rear_guard
+from failmaker.envs.npc_driver import IDM, LANE_BAND, merge_guard, pressed_from_behind, rear_guard
 from failmaker.errors import ConfigError
 from tests.driving_helpers import place
 
@@ -65,3 +65,35 @@ def test_a_brake_check_that_rear_ends_the_player_stops_with_the_guard():
 def test_rear_brake_is_checked():
     with pytest.raises(ConfigError, match="npc_rear_brake"):
         make_world("driving", 1, {"npc_rear_brake": -1.0})
+
+
+def _merge(cars, d_target, brake=4.0):
+    """NPC 1's lateral setpoint after the merge guard; cars: (s, d, speed), player first."""
+    s, d, v = (np.array([[c[k] for c in cars]], dtype=float) for k in range(3))
+    present = np.ones_like(s, dtype=bool)
+    return merge_guard(s, d, v, present, np.array([[d_target] + [c[1] for c in cars[2:]]]), brake)[0, 0]
+
+
+def test_the_merge_guard_keeps_an_npc_out_of_the_lane_of_a_slow_car_just_ahead():
+    """NPC 1 in the left lane at 15 m/s asks for the lane line (d = 0); the player 12 m ahead in the
+    right lane at 5 m/s (7 m bumper gap, closing at 10 m/s: 7.1 m/s^2 to stop behind it) makes the
+    setpoint stop at that lane's band. The same car 80 m ahead, a car as fast 25 m ahead, a car
+    alongside (the side guard's), or a guard of 50 m/s^2 leave the setpoint alone; a car as fast
+    closer than IDM's minimum gap does not."""
+    slow = [(112.0, -2.0, 5.0), (100.0, 2.0, 15.0)]
+    assert _merge(slow, 0.0) == pytest.approx(-2.0 + LANE_BAND)
+    assert _merge(slow, 3.0) == 3.0  # away from that lane: untouched
+    assert _merge([(180.0, -2.0, 5.0), (100.0, 2.0, 15.0)], 0.0) == 0.0
+    assert _merge([(125.0, -2.0, 15.0), (100.0, 2.0, 15.0)], 0.0) == 0.0
+    assert _merge([(103.0, -2.0, 5.0), (100.0, 2.0, 15.0)], 0.0) == 0.0
+    assert _merge(slow, 0.0, brake=50.0) == 0.0
+    assert _merge([(108.0, -2.0, 15.0), (100.0, 2.0, 15.0)], 0.0) == pytest.approx(-2.0 + LANE_BAND)  # 3 m gap
+    # from the right lane toward a slow car ahead in the left one: kept right of its band
+    assert _merge([(112.0, 2.0, 5.0), (100.0, -2.0, 15.0)], 0.0) == pytest.approx(2.0 - LANE_BAND)
+
+
+def test_merge_brake_is_off_by_default_and_checked():
+    w = make_world("driving", 2, {}, batch=1)
+    assert w.cfg.npc_merge_brake == 0.0
+    with pytest.raises(ConfigError, match="npc_merge_brake"):
+        make_world("driving", 1, {"npc_merge_brake": -1.0})

@@ -19,8 +19,8 @@ import numpy as np
 
 from failmaker.envs.base import World, restore_options
 from failmaker.envs.driving_config import DrivingConfig
-from failmaker.envs.npc_driver import (idm_acceleration, lane_centre, leader, pressed_from_behind, rear_guard, side_guard,
-                                       track_reference)
+from failmaker.envs.npc_driver import (idm_acceleration, lane_centre, leader, merge_guard, pressed_from_behind, rear_guard,
+                                       side_guard, track_reference)
 from failmaker.envs.road import (CAR_LENGTH, CAR_WIDTH, DEFAULT_REFERENCE, LANE_WIDTH, MAX_SPEED, Road, _corners, _wrap,
                                  highway_network, load_reference, rectangles_intersect)
 from failmaker.errors import ConfigError
@@ -309,6 +309,8 @@ class DrivingWorld(World):
                       if c.npc_side_anticipation > 0 else None)  # the lateral speed held that long
             d_target = side_guard(self.s, self.d, self.speed, self.present, d_target, c.npc_side_gap,
                                   c.npc_side_lookahead, d_pred)
+        if c.npc_merge_brake > 0:
+            d_target = merge_guard(self.s, self.d, self.speed, self.present, d_target, c.npc_merge_brake)
         d_target = np.clip(d_target, -edge, edge)  # the road's edge comes first: leaving it is a crash too
         return self._npc_driver(v_ref * (1.0 + c.target_speed * a[:, :, 0]), d_target)
 

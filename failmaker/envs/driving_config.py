@@ -75,6 +75,11 @@ class DrivingConfig:
     # car follows it in its lane inside that car's IDM gap, m/s^2 (highway-env's MOBIL lets a lane
     # change impose 2 m/s^2 on the new follower); braking for the car ahead is never limited; 0: off
     npc_rear_brake: float = 2.0
+    # "target" NPCs: the hardest braking, m/s^2, a lane change may need to stay behind a car ahead in
+    # the lane moved into; a setpoint that would need more stays out of that car's lane band (a
+    # driver checks the gap first; NPC-NPC contacts of crowds are mostly one moving over into the back
+    # of another, results/driving/ablation.md); 0: off (the default)
+    npc_merge_brake: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.npcs, int) or self.npcs < 1:
@@ -120,6 +125,8 @@ class DrivingConfig:
             raise ConfigError(f"npc_side_anticipation must be in [0, 5] s (0: off), got {self.npc_side_anticipation!r}")
         if not 0 <= self.npc_rear_brake <= 10:
             raise ConfigError(f"npc_rear_brake must be in [0, 10] m/s^2 (0: off), got {self.npc_rear_brake!r}")
+        if not 0 <= self.npc_merge_brake <= 10:
+            raise ConfigError(f"npc_merge_brake must be in [0, 10] m/s^2 (0: off), got {self.npc_merge_brake!r}")
         if self.npc_follow not in ("lane", "path"):
             raise ConfigError(f"npc_follow must be 'lane' or 'path', got {self.npc_follow!r}")
         if not isinstance(self.horizon, int) or self.horizon < 0:

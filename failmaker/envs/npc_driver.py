@@ -1,5 +1,5 @@
 """The driving NPCs' own driver (docs/driving.md "NPC control"): PD path tracking for the
-steering, highway-env's IDM for the speed, and the side guard on the lateral setpoint.
+steering, highway-env's IDM for the speed, and the side and merge guards on the lateral setpoint.
 
 Pure functions on the world's (B, A) arrays (index 0 the player, 1..N the NPCs), so the world
 (envs/driving.py) stays a simulator and the driver can be read and tested on its own.
@@ -111,3 +111,22 @@ def side_guard(s, d, speed, present, d_target, gap, lookahead, d_pred=None):
         out = np.where(d_pred < lo, np.maximum(out, 2 * lo - d_pred), out)  # no car that side: lo = -1e9
         out = np.where(d_pred > hi, np.minimum(out, 2 * hi - d_pred), out)
     return out
+
+
+def merge_guard(s, d, speed, present, d_target, brake):
+    """(B, N) lateral setpoints kept out of the lane band of every present car fully ahead in another
+    lane than NPC i's that NPC i could not stay behind: closer than IDM's minimum gap s0, or closing
+    in faster than braking at `brake` m/s^2 stops within the gap. A driver checks the gap before
+    moving over behind a slower car (highway-env's MOBIL asks the same of the new follower)."""
+    n = s.shape[1] - 1
+    ds = s[:, None, :] - s[:, 1:, None]  # (B, N, A): car j's arc length minus NPC i's
+    di, dj = d[:, 1:, None], d[:, None, :]
+    gap = ds - CAR_LENGTH  # bumper to bumper
+    closing = np.maximum(speed[:, 1:, None] - speed[:, None, :], 0.0)
+    need = closing ** 2 / (2 * np.maximum(gap, 1e-3))  # constant braking that just avoids contact
+    # fully ahead (alongside is the side guard's), in another lane, too close or closing too fast
+    unsafe = (gap > 0) & (np.abs(dj - di) >= LANE_BAND) & ((gap < IDM["s0"]) | (need > brake)) & _others(present, n)
+    left = di > dj  # the NPC is to car j's left: stay left of its band
+    lo = np.where(unsafe & left, dj + LANE_BAND, -1e9).max(axis=2)
+    hi = np.where(unsafe & ~left, dj - LANE_BAND, 1e9).min(axis=2)
+    return np.where(lo > hi, d[:, 1:], np.clip(d_target, lo, hi))  # boxed in: hold the lateral position
