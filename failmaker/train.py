@@ -336,7 +336,10 @@ class Trainer(RunFolder):
 
     def validation_score(self) -> float:
         """The deterministic policy's score on the held-out initial states (higher is better)."""
-        ep = rollout(self.world, self.player, self._val_init, lambda obs, t: self.agent.act(obs))
+        return self.score_episodes(rollout(self.world, self.player, self._val_init, lambda obs, t: self.agent.act(obs)))
+
+    def score_episodes(self, ep) -> float:
+        """validation_score of played episodes."""
         if self.cfg.spec.adversarial:
             # natural failure %, less a price on validation episodes in which an NPC failed
             npc_failed = ep.npc_failed.any(axis=1).mean()

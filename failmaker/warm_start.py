@@ -145,13 +145,11 @@ def start_warm(trainer, candidates: list) -> None:
     if trainer._val_init is None or (len(candidates) == 1 and not cfg.warm_subsets):
         agent.warm_start_actors(*candidates[0][1:], warm)
         return
-    cold = [copy.deepcopy(net.state_dict()) for net in (agent.actors, agent.target_actors)]
+    cold = cold_actors(agent)
     tried = []  # (score, candidate index, NPCs warm), in the order tried
 
     def score(i: int, npcs: tuple[int, ...]) -> float:
-        for net, sd in zip((agent.actors, agent.target_actors), cold):
-            net.load_state_dict(sd)
-        agent.warm_start_actors(*candidates[i][1:], npcs)
+        start_from(agent, cold, candidates[i], npcs)
         value = trainer.validation_score()
         label = candidates[i][0] if npcs == warm else f"{candidates[i][0]} (NPCs {' '.join(str(j + 1) for j in npcs)} warm)"
         trainer.warm_choice.append([label, round(value, 4)])
@@ -167,6 +165,17 @@ def start_warm(trainer, candidates: list) -> None:
                 break
             npcs, best = fewer, value
     _, i, npcs = max(tried, key=lambda t: t[0])  # ties: the first tried
+    start_from(agent, cold, candidates[i], npcs)
+
+
+def cold_actors(agent) -> list[dict]:
+    """The agent's actors and target actors as they are now (before any warm start)."""
+    return [copy.deepcopy(net.state_dict()) for net in (agent.actors, agent.target_actors)]
+
+
+def start_from(agent, cold: list[dict], candidate: tuple, npcs: tuple[int, ...]) -> None:
+    """The agent's actors back at `cold` (cold_actors), then NPCs `npcs` warm from candidate
+    ("<source>@<episode>", weights, biases)."""
     for net, sd in zip((agent.actors, agent.target_actors), cold):
         net.load_state_dict(sd)
-    agent.warm_start_actors(*candidates[i][1:], npcs)
+    agent.warm_start_actors(*candidate[1:], npcs)

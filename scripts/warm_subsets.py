@@ -26,7 +26,7 @@ from failmaker.config import TrainConfig
 from failmaker.evaluate import TEST_SEED, test_initial_states
 from failmaker.rollout import rollout
 from failmaker.train import Trainer
-from failmaker.warm_start import source_candidates, source_path
+from failmaker.warm_start import cold_actors, source_candidates, source_path, start_from
 
 
 def config(runs: Path, method: str, n: int, seed: int, source: str = "") -> TrainConfig:
@@ -56,19 +56,18 @@ def main() -> None:
     for seed in args.seeds:
         cfg = config(args.runs, args.method, n, seed, args.source)
         t = Trainer(cfg, args.runs / f"driving-{args.method}-n{n}-s{seed}", progress=False)
-        cold = [{k: v.clone() for k, v in net.state_dict().items()} for net in (t.agent.actors, t.agent.target_actors)]
+        cold = cold_actors(t.agent)
         cands = [c for r in range(cfg.warm_restarts) for c in source_candidates(cfg, t.world, source_path(cfg, t.out, r))]
         best = {}
-        for name, weights, biases in cands:
+        for cand in cands:
+            name = cand[0]
             for k in range(n, 0, -1):
                 for npcs in itertools.combinations(range(n), k):
-                    for net, sd in zip((t.agent.actors, t.agent.target_actors), cold):
-                        net.load_state_dict(sd)
-                    t.agent.warm_start_actors(weights, biases, npcs)
+                    start_from(t.agent, cold, cand, npcs)
                     with torch.no_grad():
                         ep = rollout(t.world, t.player, t._val_init, lambda obs, _t: t.agent.act(obs))
                     nat, npc = 100 * ep.natural_failed.mean(), 100 * ep.npc_failed.any(axis=1).mean()
-                    score = nat - cfg.select_npc_penalty * npc
+                    score = t.score_episodes(ep)
                     warm = " ".join(str(j + 1) for j in npcs)
                     best[(name, warm)] = score
                     line = f"s{seed} {name} [{warm}] {score:.1f} {nat:.1f} {npc:.1f} {100 * ep.player_failed.mean():.1f}"
