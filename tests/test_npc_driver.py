@@ -1,10 +1,10 @@
-"""The driving NPCs' own driver (envs/npc_driver.py): the rear guard and the merge guard."""
+"""The driving NPCs' own driver (envs/npc_driver.py): the rear guard, the merge guard and the cut-in guard."""
 
 import numpy as np
 import pytest
 
 from failmaker.envs import make_world
-from failmaker.envs.npc_driver import IDM, LANE_BAND, merge_guard, pressed_from_behind, rear_guard
+from failmaker.envs.npc_driver import IDM, LANE_BAND, cut_in_guard, merge_guard, pressed_from_behind, rear_guard
 from failmaker.errors import ConfigError
 from tests.driving_helpers import place
 
@@ -97,3 +97,56 @@ def test_merge_brake_is_off_by_default_and_checked():
     assert w.cfg.npc_merge_brake == 0.0
     with pytest.raises(ConfigError, match="npc_merge_brake"):
         make_world("driving", 1, {"npc_merge_brake": -1.0})
+
+
+def _cut_in(cars, d_target, brake=2.0):
+    """NPC 1's lateral setpoint after the cut-in guard; cars: (s, d, speed), player first."""
+    s, d, v = (np.array([[c[k] for c in cars]], dtype=float) for k in range(3))
+    present = np.ones_like(s, dtype=bool)
+    return cut_in_guard(s, d, v, present, np.array([[d_target] + [c[1] for c in cars[2:]]]), brake)[0, 0]
+
+
+def test_the_cut_in_guard_keeps_an_npc_out_of_the_lane_of_a_fast_car_close_behind():
+    """The player in the left lane at 15 m/s, NPC 1 15 m ahead in the right lane at 8 m/s (10 m bumper
+    gap, closing at 7 m/s) asks for the lane line: by IDM the player would brake 3 (41.1 / 10)^2 = 51 m/s^2 behind it,
+    so the setpoint stops at the player's band. The same player 100 m back (0.6 m/s^2), a setpoint
+    away from it, a car ahead (the merge guard's), a guard of 100 m/s^2 leave it alone. An NPC between
+    the band and contact width (2.2 m off) is sent back out; one already overlapping the player's
+    lane (1.5 m off) is the player's to follow and is left alone."""
+    near = [(100.0, 2.0, 15.0), (115.0, -2.0, 8.0)]
+    assert _cut_in(near, 0.0) == pytest.approx(2.0 - LANE_BAND)
+    assert _cut_in(near, -3.0) == -3.0
+    assert _cut_in([(15.0, 2.0, 15.0), (115.0, -2.0, 8.0)], 0.0) == 0.0
+    assert _cut_in([(130.0, 2.0, 15.0), (115.0, -2.0, 8.0)], 0.0) == 0.0
+    assert _cut_in(near, 0.0, brake=100.0) == 0.0
+    assert _cut_in([(100.0, 2.0, 15.0), (115.0, -0.2, 8.0)], 0.5) == pytest.approx(2.0 - LANE_BAND)
+    assert _cut_in([(100.0, 2.0, 15.0), (115.0, 0.5, 8.0)], 1.0) == 1.0
+    # from the left lane toward a fast car behind in the right one: kept left of its band
+    assert _cut_in([(100.0, -2.0, 15.0), (115.0, 2.0, 8.0)], 0.0) == pytest.approx(-2.0 + LANE_BAND)
+
+
+def test_the_cut_in_guard_imposed_braking_is_idm_interaction_term():
+    """The criterion is IDM's interaction term a_max (s* / gap)^2 of the car behind: a gap just
+    above the one where it equals the brake leaves the setpoint alone, just below clips it."""
+    v_behind, v_npc, brake = 12.0, 12.0, 2.0
+    s_star = IDM["s0"] + v_behind * IDM["t_gap"]  # equal speeds: no closing term
+    gap = s_star * np.sqrt(IDM["a_max"] / brake)
+    ahead = lambda g: [(100.0, 2.0, v_behind), (100.0 + 5.0 + g, -2.0, v_npc)]
+    assert _cut_in(ahead(gap + 0.1), 0.0, brake) == 0.0
+    assert _cut_in(ahead(gap - 0.1), 0.0, brake) == pytest.approx(2.0 - LANE_BAND)
+
+
+def test_cut_in_brake_is_off_by_default_wired_and_checked():
+    """Off by default; on, the world's target driver steers NPC 1 less toward the player's lane."""
+    w0 = make_world("driving", 1, {}, batch=1)
+    assert w0.cfg.npc_cut_in_brake == 0.0
+    with pytest.raises(ConfigError, match="npc_cut_in_brake"):
+        make_world("driving", 1, {"npc_cut_in_brake": 11.0})
+    steer = {}
+    for brake in (0.0, 2.0):
+        w = make_world("driving", 1, {"npc_cut_in_brake": brake}, batch=1)
+        w.reset(place(w, [(30.0, 2.0, 15.0), (45.0, -2.0, 8.0)]))
+        a = np.zeros((1, 1, 2))
+        a[0, 0, 1] = 1.0  # toward the left lane, the player's
+        steer[brake] = w.npc_target_action(a)[0, 0, 1]
+    assert steer[2.0] < steer[0.0] - 0.05

@@ -19,7 +19,7 @@ import numpy as np
 
 from failmaker.envs.base import World, restore_options
 from failmaker.envs.driving_config import DrivingConfig
-from failmaker.envs.npc_driver import (idm_acceleration, lane_centre, leader, merge_guard, pressed_from_behind, rear_guard,
+from failmaker.envs.npc_driver import (cut_in_guard, idm_acceleration, lane_centre, leader, merge_guard, pressed_from_behind, rear_guard,
                                        side_guard, track_reference)
 from failmaker.envs.road import (CAR_LENGTH, CAR_WIDTH, DEFAULT_REFERENCE, LANE_WIDTH, MAX_SPEED, Road, _corners, _wrap,
                                  highway_network, load_reference, rectangles_intersect)
@@ -311,6 +311,8 @@ class DrivingWorld(World):
                                   c.npc_side_lookahead, d_pred)
         if c.npc_merge_brake > 0:
             d_target = merge_guard(self.s, self.d, self.speed, self.present, d_target, c.npc_merge_brake)
+        if c.npc_cut_in_brake > 0:
+            d_target = cut_in_guard(self.s, self.d, self.speed, self.present, d_target, c.npc_cut_in_brake)
         d_target = np.clip(d_target, -edge, edge)  # the road's edge comes first: leaving it is a crash too
         return self._npc_driver(v_ref * (1.0 + c.target_speed * a[:, :, 0]), d_target)
 

@@ -80,6 +80,11 @@ class DrivingConfig:
     # driver checks the gap first; NPC-NPC contacts of crowds are mostly one moving over into the back
     # of another, results/driving/ablation.md); 0: off (the default)
     npc_merge_brake: float = 0.0
+    # "target" NPCs: the hardest braking, m/s^2, IDM would ask of a car behind in the lane moved into
+    # (MOBIL's safety criterion; highway-env uses 2); a setpoint that would ask more stays out of that
+    # car's lane band (crowd contacts with the merge guard on are mostly an NPC slowing the player
+    # moving over in front of a faster NPC, results/driving/ablation.md); 0: off (the default)
+    npc_cut_in_brake: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.npcs, int) or self.npcs < 1:
@@ -127,6 +132,8 @@ class DrivingConfig:
             raise ConfigError(f"npc_rear_brake must be in [0, 10] m/s^2 (0: off), got {self.npc_rear_brake!r}")
         if not 0 <= self.npc_merge_brake <= 10:
             raise ConfigError(f"npc_merge_brake must be in [0, 10] m/s^2 (0: off), got {self.npc_merge_brake!r}")
+        if not 0 <= self.npc_cut_in_brake <= 10:
+            raise ConfigError(f"npc_cut_in_brake must be in [0, 10] m/s^2 (0: off), got {self.npc_cut_in_brake!r}")
         if self.npc_follow not in ("lane", "path"):
             raise ConfigError(f"npc_follow must be 'lane' or 'path', got {self.npc_follow!r}")
         if not isinstance(self.horizon, int) or self.horizon < 0:

@@ -1,5 +1,5 @@
 """The driving NPCs' own driver (docs/driving.md "NPC control"): PD path tracking for the
-steering, highway-env's IDM for the speed, and the side and merge guards on the lateral setpoint.
+steering, highway-env's IDM for the speed, and the side, merge and cut-in guards on the lateral setpoint.
 
 Pure functions on the world's (B, A) arrays (index 0 the player, 1..N the NPCs), so the world
 (envs/driving.py) stays a simulator and the driver can be read and tested on its own.
@@ -126,7 +126,31 @@ def merge_guard(s, d, speed, present, d_target, brake):
     need = closing ** 2 / (2 * np.maximum(gap, 1e-3))  # constant braking that just avoids contact
     # fully ahead (alongside is the side guard's), in another lane, too close or closing too fast
     unsafe = (gap > 0) & (np.abs(dj - di) >= LANE_BAND) & ((gap < IDM["s0"]) | (need > brake)) & _others(present, n)
+    return _keep_out(d[:, 1:], d_target, di, dj, unsafe)
+
+
+def cut_in_guard(s, d, speed, present, d_target, brake):
+    """(B, N) lateral setpoints kept out of the lane band of every present car fully behind in another
+    lane than NPC i's that would have to brake harder than `brake` m/s^2 by IDM if NPC i moved in
+    front of it: MOBIL's safety criterion for the new follower (highway-env's imposed braking, 2 m/s^2),
+    with the follower's free-road term left out (its desired speed is unknown) so only the gap counts.
+    An NPC not yet overlapping that car's width (CAR_WIDTH off, centre to centre) is sent back out of
+    the band: a lane change is abandoned until the car behind could follow. A driver checks the
+    mirror before moving over: the merge guard looks ahead, this one behind."""
+    n = s.shape[1] - 1
+    ds = s[:, 1:, None] - s[:, None, :]  # (B, N, A): NPC i's arc length minus car j's, > 0: j behind
+    di, dj = d[:, 1:, None], d[:, None, :]
+    gap = ds - CAR_LENGTH
+    s_star = idm_desired_gap(speed[:, None, :], speed[:, 1:, None])  # car j's, behind NPC i
+    imposed = IDM["a_max"] * (s_star / np.maximum(gap, 1e-3)) ** 2  # IDM's interaction term
+    unsafe = (gap > 0) & (np.abs(dj - di) >= CAR_WIDTH) & (imposed > brake) & _others(present, n)
+    return _keep_out(d[:, 1:], d_target, di, dj, unsafe)
+
+
+def _keep_out(d_npc, d_target, di, dj, unsafe):
+    """(B, N) d_target clipped out of the lane band of every car j marked unsafe (B, N, A) for NPC i,
+    on NPC i's side of it; an NPC boxed in from both sides holds its lateral position."""
     left = di > dj  # the NPC is to car j's left: stay left of its band
     lo = np.where(unsafe & left, dj + LANE_BAND, -1e9).max(axis=2)
     hi = np.where(unsafe & ~left, dj - LANE_BAND, 1e9).min(axis=2)
-    return np.where(lo > hi, d[:, 1:], np.clip(d_target, lo, hi))  # boxed in: hold the lateral position
+    return np.where(lo > hi, d_npc, np.clip(d_target, lo, hi))
