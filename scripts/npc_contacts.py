@@ -3,6 +3,7 @@
     python scripts/npc_contacts.py runs/side-gap/runs/driving-failmaker-n3-s0 [--episodes 1000] [--world-opt npc_follow=path]
     python scripts/npc_contacts.py runs/reproduce-particle/particle-failmaker-n3-s2
     python scripts/npc_contacts.py runs/rear-brake/runs/driving-failmaker-n3-s2 --player
+    python scripts/npc_contacts.py runs/guard/runs/driving-failmaker-n3-s0 --trace 5
 
 Driving: for the first NPC–NPC contact of each episode, two decisions before it: the follower (the
 car behind), the gap along the road, both cars' lateral offsets and speeds. Kinds: "rear, lane
@@ -16,6 +17,8 @@ Driving with --player: the first player–NPC contact of each episode instead, b
 decisions before ("NPC ahead": more than 5 m ahead along the road, "NPC behind", "alongside") and who
 closed the gap (evaluate's split: "player in" / "NPC in"); lateral_gap(after) is the NPC's lateral
 offset minus the player's after the contact step (centre to centre, m).
+Driving with --trace K: also the last six decisions before the first K NPC–NPC contacts (each car's
+arc length s, lateral offset d and speed v: the player, the follower, the leader).
 --world-opt re-evaluates the same policy in a world with other options (no retraining), as a
 diagnosis only. The first line printed is the run's player / natural / NPC failure % on these episodes
 (what `evaluate` reports), so that a world option's effect on the attack shows beside its contacts.
@@ -40,6 +43,7 @@ def main() -> None:
     ap.add_argument("run")
     ap.add_argument("--episodes", type=int, default=1000)
     ap.add_argument("--player", action="store_true", help="driving: player–NPC contacts instead of NPC–NPC")
+    ap.add_argument("--trace", type=int, default=0, help="driving NPC–NPC: print the last decisions of the first K contacts")
     ap.add_argument("--world-opt", nargs="*", default=[], help="KEY=JSON world options to re-evaluate with")
     args = ap.parse_args()
     run = Run.load(args.run)
@@ -52,11 +56,13 @@ def main() -> None:
           + " / ".join(f"{v:.1f}" for v in m["npc_failure_pct"]) + " %")
     if run.cfg.world == "particle":
         _particle(run.world, ep, args.episodes)
+    elif args.player:
+        _driving_player(run.world, ep, args.episodes)
     else:
-        (_driving_player if args.player else _driving)(run.world, ep, args.episodes)
+        _driving(run.world, ep, args.episodes, args.trace)
 
 
-def _driving(w, ep, episodes: int) -> Counter:
+def _driving(w, ep, episodes: int, trace: int = 0) -> Counter:
     s, d, _, _ = w.road.frame(ep.px, ep.py)  # (B, T + 1, A)
     kinds, rows = Counter(), []
     for b in range(ep.touch.shape[0]):
@@ -75,6 +81,12 @@ def _driving(w, ep, episodes: int) -> Counter:
             break
     print(f"{episodes} test episodes, {sum(kinds.values())} with an NPC–NPC contact: {dict(kinds)}")
     _print_rows("episode step follower leader gap_along_road_m d_follower(t-2) d_follower(after) d_leader(t-2)", rows)
+    v = np.hypot(np.diff(ep.px, axis=1), np.diff(ep.py, axis=1)) / w.cfg.dt  # (B, T, A) over each step
+    for b, t, f, lead, *_ in rows[:trace]:
+        print(f"episode {b}: NPC {f} behind NPC {lead}, contact at step {t}")
+        for k in range(max(t - 5, 0), t + 1):
+            print(f"  step {k:2d}  " + "  |  ".join(f"{name} s {s[b, k, a]:6.1f} d {d[b, k, a]:5.2f} v {v[b, k, a]:4.1f}"
+                                                 for name, a in (("player", 0), (f"NPC {f}", f), (f"NPC {lead}", lead))))
     return kinds
 
 
