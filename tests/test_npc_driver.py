@@ -67,11 +67,15 @@ def test_rear_brake_is_checked():
         make_world("driving", 1, {"npc_rear_brake": -1.0})
 
 
-def _merge(cars, d_target, brake=4.0):
-    """NPC 1's lateral setpoint after the merge guard; cars: (s, d, speed), player first."""
+def _guarded(guard, cars, d_target, brake):
+    """NPC 1's lateral setpoint after a lateral guard; cars: (s, d, speed), player first."""
     s, d, v = (np.array([[c[k] for c in cars]], dtype=float) for k in range(3))
     present = np.ones_like(s, dtype=bool)
-    return merge_guard(s, d, v, present, np.array([[d_target] + [c[1] for c in cars[2:]]]), brake)[0, 0]
+    return guard(s, d, v, present, np.array([[d_target] + [c[1] for c in cars[2:]]]), brake)[0, 0]
+
+
+def _merge(cars, d_target, brake=4.0):
+    return _guarded(merge_guard, cars, d_target, brake)
 
 
 def test_the_merge_guard_keeps_an_npc_out_of_the_lane_of_a_slow_car_just_ahead():
@@ -100,10 +104,7 @@ def test_merge_brake_is_off_by_default_and_checked():
 
 
 def _cut_in(cars, d_target, brake=2.0):
-    """NPC 1's lateral setpoint after the cut-in guard; cars: (s, d, speed), player first."""
-    s, d, v = (np.array([[c[k] for c in cars]], dtype=float) for k in range(3))
-    present = np.ones_like(s, dtype=bool)
-    return cut_in_guard(s, d, v, present, np.array([[d_target] + [c[1] for c in cars[2:]]]), brake)[0, 0]
+    return _guarded(cut_in_guard, cars, d_target, brake)
 
 
 def test_the_cut_in_guard_keeps_an_npc_out_of_the_lane_of_a_fast_car_close_behind():
