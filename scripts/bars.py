@@ -3,6 +3,7 @@ was measured with today's defaults (the sources are the tables `failmaker reprod
 
     python scripts/bars.py                      # markdown to stdout
     python scripts/bars.py -o results/bars.md
+    python scripts/bars.py --candidate results/driving/cut_in_guard_*.json -o results/bars_guards.md
 
 A bar holds only where it holds on every seed of its source (a result must hold on every seed);
 fewer than 3 seeds is marked. A source whose training or world config differs from what the same
@@ -12,6 +13,9 @@ adversarial reward, seed by seed; where FailMaker is behind, it gives the 95 % i
 difference (Newcombe's, from the two Wilson intervals) and whether it excludes 0. Two intervals can
 overlap while that of their difference excludes 0; and the best rival is the largest of several
 noisy values, so its lead is biased upward (nothing here corrects for that).
+--candidate judges a would-be default before it is one: the bars of the given tables' world that
+have no player of their own, each against those tables only (their lines then say how they differ
+from today's defaults); the other bars are left out.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from failmaker.config import MACHINE_RESOLVED, TrainConfig
@@ -163,9 +167,23 @@ def judge(bar: Bar, tables: list[dict]) -> tuple[list[str], bool]:
     return lines, ok
 
 
-def report(bars=BARS) -> str:
-    out = ["# Issue 9's bars against the committed results", "",
-           "Made by `python scripts/bars.py -o results/bars.md` from the tables named under each bar "
+def candidate_bars(paths: list[str]) -> tuple[Bar, ...]:
+    """The bars of the tables' world without a player of their own, each judged on `paths` alone."""
+    worlds = set()
+    for p in paths:
+        t = load(p)
+        world = (t or {}).get("meta", {}).get("train_config", {}).get("world")
+        if world is None:
+            raise SystemExit(f"--candidate {p}: not a table `failmaker sweep` or `reproduce` wrote")
+        worlds.add(world)
+    if len(worlds) > 1:
+        raise SystemExit(f"--candidate: tables of more than one world ({', '.join(sorted(worlds))})")
+    return tuple(replace(b, sources=tuple(paths)) for b in BARS if b.world in worlds and not b.config)
+
+
+def report(bars=BARS, made_by="python scripts/bars.py -o results/bars.md", of="the committed results") -> str:
+    out = [f"# Issue 9's bars against {of}", "",
+           f"Made by `{made_by}` from the tables named under each bar "
            "(their commands and dates are in them); per seed, 1000 test episodes.", ""]
     for bar in bars:
         found = {src: load(src) for src in bar.sources}
@@ -175,7 +193,7 @@ def report(bars=BARS) -> str:
         out += [f"## {bar.name}", "", f"{verdict} (seeds {', '.join(map(str, bar.seeds))})", ""]
         out += [f"- {line}" for line in lines]
         for src, t in found.items():
-            if t is None:
+            if t is None or f"N={bar.npcs}" not in t["table"]:  # a candidate's table of other N
                 continue
             have, world_have = config_at(t["meta"], bar.world, bar.npcs)
             d = stale(have, world_have, bar)
@@ -189,8 +207,15 @@ def report(bars=BARS) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-o", "--out", type=Path, help="write the markdown here (default: stdout)")
+    ap.add_argument("--candidate", nargs="+", metavar="JSON",
+                    help="judge these tables' world's bars against them alone (a would-be default)")
     args = ap.parse_args(argv)
-    text = report()
+    if args.candidate:
+        made_by = "python scripts/bars.py --candidate " + " ".join(args.candidate)
+        text = report(candidate_bars(args.candidate), made_by + (f" -o {args.out}" if args.out else ""),
+                      "a candidate default (the tables named, alone)")
+    else:
+        text = report()
     if args.out is None:
         sys.stdout.write(text + "\n")
     else:

@@ -94,3 +94,24 @@ def test_the_machine_a_source_ran_on_is_stated_not_held_against_it(tmp_path, mon
     stale = _table(tmp_path, "u.json", {"failmaker": [_eval(s, 90, 1, 89) for s in (0, 1, 2)]}, precision="fp32", gamma=0.9)
     text = bars.report((bars.Bar("b", "particle", 1, "failmaker", (stale,), player_min=78),))
     assert "not today's defaults: gamma 0.9 → 0.95 (fp32 on cpu)" in text
+
+
+def test_a_candidate_is_judged_on_its_own_tables_and_says_how_it_differs(tmp_path, monkeypatch):
+    """--candidate: the world's bars without a player of their own, against the given tables alone."""
+    monkeypatch.setattr(bars, "ROOT", tmp_path)
+    world = bars.make_world("driving", 1, {}).cfg.to_dict()
+    cfg = {k: v for k, v in TrainConfig(world="driving", npcs=1).to_dict().items() if k not in ("method", "seed", "npcs")}
+    table = {"meta": {"date": "2026-12-21T00:00:00", "train_config": cfg,
+                      "world_config": {"N=1": {**world, "npc_merge_brake": world["npc_merge_brake"] + 4.0}}},
+             "table": {"N=1": {"failmaker": {"per_seed": [_eval(s, 99, 0, 99) for s in (0, 1, 2)]},
+                               "good": {"per_seed": [_eval(s, 20, 0, 0) for s in (0, 1, 2)]}}}}
+    (tmp_path / "c.json").write_text(json.dumps(table))
+    chosen = bars.candidate_bars(["c.json"])
+    assert chosen and all(b.world == "driving" and not b.config and b.sources == ("c.json",) for b in chosen)
+    text = bars.report(chosen, of="a candidate")
+    n1 = text.split("## driving N=1 FailMaker: player")[1].split("## ")[0]
+    assert "**met on every seed**" in n1 and f"world.npc_merge_brake {world['npc_merge_brake'] + 4.0} → {world['npc_merge_brake']}" in n1
+    good = text.split("## driving N=1 Good Agent")[1].split("## ")[0]
+    assert "**not met**" in good and "MISSED: player 20.0 > 10" in good
+    assert "seed 0: not measured — MISSED" in text.split("## driving N=2 FailMaker: player")[1]
+    assert "IDMVehicle" not in text and "particle" not in text
