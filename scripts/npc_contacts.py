@@ -17,6 +17,8 @@ Driving with --player: the first player–NPC contact of each episode instead, b
 decisions before ("NPC ahead": more than 5 m ahead along the road, "NPC behind", "alongside") and who
 closed the gap (evaluate's split: "player in" / "NPC in"); lateral_gap(after) is the NPC's lateral
 offset minus the player's after the contact step (centre to centre, m).
+With a ReferenceTracker player the last column, watched(t-2), is the NPC its keep-away rule reacted
+to two decisions before (0: none inside its ellipse): the rule watches one NPC, the closest.
 Driving with --trace K: also the last six decisions before the first K NPC–NPC contacts (each car's
 arc length s, lateral offset d and speed v: the player, the follower, the leader).
 --world-opt re-evaluates the same policy in a world with other options (no retraining), as a
@@ -36,6 +38,7 @@ from failmaker.envs import make_world
 from failmaker.envs.npc_driver import LANE_BAND
 from failmaker.evaluate import Run, run_test_episodes
 from failmaker.metrics import metrics, npc_moved_in
+from failmaker.players.driving import ReferenceTracker
 
 
 def main() -> None:
@@ -57,7 +60,7 @@ def main() -> None:
     if run.cfg.world == "particle":
         _particle(run.world, ep, args.episodes)
     elif args.player:
-        _driving_player(run.world, ep, args.episodes)
+        _driving_player(run.world, ep, args.episodes, run.player)
     else:
         _driving(run.world, ep, args.episodes, args.trace)
 
@@ -90,9 +93,19 @@ def _driving(w, ep, episodes: int, trace: int = 0) -> Counter:
     return kinds
 
 
-def _driving_player(w, ep, episodes: int) -> Counter:
+def watched(ds: np.ndarray, dd: np.ndarray, a: float, b: float) -> int:
+    """The NPC (1-based) a ReferenceTracker's keep-away reacts to: the closest inside its ellipse
+    (ds / a)^2 + (dd / b)^2 < 1 (players/driving.py), from the NPCs' (N,) offsets to the player; 0: none."""
+    rho = np.hypot(ds / a, dd / b)
+    k = int(rho.argmin())
+    return k + 1 if rho[k] < 1.0 else 0
+
+
+def _driving_player(w, ep, episodes: int, player=None) -> Counter:
     s, d, _, _ = w.road.frame(ep.px, ep.py)
-    kinds, rows = Counter(), []
+    impl = getattr(player, "impl", player)  # players.Player wraps the user's object
+    ellipse = (impl.a, impl.b) if isinstance(impl, ReferenceTracker) else None
+    kinds, rows, other = Counter(), [], 0
     for b in range(ep.touch.shape[0]):
         hits = np.nonzero(ep.touch[b, : int(ep.length[b]), 0, 1:].any(axis=1))[0]
         if not hits.size:
@@ -105,10 +118,19 @@ def _driving_player(w, ep, episodes: int) -> Counter:
         where = "NPC ahead" if ds > 5.0 else "NPC behind" if ds < -5.0 else "alongside"
         kinds[(where, "NPC in" if by_npc else "player in")] += 1
         v = np.hypot(np.diff(ep.px[b, k:t + 2, [0, j]]), np.diff(ep.py[b, k:t + 2, [0, j]])) / w.cfg.dt
-        rows.append((b, t, j, ds, d[b, k, 0], d[b, k, j], d[b, t + 1, j] - d[b, t + 1, 0], v[0, 0], v[1, 0], v[0, -1], v[1, -1]))
+        row = (b, t, j, ds, d[b, k, 0], d[b, k, j], d[b, t + 1, j] - d[b, t + 1, 0], v[0, 0], v[1, 0], v[0, -1], v[1, -1])
+        if ellipse is not None:
+            seen = watched(s[b, k, 1:] - s[b, k, 0], d[b, k, 1:] - d[b, k, 0], *ellipse)
+            other += seen not in (0, j)
+            row += (seen,)
+        rows.append(row)
     print(f"{episodes} test episodes, {sum(kinds.values())} with a player–NPC contact:")
     _print_kinds(kinds, 10, 9)
-    _print_rows("episode step npc npc_ahead_m(t-2) d_player(t-2) d_npc(t-2) lateral_gap(after) v_player(t-2) v_npc(t-2) v_player(t) v_npc(t)", rows)
+    header = "episode step npc npc_ahead_m(t-2) d_player(t-2) d_npc(t-2) lateral_gap(after) v_player(t-2) v_npc(t-2) v_player(t) v_npc(t)"
+    if ellipse is not None:
+        print(f"  the player's keep-away reacted to another NPC than the one it then hit, two decisions before: {other}")
+        header += " watched(t-2)"
+    _print_rows(header, rows)
     return kinds
 
 

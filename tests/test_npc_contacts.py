@@ -57,3 +57,13 @@ def test_driving_player_contacts_by_where_the_npc_was_and_who_closed_the_gap():
     ep.touch[1, 0, 0, 1] = True
     kinds = npc_contacts._driving_player(w, ep, 2)
     assert kinds == Counter({("NPC behind", "NPC in"): 1, ("alongside", "player in"): 1})
+
+
+def test_the_npc_the_players_keep_away_watches_is_the_closest_inside_its_ellipse():
+    from failmaker.players.driving import ReferenceTracker
+
+    p = ReferenceTracker()
+    # NPC 1 12 m ahead in the player's lane (0.6 of the ellipse), NPC 2 4 m behind, 2 m to the side (0.49)
+    assert npc_contacts.watched(np.array([12.0, -4.0]), np.array([0.0, 2.0]), p.a, p.b) == 2
+    assert npc_contacts.watched(np.array([12.0, -9.0]), np.array([0.0, 2.0]), p.a, p.b) == 1
+    assert npc_contacts.watched(np.array([30.0, -25.0]), np.array([0.0, 2.0]), p.a, p.b) == 0
