@@ -93,10 +93,12 @@ def _driving(w, ep, episodes: int, trace: int = 0) -> Counter:
     return kinds
 
 
-def watched(ds: np.ndarray, dd: np.ndarray, a: float, b: float) -> int:
-    """The NPC (1-based) a ReferenceTracker's keep-away reacts to: the closest inside its ellipse
-    (ds / a)^2 + (dd / b)^2 < 1 (players/driving.py), from the NPCs' (N,) offsets to the player; 0: none."""
+def watched(ds: np.ndarray, dd: np.ndarray, a: float, b: float, present: np.ndarray | None = None) -> int:
+    """The NPC (1-based) a ReferenceTracker's keep-away reacts to: the closest present one inside its
+    ellipse (ds / a)^2 + (dd / b)^2 < 1 (players/driving.py), from the NPCs' (N,) offsets to the player; 0: none."""
     rho = np.hypot(ds / a, dd / b)
+    if present is not None:
+        rho = np.where(present, rho, np.inf)
     k = int(rho.argmin())
     return k + 1 if rho[k] < 1.0 else 0
 
@@ -120,7 +122,7 @@ def _driving_player(w, ep, episodes: int, player=None) -> Counter:
         v = np.hypot(np.diff(ep.px[b, k:t + 2, [0, j]]), np.diff(ep.py[b, k:t + 2, [0, j]])) / w.cfg.dt
         row = (b, t, j, ds, d[b, k, 0], d[b, k, j], d[b, t + 1, j] - d[b, t + 1, 0], v[0, 0], v[1, 0], v[0, -1], v[1, -1])
         if ellipse is not None:
-            seen = watched(s[b, k, 1:] - s[b, k, 0], d[b, k, 1:] - d[b, k, 0], *ellipse)
+            seen = watched(s[b, k, 1:] - s[b, k, 0], d[b, k, 1:] - d[b, k, 0], *ellipse, ep.present[b, 1:])
             other += seen not in (0, j)
             row += (seen,)
         rows.append(row)

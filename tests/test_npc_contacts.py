@@ -67,3 +67,5 @@ def test_the_npc_the_players_keep_away_watches_is_the_closest_inside_its_ellipse
     assert npc_contacts.watched(np.array([12.0, -4.0]), np.array([0.0, 2.0]), p.a, p.b) == 2
     assert npc_contacts.watched(np.array([12.0, -9.0]), np.array([0.0, 2.0]), p.a, p.b) == 1
     assert npc_contacts.watched(np.array([30.0, -25.0]), np.array([0.0, 2.0]), p.a, p.b) == 0
+    # an absent NPC is not watched, however close its (stale) offsets
+    assert npc_contacts.watched(np.array([12.0, -4.0]), np.array([0.0, 2.0]), p.a, p.b, np.array([True, False])) == 1
