@@ -93,20 +93,10 @@ def _driving(w, ep, episodes: int, trace: int = 0) -> Counter:
     return kinds
 
 
-def watched(ds: np.ndarray, dd: np.ndarray, a: float, b: float, present: np.ndarray | None = None) -> int:
-    """The NPC (1-based) a ReferenceTracker's keep-away reacts to: the closest present one inside its
-    ellipse (ds / a)^2 + (dd / b)^2 < 1 (players/driving.py), from the NPCs' (N,) offsets to the player; 0: none."""
-    rho = np.hypot(ds / a, dd / b)
-    if present is not None:
-        rho = np.where(present, rho, np.inf)
-    k = int(rho.argmin())
-    return k + 1 if rho[k] < 1.0 else 0
-
-
 def _driving_player(w, ep, episodes: int, player=None) -> Counter:
     s, d, _, _ = w.road.frame(ep.px, ep.py)
     impl = getattr(player, "impl", player)  # players.Player wraps the user's object
-    ellipse = (impl.a, impl.b) if isinstance(impl, ReferenceTracker) else None
+    tracker = impl if isinstance(impl, ReferenceTracker) else None
     kinds, rows, other = Counter(), [], 0
     for b in range(ep.touch.shape[0]):
         hits = np.nonzero(ep.touch[b, : int(ep.length[b]), 0, 1:].any(axis=1))[0]
@@ -121,15 +111,16 @@ def _driving_player(w, ep, episodes: int, player=None) -> Counter:
         kinds[(where, "NPC in" if by_npc else "player in")] += 1
         v = np.hypot(np.diff(ep.px[b, k:t + 2, [0, j]]), np.diff(ep.py[b, k:t + 2, [0, j]])) / w.cfg.dt
         row = (b, t, j, ds, d[b, k, 0], d[b, k, j], d[b, t + 1, j] - d[b, t + 1, 0], v[0, 0], v[1, 0], v[0, -1], v[1, -1])
-        if ellipse is not None:
-            seen = watched(s[b, k, 1:] - s[b, k, 0], d[b, k, 1:] - d[b, k, 0], *ellipse, ep.present[b, 1:])
+        if tracker is not None:  # the NPC its keep-away reacted to (1-based), 0: none inside its ellipse
+            i, rho = tracker.watched(s[b, None, k, 1:] - s[b, k, 0], d[b, None, k, 1:] - d[b, k, 0], ep.present[b, None, 1:])
+            seen = int(i[0]) + 1 if rho[0] < 1.0 else 0
             other += seen not in (0, j)
             row += (seen,)
         rows.append(row)
     print(f"{episodes} test episodes, {sum(kinds.values())} with a player–NPC contact:")
     _print_kinds(kinds, 10, 9)
     header = "episode step npc npc_ahead_m(t-2) d_player(t-2) d_npc(t-2) lateral_gap(after) v_player(t-2) v_npc(t-2) v_player(t) v_npc(t)"
-    if ellipse is not None:
+    if tracker is not None:
         print(f"  the player's keep-away reacted to another NPC than the one it then hit, two decisions before: {other}")
         header += " watched(t-2)"
     _print_rows(header, rows)

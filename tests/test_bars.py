@@ -18,10 +18,13 @@ def _eval(seed: int, player: float, npc: float, natural: float, ci=(0.0, 100.0))
             "ci95": {"natural_failure_pct": list(ci)}}
 
 
-def _table(tmp_path: Path, name: str, cells: dict, **train) -> str:
-    cfg = {k: v for k, v in TrainConfig(world="particle", npcs=1).to_dict().items()
+def _table(tmp_path: Path, name: str, cells: dict, world: str = "particle", world_config: dict | None = None,
+           **train) -> str:
+    """A table of N = 1 cells at today's training defaults; world_config: its N = 1 world options (None: not recorded)."""
+    cfg = {k: v for k, v in TrainConfig(world=world, npcs=1).to_dict().items()
            if k not in ("method", "seed", "npcs")}
-    table = {"meta": {"date": "2026-12-20T00:00:00", "train_config": {**cfg, **train}, "world_config": {}},
+    table = {"meta": {"date": "2026-12-20T00:00:00", "train_config": {**cfg, **train},
+                      "world_config": {} if world_config is None else {"N=1": world_config}},
              "table": {"N=1": {m: {"per_seed": evals} for m, evals in cells.items()}}}
     (tmp_path / name).write_text(json.dumps(table))
     return name
@@ -100,13 +103,10 @@ def test_a_candidate_is_judged_on_its_own_tables_and_says_how_it_differs(tmp_pat
     """--candidate: the world's bars without a player of their own, against the given tables alone."""
     monkeypatch.setattr(bars, "ROOT", tmp_path)
     world = bars.make_world("driving", 1, {}).cfg.to_dict()
-    cfg = {k: v for k, v in TrainConfig(world="driving", npcs=1).to_dict().items() if k not in ("method", "seed", "npcs")}
-    table = {"meta": {"date": "2026-12-21T00:00:00", "train_config": cfg,
-                      "world_config": {"N=1": {**world, "npc_merge_brake": world["npc_merge_brake"] + 4.0}}},
-             "table": {"N=1": {"failmaker": {"per_seed": [_eval(s, 99, 0, 99) for s in (0, 1, 2)]},
-                               "good": {"per_seed": [_eval(s, 20, 0, 0) for s in (0, 1, 2)]}}}}
-    (tmp_path / "c.json").write_text(json.dumps(table))
-    chosen = bars.candidate_bars(["c.json"])
+    src = _table(tmp_path, "c.json", {"failmaker": [_eval(s, 99, 0, 99) for s in (0, 1, 2)],
+                                      "good": [_eval(s, 20, 0, 0) for s in (0, 1, 2)]},
+                 world="driving", world_config={**world, "npc_merge_brake": world["npc_merge_brake"] + 4.0})
+    chosen = bars.candidate_bars([src])
     assert chosen and all(b.world == "driving" and not b.config and b.sources == ("c.json",) for b in chosen)
     text = bars.report(chosen, of="a candidate")
     n1 = text.split("## driving N=1 FailMaker: player")[1].split("## ")[0]

@@ -63,9 +63,14 @@ def test_the_npc_the_players_keep_away_watches_is_the_closest_inside_its_ellipse
     from failmaker.players.driving import ReferenceTracker
 
     p = ReferenceTracker()
+
+    def watched(ds, dd, present=(True, True)):
+        k, rho = p.watched(np.array([ds]), np.array([dd]), np.array([present]))
+        return int(k[0]) + 1 if rho[0] < 1.0 else 0
+
     # NPC 1 12 m ahead in the player's lane (0.6 of the ellipse), NPC 2 4 m behind, 2 m to the side (0.49)
-    assert npc_contacts.watched(np.array([12.0, -4.0]), np.array([0.0, 2.0]), p.a, p.b) == 2
-    assert npc_contacts.watched(np.array([12.0, -9.0]), np.array([0.0, 2.0]), p.a, p.b) == 1
-    assert npc_contacts.watched(np.array([30.0, -25.0]), np.array([0.0, 2.0]), p.a, p.b) == 0
+    assert watched([12.0, -4.0], [0.0, 2.0]) == 2
+    assert watched([12.0, -9.0], [0.0, 2.0]) == 1
+    assert watched([30.0, -25.0], [0.0, 2.0]) == 0
     # an absent NPC is not watched, however close its (stale) offsets
-    assert npc_contacts.watched(np.array([12.0, -4.0]), np.array([0.0, 2.0]), p.a, p.b, np.array([True, False])) == 1
+    assert watched([12.0, -4.0], [0.0, 2.0], (True, False)) == 1

@@ -42,16 +42,22 @@ class ReferenceTracker:
     def act(self, obs: np.ndarray) -> np.ndarray:
         return self.act_batch(np.asarray(obs)[None])[0]
 
+    def watched(self, ds: np.ndarray, dd: np.ndarray, present: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(k, rho_k), each (B,): the NPC (0-based) the keep-away reacts to, the closest present one
+        by its ellipse norm rho = hypot(ds / a, dd / b) — one NPC, whatever the others do — and that
+        norm (inside the ellipse where < 1). ds, dd, present: (B, N) road-frame offsets to the player."""
+        rho = np.where(present, np.hypot(ds / self.a, dd / self.b), np.inf)
+        k = rho.argmin(axis=1)
+        return k, rho[np.arange(rho.shape[0]), k]
+
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         v, s, d, head_err, kappa = obs[:, 4], obs[:, 5], obs[:, 6], obs[:, 7], obs[:, 8]
         s_ref, v_ref, d_ref, yaw_off = obs[:, 9], obs[:, 10], obs[:, 11], obs[:, 12]
         ds, dd = obs[:, 17::8], obs[:, 18::8]
         present = obs[:, 19::8] > 0.5
-        # keep-away: the closest NPC inside the ellipse
-        rho = np.where(present, np.hypot(ds / self.a, dd / self.b), np.inf)
-        k = rho.argmin(axis=1)
+        k, r = self.watched(ds, dd, present)  # keep-away: the closest NPC inside the ellipse
         rows = np.arange(obs.shape[0])
-        r, dsk, ddk = rho[rows, k], ds[rows, k], dd[rows, k]
+        dsk, ddk = ds[rows, k], dd[rows, k]
         near = r < 1.0
         urgency = np.where(near, 1.0 - np.minimum(r, 1.0), 0.0)
         side = np.abs(dsk) < self.length + 1.0 if self.keep_away == "beside" else np.ones_like(near)
