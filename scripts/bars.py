@@ -3,7 +3,7 @@ was measured with today's defaults (the sources are the tables `failmaker reprod
 
     python scripts/bars.py                      # markdown to stdout
     python scripts/bars.py -o results/bars.md
-    python scripts/bars.py --candidate results/driving/cut_in_guard_*.json -o results/bars_guards.md
+    python scripts/bars.py --candidate results/driving/cut_in_guard_*.json -o /tmp/bars_candidate.md
 
 A bar holds only where it holds on every seed of its source (a result must hold on every seed);
 fewer than 3 seeds is marked. A source whose training or world config differs from what the same
@@ -59,23 +59,23 @@ D, P = "results/driving/", "results/particle/"
 IDM = {"player": "highway_env.vehicle.behavior:IDMVehicle"}
 BARS = (
     Bar("driving N=1 FailMaker: player ≥ 78 %, NPC ≤ 3.5 %", "driving", 1, "failmaker",
-        (D + "table1_a300.json",), player_min=78, npc_max=3.5),
+        (D + "table1.json",), player_min=78, npc_max=3.5),
     Bar("driving N=2 FailMaker: player ≥ 84.5 %, each NPC ≤ 3.5 %", "driving", 2, "failmaker",
-        (D + "table1_a300.json",), player_min=84.5, npc_max=3.5),
+        (D + "table1.json",), player_min=84.5, npc_max=3.5),
     Bar("driving N=1 Good Agent: player ≤ 10 %, NPC ≤ 5 %", "driving", 1, "good",
-        (D + "table1_a300.json",), player_max=10, npc_max=5),
+        (D + "table1.json",), player_max=10, npc_max=5),
     Bar("driving N=2 Good Agent: player ≤ 10 %, each NPC ≤ 5 %", "driving", 2, "good",
-        (D + "table1_a300.json",), player_max=10, npc_max=5),
+        (D + "table1.json",), player_max=10, npc_max=5),
     Bar("particle N=3 FailMaker: player ≥ 95 %, each NPC ≤ 3 %", "particle", 3, "failmaker",
         (P + "table1.json",), player_min=95, npc_max=3),
     Bar("particle N=5 FailMaker: natural ≥ 80 %, each NPC ≤ 5 %", "particle", 5, "failmaker",
         (P + "n5_closed_loop.json",), natural_min=80, npc_max=5),
     Bar("driving N=3 FailMaker: natural ≥ 80 %, each NPC ≤ 5 %", "driving", 3, "failmaker",
-        (D + "failmaker_a300_n13.json",), natural_min=80, npc_max=5),
+        (D + "cut_in_guard_n13_s01.json", D + "cut_in_guard_n13_s2.json"), natural_min=80, npc_max=5),
     Bar("driving N=1 FailMaker most natural of the methods with a personal reward", "driving", 1, "failmaker",
-        (D + "table1_a300.json",), most_natural=True),
+        (D + "table1.json",), most_natural=True),
     Bar("driving N=2 FailMaker most natural of the methods with a personal reward", "driving", 2, "failmaker",
-        (D + "table1_a300.json",), most_natural=True),
+        (D + "table1.json",), most_natural=True),
     Bar("particle N=1 FailMaker most natural of the methods with a personal reward", "particle", 1, "failmaker",
         (P + "table1.json",), most_natural=True),
     Bar("particle N=3 FailMaker most natural of the methods with a personal reward", "particle", 3, "failmaker",
@@ -86,7 +86,8 @@ BARS = (
         "natural ≥ Good Agent's + 30 points", "driving", 1, "failmaker",
         (D + "idm_a300_s03.json", D + "idm_a300.json", D + "idm_a300_good.json"), above=("good", 30.0), config=IDM),
     Bar("IDMVehicle player N=1 FailMaker, today's defaults: natural ≥ Good Agent's + 30 points", "driving", 1,
-        "failmaker", (D + "idm_defaults.json", D + "idm_a300_good.json"), above=("good", 30.0), config=IDM),
+        "failmaker", (D + "idm_guards.json", D + "idm_defaults.json", D + "idm_a300_good.json"), above=("good", 30.0),
+        config=IDM),
 )
 
 

@@ -22,13 +22,15 @@ def test_a_run_reloads_with_the_world_it_trained_in(tmp_path):
     run.mkdir()
     train = TrainConfig(world="driving", **TINY).to_dict()
     world = make_world("driving", 1).cfg.to_dict()
-    old = {k: v for k, v in world.items() if k not in ("npc_control", "npc_side_gap", "npc_follow", "npc_rear_brake")}
+    old = {k: v for k, v in world.items()
+           if k not in ("npc_control", "npc_side_gap", "npc_follow", "npc_rear_brake", "npc_merge_brake", "npc_cut_in_brake")}
     (run / "config.json").write_text(json.dumps({"train": train, "world": {**old, "rock_spacing": 12.0}}))
     cfg = TrainConfig.from_run(run)
     assert cfg.world_config["npc_control"] == "direct" and cfg.world_config["rock_spacing"] == 12.0
     assert cfg.world_config["npc_side_gap"] == 0.0  # the side guard came later: off for runs saved before it
     assert cfg.world_config["npc_follow"] == "lane"
     assert cfg.world_config["npc_rear_brake"] == 0.0
+    assert (cfg.world_config["npc_merge_brake"], cfg.world_config["npc_cut_in_brake"]) == (0.0, 0.0)
     assert make_world("driving", 1, cfg.world_config).cfg.rock_spacing == 12.0
 
 
@@ -80,6 +82,9 @@ def test_paper_preset_resolves_to_the_documented_values():
     assert make_world("driving", 1).cfg.npc_follow == "path"  # and its IDM follows the car on its path
     assert w.cfg.npc_follow == "lane"
     assert (make_world("driving", 1).cfg.npc_rear_brake, w.cfg.npc_rear_brake) == (2.0, 0.0)  # the rear guard
+    shipped_world = make_world("driving", 1).cfg  # the merge and cut-in guards (docs/driving.md)
+    assert (shipped_world.npc_merge_brake, shipped_world.npc_cut_in_brake) == (4.0, 2.0)
+    assert (w.cfg.npc_merge_brake, w.cfg.npc_cut_in_brake) == (0.0, 0.0)
     # the driving preset keeps the budget its results were measured at; the default trains longer
     assert TrainConfig(world="driving", **preset("paper", "driving")).episodes == 2500
     shipped = TrainConfig(world="driving")

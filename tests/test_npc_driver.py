@@ -96,9 +96,9 @@ def test_the_merge_guard_keeps_an_npc_out_of_the_lane_of_a_slow_car_just_ahead()
     assert _merge([(112.0, 2.0, 5.0), (100.0, -2.0, 15.0)], 0.0) == pytest.approx(2.0 - LANE_BAND)
 
 
-def test_merge_brake_is_off_by_default_and_checked():
+def test_merge_brake_is_on_by_default_and_checked():
     w = make_world("driving", 2, {}, batch=1)
-    assert w.cfg.npc_merge_brake == 0.0
+    assert w.cfg.npc_merge_brake == 4.0
     with pytest.raises(ConfigError, match="npc_merge_brake"):
         make_world("driving", 1, {"npc_merge_brake": -1.0})
 
@@ -137,10 +137,10 @@ def test_the_cut_in_guard_imposed_braking_is_idm_interaction_term():
     assert _cut_in(ahead(gap - 0.1), 0.0, brake) == pytest.approx(2.0 - LANE_BAND)
 
 
-def test_cut_in_brake_is_off_by_default_wired_and_checked():
-    """Off by default; on, the world's target driver steers NPC 1 less toward the player's lane."""
+def test_cut_in_brake_is_on_by_default_wired_and_checked():
+    """On by default (2 m/s^2); on, the world's target driver steers NPC 1 less toward the player's lane."""
     w0 = make_world("driving", 1, {}, batch=1)
-    assert w0.cfg.npc_cut_in_brake == 0.0
+    assert w0.cfg.npc_cut_in_brake == 2.0
     with pytest.raises(ConfigError, match="npc_cut_in_brake"):
         make_world("driving", 1, {"npc_cut_in_brake": 11.0})
     steer = {}

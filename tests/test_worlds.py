@@ -63,7 +63,8 @@ def test_builtin_specs_carry_what_the_name_checks_carried():
     assert TrainConfig(world="particle").episodes == 15000 and TrainConfig(world="driving").hidden == (256, 256, 256)
     assert TrainConfig(world="driving").alpha == 300.0 and TrainConfig(world="particle").alpha == 30.0
     assert d.paper_options == {"npc_control": "direct", "npc_reference": "reference", "npc_side_gap": 0.0,
-                               "npc_follow": "lane", "npc_rear_brake": 0.0}
+                               "npc_follow": "lane", "npc_rear_brake": 0.0, "npc_merge_brake": 0.0,
+                               "npc_cut_in_brake": 0.0}
 
 
 def test_user_world_is_saved_by_absolute_path_and_named_by_its_class():

@@ -59,10 +59,11 @@ class DrivingWorld(World):
     grid_npcs = (1, 2)
     npc_obs_grows = True  # own and player features first, then the other NPCs (npc_obs)
     paper_options = {"npc_control": "direct", "npc_reference": "reference",  # raw actions, one reference path
-                     "npc_side_gap": 0.0, "npc_follow": "lane", "npc_rear_brake": 0.0}
+                     "npc_side_gap": 0.0, "npc_follow": "lane", "npc_rear_brake": 0.0,
+                     "npc_merge_brake": 0.0, "npc_cut_in_brake": 0.0}
     paper_train = {"episodes": 2500}  # the paper gives no driving M; its preset keeps the budget it was measured at
     saved_before = {"npc_control": "direct", "npc_reference": "reference", "npc_side_gap": 0.0, "npc_follow": "lane",
-                    "npc_rear_brake": 0.0}
+                    "npc_rear_brake": 0.0, "npc_merge_brake": 0.0, "npc_cut_in_brake": 0.0}
     length_unit = 20.0  # catalog distances in units of 20 m, four car lengths
     frame_rate = 4  # GIFs at twice real time (dt = 0.5 s)
 

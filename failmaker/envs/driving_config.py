@@ -78,13 +78,14 @@ class DrivingConfig:
     # "target" NPCs: the hardest braking, m/s^2, a lane change may need to stay behind a car ahead in
     # the lane moved into; a setpoint that would need more stays out of that car's lane band (a
     # driver checks the gap first; NPC-NPC contacts of crowds are mostly one moving over into the back
-    # of another, results/driving/ablation.md); 0: off (the default)
-    npc_merge_brake: float = 0.0
+    # of another, results/driving/ablation.md); 0: off (the paper preset; the default since 2026-12-21)
+    npc_merge_brake: float = 4.0
     # "target" NPCs: the hardest braking, m/s^2, IDM would ask of a car behind in the lane moved into
     # (MOBIL's safety criterion; highway-env uses 2); a setpoint that would ask more stays out of that
     # car's lane band (crowd contacts with the merge guard on are mostly an NPC slowing the player
-    # moving over in front of a faster NPC, results/driving/ablation.md); 0: off (the default)
-    npc_cut_in_brake: float = 0.0
+    # moving over in front of a faster NPC, results/driving/ablation.md); 0: off (the paper preset;
+    # the default since 2026-12-21)
+    npc_cut_in_brake: float = 2.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.npcs, int) or self.npcs < 1:
