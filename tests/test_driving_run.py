@@ -18,7 +18,11 @@ TINY = dict(world="driving", episodes=64, parallel_episodes=32, batch_size=64, w
 @pytest.fixture(scope="module")
 def driving_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("dr") / "run"
-    train(TrainConfig(method="attacker", npcs=2, warm_start="", restarts=1, **TINY), out, progress=False)  # one cold run
+    # the default merge and cut-in guards keep an untrained attacker from foiling the player at all
+    # (0 of 200 episodes); this test needs failures to record and replay, so its NPCs drive without them
+    unguarded = {"npc_merge_brake": 0.0, "npc_cut_in_brake": 0.0}
+    train(TrainConfig(method="attacker", npcs=2, warm_start="", restarts=1, world_config=unguarded, **TINY), out,
+          progress=False)  # one cold run
     m = evaluate(out, 60)
     return out, m
 
