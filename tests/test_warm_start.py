@@ -174,6 +174,11 @@ def test_driving_warm_starts_two_npcs_from_one_by_default_and_the_paper_preset_d
     assert (cold.actor_delay, cold.actor_anchor) == (0, 0.0)
     mine = TrainConfig(world="driving", npcs=2, actor_anchor=0.5)  # a user's value holds for the source too
     assert mine.actor_anchor == 0.5 and source_config(mine).actor_anchor == 0.5
+    # forfeit_all with one NPC is forfeit: its N = 2 run warm-starts from the default one-NPC run
+    fall = TrainConfig(world="driving", npcs=2, failed_npc_credit="forfeit_all")
+    assert source_config(fall).digest() == d1.digest() and fall.failed_npc_credit == "forfeit_all"
+    keep = TrainConfig(world="driving", npcs=2, failed_npc_credit="keep")
+    assert source_config(keep).failed_npc_credit == "keep"
 
 
 def test_a_warm_start_begins_from_the_source_candidate_that_scores_best_here(tmp_path):
