@@ -82,7 +82,7 @@ BARS = (
         (P + "table1.json",), most_natural=True),
     Bar("IDMVehicle player N=1 Good Agent: each NPC ≤ 5 %", "driving", 1, "good",
         (D + "idm_a300_good.json",), npc_max=5, config=IDM),
-    Bar("IDMVehicle player N=1 FailMaker, README's recipe (--gamma 0.99 --noise-hold-sigma 0.3,1.0): "
+    Bar("IDMVehicle player N=1 FailMaker, idm_alpha.md's recipe (--gamma 0.99 --noise-hold-sigma 0.3,1.0): "
         "natural ≥ Good Agent's + 30 points", "driving", 1, "failmaker",
         (D + "idm_a300_s03.json", D + "idm_a300.json", D + "idm_a300_good.json"), above=("good", 30.0), config=IDM),
     Bar("IDMVehicle player N=1 FailMaker, today's defaults: natural ≥ Good Agent's + 30 points", "driving", 1,
