@@ -230,11 +230,6 @@ class TrainConfig:
         "way (off: every NPC warm; default: the world's, off in both built-in worlds: at driving N = 3 it raised "
         "the start's validation score on two seeds of three but the test natural failure on one, "
         "results/driving/ablation.md; paper: off).")
-    warm_actor_lr: float = knob(
-        0.0, help="With warm_start: the actors' learning rate of the fine-tuning (0: actor_lr); a warm-started "
-        "actor is already a good policy, and full-size Adam steps on it from a critic that has only seen that "
-        "policy can undo it in the first updates (results/driving/ablation.md, \"The first actor updates of a "
-        "warm start\"). Its one-NPC source trains at actor_lr.", range=NON_NEGATIVE)
     warm_npcs: int = knob(
         0, help="With warm_start: how many NPCs start from the source (NPC j < warm_npcs as its NPC j mod n); the "
         "others start as in a cold run (0: all).", range=NON_NEGATIVE)
@@ -264,7 +259,6 @@ class TrainConfig:
             self.warm_start = ""  # a one-NPC run is its own source (so its warm knobs mean nothing)
         if not self.warm_start:
             self.warm_npcs = 0
-            self.warm_actor_lr = 0.0
             self.warm_subsets = False
         asked_candidates, asked_restarts, asked_subsets = self.warm_candidates, self.warm_restarts, self.warm_subsets
         asked_runs = self.restarts

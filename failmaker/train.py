@@ -24,8 +24,7 @@ from failmaker.warm_start import keep_candidate, start_warm
 
 def build_agent(cfg: TrainConfig, world, device: str | None = None, precision: str | None = None) -> MADDPG:
     """The run's networks, on cfg's device and precision unless others are given (evaluation)."""
-    mcfg = MADDPGConfig(hidden=cfg.hidden, lr=cfg.lr, actor_lr=cfg.warm_actor_lr or cfg.actor_lr,  # (0 unless warm)
-                        gamma=cfg.gamma, tau=cfg.tau, grad_clip=cfg.grad_clip,
+    mcfg = MADDPGConfig(hidden=cfg.hidden, lr=cfg.lr, actor_lr=cfg.actor_lr, gamma=cfg.gamma, tau=cfg.tau, grad_clip=cfg.grad_clip,
                         actor_zero_last=cfg.actor_zero_init, actor_anchor=cfg.actor_anchor,
                         share_actor=cfg.share_actor, twin_critics=cfg.twin_critics, target_noise=cfg.target_noise)
     return MADDPG(world.n, world.npc_obs_dim, world.state_dim, world.action_dim, mcfg, seed=cfg.stream_seed,

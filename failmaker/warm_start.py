@@ -32,7 +32,7 @@ def source_config(cfg: TrainConfig, restart: int = 0) -> TrainConfig:
     from failmaker.envs.registry import world_spec
 
     warm = world_spec(cfg.world).train_defaults.get("warm", {})
-    d = {**cfg.to_dict(), "npcs": 1, "K": None, "warm_start": "", "warm_npcs": 0, "warm_actor_lr": 0.0, "warm_candidates": None,
+    d = {**cfg.to_dict(), "npcs": 1, "K": None, "warm_start": "", "warm_npcs": 0, "warm_candidates": None,
          "warm_restarts": None, "restart": restart,
          "restarts": cfg.restarts if not restart else 1}  # (the source's restarts are warm_restarts' too)
     for k in WARM_KNOBS:

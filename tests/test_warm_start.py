@@ -177,10 +177,6 @@ def test_driving_warm_starts_two_npcs_from_one_by_default_and_the_paper_preset_d
     # forfeit_all with one NPC is forfeit: its N = 2 run warm-starts from the default one-NPC run
     fall = TrainConfig(world="driving", npcs=2, failed_npc_credit="forfeit_all")
     assert source_config(fall).digest() == d1.digest() and fall.failed_npc_credit == "forfeit_all"
-    # warm_actor_lr is the fine-tuning's: the source trains at actor_lr, a cold run ignores it
-    slow = TrainConfig(world="driving", npcs=2, warm_actor_lr=1e-3)
-    assert slow.warm_actor_lr == 1e-3 and source_config(slow).digest() == d1.digest()
-    assert TrainConfig(world="driving", npcs=1, warm_actor_lr=1e-3).warm_actor_lr == 0.0
     keep = TrainConfig(world="driving", npcs=2, failed_npc_credit="keep")
     assert source_config(keep).failed_npc_credit == "keep"
 
@@ -308,16 +304,3 @@ def test_a_source_with_fewer_npcs_than_the_run_but_more_than_one(source, tmp_pat
     obs = np.random.default_rng(0).normal(size=(5, 3, t.world.npc_obs_dim))
     seen = obs[:, :2, :two.world.npc_obs_dim]  # NPCs 1, 2 with their first other NPC
     assert np.allclose(t.agent.act(obs)[:, :2], two.agent.act(seen), atol=1e-6)
-
-
-def test_warm_actor_lr_sets_the_actors_step_of_a_warm_start_only():
-    from failmaker.envs import make_world
-    from failmaker.train import build_agent
-
-    world = make_world("particle", 2, {})
-    lr = lambda cfg: build_agent(cfg, world).actor_opt.param_groups[0]["lr"]  # noqa: E731
-    warm = TrainConfig(world="particle", npcs=2, warm_start="somewhere", warm_actor_lr=1e-3, hidden=(8,))
-    assert lr(warm) == 1e-3
-    assert lr(TrainConfig(world="particle", npcs=2, warm_start="somewhere", hidden=(8,))) == warm.lr
-    assert lr(TrainConfig(world="particle", npcs=2, warm_actor_lr=1e-3, hidden=(8,))) == warm.lr  # cold: ignored
-    assert lr(TrainConfig(world="particle", npcs=2, warm_start="somewhere", actor_lr=2e-3, hidden=(8,))) == 2e-3
