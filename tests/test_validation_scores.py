@@ -1,0 +1,32 @@
+"""scripts/validation_scores.py reads a warm-started run's validations around its actors' first update."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+_spec = importlib.util.spec_from_file_location(
+    "validation_scores", Path(__file__).parent.parent / "scripts" / "validation_scores.py")
+vs = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(vs)
+
+
+def _run(root: Path, name: str, scores, selected: int, warm: str = "n1", delay: int = 1000) -> Path:
+    run = root / name
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"train": {"warm_start": warm, "actor_delay": delay,
+                                                           "updates_per_episode": 1.0}}))
+    (run / "train_summary.json").write_text(json.dumps({"validation_scores": scores, "selected_episode": selected}))
+    return run
+
+
+def test_a_run_that_delivers_its_start_and_one_that_climbs_past_it(tmp_path):
+    kept = vs.row(_run(tmp_path, "a", [[0, 94.5], [768, 94.5], [1024, 45.5], [3776, 92.5]], 768))
+    assert kept == "| a | 94.5 | 94.5 | 45.5 (@1024) | 92.5 (@3776) | 768 | yes |"
+    climbed = vs.row(_run(tmp_path, "b", [[0, 96.5], [768, 96.5], [1024, 82.5], [4512, 97.0]], 4512))
+    assert climbed.endswith("| 97.0 (@4512) | 4512 | no |")
+
+
+def test_cold_runs_and_runs_without_validation_are_left_out(tmp_path):
+    assert vs.row(_run(tmp_path, "cold", [[0, 50.0], [1024, 60.0]], 1024, warm="")) is None
+    assert vs.row(_run(tmp_path, "none", [], 5000)) is None
+    assert vs.row(tmp_path / "missing") is None
