@@ -81,12 +81,12 @@ BARS = (
     Bar("particle N=3 FailMaker most natural of the methods with a personal reward", "particle", 3, "failmaker",
         (P + "table1.json",), most_natural=True),
     Bar("IDMVehicle player N=1 Good Agent: each NPC ≤ 5 %", "driving", 1, "good",
-        (D + "idm_a300_good.json",), npc_max=5, config=IDM),
+        (D + "idm_guards.json",), npc_max=5, config=IDM),
     Bar("IDMVehicle player N=1 FailMaker, idm_alpha.md's recipe (--gamma 0.99 --noise-hold-sigma 0.3,1.0): "
         "natural ≥ Good Agent's + 30 points", "driving", 1, "failmaker",
         (D + "idm_a300_s03.json", D + "idm_a300.json", D + "idm_a300_good.json"), above=("good", 30.0), config=IDM),
     Bar("IDMVehicle player N=1 FailMaker, today's defaults: natural ≥ Good Agent's + 30 points", "driving", 1,
-        "failmaker", (D + "idm_guards.json", D + "idm_defaults.json", D + "idm_a300_good.json"), above=("good", 30.0),
+        "failmaker", (D + "idm_guards.json",), above=("good", 30.0),
         config=IDM),
 )
 
