@@ -169,7 +169,8 @@ class TrainConfig:
         None, help="An NPC that itself failed in a failure episode: 'keep' its adversarial reward or 'forfeit' it "
         "(r_bar = 0; i* is chosen among the contributors that did not fail), so that touching the player never "
         "pays; 'forfeit_all': a failure episode in which any NPC failed pays no NPC (only natural failures "
-        "are rewarded, so no accomplice profits from another NPC's crash) " + _THE_WORLDS.format("keep") + ".",
+        "are rewarded, so no accomplice profits from another NPC's crash; with one NPC it is forfeit and saved so) "
+        + _THE_WORLDS.format("keep") + ".",
         choices=("keep", "forfeit", "forfeit_all"))
     actor_anchor: float | None = knob(
         None, help="lambda of an actor penalty lambda |Q| a^2 toward the zero action, or with warm_start lambda |Q| "
@@ -275,6 +276,8 @@ class TrainConfig:
             self.hidden = defaults["hidden"]
         if self.K is None:
             self.K = 1 if self.npcs == 1 else 2
+        if self.npcs == 1 and self.failed_npc_credit == "forfeit_all":
+            self.failed_npc_credit = "forfeit"  # one NPC: the same rule, so one config (and one warm source)
         for f in fields(self):  # every choice and every number against its field's metadata
             value, choices, rng = getattr(self, f.name), f.metadata.get("choices"), f.metadata.get("range")
             if choices is not None and value not in choices:

@@ -26,8 +26,7 @@ from failmaker.errors import CheckpointError, ConfigError
 
 def source_config(cfg: TrainConfig, restart: int = 0) -> TrainConfig:
     """The configuration of warm_start "n1"'s source (or of its restart r): this one with one NPC,
-    no warm start, and the fine-tuning knobs at their cold defaults where they hold the warm ones
-    (failed_npc_credit forfeit_all, which with one NPC is forfeit, reads forfeit)."""
+    no warm start, and the fine-tuning knobs at their cold defaults where they hold the warm ones."""
     from failmaker.config import WARM_KNOBS
     from failmaker.envs.registry import world_spec
 
@@ -38,8 +37,6 @@ def source_config(cfg: TrainConfig, restart: int = 0) -> TrainConfig:
     for k in WARM_KNOBS:
         if k in warm and d[k] == warm[k]:
             d[k] = None
-    if d["failed_npc_credit"] == "forfeit_all":  # with one NPC the same rule as forfeit: share that source
-        d["failed_npc_credit"] = "forfeit"
     return TrainConfig.from_dict(d)
 
 

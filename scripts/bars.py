@@ -86,8 +86,7 @@ BARS = (
         "natural ≥ Good Agent's + 30 points", "driving", 1, "failmaker",
         (D + "idm_a300_s03.json", D + "idm_a300.json", D + "idm_a300_good.json"), above=("good", 30.0), config=IDM),
     Bar("IDMVehicle player N=1 FailMaker, today's defaults: natural ≥ Good Agent's + 30 points", "driving", 1,
-        "failmaker", (D + "idm_guards.json",), above=("good", 30.0),
-        config=IDM),
+        "failmaker", (D + "idm_guards.json",), above=("good", 30.0), config=IDM),
 )
 
 

@@ -8,6 +8,7 @@ after the actors' first update (actor_delay), its best afterwards and the episod
 import argparse
 from pathlib import Path
 
+from failmaker.config import TrainConfig
 from failmaker.io import read_json
 
 
@@ -15,12 +16,11 @@ def row(run: Path) -> str | None:
     summary, config = run / "train_summary.json", run / "config.json"
     if not (summary.is_file() and config.is_file()):
         return None
-    s, train = read_json(summary, "train summary"), read_json(config, "run config")["train"]
+    s, cfg = read_json(summary, "train summary"), TrainConfig.from_run(run)
     scores = s.get("validation_scores") or []
-    if not scores or not train.get("warm_start"):
+    if not scores or not cfg.warm_start:
         return None
-    upe = float(train.get("updates_per_episode", 1.0))
-    delay = int(train.get("actor_delay") or 0)  # in network updates
+    upe, delay = cfg.updates_per_episode, cfg.actor_delay  # actor_delay counts network updates
     before = [v for e, v in scores if e * upe <= delay]
     after = [(e, v) for e, v in scores if e * upe > delay]
     if not before or not after:
@@ -30,6 +30,7 @@ def row(run: Path) -> str | None:
     start = "yes" if chosen is not None and chosen * upe <= delay else "no"
     return (f"| {run.name} | {scores[0][1]:.1f} | {before[-1]:.1f} | {after[0][1]:.1f} (@{after[0][0]}) "
             f"| {best:.1f} (@{best_e}) | {chosen} | {start} |")
+
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

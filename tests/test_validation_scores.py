@@ -4,6 +4,8 @@ import importlib.util
 import json
 from pathlib import Path
 
+from failmaker.config import TrainConfig
+
 _spec = importlib.util.spec_from_file_location(
     "validation_scores", Path(__file__).parent.parent / "scripts" / "validation_scores.py")
 vs = importlib.util.module_from_spec(_spec)
@@ -13,8 +15,8 @@ _spec.loader.exec_module(vs)
 def _run(root: Path, name: str, scores, selected: int, warm: str = "n1", delay: int = 1000) -> Path:
     run = root / name
     run.mkdir()
-    (run / "config.json").write_text(json.dumps({"train": {"warm_start": warm, "actor_delay": delay,
-                                                           "updates_per_episode": 1.0}}))
+    train = TrainConfig(world="driving", npcs=2, warm_start=warm, actor_delay=delay).to_dict()
+    (run / "config.json").write_text(json.dumps({"train": train}))
     (run / "train_summary.json").write_text(json.dumps({"validation_scores": scores, "selected_episode": selected}))
     return run
 

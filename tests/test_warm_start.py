@@ -177,6 +177,7 @@ def test_driving_warm_starts_two_npcs_from_one_by_default_and_the_paper_preset_d
     # forfeit_all with one NPC is forfeit: its N = 2 run warm-starts from the default one-NPC run
     fall = TrainConfig(world="driving", npcs=2, failed_npc_credit="forfeit_all")
     assert source_config(fall).digest() == d1.digest() and fall.failed_npc_credit == "forfeit_all"
+    assert TrainConfig(world="driving", npcs=1, failed_npc_credit="forfeit_all").digest() == d1.digest()
     keep = TrainConfig(world="driving", npcs=2, failed_npc_credit="keep")
     assert source_config(keep).failed_npc_credit == "keep"
 
