@@ -20,7 +20,8 @@ PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "ke
                "select_every": 0, "select_npc_penalty": 0.0, "player_failure_end": "terminal",
                "actor_anchor": 0.0, "share_actor": False, "twin_critics": False, "target_noise": 0.0,
                "revert_below": 0.0, "warm_start": "", "actor_delay": 0, "psrbp_mode": "paper", "warm_candidates": 1,
-               "warm_restarts": 1, "warm_subsets": False, "ci_mode": "replay", "restarts": 1}
+               "warm_restarts": 1, "warm_subsets": False, "ci_mode": "replay", "restarts": 1,
+               "confirm_episodes": 0}
 # the knobs of fine-tuning a warm start: a world's train_defaults["warm"] gives their defaults
 # for a warm-started run (a cold run keeps the plain defaults); warm_start "n1" trains its
 # source with them at the cold defaults
@@ -240,6 +241,12 @@ class TrainConfig:
         "(default: the world's; driving: 1000 with a warm start, else 0).", range=NON_NEGATIVE)
     select_episodes: int = knob(200, help="Held-out initial states of each select_every validation.",
                                 range=NON_NEGATIVE)
+    confirm_episodes: int | None = knob(
+        None, help="With select_every: at the end, play every policy the run could deliver (its kept validated "
+        "ones, its restarts', with a warm start its sources') on this many further held-out initial states and "
+        "deliver the best there (ties: the validation pick), since the best of many 200-episode validations is "
+        "mostly the luckiest; 0: the validation pick (failmaker/confirm.py; default: the world's; driving: 1000; "
+        "paper: 0).", range=NON_NEGATIVE)
     device: str = knob("auto", help="Where the networks run: cpu, cuda or auto (a GPU when torch sees one); saved "
                        "resolved in config.json.")
     precision: str = knob("auto", help="fp32, bf16 (mixed: bf16 matmuls, float32 weights, optimizer and TD "
@@ -262,7 +269,7 @@ class TrainConfig:
             self.warm_npcs = 0
             self.warm_subsets = False
         asked_candidates, asked_restarts, asked_subsets = self.warm_candidates, self.warm_restarts, self.warm_subsets
-        asked_runs = self.restarts
+        asked_runs, asked_confirm = self.restarts, self.confirm_episodes
         if self.restart and self.restarts is None:
             self.restarts = 1  # a restart is one run
         if self.warm_start:  # a warm-started run: its fine-tuning knobs' defaults
@@ -316,6 +323,11 @@ class TrainConfig:
         if self.restarts > 1 and self.restart:
             raise ConfigError(f"restart {self.restart} with restarts {self.restarts}: a restart is one run; "
                               "restarts belongs to restart 0")
+        if self.confirm_episodes and not self.select_every:
+            if asked_confirm is not None:
+                raise ConfigError(f"confirm_episodes {self.confirm_episodes} needs select_every >= 1 (it confirms "
+                                  "the validated policies)")
+            self.confirm_episodes = 0  # a world default without validated policies to confirm
         if self.revert_below and not self.select_every:
             raise ConfigError("revert_below needs select_every >= 1 (it goes back to the best validated policy)")
         self.hidden = tuple(int(h) for h in self.hidden)

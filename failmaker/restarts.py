@@ -41,18 +41,14 @@ def train_restarts(cfg: TrainConfig, out: Path | None, progress: bool = True, wo
     `finish_restarts`, or None when they were trained here, one after another."""
     import multiprocessing
 
-    from failmaker.run_folder import check_same_config
-    from failmaker.train import finish_run
+    from failmaker.train import finish_run, run_state
 
     if out is None:
         raise ConfigError(f"restarts {cfg.restarts} trains its restarts next to the run folder: the run needs one "
                           "(or restarts=1)")
     todo = []
-    for k in range(1, cfg.restarts):
-        path = restart_path(out, k)
-        if (path / "config.json").exists():  # refused now, not after this run has trained
-            check_same_config(path, restart_config(cfg, k))
-        if not (path / "checkpoints" / "final.pt").exists():
+    for k in range(1, cfg.restarts):  # (a restart of another config: refused now, not after this run has trained)
+        if run_state(restart_config(cfg, k), restart_path(out, k)) != "finished":
             todo.append(k)
     if workers >= 2 and todo and not multiprocessing.current_process().daemon:  # (a daemon may not have children)
         from concurrent.futures import ProcessPoolExecutor
@@ -116,51 +112,77 @@ def delivered_run(run: Path) -> Path:
 
 
 BEFORE_RESTARTS = "before-restarts"  # where an adopted run's evaluations of its own policy go
+ADOPTABLE = ("confirm_episodes", "restarts")  # what a finished run can take on without training again
 
 
 def adoptable(out: Path, cfg: TrainConfig) -> bool:
-    """Does `out` hold a finished run of cfg but for restarts 1 (or an adoption cut short)?"""
+    """Does `out` hold a finished run of cfg but for restarts 1 (where cfg has more) or another
+    confirm_episodes (or an adoption cut short)? Either is a new delivery of what it trained."""
     from failmaker.run_folder import config_differences
 
-    if cfg.restarts <= 1 or not (out / "checkpoints" / "final.pt").is_file() or \
-            not (out / "checkpoints" / "latest.pt").is_file():
+    if not (out / "checkpoints" / "final.pt").is_file() or not (out / "checkpoints" / "latest.pt").is_file():
         return False
     have = TrainConfig.from_run(out)
-    return have.restarts == 1 and config_differences(have, cfg) == ["restarts"]
+    diff = config_differences(have, cfg)
+    if not diff or not set(diff) <= set(ADOPTABLE):
+        return False
+    return "restarts" not in diff or (have.restarts == 1 and cfg.restarts > 1)
 
 
 def adopt_one_run(cfg: TrainConfig, out: Path, progress: bool = True, workers: int = 1) -> dict:
-    """Make the finished one-run folder `out` (adoptable) restart 0 of cfg: train or reuse its
-    restarts, deliver the best of all on the shared validation episodes (the run's own policy is
-    latest.pt's `selected`, as it was delivered), and rewrite final.pt, train_summary.json and,
-    last, config.json. Evaluations, scenarios and the catalog of the run's own policy move to
-    <out>/before-restarts/ when another restart is delivered. Returns the summary's new entries."""
+    """Make the finished run `out` (adoptable) a run of cfg: train or reuse its restarts (as restart
+    0 of them), deliver again from its validated policies (the run's own is latest.pt's `selected`,
+    as its validation delivered it; Trainer.deliver), and rewrite final.pt, train_summary.json and,
+    last, config.json. Evaluations, scenarios and the catalog of the policy it delivered before move
+    to <out>/before-restarts/ (or before-confirm/) when another one is delivered now. Returns the
+    summary's new entries."""
     import shutil
+
+    import torch
 
     from failmaker.io import load_checkpoint, read_json, save_checkpoint, write_json
     from failmaker.train import Trainer
 
     out = Path(out)
     latest = load_checkpoint(out / "checkpoints" / "latest.pt")
+    final = load_checkpoint(out / "checkpoints" / "final.pt")
     if not isinstance(latest.get("selected"), dict):
         raise CheckpointError(f"{out}: latest.pt holds no validated policy to deliver; train the run again")
-    _say(f"restarts: {out} is a finished run of this config with restarts 1; adopting it as restart 0", progress)
-    finish_restarts(train_restarts(cfg, out, progress, workers), progress)
+    have = TrainConfig.from_run(out)
+    grows = cfg.restarts > have.restarts
+    _say(f"{out} is a finished run of this config but for {', '.join(d for d in ADOPTABLE if getattr(have, d) != getattr(cfg, d))}; "
+         "delivering again from what it trained", progress)
+    if cfg.restarts > 1:
+        finish_restarts(train_restarts(cfg, out, progress, workers), progress)
     t = Trainer(cfg, out, progress=False)  # (writes nothing: only its agent and validation episodes are used)
     t.selected, t.episode = latest["selected"], int(latest["episode"])
-    entries = t.deliver_best_restart()
-    if entries["selected_restart"] != 0:
+    t.candidates = list(latest.get("candidates", []))
+    entries = t.deliver()
+    before = final.get("maddpg", {}).get("actors", {})
+    now = t.agent.state_dict()["actors"]
+    same = before.keys() == now.keys() and all(torch.equal(before[k], now[k]) for k in now)
+    if not same:
+        keep = out / (BEFORE_RESTARTS if grows else "before-confirm")
         for name in ("eval", "scenarios", "catalog.json"):
             if (out / name).exists():
-                (out / BEFORE_RESTARTS).mkdir(exist_ok=True)
-                shutil.move(str(out / name), str(out / BEFORE_RESTARTS / name))
-    final = load_checkpoint(out / "checkpoints" / "final.pt")
+                keep.mkdir(exist_ok=True)
+                dest = keep / name
+                k = 1
+                while dest.exists():  # an earlier adoption's: nothing is overwritten
+                    dest, k = keep / f"{name}.{k}", k + 1
+                shutil.move(str(out / name), str(dest))
     stamp = json.dumps(cfg.to_dict(), sort_keys=True)
+    extra = {"validated": t.validated} if t.validated is not None else {}
+    kept = {k: v for k, v in final.items() if k != "validated"}
     save_checkpoint(out / "checkpoints" / "final.pt",
-                    {**final, "maddpg": t.agent.state_dict(), "selected": t.selected, "config": stamp})
+                    {**kept, "maddpg": t.agent.state_dict(), "selected": t.selected, "config": stamp, **extra})
     save_checkpoint(out / "checkpoints" / "latest.pt", {**latest, "config": stamp})
     summary_path = out / "train_summary.json"
-    write_json(summary_path, {**(read_json(summary_path) if summary_path.is_file() else {}), **entries})
+    old = read_json(summary_path) if summary_path.is_file() else {}
+    if not cfg.confirm_episodes:  # (a run confirmed before and not now)
+        old = {k: v for k, v in old.items() if k not in ("confirm_episodes", "confirm_scores", "confirmed",
+                                                         "confirm_score")}
+    write_json(summary_path, {**old, **entries})
     meta = read_json(out / "config.json", "run config")
     write_json(out / "config.json", {**meta, "train": cfg.to_dict(), "config_hash": cfg.digest()})
     return entries

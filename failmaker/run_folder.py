@@ -50,6 +50,7 @@ class RunFolder:
             "warm_choice": json.dumps(self.warm_choice),
             "config": json.dumps(self.cfg.to_dict(), sort_keys=True),
             **({"selected": self.selected} if self.selected is not None else {}),
+            **({"validated": self.validated} if self.validated is not None else {}),
         })
         write_text(self.out / "curve.csv", curve_csv(self.curve, self.world.n))
 

@@ -104,6 +104,7 @@ class Trainer(RunFolder):
         self.validations: list[list[float]] = []  # [episode, score] of every validation, for the summary
         self.reverts: list[int] = []  # episodes at which revert_below sent the learner back to the best policy
         self.candidates: list[dict] = []  # the best validated actors, for runs warm-started from this one
+        self.validated: dict | None = None  # with confirm_episodes: what validation alone delivered (confirm.py)
         self.warm_choice: list[list] = []  # ["<source folder>@<episode>", score here] of each warm-start candidate
         self._val_init = (self.world.sample_initial_states(np.random.default_rng([cfg.seed, 7919]), cfg.select_episodes)
                           if cfg.select_every else None)
@@ -289,11 +290,24 @@ class Trainer(RunFolder):
             from failmaker.restarts import finish_restarts
 
             finish_restarts(pool, self.progress)
-            summary.update(self.deliver_best_restart())
+        summary.update(self.deliver())
         if self.out is not None:
             self.save("final.pt", wall)
             write_json(self.out / "train_summary.json", summary)
         return summary
+
+    def deliver(self) -> dict:
+        """The delivered policy of a trained run: the best validated one (above), with restarts the
+        best of theirs, with confirm_episodes the best of all of them on the confirmation episodes;
+        returns the summary's entries."""
+        own, entries = self.selected, {}
+        if self.cfg.restarts > 1:
+            entries.update(self.deliver_best_restart())
+        if self.cfg.confirm_episodes and self.selected is not None:
+            from failmaker.confirm import deliver_confirmed
+
+            entries.update(deliver_confirmed(self, own or self.selected))
+        return entries
 
     def deliver_best_restart(self) -> dict:
         """With restarts: score each restart's delivered policy on this run's validation episodes and

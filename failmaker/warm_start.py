@@ -112,9 +112,12 @@ def source_candidates(cfg: TrainConfig, world, path: Path) -> list[tuple[str, li
     ck = load_checkpoint(final)
     n_layers = len(cfg.hidden) + 1
     sel, maddpg, cands = ck.get("selected"), ck.get("maddpg"), ck.get("candidates")
+    actors = maddpg.get("actors") if isinstance(maddpg, dict) else None
+    if isinstance(ck.get("validated"), dict):  # a confirmed source: start from what its validation delivered
+        sel = ck["validated"]
+        actors = sel.get("actors")
     delivered = int(sel["episode"]) if isinstance(sel, dict) and "episode" in sel else -1
     label = lambda e: f"{path.name}@{e}"
-    actors = maddpg.get("actors") if isinstance(maddpg, dict) else None
     if isinstance(sel, dict) and 0 < int(sel.get("restart", 0)) < cfg.warm_restarts and isinstance(cands, list) and cands:
         # a source with restarts delivers one of them, which this run reads from its own folder
         # (warm_restarts): the source offers its own best validated actors (its first kept candidate)

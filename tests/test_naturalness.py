@@ -71,7 +71,8 @@ def test_paper_preset_resolves_to_the_documented_values():
                   "player_failure_end": "terminal", "failed_npc_credit": "keep", "actor_anchor": 0.0,
                   "actor_zero_init": False, "select_every": 0, "select_npc_penalty": 0.0, "share_actor": False,
                   "twin_critics": False, "target_noise": 0.0,
-                  "psrbp_mode": "paper", "warm_start": "", "actor_delay": 0, "ci_mode": "replay", "restarts": 1}
+                  "psrbp_mode": "paper", "warm_start": "", "actor_delay": 0, "ci_mode": "replay", "restarts": 1,
+                  "confirm_episodes": 0}
     for world in ("particle", "driving"):
         cfg = TrainConfig(world=world, **preset("paper", world))
         assert {k: getattr(cfg, k) for k in documented} == documented
@@ -89,6 +90,7 @@ def test_paper_preset_resolves_to_the_documented_values():
     assert TrainConfig(world="driving", **preset("paper", "driving")).episodes == 2500
     shipped = TrainConfig(world="driving")
     assert (shipped.episodes, shipped.select_every, shipped.select_npc_penalty) == (5000, 250, 1.0)
+    assert (shipped.confirm_episodes, TrainConfig(world="particle").confirm_episodes) == (1000, 0)
     with pytest.raises(ConfigError, match="unknown preset"):
         preset("fast")
     # CI re-runs: the particle default lets the kept NPCs act again; driving replays

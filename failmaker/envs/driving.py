@@ -52,6 +52,7 @@ class DrivingWorld(World):
     # that PS-RBP's switch at 2500 is used (results/driving/ablation.md; docs/method.md says why)
     train_defaults = {"episodes": 5000, "hidden": (256, 256, 256), "alpha": 300.0, "failed_npc_credit": "forfeit",
                       "actor_zero_init": True, "select_every": 250, "select_npc_penalty": 1.0,
+                      "confirm_episodes": 1000,  # the pick of 1000 further episodes (results/driving/confirm.md)
                       # N = 1: the best of three runs; N >= 2 starts from the best of them on its validation,
                       # critics first, held near it (results/driving/ablation.md, warm_start.md, warm_restarts.md)
                       "restarts": 3, "warm_start": "n1",

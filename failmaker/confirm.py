@@ -1,0 +1,132 @@
+"""Confirming the delivered policy on episodes of its own (the `confirm_episodes` option).
+
+A run with select_every delivers the policy that scored best on its validation episodes (200 in
+the built-in worlds), best of some twenty validations, and with restarts best of their best too.
+At 99 % failure a 200-episode score cannot tell 99.0 from 99.9 (two episodes), and the highest of
+many such scores is mostly the luckiest (results/driving/confirm.md: a policy that scored 100.0
+there failed the player naturally in 99.0 % of the test episodes). So, with confirm_episodes C,
+every policy the run could deliver is played once more on C initial states drawn from a stream of
+their own (not the validation or test ones):
+
+- the run's kept validated policies (its WARM_CANDIDATES_KEPT best), and with restarts each
+  restart's;
+- with a warm start of every NPC, each source run's kept policies, copied to the NPCs as the
+  warm start copies them (the start the run could have taken).
+
+The validation pick stays unless another scores strictly higher there (ties keep it). final.pt
+then holds the confirmed actors (its critics are those of the validated policy they replace), and
+`validated` keeps what the validation alone delivered, which is what a run warm-started from this
+one starts from: its start is chosen on its own validation episodes, so it is the same with or
+without confirmation here.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+
+from failmaker.errors import CheckpointError
+
+CONFIRM_STREAM = 7920  # confirmation draws from (seed, 7920); validation from (seed, 7919), tests from (2019, k)
+
+
+def confirm_initial_states(world, cfg) -> dict[str, np.ndarray]:
+    """The run's confirmation episodes: drawn from the seed alone, so every restart shares them."""
+    return world.sample_initial_states(np.random.default_rng([cfg.seed, CONFIRM_STREAM]), cfg.confirm_episodes)
+
+
+def _kept(path: Path) -> list[dict]:
+    from failmaker.io import load_checkpoint
+
+    ck = load_checkpoint(path / "checkpoints" / "final.pt")
+    cands = ck.get("candidates")
+    if not isinstance(cands, list):
+        raise CheckpointError(f"{path}: final.pt keeps no validated policies to confirm (a run saved before they "
+                              "were kept); train it again or pass --config confirm_episodes=0")
+    return [c for c in cands if isinstance(c, dict) and "actors" in c]
+
+
+def candidates(trainer) -> list[tuple[str, dict, float | None, int, int]]:
+    """(label, actors, validation score or None, restart, episode) of every policy the run could
+    deliver, the run's own first (best validated first), then each restart's, then each warm source's."""
+    from failmaker.restarts import restart_path
+
+    cfg, out = trainer.cfg, trainer.out
+    found = [(f"{out.name}@{c['episode']}", c["actors"], c["score"], 0, int(c["episode"])) for c in trainer.candidates]
+    for k in range(1, cfg.restarts):
+        path = restart_path(out, k)
+        found += [(f"{path.name}@{c['episode']}", c["actors"], c["score"], k, int(c["episode"]))
+                  for c in _kept(path)]
+    if cfg.warm_start and cfg.warm_npcs in (0, trainer.world.n):
+        found += warm_candidates(trainer)
+    return found
+
+
+def warm_candidates(trainer) -> list[tuple[str, dict, None, int, int]]:
+    """Each warm source's kept policies as this run's actors (every NPC warm), episode 0."""
+    from failmaker.config import TrainConfig, WARM_CANDIDATES_KEPT
+    from failmaker.train import build_agent
+    from failmaker.warm_start import source_candidates, source_path
+
+    cfg = trainer.cfg
+    every = TrainConfig.from_dict({**cfg.to_dict(), "warm_candidates": WARM_CANDIDATES_KEPT})
+    scratch = build_agent(cfg, trainer.world)
+    found = []
+    for r in range(cfg.warm_restarts):
+        for label, weights, biases in source_candidates(every, trainer.world, source_path(cfg, trainer.out, r)):
+            scratch.warm_start_actors(weights, biases)
+            found.append((f"{label} (warm start)", copy.deepcopy(scratch.actors.state_dict()), None, 0, 0))
+    return found
+
+
+def deliver_confirmed(trainer, own: dict) -> dict:
+    """Play every candidate on the confirmation episodes and deliver the best (ties: the validation
+    pick, then the first listed); returns the summary's entries. trainer.selected is the validation
+    pick (with restarts: deliver_best_restart's) and becomes the confirmed one; `own` is this run's
+    own validated policy (whose critics a candidate of this run is delivered with)."""
+    from failmaker.restarts import restart_policies
+    from failmaker.rollout import rollout
+
+    cfg, agent = trainer.cfg, trainer.agent
+    init = confirm_initial_states(trainer.world, cfg)
+    play = lambda: round(trainer.score_episodes(rollout(trainer.world, trainer.player, init,
+                                                        lambda obs, t: agent.act(obs))), 4)
+    picked = trainer.selected
+    k0 = int(picked.get("restart", 0))
+    pick_label = f"{_folder(trainer, k0)}@{picked['episode']}"
+    agent.load_state_dict(picked["maddpg"])
+    best = (play(), pick_label, None)
+    scores = [[pick_label, picked["score"], best[0]]]
+    for label, actors, val, k, ep in candidates(trainer):
+        if label == pick_label:
+            continue
+        agent.actors.load_state_dict(actors)
+        score = play()
+        scores.append([label, val, score])
+        if score > best[0]:
+            best = (score, label, (actors, val, k, ep))
+    entries = {"confirm_episodes": cfg.confirm_episodes, "confirm_scores": scores, "confirmed": best[1],
+               "confirm_score": best[0]}
+    trainer.validated = {"episode": int(picked["episode"]), "restart": k0,
+                         "actors": copy.deepcopy(picked["maddpg"]["actors"])}
+    if best[2] is None:  # the validation pick stands
+        agent.load_state_dict(picked["maddpg"])
+        trainer.selected = {**picked, "confirm_score": best[0]}
+        return entries
+    actors, val, k, ep = best[2]
+    critics_from = own["maddpg"] if k == 0 else picked["maddpg"] if k == k0 else \
+        {j: m for j, m, _ in restart_policies(cfg, trainer.out)}[k]
+    agent.load_state_dict({**critics_from, "actors": actors})
+    if val is None:  # a warm source's policy: its score on this run's validation episodes
+        val = round(trainer.validation_score(), 4)
+    trainer.selected = {"episode": ep, "score": val, "restart": k, "maddpg": copy.deepcopy(agent.state_dict()),
+                        "confirm_score": best[0]}
+    return {**entries, "selected_episode": ep, "selected_score": val, "selected_restart": k}
+
+
+def _folder(trainer, k: int) -> str:
+    from failmaker.restarts import restart_path
+
+    return restart_path(trainer.out, k).name if k else trainer.out.name
