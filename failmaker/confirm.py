@@ -54,8 +54,9 @@ def candidates(trainer) -> list[tuple[str, dict, float | None, int, int]]:
     from failmaker.restarts import restart_path
 
     cfg, out = trainer.cfg, trainer.out
-    found = [(f"{out.name}@{c['episode']}", c["actors"], c["score"], 0, int(c["episode"])) for c in trainer.candidates]
-    for k in range(1, cfg.restarts):
+    found = [(f"{_folder(trainer, 0)}@{c['episode']}", c["actors"], c["score"], 0, int(c["episode"]))
+             for c in trainer.candidates]
+    for k in range(1, cfg.restarts):  # (restarts need a run folder: TrainConfig and train_restarts say so)
         path = restart_path(out, k)
         found += [(f"{path.name}@{c['episode']}", c["actors"], c["score"], k, int(c["episode"]))
                   for c in _kept(path)]
@@ -129,4 +130,6 @@ def deliver_confirmed(trainer, own: dict) -> dict:
 def _folder(trainer, k: int) -> str:
     from failmaker.restarts import restart_path
 
+    if trainer.out is None:  # a run trained without a folder (train(cfg)): no restarts, no warm source
+        return "run"
     return restart_path(trainer.out, k).name if k else trainer.out.name

@@ -122,3 +122,10 @@ def test_a_warm_started_run_also_confirms_its_sources_policies(tmp_path):
     warm = [n for n, _, _ in s["confirm_scores"] if n.endswith("(warm start)")]
     src = final(tmp_path / "particle-failmaker-n1-s0")["candidates"]
     assert warm == [f"particle-failmaker-n1-s0@{c['episode']} (warm start)" for c in src]
+
+
+def test_a_run_without_a_folder_confirms_its_own_policies():
+    from failmaker.train import train
+
+    t = train(TrainConfig(method="failmaker", seed=3, confirm_episodes=20, **TINY), None, progress=False)
+    assert "confirm_score" in t.selected and t.validated["episode"] in [c["episode"] for c in t.candidates]
