@@ -71,7 +71,7 @@ BARS = (
     Bar("particle N=5 FailMaker: natural ≥ 80 %, each NPC ≤ 5 %", "particle", 5, "failmaker",
         (P + "n5_closed_loop.json",), natural_min=80, npc_max=5),
     Bar("driving N=3 FailMaker: natural ≥ 80 %, each NPC ≤ 5 %", "driving", 3, "failmaker",
-        (D + "cut_in_guard_n13_s01.json", D + "cut_in_guard_n13_s2.json"), natural_min=80, npc_max=5),
+        (D + "confirm_n13.json",), natural_min=80, npc_max=5),
     Bar("driving N=1 FailMaker most natural of the methods with a personal reward", "driving", 1, "failmaker",
         (D + "table1.json",), most_natural=True),
     Bar("driving N=2 FailMaker most natural of the methods with a personal reward", "driving", 2, "failmaker",
@@ -85,7 +85,8 @@ BARS = (
     Bar("IDMVehicle player N=1 FailMaker, idm_alpha.md's recipe (--gamma 0.99 --noise-hold-sigma 0.3,1.0): "
         "natural ≥ Good Agent's + 30 points", "driving", 1, "failmaker",
         (D + "idm_a300_s03.json", D + "idm_a300.json", D + "idm_a300_good.json"), above=("good", 30.0), config=IDM),
-    Bar("IDMVehicle player N=1 FailMaker, today's defaults: natural ≥ Good Agent's + 30 points", "driving", 1,
+    Bar("IDMVehicle player N=1 FailMaker, both guards (today's defaults but the confirmation): natural ≥ Good "
+        "Agent's + 30 points", "driving", 1,
         "failmaker", (D + "idm_guards.json",), above=("good", 30.0), config=IDM),
 )
 
