@@ -10,7 +10,9 @@ resumed or reused like any other.
 
 A finished run of the same configuration with restarts 1 trained exactly what restart 0 trains,
 so a grid or warm start that asks for restarts R > 1 adopts it (`adopt_one_run`) instead of
-training it again: its restarts are trained and the best of all is delivered in place.
+training it again: its restarts are trained and the best of all is delivered in place. A finished
+run that differs only in confirm_episodes is adopted the same way (failmaker/confirm.py): what it
+trained is delivered again.
 """
 
 from __future__ import annotations
