@@ -30,6 +30,7 @@ import numpy as np
 from failmaker.errors import CheckpointError
 
 CONFIRM_STREAM = 7920  # confirmation draws from (seed, 7920); validation from (seed, 7919), tests from (2019, k)
+SUMMARY_KEYS = ("confirm_episodes", "confirm_scores", "confirmed", "confirm_score")  # its train_summary.json entries
 
 
 def confirm_initial_states(world, cfg) -> dict[str, np.ndarray]:
@@ -37,31 +38,34 @@ def confirm_initial_states(world, cfg) -> dict[str, np.ndarray]:
     return world.sample_initial_states(np.random.default_rng([cfg.seed, CONFIRM_STREAM]), cfg.confirm_episodes)
 
 
-def _kept(path: Path) -> list[dict]:
+def _kept(path: Path) -> tuple[list[dict], dict]:
+    """A finished run's kept validated policies and its delivered MADDPG state (one read of final.pt)."""
     from failmaker.io import load_checkpoint
 
     ck = load_checkpoint(path / "checkpoints" / "final.pt")
     cands = ck.get("candidates")
-    if not isinstance(cands, list):
+    if not isinstance(cands, list) or not isinstance(ck.get("maddpg"), dict):
         raise CheckpointError(f"{path}: final.pt keeps no validated policies to confirm (a run saved before they "
                               "were kept); train it again or pass --config confirm_episodes=0")
-    return [c for c in cands if isinstance(c, dict) and "actors" in c]
+    return [c for c in cands if isinstance(c, dict) and "actors" in c], ck["maddpg"]
 
 
-def candidates(trainer) -> list[tuple[str, dict, float | None, int, int]]:
-    """(label, actors, validation score or None, restart, episode) of every policy the run could
-    deliver, the run's own first (best validated first), then each restart's, then each warm source's."""
+def candidates(trainer, own: dict) -> list[tuple[str, dict, float | None, int, int, dict]]:
+    """(label, actors, validation score or None, restart, episode, the MADDPG state whose critics it
+    is delivered with) of every policy the run could deliver, the run's own first (best validated
+    first), then each restart's, then each warm source's; `own` is this run's own validated policy."""
     from failmaker.restarts import restart_path
 
     cfg, out = trainer.cfg, trainer.out
-    found = [(f"{_folder(trainer, 0)}@{c['episode']}", c["actors"], c["score"], 0, int(c["episode"]))
+    found = [(f"{_folder(trainer, 0)}@{c['episode']}", c["actors"], c["score"], 0, int(c["episode"]), own["maddpg"])
              for c in trainer.candidates]
     for k in range(1, cfg.restarts):  # (restarts need a run folder: TrainConfig and train_restarts say so)
         path = restart_path(out, k)
-        found += [(f"{path.name}@{c['episode']}", c["actors"], c["score"], k, int(c["episode"]))
-                  for c in _kept(path)]
+        kept, maddpg = _kept(path)
+        found += [(f"{path.name}@{c['episode']}", c["actors"], c["score"], k, int(c["episode"]), maddpg)
+                  for c in kept]
     if cfg.warm_start and cfg.warm_npcs in (0, trainer.world.n):
-        found += warm_candidates(trainer)
+        found += [(*c, own["maddpg"]) for c in warm_candidates(trainer)]
     return found
 
 
@@ -87,7 +91,6 @@ def deliver_confirmed(trainer, own: dict) -> dict:
     pick, then the first listed); returns the summary's entries. trainer.selected is the validation
     pick (with restarts: deliver_best_restart's) and becomes the confirmed one; `own` is this run's
     own validated policy (whose critics a candidate of this run is delivered with)."""
-    from failmaker.restarts import restart_policies
     from failmaker.rollout import rollout
 
     cfg, agent = trainer.cfg, trainer.agent
@@ -100,26 +103,23 @@ def deliver_confirmed(trainer, own: dict) -> dict:
     agent.load_state_dict(picked["maddpg"])
     best = (play(), pick_label, None)
     scores = [[pick_label, picked["score"], best[0]]]
-    for label, actors, val, k, ep in candidates(trainer):
+    for label, actors, val, k, ep, base in candidates(trainer, own):
         if label == pick_label:
             continue
         agent.actors.load_state_dict(actors)
         score = play()
         scores.append([label, val, score])
         if score > best[0]:
-            best = (score, label, (actors, val, k, ep))
-    entries = {"confirm_episodes": cfg.confirm_episodes, "confirm_scores": scores, "confirmed": best[1],
-               "confirm_score": best[0]}
+            best = (score, label, (actors, val, k, ep, base))
+    entries = dict(zip(SUMMARY_KEYS, (cfg.confirm_episodes, scores, best[1], best[0])))
     trainer.validated = {"episode": int(picked["episode"]), "restart": k0,
                          "actors": copy.deepcopy(picked["maddpg"]["actors"])}
     if best[2] is None:  # the validation pick stands
         agent.load_state_dict(picked["maddpg"])
         trainer.selected = {**picked, "confirm_score": best[0]}
         return entries
-    actors, val, k, ep = best[2]
-    critics_from = own["maddpg"] if k == 0 else picked["maddpg"] if k == k0 else \
-        {j: m for j, m, _ in restart_policies(cfg, trainer.out)}[k]
-    agent.load_state_dict({**critics_from, "actors": actors})
+    actors, val, k, ep, base = best[2]
+    agent.load_state_dict({**base, "actors": actors})
     if val is None:  # a warm source's policy: its score on this run's validation episodes
         val = round(trainer.validation_score(), 4)
     trainer.selected = {"episode": ep, "score": val, "restart": k, "maddpg": copy.deepcopy(agent.state_dict()),

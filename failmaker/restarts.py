@@ -152,8 +152,8 @@ def adopt_one_run(cfg: TrainConfig, out: Path, progress: bool = True, workers: i
         raise CheckpointError(f"{out}: latest.pt holds no validated policy to deliver; train the run again")
     have = TrainConfig.from_run(out)
     grows = cfg.restarts > have.restarts
-    _say(f"{out} is a finished run of this config but for {', '.join(d for d in ADOPTABLE if getattr(have, d) != getattr(cfg, d))}; "
-         "delivering again from what it trained", progress)
+    differ = ", ".join(d for d in ADOPTABLE if getattr(have, d) != getattr(cfg, d))
+    _say(f"{out} is a finished run of this config but for {differ}; delivering again from what it trained", progress)
     if cfg.restarts > 1:
         finish_restarts(train_restarts(cfg, out, progress, workers), progress)
     t = Trainer(cfg, out, progress=False)  # (writes nothing: only its agent and validation episodes are used)
@@ -182,8 +182,9 @@ def adopt_one_run(cfg: TrainConfig, out: Path, progress: bool = True, workers: i
     summary_path = out / "train_summary.json"
     old = read_json(summary_path) if summary_path.is_file() else {}
     if not cfg.confirm_episodes:  # (a run confirmed before and not now)
-        old = {k: v for k, v in old.items() if k not in ("confirm_episodes", "confirm_scores", "confirmed",
-                                                         "confirm_score")}
+        from failmaker.confirm import SUMMARY_KEYS
+
+        old = {k: v for k, v in old.items() if k not in SUMMARY_KEYS}
     write_json(summary_path, {**old, **entries})
     meta = read_json(out / "config.json", "run config")
     write_json(out / "config.json", {**meta, "train": cfg.to_dict(), "config_hash": cfg.digest()})
