@@ -10,7 +10,8 @@ from typing import Any, List, Optional
 
 import typer
 
-from failmaker.config import TrainConfig, preset as get_preset
+from failmaker.config import TrainConfig
+from failmaker.presets import preset as get_preset
 from failmaker.methods import METHODS
 from failmaker import cli_results
 from failmaker.cli_options import App, config_value, expand_multi_values, parse_key_values, with_config_options

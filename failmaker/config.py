@@ -1,4 +1,5 @@
-"""Training configuration: one dataclass, defaults that reproduce the paper, seven methods."""
+"""Training configuration: one dataclass, defaults that reproduce the paper, seven methods
+(named configurations and the paper's values: presets.py)."""
 
 from __future__ import annotations
 
@@ -10,71 +11,16 @@ from typing import Any
 from failmaker.errors import ConfigError
 from failmaker.knobs import AT_LEAST_1, NON_NEGATIVE, POSITIVE, UNIT, Range, check_number, field_type, knob
 from failmaker.methods import METHODS, Method
+from failmaker.presets import FALLBACK_TRAIN, PAPER_TRAIN, saved_train
 
 
-# A world's training defaults (episodes, network sizes, knobs whose TrainConfig default is None)
-# are its WorldSpec's `train_defaults` (envs/registry.py); a user's world that sets none gets these
-FALLBACK_TRAIN = {"episodes": 5000, "hidden": (64, 64)}
-# the paper's values of those knobs (and Algorithm 1's: no selection, terminal failures)
-PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "keep", "noise_correlation": 0.0,
-               "select_every": 0, "select_npc_penalty": 0.0, "player_failure_end": "terminal",
-               "actor_anchor": 0.0, "share_actor": False, "twin_critics": False, "target_noise": 0.0,
-               "revert_below": 0.0, "warm_start": "", "actor_delay": 0, "psrbp_mode": "paper", "warm_candidates": 1,
-               "warm_restarts": 1, "warm_subsets": False, "ci_mode": "replay", "restarts": 1,
-               "confirm_episodes": 0}
 # the knobs of fine-tuning a warm start: a world's train_defaults["warm"] gives their defaults
 # for a warm-started run (a cold run keeps the plain defaults); warm_start "n1" trains its
 # source with them at the cold defaults
 WARM_KNOBS = ("actor_delay", "actor_anchor", "warm_candidates", "warm_restarts", "warm_subsets", "restarts")
 WARM_CANDIDATES_KEPT = 8  # validated actors a run with select_every keeps for runs warm-started from it
 WARM_N1 = "n1"  # warm_start: this configuration's one-NPC run, next to the run folder
-
-
-# Named configurations (`--preset`). "paper": every knob at the value the paper gives or
-# Algorithm 1 implies, and the worlds' options at the paper's reading (raw NPC actions, one
-# reference path); it keeps that configuration runnable by name when a default changes.
-PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {
-        "train": {"beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25, "eta_switch": 2500,
-                  "lr": 0.01, "actor_lr": 0.0, "gamma": 0.95, "tau": 0.01, "batch_size": 1024, "buffer_size": 1_000_000,
-                  "updates_per_episode": 1.0, "noise_sigma": 0.2, "noise_hold_sigma": 0.0, "noise_hold_segments": 1,
-                  **PAPER_TRAIN},
-        # and each world's options at the paper's reading: its WorldSpec's paper_options
-        # (and paper_train: the budget the world's paper-preset results were measured with)
-    },
-}
-
-
 MACHINE_RESOLVED = ("device", "precision")  # `auto` resolves them per machine (bf16 with AMX, cuda with a GPU)
-
-
-def saved_train(train: dict[str, Any]) -> dict[str, Any]:
-    """A saved training config with the knobs added after it was written at the value its run used."""
-    train = dict(train)
-    # runs written before --device/--precision existed trained in float32 on the CPU
-    train.setdefault("device", "cpu")
-    train.setdefault("precision", "fp32")
-    for key, value in PAPER_TRAIN.items():  # knobs added later: such a run used the paper's value
-        if train.get(key) is None:
-            train[key] = value
-    return train
-
-
-def preset(name: str, world: str = "particle") -> dict[str, Any]:
-    """TrainConfig keyword arguments of a named configuration in a world (its world options
-    under "world_config")."""
-    if name not in PRESETS:
-        raise ConfigError(f"unknown preset {name!r}; available: {', '.join(PRESETS)}")
-    from failmaker.envs.registry import world_spec
-
-    spec = world_spec(world)
-    if name != "paper":
-        return {**PRESETS[name]["train"], "world_config": {}}
-    knobs = {f.name for f in fields(TrainConfig)} - {"world_config"}
-    unknown = sorted(set(spec.paper_train) - knobs)
-    if unknown:
-        raise ConfigError(f"world {world!r}: paper_train names no training option: {', '.join(unknown)}")
-    return {**PRESETS[name]["train"], **spec.paper_train, "world_config": dict(spec.paper_options)}
 
 
 _THE_WORLDS = "(default: the world's; paper: {})"

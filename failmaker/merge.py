@@ -17,7 +17,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from failmaker.config import MACHINE_RESOLVED, saved_train
+from failmaker.config import MACHINE_RESOLVED
+from failmaker.presets import saved_train
 from failmaker.errors import ConfigError
 from failmaker.io import read_json, write_json, write_text
 from failmaker.methods import METHODS

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from failmaker.config import PRESETS, TrainConfig, preset
+from failmaker.config import TrainConfig
+from failmaker.presets import PRESETS, preset
 from failmaker.envs import make_world
 from failmaker.errors import ConfigError
 from failmaker.evaluate import test_initial_states as initial_states

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from failmaker.config import preset
+from failmaker.presets import preset
 from failmaker.envs import make_world
 from failmaker.envs.registry import world_spec
 from failmaker.errors import ConfigError

@@ -148,7 +148,7 @@ def test_n1_trains_the_one_npc_run_first_next_to_the_run_and_reuses_it(tmp_path)
 
 
 def test_driving_warm_starts_two_npcs_from_one_by_default_and_the_paper_preset_does_not():
-    from failmaker.config import preset
+    from failmaker.presets import preset
     from failmaker.warm_start import source_config
 
     d2, d1 = TrainConfig(world="driving", npcs=2), TrainConfig(world="driving", npcs=1)
