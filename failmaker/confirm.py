@@ -91,26 +91,36 @@ def deliver_confirmed(trainer, own: dict) -> dict:
     pick, then the first listed); returns the summary's entries. trainer.selected is the validation
     pick (with restarts: deliver_best_restart's) and becomes the confirmed one; `own` is this run's
     own validated policy (whose critics a candidate of this run is delivered with)."""
+    from tqdm import tqdm
+
     from failmaker.rollout import rollout
 
     cfg, agent = trainer.cfg, trainer.agent
     init = confirm_initial_states(trainer.world, cfg)
-    play = lambda: round(trainer.score_episodes(rollout(trainer.world, trainer.player, init,
-                                                        lambda obs, t: agent.act(obs))), 4)
     picked = trainer.selected
     k0 = int(picked.get("restart", 0))
     pick_label = f"{_folder(trainer, k0)}@{picked['episode']}"
+    others = [c for c in candidates(trainer, own) if c[0] != pick_label]
+    # a slow player makes this minutes per candidate: a bar of its own
+    bar = tqdm(total=1 + len(others), disable=not trainer.progress, unit="policy", dynamic_ncols=True,
+               desc=f"confirm on {cfg.confirm_episodes} ep")
+
+    def play() -> float:
+        score = round(trainer.score_episodes(rollout(trainer.world, trainer.player, init,
+                                                     lambda obs, t: agent.act(obs))), 4)
+        bar.update(1)
+        return score
+
     agent.load_state_dict(picked["maddpg"])
     best = (play(), pick_label, None)
     scores = [[pick_label, picked["score"], best[0]]]
-    for label, actors, val, k, ep, base in candidates(trainer, own):
-        if label == pick_label:
-            continue
+    for label, actors, val, k, ep, base in others:
         agent.actors.load_state_dict(actors)
         score = play()
         scores.append([label, val, score])
         if score > best[0]:
             best = (score, label, (actors, val, k, ep, base))
+    bar.close()
     entries = dict(zip(SUMMARY_KEYS, (cfg.confirm_episodes, scores, best[1], best[0])))
     trainer.validated = {"episode": int(picked["episode"]), "restart": k0,
                          "actors": copy.deepcopy(picked["maddpg"]["actors"])}

@@ -129,3 +129,11 @@ def test_a_run_without_a_folder_confirms_its_own_policies():
 
     t = train(TrainConfig(method="failmaker", seed=3, confirm_episodes=20, **TINY), None, progress=False)
     assert "confirm_score" in t.selected and t.validated["episode"] in [c["episode"] for c in t.candidates]
+
+
+def test_the_confirmation_shows_a_bar_of_its_candidates(tmp_path, capsys):
+    cfg = TrainConfig(method="failmaker", seed=0, confirm_episodes=40, **TINY)
+    s = Trainer(cfg, tmp_path / "run", progress=True).train()
+    err = capsys.readouterr().err
+    assert "confirm on 40 ep" in err
+    assert f"{len(s['confirm_scores'])}/{len(s['confirm_scores'])}" in err  # one step a candidate, all played
