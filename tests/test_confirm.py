@@ -78,9 +78,10 @@ def test_a_confirmation_never_delivers_a_candidate_that_scores_lower_than_the_va
         assert s["confirm_score"] > pick[2]
 
 
-def test_a_finished_run_takes_on_a_confirmation_without_training_again_and_as_if_trained_with_it(tmp_path):
-    plain = TrainConfig(method="failmaker", seed=1, restarts=2, **TINY)
-    confirmed = TrainConfig(method="failmaker", seed=1, restarts=2, confirm_episodes=40, **TINY)
+@pytest.mark.parametrize("restarts", [1, 2])
+def test_a_finished_run_takes_on_a_confirmation_without_training_again_and_as_if_trained_with_it(tmp_path, restarts):
+    plain = TrainConfig(method="failmaker", seed=1, restarts=restarts, **TINY)
+    confirmed = TrainConfig(method="failmaker", seed=1, restarts=restarts, confirm_episodes=40, **TINY)
     Trainer(plain, tmp_path / "a", progress=False).train()
     (tmp_path / "a" / "eval").mkdir()
     (tmp_path / "a" / "eval" / "old.json").write_text("{}")
@@ -101,6 +102,8 @@ def test_a_finished_run_takes_on_a_confirmation_without_training_again_and_as_if
     assert "confirmed" not in summary(tmp_path / "a")
     assert "validated" not in final(tmp_path / "a")
     assert same(final(tmp_path / "a")["maddpg"]["actors"], final(tmp_path / "a")["selected"]["maddpg"]["actors"])
+    Trainer(plain, tmp_path / "c", progress=False).train()  # (one run: the adoption loaded no policy, 2026-12-21)
+    assert same(final(tmp_path / "a")["maddpg"]["actors"], final(tmp_path / "c")["maddpg"]["actors"])
 
 
 def test_a_warm_start_from_a_confirmed_source_starts_from_what_its_validation_delivered(tmp_path):
