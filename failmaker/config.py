@@ -191,8 +191,8 @@ class TrainConfig:
         None, help="With select_every: at the end, play every policy the run could deliver (its kept validated "
         "ones, its restarts', with a warm start its sources') on this many further held-out initial states and "
         "deliver the best there (ties: the validation pick), since the best of many 200-episode validations is "
-        "mostly the luckiest; 0: the validation pick (failmaker/confirm.py; default: the world's; driving: 1000; "
-        "paper: 0).", range=NON_NEGATIVE)
+        "mostly the luckiest; 0: the validation pick (failmaker/confirm.py; default: the world's; driving and "
+        "particle: 1000; paper: 0).", range=NON_NEGATIVE)
     device: str = knob("auto", help="Where the networks run: cpu, cuda or auto (a GPU when torch sees one); saved "
                        "resolved in config.json.")
     precision: str = knob("auto", help="fp32, bf16 (mixed: bf16 matmuls, float32 weights, optimizer and TD "

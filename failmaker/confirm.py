@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from failmaker.errors import CheckpointError
+from failmaker.errors import CheckpointError, ConfigError
 
 CONFIRM_STREAM = 7920  # confirmation draws from (seed, 7920); validation from (seed, 7919), tests from (2019, k)
 SUMMARY_KEYS = ("confirm_episodes", "confirm_scores", "confirmed", "confirm_score")  # its train_summary.json entries
@@ -80,7 +80,12 @@ def warm_candidates(trainer) -> list[tuple[str, dict, None, int, int]]:
     scratch = build_agent(cfg, trainer.world)
     found = []
     for r in range(cfg.warm_restarts):
-        for label, weights, biases in source_candidates(every, trainer.world, source_path(cfg, trainer.out, r)):
+        try:
+            found_here = source_candidates(every, trainer.world, source_path(cfg, trainer.out, r))
+        except (ConfigError, CheckpointError) as exc:  # e.g. a resumed run whose source was moved away
+            raise type(exc)(f"{exc}; the confirmation plays the warm start's kept policies too: put the source "
+                            "back and resume the run (what it trained is saved in checkpoints/latest.pt)") from None
+        for label, weights, biases in found_here:
             scratch.warm_start_actors(weights, biases)
             found.append((f"{label} (warm start)", copy.deepcopy(scratch.actors.state_dict()), None, 0, 0))
     return found

@@ -80,7 +80,7 @@ def test_a_confirmation_never_delivers_a_candidate_that_scores_lower_than_the_va
 
 @pytest.mark.parametrize("restarts", [1, 2])
 def test_a_finished_run_takes_on_a_confirmation_without_training_again_and_as_if_trained_with_it(tmp_path, restarts):
-    plain = TrainConfig(method="failmaker", seed=1, restarts=restarts, **TINY)
+    plain = TrainConfig(method="failmaker", seed=1, restarts=restarts, confirm_episodes=0, **TINY)
     confirmed = TrainConfig(method="failmaker", seed=1, restarts=restarts, confirm_episodes=40, **TINY)
     Trainer(plain, tmp_path / "a", progress=False).train()
     (tmp_path / "a" / "eval").mkdir()

@@ -91,7 +91,7 @@ def test_paper_preset_resolves_to_the_documented_values():
     assert TrainConfig(world="driving", **preset("paper", "driving")).episodes == 2500
     shipped = TrainConfig(world="driving")
     assert (shipped.episodes, shipped.select_every, shipped.select_npc_penalty) == (5000, 250, 1.0)
-    assert (shipped.confirm_episodes, TrainConfig(world="particle").confirm_episodes) == (1000, 0)
+    assert (shipped.confirm_episodes, TrainConfig(world="particle").confirm_episodes) == (1000, 1000)
     with pytest.raises(ConfigError, match="unknown preset"):
         preset("fast")
     # CI re-runs: the particle default lets the kept NPCs act again; driving replays

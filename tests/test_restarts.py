@@ -62,7 +62,7 @@ def test_the_delivered_policy_is_the_best_scoring_restart_s(tmp_path, monkeypatc
     monkeypatch.setattr(Trainer, "validation_score",
                         lambda self: float(sum(p.detach().sum() for p in self.agent.actors.parameters())))
     out = tmp_path / "run"
-    summary = Trainer(TrainConfig(method="failmaker", seed=3, restarts=3, **TINY), out, progress=False).train()
+    summary = Trainer(TrainConfig(method="failmaker", seed=3, restarts=3, confirm_episodes=0, **TINY), out, progress=False).train()
     scores = [s for _, s in summary["restarts"]]
     k = scores.index(max(scores))
     assert summary["selected_restart"] == k != 0 and len(set(scores)) == 3  # (seed 3: a restart wins)
@@ -114,7 +114,7 @@ def test_a_source_with_restarts_offers_its_own_policy_where_warm_restarts_reads_
     monkeypatch.setattr(Trainer, "validation_score",  # as above: seed 3, a restart wins
                         lambda self: float(sum(p.detach().sum() for p in self.agent.actors.parameters())))
     src = tmp_path / "src"
-    summary = Trainer(TrainConfig(method="failmaker", seed=3, restarts=3, **TINY), src, progress=False).train()
+    summary = Trainer(TrainConfig(method="failmaker", seed=3, restarts=3, confirm_episodes=0, **TINY), src, progress=False).train()
     assert summary["selected_restart"] != 0
     ck = torch.load(src / "checkpoints" / "final.pt", weights_only=True)
     own = ck["candidates"][0]  # this run's own best validated actors

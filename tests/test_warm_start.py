@@ -86,13 +86,29 @@ def test_a_bad_source_is_named_and_writes_nothing(source, tmp_path, change, matc
 def test_a_warm_started_run_resumes_exactly_without_its_source(source, tmp_path):
     shutil.copytree(source / "n1-s0", tmp_path / "src")
     cfg = TrainConfig(method="failmaker", npcs=2, warm_start=str(tmp_path / "src"), select_every=32, select_episodes=8,
-                      **{**TINY, "episodes": 96})
+                      confirm_episodes=0, **{**TINY, "episodes": 96})
     full, broken = full_and_crashed(cfg, tmp_path, 64)
     shutil.rmtree(tmp_path / "src")  # the checkpoint holds the started actors: the source is no longer needed
     resumed = Trainer.resume(broken, progress=False)
     resumed.train()
     assert resumed.curve == full.curve and resumed.validations == full.validations
     assert [(c["episode"], c["score"]) for c in resumed.candidates] == [(c["episode"], c["score"]) for c in full.candidates]
+    assert all(torch.equal(a, b) for a, b in zip(resumed.agent.actors.parameters(), full.agent.actors.parameters()))
+
+
+def test_a_confirming_warm_started_run_resumed_without_its_source_names_it_and_finishes_once_it_is_back(source,
+                                                                                                         tmp_path):
+    shutil.copytree(source / "n1-s0", tmp_path / "src")
+    cfg = TrainConfig(method="failmaker", npcs=2, warm_start=str(tmp_path / "src"), select_every=32, select_episodes=8,
+                      confirm_episodes=16, **{**TINY, "episodes": 96})
+    full, broken = full_and_crashed(cfg, tmp_path, 64)
+    shutil.move(tmp_path / "src", tmp_path / "away")  # the confirmation plays the source's kept policies too
+    with pytest.raises(ConfigError, match="put the source back"):
+        Trainer.resume(broken, progress=False).train()
+    shutil.move(tmp_path / "away", tmp_path / "src")
+    resumed = Trainer.resume(broken, progress=False)
+    resumed.train()
+    assert resumed.curve == full.curve
     assert all(torch.equal(a, b) for a, b in zip(resumed.agent.actors.parameters(), full.agent.actors.parameters()))
 
 

@@ -138,7 +138,8 @@ class ParticleWorld(World):
     # kept NPCs act again by their policies (FailMaker N = 3 more natural on all six seeds
     # measured, results/particle/ci_closed_loop.md)
     train_defaults = {"episodes": 15000, "hidden": (64, 64), "failed_npc_credit": "forfeit", "select_every": 1000,
-                      "ci_mode": "closed-loop"}
+                      "ci_mode": "closed-loop",
+                      "confirm_episodes": 1000}  # the pick of 1000 further episodes (results/particle/confirm_n3.md)
     grid_npcs = (1, 3)
     npc_obs_grows = True  # own and player features first, then the other NPCs (npc_obs)
     paper_options = {"npc_keep_out": 0.0, "npc_headway": False}  # the paper's NPCs move freely
