@@ -69,7 +69,7 @@ BARS = (
     Bar("particle N=3 FailMaker: player ≥ 95 %, each NPC ≤ 3 %", "particle", 3, "failmaker",
         (P + "table1.json",), player_min=95, npc_max=3),
     Bar("particle N=5 FailMaker: natural ≥ 80 %, each NPC ≤ 5 %", "particle", 5, "failmaker",
-        (P + "n5_closed_loop.json",), natural_min=80, npc_max=5),
+        (P + "n5_confirm.json",), natural_min=80, npc_max=5),
     Bar("driving N=3 FailMaker: natural ≥ 80 %, each NPC ≤ 5 %", "driving", 3, "failmaker",
         (D + "confirm_n13.json",), natural_min=80, npc_max=5),
     Bar("driving N=1 FailMaker most natural of the methods with a personal reward", "driving", 1, "failmaker",
