@@ -156,7 +156,7 @@ def adopt_one_run(cfg: TrainConfig, out: Path, progress: bool = True, workers: i
     _say(f"{out} is a finished run of this config but for {differ}; delivering again from what it trained", progress)
     if cfg.restarts > 1:
         finish_restarts(train_restarts(cfg, out, progress, workers), progress)
-    t = Trainer(cfg, out, progress=False)  # (writes nothing: only its agent and validation episodes are used)
+    t = Trainer(cfg, out, progress=progress)  # (writes nothing: its agent, validation episodes and the bar are used)
     t.selected, t.episode = latest["selected"], int(latest["episode"])
     t.agent.load_state_dict(t.selected["maddpg"])  # what the run delivers when deliver() changes nothing
     t.candidates = list(latest.get("candidates", []))
