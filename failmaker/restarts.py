@@ -158,7 +158,6 @@ def adopt_one_run(cfg: TrainConfig, out: Path, progress: bool = True, workers: i
         finish_restarts(train_restarts(cfg, out, progress, workers), progress)
     t = Trainer(cfg, out, progress=progress)  # (writes nothing: its agent, validation episodes and the bar are used)
     t.selected, t.episode = latest["selected"], int(latest["episode"])
-    t.agent.load_state_dict(t.selected["maddpg"])  # what the run delivers when deliver() changes nothing
     t.candidates = list(latest.get("candidates", []))
     entries = t.deliver()
     before = final.get("maddpg", {}).get("actors", {})

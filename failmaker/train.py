@@ -284,8 +284,6 @@ class Trainer(RunFolder):
             summary["warm_started_from"] = max(self.warm_choice, key=lambda c: c[1])[0]  # ties: the earlier listed
         if self.out is not None:
             self.save("latest.pt", wall)
-        if self.selected is not None:  # deliver the best validated policy (latest.pt keeps the last, to resume)
-            self.agent.load_state_dict(self.selected["maddpg"])
         if cfg.restarts > 1:
             from failmaker.restarts import finish_restarts
 
@@ -301,6 +299,8 @@ class Trainer(RunFolder):
         best of theirs, with confirm_episodes the best of all of them on the confirmation episodes;
         returns the summary's entries."""
         own, entries = self.selected, {}
+        if own is not None:  # the best validated policy (latest.pt keeps the last, to resume)
+            self.agent.load_state_dict(own["maddpg"])
         if self.cfg.restarts > 1:
             entries.update(self.deliver_best_restart())
         if self.cfg.confirm_episodes and self.selected is not None:
