@@ -49,7 +49,7 @@ class DrivingWorld(World):
     # of a lane-keeping driver) actors start at that driver, alpha 300 makes a natural attack
     # worth its r_hat cost, forfeit keeps a crash from ever paying, and the delivered policy is the
     # best of every 250 episodes by natural failure % less NPC failure %; 5000 episodes, so
-    # that PS-RBP's switch at 2500 is used (results/driving/ablation.md; docs/method.md says why)
+    # that PS-RBP's switch at 2500 is used (results/driving/ablation.md; docs/naturalness.md says why)
     train_defaults = {"episodes": 5000, "hidden": (256, 256, 256), "alpha": 300.0, "failed_npc_credit": "forfeit",
                       "actor_zero_init": True, "select_every": 250, "select_npc_penalty": 1.0,
                       "confirm_episodes": 1000,  # the pick of 1000 further episodes (results/driving/confirm.md)

@@ -54,7 +54,7 @@ class ParticleConfig:
     collision_penalty: float = 10.0  # personal reward lost per step touching an agent or wall
     end_on_player_failure: bool = True
     # NPCs also see the other NPCs' velocities (relative to their own), not only their offsets:
-    # what a crowd needs to avoid each other (docs/method.md, crowds)
+    # what a crowd needs to avoid each other (docs/naturalness.md, the particle world)
     npc_sees_velocities: bool = False
     # an NPC's own acceleration never closes in on another agent (a robot's collision avoidance):
     # the part of its thrust toward an agent is braked, within npc_accel, so that it could stop
