@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import copy
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -31,6 +32,16 @@ from failmaker.errors import CheckpointError, ConfigError
 
 CONFIRM_STREAM = 7920  # confirmation draws from (seed, 7920); validation from (seed, 7919), tests from (2019, k)
 SUMMARY_KEYS = ("confirm_episodes", "confirm_scores", "confirmed", "confirm_score")  # its train_summary.json entries
+
+
+class Candidate(NamedTuple):
+    """A policy the run could deliver."""
+    label: str  # "<folder>@<episode>", or "... (warm start)"
+    actors: dict  # the NPCs' actor state dict
+    score: float | None  # its validation score; None for a warm source's policy (not validated here)
+    restart: int
+    episode: int
+    maddpg: dict  # the MADDPG state it is delivered with (its critics are that state's)
 
 
 def confirm_initial_states(world, cfg) -> dict[str, np.ndarray]:
@@ -50,27 +61,27 @@ def _kept(path: Path) -> tuple[list[dict], dict]:
     return [c for c in cands if isinstance(c, dict) and "actors" in c], ck["maddpg"]
 
 
-def candidates(trainer, own: dict) -> list[tuple[str, dict, float | None, int, int, dict]]:
-    """(label, actors, validation score or None, restart, episode, the MADDPG state whose critics it
-    is delivered with) of every policy the run could deliver, the run's own first (best validated
-    first), then each restart's, then each warm source's; `own` is this run's own validated policy."""
+def candidates(trainer, own: dict) -> list[Candidate]:
+    """Every policy the run could deliver: the run's own first (best validated first), then each
+    restart's, then each warm source's; `own` is this run's own validated policy."""
     from failmaker.restarts import restart_path
 
     cfg, out = trainer.cfg, trainer.out
-    found = [(f"{_folder(trainer, 0)}@{c['episode']}", c["actors"], c["score"], 0, int(c["episode"]), own["maddpg"])
-             for c in trainer.candidates]
+    found = [Candidate(f"{_folder(trainer, 0)}@{c['episode']}", c["actors"], c["score"], 0, int(c["episode"]),
+                       own["maddpg"]) for c in trainer.candidates]
     for k in range(1, cfg.restarts):  # (restarts need a run folder: TrainConfig and train_restarts say so)
         path = restart_path(out, k)
         kept, maddpg = _kept(path)
-        found += [(f"{path.name}@{c['episode']}", c["actors"], c["score"], k, int(c["episode"]), maddpg)
+        found += [Candidate(f"{path.name}@{c['episode']}", c["actors"], c["score"], k, int(c["episode"]), maddpg)
                   for c in kept]
     if cfg.warm_start and cfg.warm_npcs in (0, trainer.world.n):
-        found += [(*c, own["maddpg"]) for c in warm_candidates(trainer)]
+        found += warm_candidates(trainer, own["maddpg"])
     return found
 
 
-def warm_candidates(trainer) -> list[tuple[str, dict, None, int, int]]:
-    """Each warm source's kept policies as this run's actors (every NPC warm), episode 0."""
+def warm_candidates(trainer, maddpg: dict) -> list[Candidate]:
+    """Each warm source's kept policies as this run's actors (every NPC warm), episode 0, delivered
+    with `maddpg`'s critics."""
     from failmaker.config import TrainConfig, WARM_CANDIDATES_KEPT
     from failmaker.train import build_agent
     from failmaker.warm_start import source_candidates, source_path
@@ -87,7 +98,8 @@ def warm_candidates(trainer) -> list[tuple[str, dict, None, int, int]]:
                             "back and resume the run (what it trained is saved in checkpoints/latest.pt)") from None
         for label, weights, biases in found_here:
             scratch.warm_start_actors(weights, biases)
-            found.append((f"{label} (warm start)", copy.deepcopy(scratch.actors.state_dict()), None, 0, 0))
+            found.append(Candidate(f"{label} (warm start)", copy.deepcopy(scratch.actors.state_dict()), None, 0, 0,
+                                   maddpg))
     return found
 
 
@@ -105,7 +117,7 @@ def deliver_confirmed(trainer, own: dict) -> dict:
     picked = trainer.selected
     k0 = int(picked.get("restart", 0))
     pick_label = f"{_folder(trainer, k0)}@{picked['episode']}"
-    others = [c for c in candidates(trainer, own) if c[0] != pick_label]
+    others = [c for c in candidates(trainer, own) if c.label != pick_label]
     # a slow player makes this minutes per candidate: a bar of its own
     bar = tqdm(total=1 + len(others), disable=not trainer.progress, unit="policy", dynamic_ncols=True,
                desc=f"confirm on {cfg.confirm_episodes} ep")
@@ -117,29 +129,30 @@ def deliver_confirmed(trainer, own: dict) -> dict:
         return score
 
     agent.load_state_dict(picked["maddpg"])
-    best = (play(), pick_label, None)
-    scores = [[pick_label, picked["score"], best[0]]]
-    for label, actors, val, k, ep, base in others:
-        agent.actors.load_state_dict(actors)
+    best_score, best = play(), None  # None: the validation pick
+    scores = [[pick_label, picked["score"], best_score]]
+    for c in others:
+        agent.actors.load_state_dict(c.actors)
         score = play()
-        scores.append([label, val, score])
-        if score > best[0]:
-            best = (score, label, (actors, val, k, ep, base))
+        scores.append([c.label, c.score, score])
+        if score > best_score:
+            best_score, best = score, c
     bar.close()
-    entries = dict(zip(SUMMARY_KEYS, (cfg.confirm_episodes, scores, best[1], best[0])))
+    entries = dict(zip(SUMMARY_KEYS, (cfg.confirm_episodes, scores, pick_label if best is None else best.label,
+                                      best_score)))
     trainer.validated = {"episode": int(picked["episode"]), "restart": k0,
                          "actors": copy.deepcopy(picked["maddpg"]["actors"])}
-    if best[2] is None:  # the validation pick stands
+    if best is None:  # the validation pick stands
         agent.load_state_dict(picked["maddpg"])
-        trainer.selected = {**picked, "confirm_score": best[0]}
+        trainer.selected = {**picked, "confirm_score": best_score}
         return entries
-    actors, val, k, ep, base = best[2]
-    agent.load_state_dict({**base, "actors": actors})
+    agent.load_state_dict({**best.maddpg, "actors": best.actors})
+    val = best.score
     if val is None:  # a warm source's policy: its score on this run's validation episodes
         val = round(trainer.validation_score(), 4)
-    trainer.selected = {"episode": ep, "score": val, "restart": k, "maddpg": copy.deepcopy(agent.state_dict()),
-                        "confirm_score": best[0]}
-    return {**entries, "selected_episode": ep, "selected_score": val, "selected_restart": k}
+    trainer.selected = {"episode": best.episode, "score": val, "restart": best.restart,
+                        "maddpg": copy.deepcopy(agent.state_dict()), "confirm_score": best_score}
+    return {**entries, "selected_episode": best.episode, "selected_score": val, "selected_restart": best.restart}
 
 
 def _folder(trainer, k: int) -> str:
