@@ -263,9 +263,15 @@ def sweep(
 cli_results.register(app)
 
 
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    return f"warning: {message}\n"  # a user needs the message, not our source line
+
+
 def main() -> None:
     import sys
+    import warnings
 
+    warnings.formatwarning = _one_line_warning
     app(args=expand_multi_values(sys.argv[1:]), prog_name="failmaker")
 
 

@@ -8,6 +8,7 @@ GPU's tensor cores) make them several times faster. Rollouts stay float64 NumPy.
 from __future__ import annotations
 
 import contextlib
+import warnings
 from pathlib import Path
 
 from failmaker.errors import ConfigError
@@ -75,6 +76,20 @@ def resolve_precision(name: str, device: str, hidden: tuple[int, ...] | None = N
     if device == "cuda":
         return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
     return "bf16" if cpu_bf16_features() else "fp32"
+
+
+class SlowPrecisionWarning(UserWarning):
+    """bf16 asked for on a CPU without bf16 matmul units: torch emulates it, many times slower than fp32."""
+
+
+def warn_if_emulated(device: str, precision: str) -> None:
+    """Warn when bf16 would run emulated (an explicit --precision bf16, or a bf16 run resumed, on such
+    a CPU): not wrong, but on a 2-core AMD EPYC the driving update took 25-40x as long as in fp32 (2026-12-21)."""
+    if precision == "bf16" and device == "cpu" and not cpu_bf16_features():
+        warnings.warn("precision bf16 on a CPU without bf16 matmul units (lscpu flags amx_bf16, avx512_bf16): "
+                      "torch emulates it, many times slower than fp32 (benchmarks/bench_core.py --skip-train "
+                      "measures it here); --precision fp32 or auto runs fast on this machine, as a run of its own",
+                      SlowPrecisionWarning, stacklevel=3)
 
 
 def autocast(device: str, precision: str):

@@ -17,6 +17,7 @@ from failmaker.envs import make_world
 from failmaker.errors import ConfigError
 from failmaker.io import write_json
 from failmaker.players import load_player
+from failmaker.precision import warn_if_emulated
 from failmaker.rollout import Episodes, rollout
 from failmaker.run_folder import CURVE_WINDOW, RunFolder, check_same_config
 from failmaker.warm_start import keep_candidate, start_warm
@@ -73,6 +74,7 @@ class Trainer(RunFolder):
         self.rng_sample = np.random.default_rng(sample_ss)
         torch.manual_seed(cfg.stream_seed)
         self.agent = build_agent(cfg, self.world)
+        warn_if_emulated(cfg.device, cfg.precision)
         sig = np.atleast_1d(np.asarray(cfg.noise_sigma, dtype=float))
         if sig.size not in (1, self.world.action_dim):
             raise ConfigError(f"noise_sigma has {sig.size} values; the {cfg.world} world's actions have "

@@ -11,7 +11,8 @@ import torch
 from failmaker.config import TrainConfig
 from failmaker.errors import ConfigError
 from failmaker.evaluate import evaluate
-from failmaker.precision import cpu_bf16_features, resolve_device, resolve_precision
+import failmaker.precision as precision
+from failmaker.precision import SlowPrecisionWarning, cpu_bf16_features, resolve_device, resolve_precision
 from failmaker.train import Trainer
 
 TINY = dict(episodes=96, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16))
@@ -34,6 +35,34 @@ def test_auto_resolves_from_the_hardware_and_bad_names_are_named():
     if not torch.cuda.is_available():
         with pytest.raises(ConfigError, match="no CUDA GPU"):
             TrainConfig(device="cuda")
+
+
+
+def test_bf16_on_a_cpu_without_bf16_units_warns_and_fp32_or_bf16_hardware_does_not(monkeypatch):
+    import warnings
+
+    cfg = TrainConfig(seed=1, precision="bf16", device="cpu", **TINY)
+    monkeypatch.setattr(precision, "cpu_bf16_features", lambda: [])  # an AMD EPYC without AVX-512
+    with pytest.warns(SlowPrecisionWarning, match="without bf16 matmul units.*--precision fp32 or auto"):
+        Trainer(cfg, None, progress=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SlowPrecisionWarning)
+        Trainer(TrainConfig(seed=1, precision="fp32", device="cpu", **TINY), None, progress=False)
+        monkeypatch.setattr(precision, "cpu_bf16_features", lambda: ["amx_bf16"])
+        Trainer(cfg, None, progress=False)
+
+
+def test_the_command_line_prints_the_warning_as_one_line(tmp_path):
+    code = ("import sys, warnings; from failmaker import cli, precision; "
+            "precision.cpu_bf16_features = lambda: []; "
+            "sys.argv = ['failmaker', 'train', '--world', 'particle', '--npcs', '1', '--method', 'good', "
+            "'--episodes', '32', '--precision', 'bf16', '--out', sys.argv[1], '--quiet']; cli.main()")
+    done = subprocess.run([sys.executable, "-c", code, str(tmp_path / "run")], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    lines = [ln for ln in done.stderr.splitlines() if "bf16 matmul units" in ln]
+    assert len(lines) == 1 and lines[0].startswith("warning: precision bf16 on a CPU without"), done.stderr
+    assert "warnings.warn" not in done.stderr and "train.py" not in done.stderr
 
 
 def test_config_records_the_resolved_precision(tmp_path):
