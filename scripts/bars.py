@@ -80,6 +80,14 @@ BARS = (
         (P + "table1.json",), most_natural=True),
     Bar("particle N=3 FailMaker most natural of the methods with a personal reward", "particle", 3, "failmaker",
         (P + "table1.json",), most_natural=True),
+    # the same particle cells trained again on another CPU (AMD EPYC, no AVX-512; the runs above were
+    # made on an Intel one with AMX): fp32 there gives other runs, i.e. three more draws per seed
+    Bar("particle N=3 FailMaker: player ≥ 95 %, each NPC ≤ 3 % — runs made on a second machine", "particle", 3,
+        "failmaker", (P + "other_cpu_n3.json",), player_min=95, npc_max=3),
+    Bar("particle N=3 FailMaker most natural of the methods with a personal reward — runs made on a second machine",
+        "particle", 3, "failmaker", (P + "other_cpu_n3.json",), most_natural=True),
+    Bar("particle N=1 FailMaker most natural of the methods with a personal reward — runs made on a second machine",
+        "particle", 1, "failmaker", (P + "other_cpu_n1.json",), most_natural=True),
     Bar("IDMVehicle player N=1 Good Agent: each NPC ≤ 5 %", "driving", 1, "good",
         (D + "idm_guards.json",), npc_max=5, config=IDM),
     Bar("IDMVehicle player N=1 FailMaker, idm_alpha.md's recipe (--gamma 0.99 --noise-hold-sigma 0.3,1.0): "
