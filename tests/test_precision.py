@@ -37,7 +37,6 @@ def test_auto_resolves_from_the_hardware_and_bad_names_are_named():
             TrainConfig(device="cuda")
 
 
-
 def test_bf16_on_a_cpu_without_bf16_units_warns_and_fp32_or_bf16_hardware_does_not(monkeypatch):
     import warnings
 
@@ -53,7 +52,7 @@ def test_bf16_on_a_cpu_without_bf16_units_warns_and_fp32_or_bf16_hardware_does_n
 
 
 def test_the_command_line_prints_the_warning_as_one_line(tmp_path):
-    code = ("import sys, warnings; from failmaker import cli, precision; "
+    code = ("import sys; from failmaker import cli, precision; "
             "precision.cpu_bf16_features = lambda: []; "
             "sys.argv = ['failmaker', 'train', '--world', 'particle', '--npcs', '1', '--method', 'good', "
             "'--episodes', '32', '--precision', 'bf16', '--out', sys.argv[1], '--quiet']; cli.main()")
