@@ -81,3 +81,23 @@ def test_cli_bad_player_stops_with_a_message_and_keeps_saved_files(tmp_path):
     ckpt = load_checkpoint(out / "checkpoints" / "latest.pt")  # the last checkpoint before the fault loads
     assert ckpt["episode"] >= 64
     assert len((out / "curve.csv").read_text().splitlines()) == ckpt["episode"] + 1
+
+
+def test_wall_aware_example_reads_the_arena_of_the_world_it_plays_in():
+    """examples/wall_aware.py stops pushing toward a wall within its margin of the world's own walls:
+    at x = 1.0 that is the N = 1 arena's wall (1.0), not the N >= 2 arena's (1.5)."""
+    from failmaker.envs import make_world
+
+    obs = np.zeros((1, 9))
+    obs[0, 0] = 1.0  # player at x = 1.0 ...
+    obs[0, 6:9] = [-0.2, 0.0, 1.0]  # ... an NPC 0.2 to its left: it backs away to the right (+x)
+    pushes = {}
+    for npcs in (1, 3):
+        world = make_world("particle", npcs)
+        p = Player("examples/wall_aware.py:WallAware")
+        p.bind(world)
+        o = np.zeros((1, world.player_obs_dim))
+        o[0, :9] = obs[0]
+        pushes[npcs] = p.act_batch(o)[0, 0]
+    assert pushes[1] == 0.0  # within 0.25 of the wall at 1.0: the push into it is dropped
+    assert pushes[3] > 0.9  # 0.5 from the wall at 1.5: it backs away at full thrust
