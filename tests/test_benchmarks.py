@@ -12,6 +12,7 @@ EXPECT = {  # a line each figure prints
     "bench_ratios.py": ["MADDPG update N=8", "CI re-simulation"],
     "bench_driving.py": ["highway-env's own objects", "IDMVehicle player speed-up", "driving training"],
     "scripted_good_agents.py": ["N>=2 world"],
+    "scripted_herder.py": ["scripted herders (gap 0.15)", "natural"],
     "bench_grid.py": ["one at a time with", "beside it (--workers"],
     "pettingzoo_adapter.py": ["env steps/s", "CI / rollout"],
 }
@@ -27,3 +28,17 @@ def test_benchmark_quick_mode_runs(script):
     assert r.returncode == 0, r.stderr[-2000:]
     for needle in EXPECT[script]:
         assert needle in r.stdout, r.stdout
+
+
+def test_scripted_herder_foils_the_built_in_player_without_touching_it():
+    """The herder is an upper reference only if it works: it backs the built-in player into a wall in
+    most test episodes and never fails itself (it keeps its gap)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("scripted_herder", BENCH / "scripted_herder.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    r = mod.herd(1, None, 50, 0.15)
+    assert r["natural"] >= 90.0 and r["worst NPC"] == 0.0, r
+    far = mod.herd(1, None, 50, 0.45)  # too far to set off the player's keep-away (threshold 0.5) for long
+    assert far["player"] < r["player"], (far, r)
