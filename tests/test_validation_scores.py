@@ -32,3 +32,20 @@ def test_cold_runs_and_runs_without_validation_are_left_out(tmp_path):
     assert vs.row(_run(tmp_path, "cold", [[0, 50.0], [1024, 60.0]], 1024, warm="")) is None
     assert vs.row(_run(tmp_path, "none", [], 5000)) is None
     assert vs.row(tmp_path / "missing") is None
+
+
+_steady_spec = importlib.util.spec_from_file_location(
+    "validation_steadiness", Path(__file__).parent.parent / "scripts" / "validation_steadiness.py")
+steady = importlib.util.module_from_spec(_steady_spec)
+_steady_spec.loader.exec_module(steady)
+
+
+def test_steadiness_counts_only_the_checks_after_the_given_episode(tmp_path):
+    run = tmp_path / "r"
+    run.mkdir()
+    scores = [[1024, 10.0], [5024, 100.0], [6016, 90.0], [7008, 100.0]]
+    (run / "train_summary.json").write_text(json.dumps(
+        {"validation_scores": scores, "selected_episode": 7008, "confirm_score": 99.5}))
+    assert steady.row(run, 5000) == "| r | 3 | 90.0 | 96.7 | 100.0 | 2 | 7008 | 99.5 |"
+    assert steady.row(run, 7008) is None  # no check after it
+    assert steady.row(tmp_path / "missing", 0) is None
