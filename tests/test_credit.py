@@ -104,3 +104,20 @@ def test_who_drove_into_whom_on_hand_built_contacts():
     k = failure_kinds(bump)
     assert k["player"]["npc_drove_in"] == 0.0 and k["player"]["player_drove_in"] == 100.0
     assert k["npc"][0]["player_player_drove_in"] == 100.0 and k["npc"][0]["player_npc_drove_in"] == 0.0
+
+
+def test_advra_spread_counts_effective_steps():
+    """scripts/advra_spread.py: an NPC at a constant distance spreads r̄ evenly over the played steps;
+    one far from the player but for one step pays (nearly) all of it there at a large beta."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "advra_spread", Path(__file__).parent.parent / "scripts" / "advra_spread.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    active = np.array([[1, 1, 1, 1, 0, 0]], dtype=float)
+    even = mod.spread(np.full((1, 6), 0.4), active, 2.0)
+    assert even[0] == pytest.approx(4.0)
+    spike = np.array([[2.0, 2.0, 0.05, 2.0, 0.0, 0.0]])
+    assert mod.spread(spike, active, 8.0)[0] < 1.01 < mod.spread(spike, active, 0.5)[0]
