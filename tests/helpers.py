@@ -1,3 +1,7 @@
+import importlib.util
+import sys
+from pathlib import Path
+
 import numpy as np
 
 from failmaker.envs import make_world
@@ -5,6 +9,19 @@ from failmaker.envs.particle import ParticleConfig, ParticleWorld
 from failmaker.evaluate import test_initial_states
 from failmaker.players import load_player
 from failmaker.rollout import replay_policy, rollout
+
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def load_script(relpath: str):
+    """A file under scripts/ or benchmarks/ (not a package) as a module, registered in sys.modules
+    (a dataclass in it looks its module up there)."""
+    path = ROOT / relpath
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = sys.modules[path.stem] = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def state(points, velocities=None):

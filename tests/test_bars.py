@@ -1,16 +1,13 @@
 """scripts/bars.py judges each seed against a bar, names how a source's config differs from
 today's defaults, and reports a seed nobody measured as missed."""
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 from failmaker.config import TrainConfig
+from tests.helpers import load_script
 
-_spec = importlib.util.spec_from_file_location("bars", Path(__file__).parent.parent / "scripts" / "bars.py")
-bars = sys.modules["bars"] = importlib.util.module_from_spec(_spec)  # (its dataclass looks itself up)
-_spec.loader.exec_module(bars)
+bars = load_script("scripts/bars.py")
 
 
 def _eval(seed: int, player: float, npc: float, natural: float, ci=(0.0, 100.0)) -> dict:

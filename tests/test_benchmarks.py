@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.helpers import load_script
+
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 EXPECT = {  # a line each figure prints
     "bench_core.py": ["MADDPG update, driving N=2", "ratio", "fp32 / auto wall time"],
@@ -33,11 +35,7 @@ def test_benchmark_quick_mode_runs(script):
 def test_scripted_herder_foils_the_built_in_player_without_touching_it():
     """The herder is an upper reference only if it works: it backs the built-in player into a wall in
     most test episodes and never fails itself (it keeps its gap)."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("scripted_herder", BENCH / "scripted_herder.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("benchmarks/scripted_herder.py")
     r = mod.herd(1, None, 50, 0.15)
     assert r["natural"] >= 90.0 and r["worst NPC"] == 0.0, r
     far = mod.herd(1, None, 50, 0.45)  # too far to set off the player's keep-away (threshold 0.5) for long

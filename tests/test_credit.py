@@ -4,7 +4,7 @@ import pytest
 from failmaker.algo.credit import (
     allocate_adversarial_reward, class_weight, contribution, identify_contributors, terminal_adversarial_reward,
 )
-from tests.helpers import pincer, rammer_and_bystander
+from tests.helpers import load_script, pincer, rammer_and_bystander
 
 
 def test_ci_finds_the_single_contributor_not_the_bystander():
@@ -109,13 +109,7 @@ def test_who_drove_into_whom_on_hand_built_contacts():
 def test_advra_spread_counts_effective_steps():
     """scripts/advra_spread.py: an NPC at a constant distance spreads r̄ evenly over the played steps;
     one far from the player but for one step pays (nearly) all of it there at a large beta."""
-    import importlib.util
-    from pathlib import Path
-
-    spec = importlib.util.spec_from_file_location(
-        "advra_spread", Path(__file__).parent.parent / "scripts" / "advra_spread.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("scripts/advra_spread.py")
     active = np.array([[1, 1, 1, 1, 0, 0]], dtype=float)
     even = mod.spread(np.full((1, 6), 0.4), active, 2.0)
     assert even[0] == pytest.approx(4.0)

@@ -1,17 +1,14 @@
 """scripts/npc_contacts.py sorts hand-built contacts into the kinds its docstring names."""
 
-import importlib.util
 import types
 from collections import Counter
-from pathlib import Path
 
 import numpy as np
 
 from failmaker.envs import make_world
+from tests.helpers import load_script
 
-_spec = importlib.util.spec_from_file_location("npc_contacts", Path(__file__).parent.parent / "scripts" / "npc_contacts.py")
-npc_contacts = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(npc_contacts)
+npc_contacts = load_script("scripts/npc_contacts.py")
 
 
 def _episodes(B: int, T: int, A: int) -> types.SimpleNamespace:

@@ -1,15 +1,13 @@
 """scripts/validation_scores.py reads a warm-started run's validations around its actors' first update."""
 
-import importlib.util
 import json
 from pathlib import Path
 
 from failmaker.config import TrainConfig
+from tests.helpers import load_script
 
-_spec = importlib.util.spec_from_file_location(
-    "validation_scores", Path(__file__).parent.parent / "scripts" / "validation_scores.py")
-vs = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(vs)
+vs = load_script("scripts/validation_scores.py")
+steady = load_script("scripts/validation_steadiness.py")
 
 
 def _run(root: Path, name: str, scores, selected: int, warm: str = "n1", delay: int = 1000) -> Path:
@@ -32,12 +30,6 @@ def test_cold_runs_and_runs_without_validation_are_left_out(tmp_path):
     assert vs.row(_run(tmp_path, "cold", [[0, 50.0], [1024, 60.0]], 1024, warm="")) is None
     assert vs.row(_run(tmp_path, "none", [], 5000)) is None
     assert vs.row(tmp_path / "missing") is None
-
-
-_steady_spec = importlib.util.spec_from_file_location(
-    "validation_steadiness", Path(__file__).parent.parent / "scripts" / "validation_steadiness.py")
-steady = importlib.util.module_from_spec(_steady_spec)
-_steady_spec.loader.exec_module(steady)
 
 
 def test_steadiness_counts_only_the_checks_after_the_given_episode(tmp_path):
