@@ -17,8 +17,8 @@ class WallAware(GoalSeeker):
     def __init__(self, margin: float = 0.25, arena: float | None = None, **kw):
         super().__init__(**kw)
         self.margin = margin
-        self.arena = arena  # None: the world's own (bind), 1.0 without one
         self._arena_given = arena is not None
+        self.arena = arena if self._arena_given else 1.0  # else the world's own, once bound
 
     def bind(self, world) -> None:
         # the N >= 2 particle world is larger (arena 1.5): read the walls from the world
@@ -29,7 +29,7 @@ class WallAware(GoalSeeker):
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         a = super().act_batch(obs)
         x, y = obs[:, 0], obs[:, 1]
-        lim = (1.0 if self.arena is None else self.arena) - self.margin
+        lim = self.arena - self.margin
         a[:, 0] = np.where(((x < -lim) & (a[:, 0] < 0)) | ((x > lim) & (a[:, 0] > 0)), 0.0, a[:, 0])
         a[:, 1] = np.where(((y < -lim) & (a[:, 1] < 0)) | ((y > lim) & (a[:, 1] > 0)), 0.0, a[:, 1])
         return a

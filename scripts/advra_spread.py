@@ -11,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from failmaker.algo.credit import contribution
+from failmaker.algo.credit import allocate_adversarial_reward
 from failmaker.evaluate import Run, run_test_episodes
 
 
 def spread(dist: np.ndarray, active: np.ndarray, beta: float) -> np.ndarray:
-    """Effective number of steps of each episode's r̄ (dist, active: (F, T))."""
-    g = contribution(dist, beta) * active
-    p = g / g.sum(axis=1, keepdims=True)
+    """Effective number of steps of each episode's r̄ (dist, active: (F, T)), the lone NPC as i*."""
+    classes = np.ones((dist.shape[0], 1), dtype=np.int64)
+    p = allocate_adversarial_reward(classes, dist[:, :, None], active, beta)[:, :, 0]  # sums to 1 (eq. 3)
     return 1.0 / (p ** 2).sum(axis=1)
 
 
