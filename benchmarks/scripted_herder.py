@@ -9,6 +9,7 @@ deterministic. Prints player, NPC and natural failure %.
 
     python benchmarks/scripted_herder.py                                    # built-in GoalSeeker, N=1
     python benchmarks/scripted_herder.py --player examples/wall_aware.py:WallAware --npcs 1 3
+    python benchmarks/scripted_herder.py --world-opt arena=2.0               # another world than the default
     python benchmarks/scripted_herder.py --quick                            # 50 episodes (the test suite)
 """
 
@@ -16,7 +17,9 @@ import argparse
 
 import numpy as np
 
+from failmaker.cli_options import parse_key_values
 from failmaker.envs import make_world
+from failmaker.errors import FailMakerError
 from failmaker.evaluate import test_initial_states
 from failmaker.players import load_player
 from failmaker.rollout import rollout
@@ -46,8 +49,9 @@ def herder(arena: float, gap: float, gain: float = 6.0, damping: float = 1.5):
     return act
 
 
-def herd(npcs: int, player_spec: str | None, episodes: int, gap: float) -> dict[str, float]:
-    world = make_world("particle", npcs)
+def herd(npcs: int, player_spec: str | None, episodes: int, gap: float,
+         world_opts: dict | None = None) -> dict[str, float]:
+    world = make_world("particle", npcs, world_opts)
     player = load_player(player_spec, world)
     init = test_initial_states(world, episodes)
     ep = rollout(world, player, init, herder(world.cfg.arena, gap))
@@ -63,11 +67,17 @@ if __name__ == "__main__":
     ap.add_argument("--gap", type=float, nargs="+", default=[0.15, 0.2, 0.3],
                     help="centre distances the herders keep, one run each (the player's threshold: 0.5)")
     ap.add_argument("--episodes", type=int, default=1000)
+    ap.add_argument("--world-opt", nargs="*", default=[], metavar="KEY=JSON",
+                    help="particle world options, as train's --world-opt (default: the world's for each N)")
     ap.add_argument("--quick", action="store_true")
     a = ap.parse_args()
     m = 50 if a.quick else a.episodes
     for n, gap in [(n, g) for n in a.npcs for g in a.gap]:
-        r = herd(n, a.player, m, gap)
-        print(f"particle N={n}, player {a.player or 'built-in GoalSeeker'}, scripted herders (gap {gap}): "
+        try:
+            r = herd(n, a.player, m, gap, parse_key_values(a.world_opt))
+        except FailMakerError as e:  # a bad option or player: the message, exit 2, no traceback
+            ap.error(str(e))
+        where = f" ({', '.join(a.world_opt)})" if a.world_opt else ""
+        print(f"particle{where} N={n}, player {a.player or 'built-in GoalSeeker'}, scripted herders (gap {gap}): "
               f"player failure {r['player']:.1f}%, worst NPC {r['worst NPC']:.1f}%, natural {r['natural']:.1f}% "
               f"({m} test episodes)")

@@ -40,3 +40,11 @@ def test_scripted_herder_foils_the_built_in_player_without_touching_it():
     assert r["natural"] >= 90.0 and r["worst NPC"] == 0.0, r
     far = mod.herd(1, None, 50, 0.45)  # too far to set off the player's keep-away (threshold 0.5) for long
     assert far["player"] < r["player"], (far, r)
+    wide = mod.herd(1, None, 50, 0.15, {"arena": 2.0})  # --world-opt: twice the way to a wall in the same horizon
+    assert wide["player"] < r["player"] and wide["worst NPC"] == 0.0, (wide, r)
+
+
+def test_scripted_herder_bad_world_option_exits_2_without_traceback():
+    r = subprocess.run([sys.executable, str(BENCH / "scripted_herder.py"), "--quick", "--world-opt", "arenaa=2"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "unknown particle world option(s): arenaa" in r.stderr and "Traceback" not in r.stderr, r.stderr
