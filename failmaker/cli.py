@@ -263,15 +263,22 @@ def sweep(
 cli_results.register(app)
 
 
-def _one_line_warning(message, category, filename, lineno, line=None) -> str:
-    return f"warning: {message}\n"  # a user needs the message, not our source line
+def _warning_format(library_format):
+    """warnings.formatwarning for the command line: ours as one line, a library's as Python prints it."""
+
+    def one_line_for_ours(message, category, filename, lineno, line=None) -> str:
+        if category.__module__.split(".")[0] == "failmaker":
+            return f"warning: {message}\n"  # a user needs our message, not our source line
+        return library_format(message, category, filename, lineno, line)  # a library's: say where it came from
+
+    return one_line_for_ours
 
 
 def main() -> None:
     import sys
     import warnings
 
-    warnings.formatwarning = _one_line_warning
+    warnings.formatwarning = _warning_format(warnings.formatwarning)
     app(args=expand_multi_values(sys.argv[1:]), prog_name="failmaker")
 
 

@@ -3,11 +3,13 @@
 import json
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
 import torch
 
+from failmaker import cli
 from failmaker.config import TrainConfig
 from failmaker.errors import ConfigError
 from failmaker.evaluate import evaluate
@@ -62,6 +64,14 @@ def test_the_command_line_prints_the_warning_as_one_line(tmp_path):
     lines = [ln for ln in done.stderr.splitlines() if "bf16 matmul units" in ln]
     assert len(lines) == 1 and lines[0].startswith("warning: precision bf16 on a CPU without"), done.stderr
     assert "warnings.warn" not in done.stderr and "train.py" not in done.stderr
+
+
+def test_the_command_line_leaves_library_warnings_their_source():
+    """Only FailMaker's own warnings lose their file and line: a library's says where it came from."""
+    fmt = cli._warning_format(warnings.formatwarning)
+    assert fmt("slow", precision.SlowPrecisionWarning, "failmaker/train.py", 9) == "warning: slow\n"
+    out = fmt("old api", DeprecationWarning, "somelib/core.py", 12, "")
+    assert "somelib/core.py:12" in out and "DeprecationWarning: old api" in out, out
 
 
 def test_config_records_the_resolved_precision(tmp_path):
