@@ -91,6 +91,11 @@ BARS = (
     # the second machine's N = 1 cells again, every method at twice the budget (budget_n1.md)
     Bar("particle N=1 FailMaker most natural of the methods with a personal reward — 30000 training episodes",
         "particle", 1, "failmaker", (P + "budget_n1.json",), most_natural=True),
+    # the second machine's N = 1 and 3 cells again, every method with TD3's critics (td3.md)
+    Bar("particle N=1 FailMaker most natural of the methods with a personal reward — twin critics, target "
+        "smoothing", "particle", 1, "failmaker", (P + "td3_n1.json",), most_natural=True),
+    Bar("particle N=3 FailMaker most natural of the methods with a personal reward — twin critics, target "
+        "smoothing", "particle", 3, "failmaker", (P + "td3_n3.json",), most_natural=True),
     Bar("IDMVehicle player N=1 Good Agent: each NPC ≤ 5 %", "driving", 1, "good",
         (D + "idm_guards.json",), npc_max=5, config=IDM),
     Bar("IDMVehicle player N=1 FailMaker, idm_alpha.md's recipe (--gamma 0.99 --noise-hold-sigma 0.3,1.0): "
