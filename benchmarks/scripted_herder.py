@@ -72,12 +72,13 @@ if __name__ == "__main__":
     ap.add_argument("--quick", action="store_true")
     a = ap.parse_args()
     m = 50 if a.quick else a.episodes
-    for n, gap in [(n, g) for n in a.npcs for g in a.gap]:
-        try:
-            r = herd(n, a.player, m, gap, parse_key_values(a.world_opt))
-        except FailMakerError as e:  # a bad option or player: the message, exit 2, no traceback
-            ap.error(str(e))
-        where = f" ({', '.join(a.world_opt)})" if a.world_opt else ""
-        print(f"particle{where} N={n}, player {a.player or 'built-in GoalSeeker'}, scripted herders (gap {gap}): "
-              f"player failure {r['player']:.1f}%, worst NPC {r['worst NPC']:.1f}%, natural {r['natural']:.1f}% "
-              f"({m} test episodes)")
+    where = f" ({', '.join(a.world_opt)})" if a.world_opt else ""
+    try:
+        opts = parse_key_values(a.world_opt)
+        for n, gap in [(n, g) for n in a.npcs for g in a.gap]:
+            r = herd(n, a.player, m, gap, opts)
+            print(f"particle{where} N={n}, player {a.player or 'built-in GoalSeeker'}, scripted herders (gap {gap}): "
+                  f"player failure {r['player']:.1f}%, worst NPC {r['worst NPC']:.1f}%, natural {r['natural']:.1f}% "
+                  f"({m} test episodes)")
+    except FailMakerError as e:  # a bad option or player: the message, exit 2, no traceback
+        ap.error(str(e))
