@@ -135,6 +135,13 @@ def by_name(results):
     return {r.name: r for r in results}
 
 
+def test_every_point_has_one_check():
+    from failmaker.check_points import CHECKS
+
+    assert tuple(CHECKS) == POINTS and all(callable(f) for f in CHECKS.values())
+    assert set(REQUIRES) <= set(POINTS) and set(REQUIRES.values()) <= set(POINTS)
+
+
 def dependents(point):
     """Points skipped when `point` fails (directly or through another point)."""
     out = set()

@@ -3,8 +3,8 @@
 The road is a highway-env `RoadNetwork` of `StraightLane`s and `CircularLane`s, the rocks are
 highway-env `Obstacle`s. Cars move by highway-env's kinematic bicycle model (`Vehicle.step`) and
 collide as highway-env's rectangles do (`utils.are_polygons_intersecting`); both are evaluated
-here elementwise on (B, A) NumPy arrays so B episodes step at once, and tests/test_driving.py
-checks them against highway-env's own objects. Index 0 is the player, 1..N the NPCs.
+elementwise on (B, A) NumPy arrays so B episodes step at once (envs/cars.py), and
+tests/test_driving.py checks them against highway-env's own objects. Index 0 is the player, 1..N the NPCs.
 
 The road, its frame (s along the centre line, d to the left of it), the reference trajectory
 and the rectangle test live in envs/road.py; this module re-exports the names imported from
@@ -18,11 +18,12 @@ import math
 import numpy as np
 
 from failmaker.envs.base import World, restore_options
+from failmaker.envs.cars import bicycle_step, car_contacts, rock_contacts
 from failmaker.envs.driving_config import DrivingConfig
 from failmaker.envs.npc_driver import (cut_in_guard, idm_acceleration, lane_centre, leader, merge_guard, pressed_from_behind, rear_guard,
                                        side_guard, track_reference)
-from failmaker.envs.road import (CAR_LENGTH, CAR_WIDTH, DEFAULT_REFERENCE, LANE_WIDTH, MAX_SPEED, Road, _corners, _wrap,
-                                 highway_network, load_reference, rectangles_intersect)
+from failmaker.envs.road import (CAR_LENGTH, CAR_WIDTH, DEFAULT_REFERENCE, LANE_WIDTH, Road, _corners, _wrap, highway_network,
+                                 load_reference)
 from failmaker.errors import ConfigError
 
 # hit codes of `step` (0: none); the names are the failure types of the results
@@ -274,9 +275,11 @@ class DrivingWorld(World):
                 a_sub = np.clip(self.player_substep(self.player_obs()), -1.0, 1.0)
                 acc[:, 0] = a_sub[:, 0] * self.accel[0]
                 steer[:, 0] = a_sub[:, 1] * self.steer[0]
-            self._integrate(acc, steer, dt)
+            self.x, self.y, self.heading, self.speed = bicycle_step(self.x, self.y, self.heading, self.speed, acc, steer,
+                                                                    self.crashed, pres, dt)
             self._update_frame()
-            t_now, r_now = self._contacts()
+            t_now = car_contacts(self.x, self.y, self.heading, pres, self._pairs)
+            r_now = rock_contacts(self.x, self.y, self.heading, self.s, self.d, self.road_h, pres, self.road, c)
             o_now = (np.abs(self.d) > LANE_WIDTH) & pres
             touch |= t_now
             rock |= r_now
@@ -336,54 +339,6 @@ class DrivingWorld(World):
         gap, v_ahead = leader(self.s, self.d, self.speed, self.present, d_target if c.npc_follow == "path" else None)
         acc = idm_acceleration(v, v_target, gap, v_ahead)
         return np.stack([np.clip(acc / c.npc_accel, -1, 1), np.clip(steer / c.npc_steer, -1, 1)], axis=2)
-
-    def _integrate(self, acc: np.ndarray, steer: np.ndarray, dt: float) -> None:
-        """highway-env Vehicle.step on every present car (crashed ones brake to a stop)."""
-        pres = self.present
-        steer = np.where(self.crashed, 0.0, steer)
-        acc = np.where(self.crashed, -1.0 * self.speed, acc)
-        acc = np.where(self.speed > MAX_SPEED, np.minimum(acc, 1.0 * (MAX_SPEED - self.speed)), acc)
-        beta = np.arctan(1 / 2 * np.tan(steer))
-        x = self.x + self.speed * np.cos(self.heading + beta) * dt
-        y = self.y + self.speed * np.sin(self.heading + beta) * dt
-        heading = self.heading + self.speed * np.sin(beta) / (CAR_LENGTH / 2) * dt
-        speed = np.maximum(self.speed + acc * dt, 0.0)  # cars here do not reverse
-        self.x = np.where(pres, x, self.x)
-        self.y = np.where(pres, y, self.y)
-        self.heading = np.where(pres, heading, self.heading)
-        self.speed = np.where(pres, speed, self.speed)
-
-    def _contacts(self) -> tuple[np.ndarray, np.ndarray]:
-        """Car-car contact (B, A, A) and car-rock contact (B, A) among present cars. The exact
-        rectangle test runs only where a cheap bound says contact is possible: pairs closer than
-        a car's diagonal, cars whose outline can reach beyond the right edge (against the two
-        rocks next to them by arc length)."""
-        pres = self.present
-        touch = np.zeros((self.B, self.A, self.A), dtype=bool)
-        i, j = self._pairs
-        near = np.hypot(self.x[:, i] - self.x[:, j], self.y[:, i] - self.y[:, j]) < math.hypot(CAR_LENGTH, CAR_WIDTH)
-        near &= pres[:, i] & pres[:, j]
-        b, p = np.nonzero(near)
-        if b.size:
-            ii, jj = i[p], j[p]
-            hit = rectangles_intersect(self.x[b, ii], self.y[b, ii], self.heading[b, ii], CAR_LENGTH, CAR_WIDTH,
-                                       self.x[b, jj], self.y[b, jj], self.heading[b, jj], CAR_LENGTH, CAR_WIDTH)
-            touch[b[hit], ii[hit], jj[hit]] = True
-            touch[b[hit], jj[hit], ii[hit]] = True
-        rock = np.zeros((self.B, self.A), dtype=bool)
-        rd, c = self.road, self.cfg
-        err = np.abs(_wrap(self.heading - self.road_h))
-        reach = CAR_WIDTH / 2 + CAR_LENGTH / 2 * np.minimum(err, 1.0) + 0.5  # lateral half-extent, generous
-        inner = c.rock_offset - c.rock_size / 2  # |d| where the rocks begin
-        b, a = np.nonzero(pres & (self.d - reach < -inner))
-        if b.size:
-            k0 = np.floor((self.s[b, a] - rd.rock_s[0]) / c.rock_spacing).astype(np.int64)
-            for off in (0, 1):
-                k = np.clip(k0 + off, 0, rd.rock_s.size - 1)
-                hit = rectangles_intersect(self.x[b, a], self.y[b, a], self.heading[b, a], CAR_LENGTH, CAR_WIDTH,
-                                           rd.rock_x[k], rd.rock_y[k], rd.rock_h[k], c.rock_size, c.rock_size)
-                rock[b[hit], a[hit]] = True
-        return touch, rock
 
     def _personal_reward(self, crashed_now: np.ndarray) -> np.ndarray:
         """r_hat (B, N): closeness to the reference path, speed along the road up to the

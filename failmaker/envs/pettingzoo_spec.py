@@ -1,6 +1,7 @@
 """Reading a PettingZoo ParallelEnv class for envs/pettingzoo_world.py: its constructor's
-world options (the Config dataclass), failure kinds and name, and checked access to an env's
-agents and spaces; each problem is a WorldError naming the env and the contract point."""
+world options (the Config dataclass), failure kinds and name, checked access to an env's agents
+and spaces, and the checked conversions of its observations, actions and failure kinds; each
+problem is a WorldError naming the env and the contract point."""
 
 from __future__ import annotations
 
@@ -158,6 +159,39 @@ def _action_scaling(act_spaces: list, ids: list, label: str) -> tuple[np.ndarray
                          f"{[x.size for x in lows]} ({CONTRACT_DOC})")
     low, high = np.stack(lows), np.stack(highs)
     return low, high, np.isfinite(low) & np.isfinite(high)
+
+
+def _kind_code(kind: Any, kinds: tuple[str, ...], what: str) -> int:
+    """The hit code of a reported failure kind: 1 + its index in the env's failure_kinds (None: 1)."""
+    if kind is None:
+        return 1
+    try:
+        return kinds.index(str(kind)) + 1
+    except ValueError:
+        raise WorldError(f"{what} {kind!r}, not one of the env's failure_kinds {list(kinds)} ({CONTRACT_DOC})") from None
+
+
+def _flat_observation(space, o: Any, dim: int, out_dim: int, what: str) -> np.ndarray:
+    """An NPC's observation flattened by its space, checked to have `dim` entries, zero-padded to `out_dim`."""
+    from gymnasium import spaces
+
+    try:
+        flat = (np.asarray(o, dtype=np.float64).reshape(-1) if isinstance(space, spaces.Box)
+                else np.asarray(spaces.flatten(space, o), dtype=np.float64))
+    except Exception as exc:
+        raise WorldError(f"{what} does not fit its observation_space: {type(exc).__name__}: {exc}") from None
+    if flat.size != dim:
+        raise WorldError(f"{what} has {flat.size} entries, its observation_space {dim}")
+    out = np.zeros(out_dim)
+    out[:flat.size] = flat
+    return out
+
+
+def _scaled_action(space, a: np.ndarray, lo: np.ndarray, hi: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """An action in [-1, 1] scaled to the Box [lo, hi] where both are finite (elsewhere as is)."""
+    a = np.clip(a, -1.0, 1.0)
+    scaled = np.where(ok, lo + (a + 1.0) * 0.5 * (np.where(ok, hi, 1.0) - np.where(ok, lo, 0.0)), a)
+    return scaled.reshape(space.shape).astype(space.dtype)
 
 
 def _xy(v: Any, where: str, label: str) -> tuple[float, float]:

@@ -34,8 +34,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from failmaker.envs.base import World, WorldConfig
-from failmaker.envs.pettingzoo_spec import (CONTRACT_DOC, RAY, WORKERS, _action_scaling, _construct, _flatdim,
-                                            _possible_agents, _space, _xy)
+from failmaker.envs.pettingzoo_spec import (CONTRACT_DOC, RAY, WORKERS, _action_scaling, _construct, _flat_observation,
+                                            _flatdim, _kind_code, _possible_agents, _scaled_action, _space, _xy)
 from failmaker.envs.pettingzoo_workers import _InProcess, _RayActors, _Workers
 from failmaker.errors import WorldError
 
@@ -322,37 +322,14 @@ class PettingZooWorld(World):
         return player_failed, contact, kind, npc_kinds
 
     def _code(self, kind: Any, key: str, where: str) -> int:
-        if kind is None:
-            return 1
-        try:
-            return self.hit_kinds.index(str(kind)) + 1
-        except ValueError:
-            raise WorldError(f"{self.label}: {where} reports {key} {kind!r}, not one of the env's failure_kinds "
-                             f"{list(self.hit_kinds)} ({CONTRACT_DOC})") from None
+        return _kind_code(kind, self.hit_kinds, f"{self.label}: {where} reports {key}")
 
     def _flat_obs(self, i: int, o: Any) -> np.ndarray:
-        from gymnasium import spaces
-
-        space = self._obs_spaces[i]
-        try:
-            flat = (np.asarray(o, dtype=np.float64).reshape(-1) if isinstance(space, spaces.Box)
-                    else np.asarray(spaces.flatten(space, o), dtype=np.float64))
-        except Exception as exc:
-            raise WorldError(f"{self.label}: observation of {self.agent_ids[i]!r} does not fit its "
-                             f"observation_space: {type(exc).__name__}: {exc}") from None
-        if flat.size != self._obs_dims[i]:
-            raise WorldError(f"{self.label}: observation of {self.agent_ids[i]!r} has {flat.size} entries, "
-                             f"its observation_space {self._obs_dims[i]}")
-        out = np.zeros(self.npc_obs_dim)
-        out[:flat.size] = flat
-        return out
+        return _flat_observation(self._obs_spaces[i], o, self._obs_dims[i], self.npc_obs_dim,
+                                 f"{self.label}: observation of {self.agent_ids[i]!r}")
 
     def _env_action(self, i: int, a: np.ndarray) -> np.ndarray:
-        space = self._act_spaces[i]
-        a = np.clip(a, -1.0, 1.0)
-        lo, hi, ok = self._low[i], self._high[i], self._bounded[i]
-        scaled = np.where(ok, lo + (a + 1.0) * 0.5 * (np.where(ok, hi, 1.0) - np.where(ok, lo, 0.0)), a)
-        return scaled.reshape(space.shape).astype(space.dtype)
+        return _scaled_action(self._act_spaces[i], a, self._low[i], self._high[i], self._bounded[i])
 
     def _record(self) -> None:
         self._hist.append((self._px.copy(), self._py.copy(), self._gd.copy(), self._idle.copy()))
