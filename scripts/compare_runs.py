@@ -11,6 +11,9 @@ root that has it. Several --method values: a row per label and method; --natural
 natural failure % averaged over the seeds a row has. --restarts R puts in each seed's place what
 `--restarts R` delivers from that run and its restarts <run>-r1 .. -r(R-1) (each evaluated): the
 one with the best validation score (ties: the lower restart), as the trainer chooses.
+--episodes E reads each run folder's E-episode evaluation instead (`failmaker evaluate RUN
+--episodes E`; a table1.json holds 1000-episode ones only); --natural-ci adds each seed's 95 %
+interval of the natural failure %.
 
     python scripts/compare_runs.py table=results/particle/table1.json --world particle --npcs 3 \
         --method p-adv p-adv-psrbp failmaker --natural-mean
@@ -35,7 +38,8 @@ COLUMNS = ("player failure %", "worst NPC failure %", "natural failure %", "NPC 
 
 
 NPC_CONTACTS = "NPC–NPC contacts % (worst NPC)"
-SELECTION = "validation score: first → delivered (@ episode)"
+NATURAL_CI = "natural failure % 95 % interval"
+SELECTION = "validation score: first → delivered (@ episode); with a confirmation, its pick and score"
 RESTARTS = "restarts' validation scores (delivered *)"
 
 
@@ -65,10 +69,13 @@ def selection(e: dict) -> str:
     scores = t.get("validation_scores") or []
     if not scores or "selected_episode" not in t:
         return "–"
-    return f"{scores[0][1]:.1f} → {t['selected_score']:.1f} (@{t['selected_episode']})"
+    out = f"{scores[0][1]:.1f} → {t['selected_score']:.1f} (@{t['selected_episode']})"
+    if t.get("confirmed"):  # confirm_episodes: what the confirmation delivered and its score there
+        out += f"; confirmed @{str(t['confirmed']).rpartition('@')[2]} {t['confirm_score']:.1f}"
+    return out
 
 
-def row(evals: list[dict | None], npc_contacts: bool = False, select: bool = False) -> list[str]:
+def row(evals: list[dict | None], npc_contacts: bool = False, select: bool = False, natural_ci: bool = False) -> list[str]:
     def per_seed(f) -> str:
         return " / ".join("–" if e is None else f(e) for e in evals)
     split = ("npc_drove_in", "player_drove_in")
@@ -80,16 +87,17 @@ def row(evals: list[dict | None], npc_contacts: bool = False, select: bool = Fal
             per_seed(kinds),
             per_seed(lambda e: f"{e['failure_kinds']['player'].get('npc_drove_in', 0.0):.1f}")] + (
         [per_seed(lambda e: f"{max(k.get('npc', 0.0) for k in e['failure_kinds']['npc']):.1f}")] if npc_contacts else []) + (
-        [per_seed(selection)] if select else [])
+        [per_seed(selection)] if select else []) + (
+        [per_seed(lambda e: "{:.2f}–{:.2f}".format(*e["ci95"]["natural_failure_pct"]))] if natural_ci else [])
 
 
-def evaluations(root: Path, world: str, method: str, n: int, seeds: list[int]) -> list[dict | None]:
+def evaluations(root: Path, world: str, method: str, n: int, seeds: list[int], episodes: int = 1000) -> list[dict | None]:
     if root.suffix == ".json":
         cell = read_json(root)["table"].get(f"N={n}", {}).get(method)
         by_seed = {e["seed"]: e for e in (cell or {}).get("per_seed", [])}
         return [by_seed.get(s) for s in seeds]
     folders = [root / f"{world}-{method}-n{n}-s{s}" for s in seeds]
-    return [saved_evaluation(f, 1000) for f in folders]
+    return [saved_evaluation(f, episodes) for f in folders]
 
 
 def main() -> None:
@@ -105,10 +113,19 @@ def main() -> None:
                     "its restarts (all evaluated), with a column of their validation scores")
     ap.add_argument("--selection", action="store_true", help="add a column: the run's first and delivered validation "
                     "score (its train_summary.json, where the run folder is still there)")
+    ap.add_argument("--episodes", type=int, default=1000, help="read each run folder's evaluation on this many test "
+                    "episodes (failmaker evaluate RUN --episodes E)")
+    ap.add_argument("--natural-ci", action="store_true", help="add a column: each seed's 95 %% interval of the natural "
+                    "failure %%")
     args = ap.parse_args()
     if args.restarts < 1:
         ap.error("--restarts must be >= 1")
+    if args.episodes < 1:
+        ap.error("--episodes must be >= 1")
+    if args.restarts > 1 and args.episodes != 1000:
+        ap.error("--restarts compares 1000-episode evaluations; leave --episodes out")
     columns = COLUMNS + ((NPC_CONTACTS,) if args.npc_contacts else ()) + ((SELECTION,) if args.selection else ()) + (
+        (NATURAL_CI,) if args.natural_ci else ()) + (
         (RESTARTS,) if args.restarts > 1 else ()) + (
         ("natural failure % (mean)",) if args.natural_mean else ())
     roots = []
@@ -117,6 +134,8 @@ def main() -> None:
         if not sep:
             ap.error(f"{spec!r}: expected LABEL=ROOT")
         roots.append((label, Path(root)))
+        if root.endswith(".json") and args.episodes != 1000:
+            ap.error(f"{root}: a table holds 1000-episode evaluations; --episodes {args.episodes} needs run folders")
     seeds = " / ".join(f"s{s}" for s in args.seeds)
     print(f"command: `{shlex.join(['python', *sys.argv])}`; each cell: seeds {seeds}\n")
     print("| N | runs | " + " | ".join(columns) + " |")
@@ -128,13 +147,14 @@ def main() -> None:
                 evals = [None] * len(args.seeds)
                 for lab, root in roots:  # per seed, the first of the label's roots that has it
                     if lab == label:
-                        evals = [e or f for e, f in zip(evals, evaluations(root, args.world, method, n, args.seeds))]
+                        evals = [e or f for e, f in zip(evals, evaluations(root, args.world, method, n, args.seeds,
+                                                                                 args.episodes))]
                 if not any(e is not None for e in evals):
                     continue
                 picks = [best_restart(e, args.restarts) if e is not None and args.restarts > 1 else (e, "–")
                          for e in evals]
                 evals = [e for e, _ in picks]
-                cells = row(evals, args.npc_contacts, args.selection)
+                cells = row(evals, args.npc_contacts, args.selection, args.natural_ci)
                 if args.restarts > 1:
                     cells.append(" / ".join(why for _, why in picks))
                 if args.natural_mean:
