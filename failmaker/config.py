@@ -119,6 +119,11 @@ class TrainConfig:
         "are rewarded, so no accomplice profits from another NPC's crash; with one NPC it is forfeit and saved so) "
         + _THE_WORLDS.format("keep") + ".",
         choices=("keep", "forfeit", "forfeit_all"))
+    advra_timing: str | None = knob(
+        None, help="When AdvRA pays a failure: 'spread' (eq. 3: step t its share w(k) g_i^t / sum_t g_i*^t, the "
+        "paper) or 'at_failure' (each NPC's eq.-3 total paid at the episode's last step: the split among the NPCs "
+        "kept, the spread over time dropped; with one NPC it is the unit reward at the failure, as without AdvRA) "
+        + _THE_WORLDS.format("spread") + ".", choices=("spread", "at_failure"))
     actor_anchor: float | None = knob(
         None, help="lambda of an actor penalty lambda |Q| a^2 toward the zero action, or with warm_start lambda |Q| "
         "(a - the started policy's a)^2 (0: none); with a base "

@@ -18,7 +18,7 @@ PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "ke
                "actor_anchor": 0.0, "share_actor": False, "twin_critics": False, "target_noise": 0.0,
                "revert_below": 0.0, "warm_start": "", "actor_delay": 0, "psrbp_mode": "paper", "warm_candidates": 1,
                "warm_restarts": 1, "warm_subsets": False, "ci_mode": "replay", "restarts": 1,
-               "confirm_episodes": 0}
+               "confirm_episodes": 0, "advra_timing": "spread"}
 
 
 # Named configurations (`--preset`). "paper": every knob at the value the paper gives or

@@ -10,7 +10,8 @@ import numpy as np
 import torch
 
 from failmaker.algo.buffers import BaseBuffer, PartitionedBuffer, ReplayBuffer, eta
-from failmaker.algo.credit import allocate_adversarial_reward, identify_contributors, terminal_adversarial_reward
+from failmaker.algo.credit import (allocate_adversarial_reward, identify_contributors, paid_at_failure,
+                                   terminal_adversarial_reward)
 from failmaker.algo.maddpg import MADDPG, MADDPGConfig
 from failmaker.config import TrainConfig
 from failmaker.envs import make_world
@@ -163,7 +164,8 @@ class Trainer(RunFolder):
         return classes
 
     def adversarial_reward(self, ep: Episodes, classes: np.ndarray) -> np.ndarray:
-        """r_bar (B, T, N): eq. 3 (AdvRA) or 1 at the failure step, for the failed episodes."""
+        """r_bar (B, T, N) of the failed episodes: eq. 3 (AdvRA; advra_timing=at_failure: its totals at the
+        last step) or 1 at the failure step."""
         cfg, spec = self.cfg, self.cfg.spec
         failed = np.nonzero(ep.player_failed)[0]
         r_bar = np.zeros(ep.r_hat.shape)
@@ -175,7 +177,8 @@ class Trainer(RunFolder):
             elif cfg.failed_npc_credit == "forfeit_all":  # a failure with any NPC failure pays no NPC
                 credited = np.where(f_ep.npc_failed.any(axis=1, keepdims=True), 0, credited)
             if spec.advra:
-                r_bar[failed] = allocate_adversarial_reward(credited, f_ep.dist, f_ep.active, cfg.beta, cfg.w_base)
+                r = allocate_adversarial_reward(credited, f_ep.dist, f_ep.active, cfg.beta, cfg.w_base)
+                r_bar[failed] = r if cfg.advra_timing == "spread" else paid_at_failure(r, f_ep.active)
             else:
                 r_bar[failed] = terminal_adversarial_reward(credited, f_ep.active)
         return r_bar

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from failmaker.algo.credit import (
-    allocate_adversarial_reward, class_weight, contribution, identify_contributors, terminal_adversarial_reward,
+    allocate_adversarial_reward, class_weight, contribution, identify_contributors, paid_at_failure,
+    terminal_adversarial_reward,
 )
 from tests.helpers import load_script, pincer, rammer_and_bystander
 
@@ -84,6 +85,22 @@ def test_terminal_reward_without_advra():
     r = terminal_adversarial_reward(np.array([[1, 0], [1, 1]]), active)
     assert r[0, 2].tolist() == [1, 0] and r[0].sum() == 1
     assert r[1, 3].tolist() == [1, 1] and r[1].sum() == 2
+
+
+def test_at_failure_pays_each_npcs_advra_total_at_the_last_step():
+    rng = np.random.default_rng(1)
+    active = np.array([[True, True, True, False], [True, True, True, True]])
+    dist = rng.uniform(0.1, 1.5, size=(2, 4, 2))
+    classes = np.array([[1, 2], [1, 0]])
+    spread = allocate_adversarial_reward(classes, dist, active)
+    paid = paid_at_failure(spread, active)
+    np.testing.assert_allclose(paid.sum(axis=1), spread.sum(axis=1))  # each NPC's total kept
+    assert paid[0, 2].sum() == paid[0].sum() and paid[1, 3].sum() == paid[1].sum()  # all of it at the last step
+    assert paid[0, 2, 0] == pytest.approx(1.0) and 0 < paid[0, 2, 1] < 1  # i* 1, the class-2 NPC its w(2) share
+    # one NPC: the unit reward at the failure, what the methods without AdvRA pay
+    one = np.array([[1], [1]])
+    np.testing.assert_allclose(paid_at_failure(allocate_adversarial_reward(one, dist[:, :, :1], active), active),
+                               terminal_adversarial_reward(one, active))
 
 
 def test_who_drove_into_whom_on_hand_built_contacts():

@@ -73,7 +73,7 @@ def test_paper_preset_resolves_to_the_documented_values():
                   "actor_zero_init": False, "select_every": 0, "select_npc_penalty": 0.0, "share_actor": False,
                   "twin_critics": False, "target_noise": 0.0,
                   "psrbp_mode": "paper", "warm_start": "", "actor_delay": 0, "ci_mode": "replay", "restarts": 1,
-                  "confirm_episodes": 0}
+                  "confirm_episodes": 0, "advra_timing": "spread"}
     for world in ("particle", "driving"):
         cfg = TrainConfig(world=world, **preset("paper", world))
         assert {k: getattr(cfg, k) for k in documented} == documented
@@ -94,6 +94,10 @@ def test_paper_preset_resolves_to_the_documented_values():
     assert (shipped.confirm_episodes, TrainConfig(world="particle").confirm_episodes) == (1000, 1000)
     with pytest.raises(ConfigError, match="unknown preset"):
         preset("fast")
+    # AdvRA pays as eq. 3 has it in both worlds (advra_timing=at_failure is an option, results/particle/advra_timing.md)
+    assert (TrainConfig(world="particle").advra_timing, TrainConfig(world="driving").advra_timing) == ("spread",) * 2
+    with pytest.raises(ConfigError, match="advra_timing"):
+        TrainConfig(advra_timing="later")
     # CI re-runs: the particle default lets the kept NPCs act again; driving replays
     assert (TrainConfig(world="particle").ci_mode, TrainConfig(world="driving").ci_mode) == ("closed-loop", "replay")
 

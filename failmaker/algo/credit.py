@@ -99,6 +99,15 @@ def allocate_adversarial_reward(
     return out
 
 
+def paid_at_failure(r_bar: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """advra_timing='at_failure': each NPC's r_bar (F, T, N) summed over the episode, paid at its
+    last played step (the eq. 3 split among NPCs kept, its spread over the steps dropped)."""
+    out = np.zeros_like(r_bar)
+    last = active.sum(axis=1) - 1
+    out[np.arange(r_bar.shape[0]), last] = r_bar.sum(axis=1)
+    return out
+
+
 def biggest_contributor(classes: np.ndarray, g: np.ndarray) -> np.ndarray:
     """i* = argmax over C_kmin of max_t g_i^t, per episode; -1 where nobody contributed. g: (F, T, N)."""
     stars = np.full(classes.shape[0], -1)
