@@ -96,6 +96,11 @@ BARS = (
         "smoothing", "particle", 1, "failmaker", (P + "td3_n1.json",), most_natural=True),
     Bar("particle N=3 FailMaker most natural of the methods with a personal reward — twin critics, target "
         "smoothing", "particle", 3, "failmaker", (P + "td3_n3.json",), most_natural=True),
+    # the AdvRA methods with AdvRA paid at the failure (advra_timing.md); the others are the second machine's
+    Bar("particle N=1 FailMaker most natural of the methods with a personal reward — AdvRA paid at the failure",
+        "particle", 1, "failmaker", (P + "advra_timing.json", P + "other_cpu_n1.json"), most_natural=True),
+    Bar("particle N=3 FailMaker most natural of the methods with a personal reward — AdvRA paid at the failure",
+        "particle", 3, "failmaker", (P + "advra_timing.json", P + "other_cpu_n3.json"), most_natural=True),
     Bar("IDMVehicle player N=1 Good Agent: each NPC ≤ 5 %", "driving", 1, "good",
         (D + "idm_guards.json",), npc_max=5, config=IDM),
     Bar("IDMVehicle player N=1 FailMaker, idm_alpha.md's recipe (--gamma 0.99 --noise-hold-sigma 0.3,1.0): "
