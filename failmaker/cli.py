@@ -140,6 +140,9 @@ def evaluate(
     device: Optional[str] = typer.Option(None, help="cpu, cuda or auto (default: the run's; cpu if it trained on a GPU and there is none)."),
     precision: Optional[str] = typer.Option(None, help="fp32, bf16 or auto (default: the run's); another than the run's is not saved."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    scenarios: bool = typer.Option(True, "--scenarios/--no-scenarios", help="Write a scenario record per failed test "
+                                   "episode under RUN/scenarios/ (what catalog, replay and regress read); "
+                                   "--no-scenarios saves only the numbers."),
 ) -> None:
     """Table-1 row of a trained run: failure % of player and NPCs with 95% CIs, plus naturalness."""
     import torch
@@ -148,7 +151,7 @@ def evaluate(
 
     torch.set_num_threads(1)
 
-    m = run_eval(run, episodes, test_seed, player, device=device, precision=precision)
+    m = run_eval(run, episodes, test_seed, player, scenarios=scenarios, device=device, precision=precision)
     typer.echo(json.dumps(m) if as_json else format_row(m))
 
 

@@ -86,6 +86,13 @@ def test_end_to_end_train_evaluate_cli(tmp_path):
     assert m["natural_failure_pct"] <= m["player_failure_pct"]
     # evaluation is deterministic: the same episodes again give the same numbers
     assert evaluate(out, 100, save=False)["player_failure_pct"] == m["player_failure_pct"]
+    assert json.loads((out / "scenarios" / "index.json").read_text())["episodes"] == 100
+    # --no-scenarios: the numbers saved, the scenario records of the evaluation before left as they were
+    res = subprocess.run(base + ["evaluate", str(out), "--episodes", "150", "--no-scenarios", "--json"],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert "scenarios" not in json.loads(res.stdout) and (out / "eval" / "episodes150-seed2019.json").is_file()
+    assert json.loads((out / "scenarios" / "index.json").read_text())["episodes"] == 100
 
 
 def test_test_episodes_are_indexed_stably(tmp_path):
