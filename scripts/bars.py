@@ -101,6 +101,16 @@ BARS = (
         "particle", 1, "failmaker", (P + "advra_timing.json", P + "other_cpu_n1.json"), most_natural=True),
     Bar("particle N=3 FailMaker most natural of the methods with a personal reward — AdvRA paid at the failure",
         "particle", 3, "failmaker", (P + "advra_timing.json", P + "other_cpu_n3.json"), most_natural=True),
+    # driving N = 2 seed 0 trained again on the second machine, every method with a personal reward
+    # (other_cpu_n2.md); seeds 1 and 2 were not
+    Bar("driving N=2 FailMaker: player ≥ 84.5 %, each NPC ≤ 3.5 % — seed 0 trained on a second machine", "driving",
+        2, "failmaker", (D + "other_cpu_n2_s0.json",), player_min=84.5, npc_max=3.5, seeds=(0,)),
+    Bar("driving N=2 FailMaker most natural of the methods with a personal reward — seed 0 trained on a second "
+        "machine", "driving", 2, "failmaker", (D + "other_cpu_n2_s0.json",), most_natural=True, seeds=(0,)),
+    # FailMaker's seed-0 cell of other_cpu_n2.md again with AdvRA paid at the failure; the rivals as there
+    Bar("driving N=2 FailMaker most natural of the methods with a personal reward — AdvRA paid at the failure, "
+        "seed 0 trained on a second machine", "driving", 2, "failmaker",
+        (D + "advra_timing_n2_s0.json", D + "other_cpu_n2_s0.json"), most_natural=True, seeds=(0,)),
     Bar("IDMVehicle player N=1 Good Agent: each NPC ≤ 5 %", "driving", 1, "good",
         (D + "idm_guards.json",), npc_max=5, config=IDM),
     Bar("IDMVehicle player N=1 FailMaker, idm_alpha.md's recipe (--gamma 0.99 --noise-hold-sigma 0.3,1.0): "
@@ -212,6 +222,8 @@ def report(bars=BARS, made_by="python scripts/bars.py -o results/bars.md", of="t
         tables = [t for t in found.values() if t is not None]
         lines, ok = judge(bar, tables)
         verdict = "**met on every seed**" if ok else "**not met**"
+        if ok and len(bar.seeds) < 3:  # issue 9 asks for 3 seeds
+            verdict = f"**met on the {len(bar.seeds)} seed{'s' if len(bar.seeds) > 1 else ''} measured** (fewer than 3)"
         out += [f"## {bar.name}", "", f"{verdict} (seeds {', '.join(map(str, bar.seeds))})", ""]
         out += [f"- {line}" for line in lines]
         for src, t in found.items():

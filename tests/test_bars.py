@@ -39,6 +39,8 @@ def test_a_bar_holds_only_on_every_seed_and_names_the_seed_that_misses(tmp_path,
     assert "today's defaults" in text
     fixed = _table(tmp_path, "u.json", {"failmaker": [_eval(s, 90, 1, 89) for s in (0, 1, 2)]})
     assert "**met on every seed**" in bars.report((bars.Bar("b", "particle", 1, "failmaker", (fixed,), player_min=78),))
+    one = bars.report((bars.Bar("b", "particle", 1, "failmaker", (fixed,), player_min=78, seeds=(0,)),))
+    assert "**met on the 1 seed measured** (fewer than 3)" in one and "every seed" not in one
 
 
 def test_a_missing_seed_misses_and_a_stale_source_says_how(tmp_path, monkeypatch):
