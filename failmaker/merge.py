@@ -22,7 +22,8 @@ from failmaker.presets import saved_train
 from failmaker.errors import ConfigError
 from failmaker.io import read_json, write_json, write_text
 from failmaker.methods import METHODS
-from failmaker.reproduce import Cell, _compact, _short, aggregate, markdown
+from failmaker.grid import Cell, _short
+from failmaker.reproduce import _compact, aggregate, markdown
 
 _NEEDED = ("seed", "player_failure_pct", "npc_failure_pct", "natural_failure_pct", "personal_return", "goal_distance",
            "failure_kinds")  # what aggregate reads of each per-seed evaluation

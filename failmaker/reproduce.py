@@ -9,165 +9,15 @@ import platform
 import shlex
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from failmaker.config import WARM_KNOBS, WARM_N1, TrainConfig
-from failmaker.methods import METHOD_LABELS, METHODS
-from failmaker.errors import ConfigError
+from failmaker.config import TrainConfig
+from failmaker.grid import TEST_EPISODES, Cell, _short, run_grid, training_compute
 from failmaker.io import read_json, write_bytes, write_json, write_text
-from failmaker.job_backends import PoolJobs, RayJobs, SerialJobs
-
-TEST_EPISODES = 1000
-
-
-@dataclass(frozen=True)
-class Cell:
-    method: str
-    npcs: int
-    seed: int
-
-    def folder(self, world: str) -> str:
-        from failmaker.envs.registry import world_spec
-
-        return f"{world_spec(world).name}-{self.method}-n{self.npcs}-s{self.seed}"  # a user's world: its short name
-
-
-def _short(world: str) -> str:
-    from failmaker.envs.registry import world_spec
-
-    return world_spec(world).name
-
-
-def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], test_episodes: int) -> dict:
-    """Train (resuming a broken run, skipping a finished one) and evaluate one cell; returns its eval JSON."""
-    import torch
-
-    from failmaker.evaluate import evaluate, saved_evaluation
-    from failmaker.train import finish_run, run_state
-
-    torch.set_num_threads(1)  # one core per worker
-    out = Path(runs_dir) / cell.folder(world)
-    cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
-    state = run_state(cfg, out)
-    if state == "finished":
-        saved = saved_evaluation(out, test_episodes)
-        if saved is not None:
-            return {**saved, "reused": True}
-    finish_run(cfg, out, progress=False, state=state)
-    return evaluate(out, test_episodes, scenarios=False)
-
-
-def prepare_job(world: str, kind: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], k: int) -> dict:
-    """Train (or resume, or reuse) a run a cell waits for, in its own job: kind "source" is the
-    one-NPC source (k = 0) or its restart k of a warm-started cell that the grid does not hold;
-    kind "restart" is restart k of a cell with restarts."""
-    import torch
-
-    from failmaker.restarts import restart_config, restart_path
-    from failmaker.train import finish_run
-    from failmaker.warm_start import source_config, source_path
-
-    torch.set_num_threads(1)
-    cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
-    folder = Path(runs_dir) / cell.folder(world)
-    if kind == "source":
-        finish_run(source_config(cfg, k), source_path(cfg, folder, k), progress=False)
-    else:
-        finish_run(restart_config(cfg, k), restart_path(folder, k), progress=False)
-    return {}
-
-
-def job_graph(world: str, methods: list[str], npcs: list[int], seeds: list[int],
-              overrides: dict[str, Any]) -> tuple[list[Cell], list[tuple], dict[tuple, list], dict[tuple, Cell]]:
-    """The grid's cells and jobs in the order they start, what each job waits for, and the N >= 2
-    cell whose configuration each source job trains from. A job: ("cell", Cell), ("source", Cell,
-    restart) (a one-NPC source or its restart that the grid does not hold) or ("restart", Cell, k)."""
-    cells = [Cell(m, n, s) for n in npcs for m in methods for s in seeds]
-    deps: dict[tuple, list] = {}
-    cfgs = {c: TrainConfig(world=world, method=c.method, npcs=c.npcs, seed=c.seed, **overrides) for c in cells}
-    for c in cells:
-        cfg = cfgs[c]
-        if c.npcs > 1 and cfg.warm_start == WARM_N1:
-            from failmaker.warm_start import source_config
-
-            src, src_cfg = Cell(c.method, 1, c.seed), source_config(cfg)
-            # its restarts 1, 2, ...: those warm_restarts plays and those the source's restarts choose among
-            src_restarts = [("source", src, r) for r in range(1, max(cfg.warm_restarts, src_cfg.restarts))]
-            if src not in cells:
-                deps[("source", src, 0)] = [j for j in src_restarts if j[2] < src_cfg.restarts]
-            deps[("cell", c)] = [("cell", src) if src in cells else ("source", src, 0), *src_restarts]
-            if src in cells:  # the grid's N=1 cell must be the source run: say so before anything trains
-                from failmaker.run_folder import config_differences
-
-                differ = config_differences(cfgs[src], src_cfg)
-                if differ:
-                    raise ConfigError(f"warm_start 'n1': the grid's N=1 cells are not the N={c.npcs} cells' sources "
-                                      f"({', '.join(differ)} differ; a source trains with {', '.join(WARM_KNOBS)} "
-                                      "at their cold defaults where they hold the warm ones); pass "
-                                      "other values, or warm_start=\"\" for a cold grid")
-    sources = {d: j[1] for j, ds in deps.items() for d in ds if d[0] == "source"}  # one N >= 2 cell per source
-    restarts = []  # a cell's restarts train side by side, after what the cell waits for
-    for c in cells:
-        before = list(deps.get(("cell", c), []))
-        for k in range(1, cfgs[c].restarts):
-            restarts.append(("restart", c, k))
-            deps[restarts[-1]] = list(before)
-            deps.setdefault(("cell", c), []).append(restarts[-1])
-    # a grid N=1 cell's restart k is also restart k of the N >= 2 cells' source: one job
-    same = {("source", j[1], j[2]): j for j in restarts}
-    deps = {j: [same.get(d, d) for d in ds] for j, ds in deps.items()}
-    sources = {d: c for d, c in sources.items() if d not in same}
-    # what others wait for first, then longest first (more NPCs cost more per update)
-    needed = {d for ds in deps.values() for d in ds}
-    jobs = sorted([*sources, *restarts, *(("cell", c) for c in cells)], key=lambda j: (j not in needed, -j[1].npcs))
-    return cells, jobs, deps, sources
-
-
-def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], runs_dir: Path,
-             workers: int, overrides: dict[str, Any], test_episodes: int = TEST_EPISODES,
-             progress: bool = True, ray_address: str | None = None) -> dict[Cell, dict]:
-    """Run every (method, N, seed) cell on a local process pool, or as Ray tasks when
-    `ray_address` is given ("local" starts a Ray instance on this machine). A cell warm-started
-    from its one-NPC run (warm_start "n1") waits for that run: the grid's N=1 cell, or a source
-    job the grid adds (trained, not tabulated)."""
-    from tqdm import tqdm
-
-    cells, jobs, deps, sources = job_graph(world, methods, npcs, seeds, overrides)
-    root = str(Path(runs_dir).resolve())
-    call = lambda j: ((prepare_job, (world, j[0], sources[j] if j[0] == "source" else j[1], root, overrides, j[2]))
-                      if j[0] != "cell" else (run_cell, (world, j[1], root, overrides, test_episodes)))
-    results: dict[Cell, dict] = {}
-    bar = tqdm(total=len(cells), disable=not progress, unit="run", desc=f"{_short(world)} grid")
-
-    def done(j: tuple, r: dict) -> None:
-        if j[0] != "cell":
-            return
-        c = j[1]
-        results[c] = r
-        bar.set_postfix_str(f"last: {c.method} n{c.npcs} s{c.seed} player {r['player_failure_pct']:.1f}%")
-        bar.update(1)
-
-    if ray_address is not None:
-        backend = RayJobs(workers, ray_address)
-    elif workers <= 1:
-        backend = SerialJobs()
-    else:
-        backend = PoolJobs(workers)
-    with backend:
-        waiting, finished = list(jobs), set()
-        while waiting or backend.running:
-            for j in [j for j in waiting if all(d in finished for d in deps.get(j, []))]:
-                waiting.remove(j)
-                backend.submit(j, *call(j))
-            j, r = backend.next_done()
-            finished.add(j)
-            done(j, r)
-    bar.close()
-    return results
+from failmaker.methods import METHOD_LABELS, METHODS
 
 
 def _ms(values: list[float]) -> dict[str, float]:
@@ -308,18 +158,14 @@ def sweep(world: str, methods: list[str], npcs: list[int], seeds: list[int], out
     results = run_grid(world, methods, npcs, seeds, runs_dir, workers, overrides, test_episodes, progress, ray_address)
     wall = time.perf_counter() - start
     reused = sum(bool(r.pop("reused", False)) for r in results.values())
-    train_s = 0.0
-    for c in results:
-        summary = runs_dir / c.folder(world) / "train_summary.json"
-        if summary.exists():
-            train_s += float(read_json(summary).get("wall_time_s", 0.0))
+    train_s, trained = training_compute(world, methods, npcs, seeds, runs_dir, overrides)
     table = aggregate(results, methods, npcs)
     example = TrainConfig(world=world, npcs=npcs[0], **overrides).to_dict()
     meta = {
         "command": " ".join(shlex.quote(a) for a in ["failmaker", *sys.argv[1:]]) if sys.argv else "",
         "date": dt.datetime.now().isoformat(timespec="seconds"),
         "wall_time_s": round(wall, 1), "cells": len(results), "cells_reused": reused,
-        "train_time_s_total": round(train_s, 1),
+        "train_time_s_total": round(train_s, 1), "train_runs": trained,
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
         "workers": workers, "backend": "ray" if ray_address is not None else "process pool",
         "seeds": seeds, "test_episodes": test_episodes, "runs": str(runs_dir.resolve()),
@@ -351,7 +197,8 @@ def sweep(world: str, methods: list[str], npcs: list[int], seeds: list[int], out
     header = "\n".join([
         f"# Table 1: {_short(world)} world", "",
         f"- command: `{meta['command']}`",
-        f"- date: {meta['date']}; {timing}; training compute {train_s / 60:.1f} min summed over runs",
+        f"- date: {meta['date']}; {timing}; training compute {train_s / 60:.1f} min summed over "
+        f"the {trained} runs trained (restarts and warm-start sources included; confirmations not)",
         f"- seeds: {seeds}; {test_episodes} test episodes per run (deterministic NPC policies, test seed 2019)",
         f"- training config (all methods{f', N={npcs[0]}' if len(npcs) > 1 else ''}): `{_compact(meta['train_config'])}`",
         *[f"- training config {k}: as N={npcs[0]} but `{_compact(v)}`" for k, v in meta.get("train_config_by_n", {}).items()],

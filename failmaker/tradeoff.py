@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 
 from failmaker.io import write_bytes, write_json, write_text
-from failmaker.reproduce import TEST_EPISODES, _ms, _pm, run_grid
+from failmaker.grid import TEST_EPISODES, run_grid
+from failmaker.reproduce import _ms, _pm
 
 
 def _fmt(a: float) -> str:

@@ -5,7 +5,7 @@ import sys
 
 from failmaker.config import TrainConfig
 from failmaker.evaluate import eval_path, evaluate, format_row, saved_evaluation
-from failmaker.reproduce import Cell, run_cell
+from failmaker.grid import Cell, run_cell
 from tests.helpers import crashed_run
 
 CFG = dict(episodes=192, batch_size=64, warmup=64, hidden=(16, 16), checkpoint_every=64, select_every=0,

@@ -7,7 +7,8 @@ import torch
 
 from failmaker.config import TrainConfig
 from failmaker.errors import ConfigError
-from failmaker.reproduce import Cell, job_graph, sweep
+from failmaker.grid import Cell, job_folder, job_graph
+from failmaker.reproduce import sweep
 from failmaker.restarts import delivered_run, restart_config
 from failmaker.train import Trainer
 from failmaker.warm_start import source_config
@@ -92,6 +93,17 @@ def test_a_grid_trains_restarts_as_their_own_jobs_and_a_source_s_restarts_once()
     assert restart_config(source_config(src), 1).to_dict() == source_config(src, 1).to_dict()
 
 
+def test_each_job_of_a_grid_names_the_folder_it_trains():
+    over = {**TINY, "warm_start": "n1", "warm_restarts": 3, "restarts": 2}
+    _, jobs, _, sources = job_graph("particle", ["failmaker"], [2], [0], over)
+    names = {j: job_folder("particle", j[0], sources.get(j, j[1]), j[2] if j[0] != "cell" else 0, "R", over).name
+             for j in jobs}
+    c2, s1 = Cell("failmaker", 2, 0), Cell("failmaker", 1, 0)
+    assert names == {("source", s1, 0): "particle-failmaker-n1-s0", ("source", s1, 1): "particle-failmaker-n1-s0-r1",
+                     ("source", s1, 2): "particle-failmaker-n1-s0-r2", ("restart", c2, 1): "particle-failmaker-n2-s0-r1",
+                     ("cell", c2): "particle-failmaker-n2-s0"}
+
+
 def test_runs_shorter_than_select_every_choose_among_their_last_policies(tmp_path):
     cfg = TrainConfig(method="failmaker", seed=0, restarts=2, **{**TINY, "episodes": 32, "select_every": 64})
     summary = Trainer(cfg, tmp_path / "run", progress=False).train()
@@ -144,6 +156,11 @@ def test_a_sweep_with_restarts(tmp_path):
     for s in (0, 1):
         summary = json.loads((runs / f"particle-failmaker-n1-s{s}" / "train_summary.json").read_text())
         assert [n for n, _ in summary["restarts"]] == [f"particle-failmaker-n1-s{s}", f"particle-failmaker-n1-s{s}-r1"]
+    # the table's training compute counts the restarts too (it once summed the cells' own runs only)
+    walls = [json.loads((d / "train_summary.json").read_text())["wall_time_s"] for d in runs.iterdir()]
+    assert res["meta"]["train_runs"] == 4
+    assert res["meta"]["train_time_s_total"] == pytest.approx(sum(walls), abs=0.06)
+    assert "summed over the 4 runs trained" in (tmp_path / "g" / "table1.md").read_text()
 
 
 def test_train_cli_says_which_restart_it_delivered(tmp_path):
@@ -224,7 +241,7 @@ def test_a_finished_one_run_folder_is_adopted_as_restart_0_as_if_trained_with_re
 
 
 def test_a_grid_adopts_a_one_run_cell_and_tests_what_it_delivers(tmp_path, monkeypatch):
-    from failmaker.reproduce import run_cell
+    from failmaker.grid import run_cell
 
     monkeypatch.setattr(Trainer, "validation_score",  # seed 3: a restart wins
                         lambda self: float(sum(p.detach().sum() for p in self.agent.actors.parameters())))

@@ -5,7 +5,8 @@ import sys
 import pytest
 
 from failmaker.config import TrainConfig
-from failmaker.reproduce import Cell, sweep
+from failmaker.grid import Cell
+from failmaker.reproduce import sweep
 from failmaker.train import Trainer
 from tests.helpers import crash_at
 

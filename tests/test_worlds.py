@@ -201,7 +201,7 @@ def test_check_world_command_passes_the_example_and_names_a_broken_point(tmp_pat
 
 
 def test_grid_cells_of_a_user_world_are_named_by_its_short_name():
-    from failmaker.reproduce import Cell
+    from failmaker.grid import Cell
 
     assert Cell("good", 2, 0).folder(EXAMPLE) == "crossing-good-n2-s0"
     assert Cell("good", 2, 0).folder("particle") == "particle-good-n2-s0"
