@@ -41,7 +41,7 @@ def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], t
     from failmaker.train import finish_run, run_state
 
     torch.set_num_threads(1)  # one core per worker
-    out = Path(runs_dir) / cell.folder(world)
+    out = job_folder(world, "cell", cell, 0, runs_dir, overrides)
     cfg = TrainConfig(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
     state = run_state(cfg, out)
     if state == "finished":
@@ -126,8 +126,13 @@ def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], 
 
     cells, jobs, deps, sources = job_graph(world, methods, npcs, seeds, overrides)
     root = str(Path(runs_dir).resolve())
-    call = lambda j: ((prepare_job, (world, j[0], sources[j] if j[0] == "source" else j[1], root, overrides, j[2]))
-                      if j[0] != "cell" else (run_cell, (world, j[1], root, overrides, test_episodes)))
+
+    def call(j: tuple) -> tuple:
+        kind, cell, k = _job_target(j, sources)
+        if kind == "cell":
+            return run_cell, (world, cell, root, overrides, test_episodes)
+        return prepare_job, (world, kind, cell, root, overrides, k)
+
     results: dict[Cell, dict] = {}
     bar = tqdm(total=len(cells), disable=not progress, unit="run", desc=f"{_short(world)} grid")
 
@@ -158,6 +163,13 @@ def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], 
     return results
 
 
+def _job_target(job: tuple, sources: dict[tuple, Cell]) -> tuple[str, Cell, int]:
+    """A job's (kind, cell, k): a source job trains from its N >= 2 cell's configuration."""
+    if job[0] == "cell":
+        return "cell", job[1], 0
+    return job[0], sources[job] if job[0] == "source" else job[1], job[2]
+
+
 def job_folder(world: str, kind: str, cell: Cell, k: int, runs_dir: str | Path, overrides: dict[str, Any]) -> Path:
     """The run folder a job trains: a cell's own (kind "cell"), its restart k's ("restart"), or
     restart k of the one-NPC source of the warm-started N >= 2 `cell` ("source")."""
@@ -178,8 +190,7 @@ def training_compute(world: str, methods: list[str], npcs: list[int], seeds: lis
     _, jobs, _, sources = job_graph(world, methods, npcs, seeds, overrides)
     total, runs = 0.0, 0
     for j in jobs:
-        cell = sources[j] if j[0] == "source" else j[1]
-        summary = job_folder(world, j[0], cell, j[2] if j[0] != "cell" else 0, runs_dir, overrides) / "train_summary.json"
+        summary = job_folder(world, *_job_target(j, sources), runs_dir, overrides) / "train_summary.json"
         if summary.exists():
             total += float(read_json(summary).get("wall_time_s", 0.0))
             runs += 1
