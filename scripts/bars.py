@@ -120,9 +120,9 @@ BARS = (
         "Agent's + 30 points", "driving", 1,
         "failmaker", (D + "idm_guards.json",), above=("good", 30.0), config=IDM),
     Bar("IDMVehicle player N=1 Good Agent, today's defaults (the confirmation too): each NPC ≤ 5 %", "driving", 1,
-        "good", (D + "idm_confirm.json",), npc_max=5, config=IDM, seeds=(0, 1, 2)),
+        "good", (D + "idm_confirm.json",), npc_max=5, config=IDM),
     Bar("IDMVehicle player N=1 FailMaker, today's defaults (the confirmation too): natural ≥ Good Agent's + 30 "
-        "points", "driving", 1, "failmaker", (D + "idm_confirm.json",), above=("good", 30.0), config=IDM, seeds=(0, 1, 2)),
+        "points", "driving", 1, "failmaker", (D + "idm_confirm.json",), above=("good", 30.0), config=IDM),
 )
 
 
