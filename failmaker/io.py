@@ -8,8 +8,6 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from failmaker.errors import CheckpointError
 
 
@@ -51,11 +49,15 @@ def read_json(path: Path, what: str = "file") -> Any:
 
 
 def save_checkpoint(path: Path, obj: dict) -> None:
+    import torch  # (the command line's start-up does not need it)
+
     _atomic(path, lambda fh: torch.save(obj, fh))
 
 
 def load_checkpoint(path: Path) -> dict:
     """weights_only=True: a tampered file cannot run code, it only fails to load."""
+    import torch  # (the command line's start-up does not need it)
+
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} not found")

@@ -14,6 +14,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from failmaker.players import load_player
+from failmaker.envs import make_world
 
 
 class FailMakerParallelEnv(ParallelEnv):
@@ -112,6 +113,4 @@ class FailMakerParallelEnv(ParallelEnv):
 
 def make_env(world: str = "particle", npcs: int = 1, player: str | None = None, **overrides):
     """A single-copy PettingZoo ParallelEnv whose agents are the NPCs (the player is part of the world)."""
-    from failmaker.envs import make_world
-
     return FailMakerParallelEnv(make_world(world, npcs, overrides), player=player)

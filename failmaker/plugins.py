@@ -11,6 +11,32 @@ from typing import Any
 
 from failmaker.errors import FailMakerError
 
+# modules of FailMaker that moved (issue 52): a saved 'module:Class' (a run's world, a scenario's
+# player) that names the old place still loads
+MOVED_MODULES = {
+    "failmaker.envs.particle": "failmaker.envs.particle.world",
+    "failmaker.envs.driving": "failmaker.envs.driving.world",
+    "failmaker.envs.driving_config": "failmaker.envs.driving.config",
+    "failmaker.envs.driving_draw": "failmaker.envs.driving.draw",
+    "failmaker.envs.cars": "failmaker.envs.driving.cars",
+    "failmaker.envs.road": "failmaker.envs.driving.road",
+    "failmaker.envs.npc_driver": "failmaker.envs.driving.npc_driver",
+    "failmaker.envs.pettingzoo_world": "failmaker.envs.pettingzoo.world",
+    "failmaker.envs.pettingzoo_build": "failmaker.envs.pettingzoo.build",
+    "failmaker.envs.pettingzoo_spec": "failmaker.envs.pettingzoo.spec",
+    "failmaker.envs.pettingzoo_workers": "failmaker.envs.pettingzoo.workers",
+    "failmaker.envs.pettingzoo_draw": "failmaker.envs.pettingzoo.draw",
+    "failmaker.envs.highway_pz": "failmaker.envs.highway.scenes",
+    "failmaker.envs.highway_pz_base": "failmaker.envs.highway.base",
+    "failmaker.envs.highway_vehicles": "failmaker.envs.highway.vehicles",
+}
+
+
+def moved(spec: str) -> str:
+    """`spec` ('module:Class') with a moved FailMaker module named by its new place."""
+    where, sep, name = spec.rpartition(":")
+    return f"{MOVED_MODULES[where]}{sep}{name}" if where in MOVED_MODULES else spec
+
 
 def is_file_spec(spec: str) -> bool:
     where = spec.rpartition(":")[0]
@@ -21,6 +47,7 @@ def import_target(spec: str, what: str, error: type[FailMakerError]) -> Any:
     """The object `spec` names; any failure is an `error` naming `what` and the spec."""
     if ":" not in spec:
         raise error(f"{what} {spec!r}: expected 'module:Class' or 'path/to/file.py:Class'")
+    spec = moved(spec)
     where, _, name = spec.rpartition(":")
     try:
         if is_file_spec(spec):

@@ -11,13 +11,13 @@ import pytest
 from failmaker.algo.credit import identify_contributors
 from failmaker.envs import make_world
 from failmaker.parallel_env import make_env
-from failmaker.envs.driving import DrivingConfig, DrivingWorld
-from failmaker.envs.road import (CAR_LENGTH, CAR_WIDTH, DEFAULT_REFERENCE, Road, careful_reference, highway_network,
+from failmaker.envs.driving.world import DrivingConfig, DrivingWorld
+from failmaker.envs.driving.road import (CAR_LENGTH, CAR_WIDTH, DEFAULT_REFERENCE, Road, careful_reference, highway_network,
                                  load_reference, rectangles_intersect)
 from failmaker.errors import ConfigError
 from failmaker.players import load_player
-from failmaker.rollout import replay_policy, rollout
-from failmaker.scenarios import player_failure
+from failmaker.envs.rollout import replay_policy, rollout
+from failmaker.evaluation.scenarios import player_failure
 from tests.driving_helpers import lane_keeper, place, scene, squeezer
 
 import highway_env  # noqa: F401,E402  (a core dependency: no skip)
@@ -245,7 +245,7 @@ def test_rock_index_finds_the_same_neighbours_as_highway_envs_search():
 
 def test_reference_file_is_the_scripts_output_and_bad_files_are_named(tmp_path):
     out = tmp_path / "ref.csv"
-    subprocess.run([sys.executable, "scripts/make_reference.py", "-o", str(out)], check=True,
+    subprocess.run([sys.executable, "tools/make_reference.py", "-o", str(out)], check=True,
                    cwd=Path(__file__).resolve().parent.parent, capture_output=True)
     assert out.read_text() == DEFAULT_REFERENCE.read_text()
     road = Road(DrivingConfig())
@@ -269,7 +269,7 @@ def test_reference_file_is_the_scripts_output_and_bad_files_are_named(tmp_path):
 
 
 def test_world_defaults_follow_the_paper():
-    from failmaker.config import TrainConfig
+    from failmaker.config.options import TrainConfig
     from failmaker.errors import PlayerError
 
     d, p = TrainConfig(world="driving", npcs=2), TrainConfig()
@@ -287,8 +287,8 @@ def test_world_defaults_follow_the_paper():
 def test_cli_train_uses_the_worlds_budget(monkeypatch, tmp_path):
     from typer.testing import CliRunner
 
-    from failmaker import cli
-    from failmaker.train import Trainer
+    from failmaker.cli import main as cli
+    from failmaker.training.trainer import Trainer
 
     seen = {}
 

@@ -15,6 +15,13 @@ import pytest
 from tests.pins.pinned import PINS, PINS_FILE, ROOT, run_pin
 
 RUNS = Path(__file__).with_name("pins") / "runs"  # folders written by main at pins.json's commit
+# what checkpoints no longer hold: the generator of TD3's target-policy smoothing (target_noise, a
+# retired study option), which the pinned runs never drew from
+GONE = ("/noise_gen",)
+
+
+def _kept(digests: dict) -> dict:
+    return {k: v for k, v in digests.items() if not k.endswith(GONE)}
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +37,7 @@ def test_pinned_run_is_identical(name, pinned, tmp_path):
     assert now["evaluate"] == want["evaluate"]
     assert sorted(now["tensors"]) == sorted(want["tensors"])  # the same folders and checkpoints
     for ck, digests in want["tensors"].items():
-        assert now["tensors"][ck] == digests, f"{name}: {ck} holds other tensors"
+        assert now["tensors"][ck] == _kept(digests), f"{name}: {ck} holds other tensors"
 
 
 def _cli(*args, cwd=ROOT):

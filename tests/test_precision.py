@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 import torch
 
-from failmaker import cli
-from failmaker.config import TrainConfig
+from failmaker.cli import main as cli
+from failmaker.config.options import TrainConfig
 from failmaker.errors import ConfigError
-from failmaker.evaluate import evaluate
-import failmaker.precision as precision
-from failmaker.precision import SlowPrecisionWarning, cpu_bf16_features, resolve_device, resolve_precision
-from failmaker.train import Trainer
+from failmaker.evaluation.evaluate import evaluate
+import failmaker.config.hardware as precision
+from failmaker.config.hardware import SlowPrecisionWarning, cpu_bf16_features, resolve_device, resolve_precision
+from failmaker.training.trainer import Trainer
 
 TINY = dict(episodes=96, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16))
 
@@ -54,7 +54,7 @@ def test_bf16_on_a_cpu_without_bf16_units_warns_and_fp32_or_bf16_hardware_does_n
 
 
 def test_the_command_line_prints_the_warning_as_one_line(tmp_path):
-    code = ("import sys; from failmaker import cli, precision; "
+    code = ("import sys; from failmaker.cli import main as cli; from failmaker.config import hardware as precision; "
             "precision.cpu_bf16_features = lambda: []; "
             "sys.argv = ['failmaker', 'train', '--world', 'particle', '--npcs', '1', '--method', 'good', "
             "'--episodes', '32', '--precision', 'bf16', '--out', sys.argv[1], '--quiet']; cli.main()")
@@ -69,7 +69,7 @@ def test_the_command_line_prints_the_warning_as_one_line(tmp_path):
 def test_the_command_line_leaves_library_warnings_their_source():
     """Only FailMaker's own warnings lose their file and line: a library's says where it came from."""
     fmt = cli._warning_format(warnings.formatwarning)
-    assert fmt("slow", precision.SlowPrecisionWarning, "failmaker/train.py", 9) == "warning: slow\n"
+    assert fmt("slow", precision.SlowPrecisionWarning, "failmaker/training/trainer.py", 9) == "warning: slow\n"
     out = fmt("old api", DeprecationWarning, "somelib/core.py", 12, "")
     assert "somelib/core.py:12" in out and "DeprecationWarning: old api" in out, out
 
@@ -116,7 +116,7 @@ def test_bf16_actor_matches_fp32_actor_to_bf16_accuracy():
 
 
 def test_bf16_run_replays_its_scenarios_exactly_and_other_precision_is_not_saved(tmp_path):
-    from failmaker.scenarios import load_scenario, replay
+    from failmaker.evaluation.scenarios import load_scenario, replay
 
     out = tmp_path / "run"
     Trainer(TrainConfig(precision="bf16", method="attacker", **TINY), out, progress=False).train()

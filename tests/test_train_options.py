@@ -10,9 +10,9 @@ import torch
 import typer
 from typer.testing import CliRunner
 
-from failmaker import cli
-from failmaker.config import TrainConfig, knob_type
-from failmaker.train import Trainer
+from failmaker.cli import main as cli
+from failmaker.config.options import TrainConfig, knob_type
+from failmaker.training.trainer import Trainer
 
 NOT_FLAGS = {"world_config"}  # given as --world-opt KEY=VALUE
 # every flag `train` had before its options were generated (besides --help): they keep working

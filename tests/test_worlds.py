@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from failmaker.config import TrainConfig
+from failmaker.config.options import TrainConfig
 from failmaker.envs import make_world, world_spec
 from failmaker.envs.registry import BUILTIN, builtin_specs
 from failmaker.errors import ConfigError, WorldError
-from failmaker.scenarios import SCHEMA_PATH, scenario_schema
-from failmaker.train import Trainer
+from failmaker.evaluation.scenarios import SCHEMA_PATH, scenario_schema
+from failmaker.training.trainer import Trainer
 from tests.helpers import crash_at
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -32,7 +32,7 @@ def cli(*args, cwd=ROOT, ok=True):
 def test_committed_schema_is_the_one_the_registered_worlds_give():
     generated = scenario_schema(builtin_specs())
     assert json.loads(SCHEMA_PATH.read_text()) == generated, (
-        "failmaker/schemas/scenario-v1.schema.json disagrees with the registered worlds: regenerate it from "
+        "failmaker/evaluation/schemas/scenario-v1.schema.json disagrees with the registered worlds: regenerate it from "
         "failmaker.scenarios.scenario_schema(failmaker.envs.registry.builtin_specs())")
     kinds = generated["properties"]["npc_failures"]["items"]["properties"]["kinds"]["items"]["enum"]
     assert set(kinds) == {"player", "npc", "wall", "rock", "offroad", "late"}
@@ -91,7 +91,7 @@ def test_bad_worlds_get_named_errors(tmp_path):
     assert "Traceback" not in res.stderr + res.stdout
     # a step that returns NaN is stopped with the world named
     (tmp_path / "nan.py").write_text(
-        "import numpy as np\nfrom failmaker.envs.particle import ParticleWorld\n"
+        "import numpy as np\nfrom failmaker.envs.particle.world import ParticleWorld\n"
         "class NanWorld(ParticleWorld):\n    name = 'nan'\n"
         "    def step(self, a0, a):\n        r, t, h = super().step(a0, a)\n        return r * np.nan, t, h\n")
     res = cli("train", "--world", f"{tmp_path / 'nan.py'}:NanWorld", "--episodes", "32", "--out", tmp_path / "n", ok=False)
@@ -172,8 +172,8 @@ def test_example_world_evaluates_replays_catalogs_regresses_renders_from_another
 
 
 def test_failure_still_is_the_failure_step_with_the_paths(example_run):
-    from failmaker.render import failure_frame, frames
-    from failmaker.scenarios import load_scenario
+    from failmaker.analysis.render import failure_frame, frames
+    from failmaker.evaluation.scenarios import load_scenario
 
     root, _, _ = example_run
     run = root / "full"
@@ -191,7 +191,7 @@ def test_check_world_command_passes_the_example_and_names_a_broken_point(tmp_pat
     res = cli("check-world", EXAMPLE, "--npcs", "2", "--episodes", "4")
     assert "every point holds" in res.stdout and res.stdout.count("PASS") == 6
     (tmp_path / "leaky.py").write_text(
-        "import numpy as np\nfrom failmaker.envs.particle import ParticleWorld\n"
+        "import numpy as np\nfrom failmaker.envs.particle.world import ParticleWorld\n"
         "class LeakyWorld(ParticleWorld):\n    name = 'leaky'\n"
         "    def step(self, a0, a):\n        out = super().step(a0, a)\n"
         "        self.px = self.px + 1e-3 * self.px.mean()\n        return out\n")
@@ -201,7 +201,7 @@ def test_check_world_command_passes_the_example_and_names_a_broken_point(tmp_pat
 
 
 def test_grid_cells_of_a_user_world_are_named_by_its_short_name():
-    from failmaker.grid import Cell
+    from failmaker.grid.jobs import Cell
 
     assert Cell("good", 2, 0).folder(EXAMPLE) == "crossing-good-n2-s0"
     assert Cell("good", 2, 0).folder("particle") == "particle-good-n2-s0"
@@ -223,7 +223,7 @@ def test_make_env_follows_the_pettingzoo_contract_with_a_mask():
 
 
 def test_a_run_folder_without_scenarios_says_to_evaluate_first(tmp_path):
-    from failmaker.scenarios import ScenarioError, scenario_files
+    from failmaker.evaluation.scenarios import ScenarioError, scenario_files
 
     (tmp_path / "config.json").write_text("{}")
     with pytest.raises(ScenarioError, match="failmaker evaluate"):

@@ -108,17 +108,12 @@ class PartitionedBuffer(BaseBuffer):
     A minibatch of S takes round(eta(e) S) from D+ and the rest from D-, e the `episode` given
     to `sample` and eta the `share_plus` schedule (default: the paper's, `eta`); while one side
     is empty the whole minibatch comes from the other. Each side is a ReplayBuffer of `capacity`.
-    `toward_failures`: the D+ share is at most D+'s share of the stored rows, so that the
-    partition only ever raises the share of failures (the paper's rare-failure case) and never
-    over-samples successes once failures are the common case.
     """
 
-    def __init__(self, capacity: int, *dims, share_plus: Callable[[int], float] = eta,
-                 toward_failures: bool = False, **kw):
+    def __init__(self, capacity: int, *dims, share_plus: Callable[[int], float] = eta, **kw):
         self.plus = ReplayBuffer(capacity, *dims, **kw)
         self.minus = ReplayBuffer(capacity, *dims, **kw)
         self.share_plus = share_plus
-        self.toward_failures = toward_failures
 
     def __len__(self) -> int:
         return len(self.plus) + len(self.minus)
@@ -143,8 +138,6 @@ class PartitionedBuffer(BaseBuffer):
                episode: int = 0) -> dict[str, np.ndarray]:
         """The D+ rows first, then the D- rows (D+ drawn from `rng` before D-)."""
         share = self.share_plus(episode)
-        if self.toward_failures and len(self):
-            share = min(share, len(self.plus) / len(self))
         n_plus, n_minus = self.split(m, share)
         parts = []
         if n_plus:

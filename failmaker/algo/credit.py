@@ -7,7 +7,7 @@ from typing import Callable
 
 import numpy as np
 
-from failmaker.rollout import Episodes, rollout
+from failmaker.envs.rollout import Episodes, rollout
 
 
 def identify_contributors(
@@ -96,15 +96,6 @@ def allocate_adversarial_reward(
         w = class_weight(c, w_base)
         w[i_star] = 1.0  # i* gets the whole unit of reward
         out[f] = w[None, :] * g[f] / total
-    return out
-
-
-def paid_at_failure(r_bar: np.ndarray, active: np.ndarray) -> np.ndarray:
-    """advra_timing='at_failure': each NPC's r_bar (F, T, N) summed over the episode, paid at its
-    last played step (the eq. 3 split among NPCs kept, its spread over the steps dropped)."""
-    out = np.zeros_like(r_bar)
-    last = active.sum(axis=1) - 1
-    out[np.arange(r_bar.shape[0]), last] = r_bar.sum(axis=1)
     return out
 
 

@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torch import nn
 
-from failmaker.precision import autocast
+from failmaker.config.hardware import autocast
 
 
 class StackedMLP(nn.Module):
@@ -68,17 +67,16 @@ def clip_grad_norm_per_agent(params: list[nn.Parameter], max_norm: float) -> Non
 class MADDPGConfig:
     hidden: tuple[int, ...] = (64, 64)  # paper: two layers of 64 ReLU units
     lr: float = 0.01
-    actor_lr: float = 0.0  # the actors' learning rate; 0: lr (the paper: one rate for both)
     gamma: float = 0.95
     tau: float = 0.01
     grad_clip: float = 0.5
     action_reg: float = 1e-3  # openai/maddpg's penalty on the actor's pre-activation output
     actor_zero_last: bool = False  # actors start at the zero action (an anchor for residual control)
     actor_anchor: float = 0.0  # lambda of the penalty lambda |Q| a^2 that pulls actions toward zero
+    # the network shapes of runs trained with two retired study options (config/retired.py): only
+    # evaluating such a saved run builds them; training does not
     share_actor: bool = False  # one actor for every NPC (egocentric observations); critics stay per NPC
     twin_critics: bool = False  # TD3's clipped double Q: two critics per NPC, the target takes their minimum
-    target_noise: float = 0.0  # TD3's target-policy smoothing: sigma of the noise on the target actions
-    target_noise_clip: float = 0.5  # ... each draw clipped to +-this
 
 
 class MADDPG:
@@ -100,15 +98,13 @@ class MADDPG:
         self.n_q = 2 if cfg.twin_critics else 1  # critics stacked as [Q1 of every NPC, Q2 of every NPC]
         self.critics = StackedMLP(n * self.n_q, x_dim + act_dim * (n + 1), cfg.hidden, 1, None, gen,
                                   dtype).to(self.device)
-        # target-policy smoothing draws from its own generator (saved with the networks: exact resume)
-        self.noise_gen = torch.Generator(device=self.device).manual_seed(seed + 1)
         self.target_actors = copy.deepcopy(self.actors)
         self.target_critics = copy.deepcopy(self.critics)
         for p in list(self.target_actors.parameters()) + list(self.target_critics.parameters()):
             p.requires_grad_(False)
         # fused Adam: one kernel over all parameters (torch's CPU default is a per-tensor loop)
         fused = dtype in (torch.float32, torch.float64)
-        self.actor_opt = torch.optim.Adam(self.actors.parameters(), lr=cfg.actor_lr or cfg.lr, fused=fused)
+        self.actor_opt = torch.optim.Adam(self.actors.parameters(), lr=cfg.lr, fused=fused)
         self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=cfg.lr, fused=fused)
         # own_slot[i, 0, j, 0] = 1 where j is NPC i's slot in the joint action (player = slot 0)
         own = torch.zeros(n, 1, n + 1, 1, dtype=dtype)
@@ -149,10 +145,6 @@ class MADDPG:
         n, S = self.n, t["r"].shape[1]
         o_next = t["obs_next"].permute(2, 0, 1, 3).reshape(n, n * S, self.obs_dim)  # (actor l, batch i * S, D)
         a_next = self._policy(self.target_actors, o_next).reshape(n, n, S, self.act_dim).permute(1, 2, 0, 3)
-        if self.cfg.target_noise > 0:  # TD3: a smoothed target, so the critic cannot exploit a sharp peak
-            c = self.cfg.target_noise_clip
-            eps = torch.randn(a_next.shape, generator=self.noise_gen, device=self.device, dtype=a_next.dtype)
-            a_next = (a_next + (eps * self.cfg.target_noise).clamp(-c, c)).clamp(-1.0, 1.0)
         joint_next = torch.cat([t["a0_next"].unsqueeze(2), a_next], dim=2).reshape(n, S, -1)
         q_next = self._critic(self.target_critics, torch.cat([t["x_next"], joint_next], dim=2)).min(dim=0).values
         idx = self._idx
@@ -220,15 +212,13 @@ class MADDPG:
                 torch._foreach_lerp_(list(tgt.parameters()), list(net.parameters()), cfg.tau)
         return {"critic_loss": critic_loss.item() / n, "actor_loss": actor_loss.item() / n}
 
-    def warm_start_actors(self, weights: list[torch.Tensor], biases: list[torch.Tensor],
-                          npcs: Sequence[int] | None = None) -> None:
+    def warm_start_actors(self, weights: list[torch.Tensor], biases: list[torch.Tensor]) -> None:
         """Actors and target actors from another run's (layers stacked over its n_src NPCs): NPC j
-        copies source j mod n_src; first-layer inputs beyond the source's start at zero weight.
-        npcs: only these NPCs (None: all); the others keep the weights they have."""
+        copies source j mod n_src; first-layer inputs beyond the source's start at zero weight."""
         with torch.no_grad():
             for net in (self.actors, self.target_actors):
                 n = net.weights[0].shape[0]
-                pick = torch.arange(n) if npcs is None else torch.as_tensor(sorted(npcs), dtype=torch.long)
+                pick = torch.arange(n)
                 src = pick % weights[0].shape[0]
                 for k, (w, b) in enumerate(zip(net.weights, net.biases)):
                     sw, sb = weights[k][src].to(w), biases[k][src].to(b)
@@ -246,7 +236,6 @@ class MADDPG:
             "actors": self.actors.state_dict(), "critics": self.critics.state_dict(),
             "target_actors": self.target_actors.state_dict(), "target_critics": self.target_critics.state_dict(),
             "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
-            "noise_gen": self.noise_gen.get_state(),
             **({"anchor_actors": self.anchor_actors.state_dict()} if self.anchor_actors is not None else {}),
         }
 
@@ -257,8 +246,6 @@ class MADDPG:
         self.target_critics.load_state_dict(sd["target_critics"])
         self.actor_opt.load_state_dict(sd["actor_opt"])
         self.critic_opt.load_state_dict(sd["critic_opt"])
-        if "noise_gen" in sd:  # absent from checkpoints written before target-policy smoothing
-            self.noise_gen.set_state(sd["noise_gen"])
         if "anchor_actors" in sd:
             self.anchor_actors = copy.deepcopy(self.target_actors)
             self.anchor_actors.load_state_dict(sd["anchor_actors"])

@@ -20,6 +20,7 @@ from typing import Any, Callable, ClassVar
 import numpy as np
 
 from failmaker.errors import ConfigError, WorldError
+from failmaker.envs.drawing import dot_frames
 
 
 def reject_unknown_options(known: set[str], given: dict[str, Any], world: str = "") -> None:
@@ -218,8 +219,6 @@ class World(ABC):
     def frames(cls, record: dict, size: int = 360) -> list[np.ndarray]:
         """RGB frames (size, size, 3) of a scenario record, one per state. The default draws every
         agent as a dot with its trajectory, the player blue, NPCs red, the failure marked."""
-        from failmaker.envs.drawing import dot_frames
-
         return dot_frames(record, size, cls.hit_text)
 
 

@@ -10,19 +10,19 @@ from typing import Any, Callable
 
 from failmaker.envs.base import missing_members, option_type_problems, restore_options
 from failmaker.errors import ConfigError, WorldError
-from failmaker.plugins import import_target, is_file_spec
+from failmaker.plugins import import_target, is_file_spec, moved
 
 # the registration of each built-in world: its class (imported on first use)
 BUILTIN: dict[str, str] = {
-    "particle": "failmaker.envs.particle:ParticleWorld",
-    "driving": "failmaker.envs.driving:DrivingWorld",
+    "particle": "failmaker.envs.particle.world:ParticleWorld",
+    "driving": "failmaker.envs.driving.world:DrivingWorld",
 }
 # a PettingZoo ParallelEnv through the adapter: 'pettingzoo:module:Class' or 'pettingzoo:file.py:Class'
 PETTINGZOO = "pettingzoo:"
 # PettingZoo envs shipped with FailMaker: `--world NAME` is short for (and saved as) 'pettingzoo:' + target
 PETTINGZOO_BUILTIN: dict[str, str] = {
-    "highway-intersection": "failmaker.envs.highway_pz:IntersectionEnv",
-    "highway-multilane": "failmaker.envs.highway_pz:MultilaneEnv",
+    "highway-intersection": "failmaker.envs.highway.scenes:IntersectionEnv",
+    "highway-multilane": "failmaker.envs.highway.scenes:MultilaneEnv",
 }
 
 
@@ -83,6 +83,7 @@ def canonical(world: str) -> str:
         return PETTINGZOO + canonical(world[len(PETTINGZOO):])
     if world in BUILTIN or ":" not in world:
         return world
+    world = moved(world)
     if is_file_spec(world):
         where, _, cls = world.rpartition(":")
         return f"{Path(where).resolve()}:{cls}"
@@ -97,7 +98,7 @@ def world_spec(world: str) -> WorldSpec:
     if key in BUILTIN:
         cls = import_target(BUILTIN[key], "world", WorldError)
     elif key.startswith(PETTINGZOO):
-        from failmaker.envs.pettingzoo_build import world_class
+        from failmaker.envs.pettingzoo.build import world_class
 
         cls = world_class(key[len(PETTINGZOO):])
     elif ":" in key:

@@ -8,6 +8,8 @@ import numpy as np
 
 from failmaker.errors import PlayerError
 from failmaker.plugins import import_target
+from failmaker.players.highway import HighwayVehiclePlayer, is_highway_vehicle_class
+from failmaker.envs.registry import world_spec
 
 def _import_target(spec: str):
     return import_target(spec, "player", PlayerError)
@@ -22,7 +24,6 @@ class Player:
     def __init__(self, spec: str, kwargs: dict[str, Any] | None = None):
         self.spec = spec
         target = _import_target(spec)
-        from failmaker.players.highway import HighwayVehiclePlayer, is_highway_vehicle_class
 
         try:
             if is_highway_vehicle_class(target):  # a highway-env vehicle with its own behaviour
@@ -71,8 +72,6 @@ def load_player(spec: str | None, world="particle") -> Player:
     """`spec` ('module:Class' / 'file.py:Class'), or the built-in player of `world` (a --world
     spelling or a world object) when None."""
     if spec is None:
-        from failmaker.envs.registry import world_spec
-
         spec = world_spec(world).default_player if isinstance(world, str) else getattr(world, "default_player", None)
         if spec is None:
             raise PlayerError(f"world {world!r} has no built-in player; pass --player module:Class")

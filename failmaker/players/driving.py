@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from failmaker.envs.npc_driver import TRACK_GAINS, track_reference
-from failmaker.envs.road import CAR_LENGTH
+from failmaker.envs.driving.npc_driver import TRACK_GAINS, track_reference
+from failmaker.envs.driving.road import CAR_LENGTH
 from failmaker.errors import PlayerError
 
 

@@ -1,0 +1,3 @@
+from failmaker.cli.main import main
+
+main()

@@ -1,0 +1,168 @@
+"""From a configuration to a delivered policy: the one place that starts runs other than the one
+asked for. A run with restarts has them trained (here, or in background processes beside it); a
+warm-started run has its one-NPC sources trained first; then the Trainer trains the run itself and
+the delivery steps pick among what was trained: the best validated policy (Trainer.validate), the
+best restart (restarts.deliver_best_restart), the best on the confirmation episodes
+(confirm.deliver_confirmed). Those steps never train; finish_run recurses into the runs they need."""
+
+from __future__ import annotations
+
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from failmaker.config.options import WARM_N1, TrainConfig
+from failmaker.config.retired import refuse_retired
+from failmaker.errors import ConfigError
+from failmaker.io import write_json
+from failmaker.training.confirm import deliver_confirmed
+from failmaker.training.folders import restart_path
+from failmaker.training.restarts import adoptable, deliver_best_restart, redeliver, restart_config
+from failmaker.training.run_folder import check_same_config
+from failmaker.training.setup import load_config
+from failmaker.training.trainer import Trainer
+from failmaker.training.warm_start import check_world, source_candidates, source_config, source_path, warm_restarts
+
+
+def run_state(cfg: TrainConfig, out: Path) -> str:
+    """What `out` holds for cfg: "new" (no run), "unfinished", "finished", or "adopt" (a finished run
+    of cfg but for restarts 1, which becomes its restart 0). A run of another config: ConfigError."""
+    out = Path(out)
+    if (out / "config.json").exists():
+        refuse_retired(load_config(out).retired, f"training into {out}")
+        if adoptable(out, cfg):
+            return "adopt"
+        check_same_config(out, cfg)
+        return "finished" if (out / "checkpoints" / "final.pt").exists() else "unfinished"
+    return "finished" if (out / "checkpoints" / "final.pt").exists() else "new"  # (a final.pt is never overwritten)
+
+
+def finish_run(cfg: TrainConfig, out: Path, progress: bool = True, workers: int = 1, state: str | None = None) -> None:
+    """Make `out` a finished run of cfg: train it, go on from its last checkpoint if it was killed,
+    keep it if it is finished, or adopt a finished run of cfg with restarts 1 as its restart 0
+    (a run of another config there: ConfigError, nothing overwritten). `state`: run_state's answer,
+    where the caller has it."""
+    out = Path(out)
+    state = state or run_state(cfg, out)
+    if state == "adopt":
+        if cfg.selection.restarts > 1:
+            finish_restarts(train_restarts(cfg, out, progress, workers), progress)
+        redeliver(Trainer(cfg, out, progress=progress), deliver, lambda msg: _say(msg, progress))
+    elif state != "finished":
+        trainer = Trainer.resume(out, progress) if state == "unfinished" else Trainer(cfg, out, progress)
+        train_run(trainer, workers)
+
+
+def train(cfg: TrainConfig, out: Path | None = None, progress: bool = True, workers: int = 1) -> Trainer:
+    """Train cfg into `out` (None: no run folder) and deliver its policy; returns the Trainer."""
+    trainer = Trainer(cfg, out, progress)
+    train_run(trainer, workers)
+    return trainer
+
+
+def train_run(trainer: Trainer, workers: int = 1) -> dict:
+    """Everything a run of trainer.cfg needs: its restarts (trained first, or beside it with
+    workers >= 2), its warm-start sources, its own episodes, then the delivery; writes final.pt and
+    train_summary.json. Returns the summary."""
+    cfg, out, progress = trainer.cfg, trainer.out, trainer.progress
+    pool = train_restarts(cfg, out, progress, workers) if cfg.selection.restarts > 1 else None
+    try:
+        warm = warm_sources(trainer, workers) if cfg.warm is not None and trainer.episode == 0 else None
+        summary = trainer.train(warm)
+        finish_restarts(pool, progress)
+        pool = None
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=False, cancel_futures=True)  # (after an error; a running restart finishes)
+    summary.update(deliver(trainer))
+    if out is not None:
+        trainer.save("final.pt", trainer.wall)
+        write_json(out / "train_summary.json", summary)
+    return summary
+
+
+def deliver(trainer: Trainer) -> dict:
+    """The delivered policy of a trained run: the best validated one, with restarts the best of
+    theirs, with confirm_episodes the best of all of them on the confirmation episodes; returns the
+    summary's entries."""
+    own, entries = trainer.selected, {}
+    if own is not None:  # the best validated policy (latest.pt keeps the last, to resume)
+        trainer.agent.load_state_dict(own["maddpg"])
+    if trainer.cfg.selection.restarts > 1:
+        entries.update(deliver_best_restart(trainer))
+    if trainer.cfg.selection.confirm_episodes and trainer.selected is not None:
+        entries.update(deliver_confirmed(trainer, own or trainer.selected))
+    return entries
+
+
+def warm_sources(trainer: Trainer, workers: int) -> list:
+    """The warm start's candidates: each source run's (trained first when warm_start is 'n1'),
+    checked before the run folder is written."""
+    cfg = trainer.cfg
+    check_world(cfg, trainer.world)
+    warm = []
+    for r in range(warm_restarts(cfg)):  # (1 unless warm_start is "n1")
+        path = source_path(cfg, trainer.out, r)
+        if cfg.warm.source == WARM_N1:
+            _say(f"warm start: first the one-NPC run {path}", trainer.progress)
+            try:
+                finish_run(source_config(cfg, r), path, trainer.progress, workers)
+            except ConfigError as exc:
+                raise ConfigError(f"warm_start 'n1' (the one-NPC run {path}): {exc}; or pass --warm-start '' "
+                                  "to start cold") from None
+        warm += source_candidates(cfg, trainer.world, path)
+    return warm
+
+
+def train_restarts(cfg: TrainConfig, out: Path | None, progress: bool = True, workers: int = 1):
+    """Make restarts 1 .. R-1 of cfg finished runs next to `out` (trained, resumed or reused).
+    With workers >= 2 they train in up to workers - 1 background processes while the caller trains
+    restart 0 (the same runs: each has its own streams and folder); returns that pool, for
+    `finish_restarts`, or None when they were trained here, one after another."""
+    if out is None:
+        raise ConfigError(f"restarts {cfg.selection.restarts} trains its restarts next to the run folder: the run "
+                          "needs one (or restarts=1)")
+    todo = []
+    for k in range(1, cfg.selection.restarts):  # (a restart of another config: refused now, not after this run)
+        if run_state(restart_config(cfg, k), restart_path(out, k)) != "finished":
+            todo.append(k)
+    if workers >= 2 and todo and not multiprocessing.current_process().daemon:  # (a daemon may not have children)
+        _say(f"restarts: training {', '.join(restart_path(out, k).name for k in todo)} in "
+             f"{min(workers - 1, len(todo))} background process(es) beside this run", progress)
+        pool = ProcessPoolExecutor(min(workers - 1, len(todo)), mp_context=multiprocessing.get_context("spawn"))
+        pool.futures = [pool.submit(_train_one, restart_config(cfg, k), restart_path(out, k), torch.get_num_threads())
+                        for k in todo]
+        return pool
+    for k in todo:
+        _say(f"restarts: first restart {k} of {cfg.selection.restarts - 1}, {restart_path(out, k)}", progress)
+        finish_run(restart_config(cfg, k), restart_path(out, k), progress)
+    return None
+
+
+def _train_one(cfg: TrainConfig, out: Path, threads: int) -> None:
+    """One restart in a worker process, with the caller's torch thread count (results depend on it)."""
+    torch.set_num_threads(threads)
+    finish_run(cfg, out, progress=False)
+
+
+def finish_restarts(pool, progress: bool = True) -> None:
+    """Wait for train_restarts' background restarts (their errors are raised here); None: nothing
+    to wait for (they were trained before this run, or were finished already)."""
+    if pool is None:
+        return
+    try:
+        if not all(f.done() for f in pool.futures):
+            _say("restarts: waiting for the background restarts", progress)
+        for f in pool.futures:
+            f.result()
+    finally:
+        pool.shutdown(cancel_futures=True)
+
+
+def _say(msg: str, progress: bool) -> None:
+    """A line beside the progress bars (tqdm.write keeps them intact)."""
+    if progress:
+        tqdm.write(msg)
