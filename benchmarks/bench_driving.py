@@ -20,10 +20,11 @@ import time
 import numpy as np
 import torch
 
-from failmaker.config import TrainConfig
 from failmaker.envs import make_world
 from failmaker.players import load_player
-from failmaker.train import Trainer
+from failmaker.training.pipeline import train_run
+from failmaker.training.setup import make_config
+from failmaker.training.trainer import Trainer
 
 
 def world_steps_per_s(batch: int, npcs: int = 2, seconds: float = 3.0) -> float:
@@ -47,7 +48,7 @@ def highway_env_steps_per_s(npcs: int = 2, seconds: float = 3.0) -> float:
     from highway_env.road.road import Road
     from highway_env.vehicle.kinematics import Vehicle
 
-    from failmaker.envs.road import highway_network
+    from failmaker.envs.driving.road import highway_network
 
     world = make_world("driving", npcs, batch=1)
     player = load_player(None, "driving")
@@ -59,8 +60,15 @@ def highway_env_steps_per_s(npcs: int = 2, seconds: float = 3.0) -> float:
     while time.perf_counter() - start < seconds:
         world.reset(init)
         road = Road(network=net, vehicles=[], road_objects=rocks, np_random=np.random.RandomState(0))
-        cars = [Vehicle(road, np.array([init["x"][0, j], init["y"][0, j]]), heading=float(init["heading"][0, j]),
-                        speed=float(init["speed"][0, j])) for j in range(npcs + 1)]
+        cars = [
+            Vehicle(
+                road,
+                np.array([init["x"][0, j], init["y"][0, j]]),
+                heading=float(init["heading"][0, j]),
+                speed=float(init["speed"][0, j]),
+            )
+            for j in range(npcs + 1)
+        ]
         road.vehicles = cars
         for _ in range(40):
             a0 = player.act_batch(world.player_obs())[0]  # the rule's cost is part of an env step
@@ -78,7 +86,7 @@ def highway_player_steps_per_s(fast: bool, batch: int = 32, seconds: float = 3.0
     """Env steps/s of N=1 rollouts with highway-env's IDMVehicle as the player, through the adapter's
     pruned closest-lane search, indexed rocks and lazily looked-up NPC lanes (fast) or highway-env's own
     Road and Vehicle."""
-    from failmaker.rollout import rollout
+    from failmaker.envs.rollout import rollout
 
     world = make_world("driving", 1, batch=batch)
     player = load_player("highway_env.vehicle.behavior:IDMVehicle", "driving")
@@ -93,13 +101,26 @@ def highway_player_steps_per_s(fast: bool, batch: int = 32, seconds: float = 3.0
 
 
 def training(npcs: int = 2, seed: int = 0, episodes: int = 0, precision: str = "auto") -> dict:
-    cfg = TrainConfig(world="driving", npcs=npcs, method="failmaker", seed=seed, episodes=episodes, precision=precision, warm_start="",
-                      restarts=1)  # one run's training (a default N = 1 run is three)
+    cfg = make_config(
+        world="driving",
+        npcs=npcs,
+        method="failmaker",
+        seed=seed,
+        episodes=episodes,
+        precision=precision,
+        warm_start="",
+        restarts=1,
+    )  # one run's training (a default N = 1 run is three)
     tr = Trainer(cfg, None, progress=False)
     start = time.perf_counter()
-    tr.train()
+    train_run(tr)
     wall = time.perf_counter() - start
-    return {"episodes": cfg.episodes, "wall_s": round(wall, 1), "updates": tr.updates, "precision": cfg.precision}
+    return {
+        "episodes": cfg.budget.episodes,
+        "wall_s": round(wall, 1),
+        "updates": tr.updates,
+        "precision": cfg.hardware.precision,
+    }
 
 
 def main() -> None:
@@ -110,24 +131,34 @@ def main() -> None:
     args = ap.parse_args()
     q = args.quick
     torch.set_num_threads(1)
-    res: dict = {"date": dt.datetime.now().isoformat(timespec="seconds"), "machine": platform.processor() or platform.machine()}
-    print(f"# {res['date']}  {res['machine']}, 1 torch thread{'  (--quick: tiny sizes, figures meaningless)' if q else ''}")
+    res: dict = {
+        "date": dt.datetime.now().isoformat(timespec="seconds"),
+        "machine": platform.processor() or platform.machine(),
+    }
+    print(
+        f"# {res['date']}  {res['machine']}, 1 torch "
+        f"thread{'  (--quick: tiny sizes, figures meaningless)' if q else ''}"
+    )
     secs = 0.1 if q else 3.0
-    for b in ((1, 32) if q else (1, 32, 1024)):
+    for b in (1, 32) if q else (1, 32, 1024):
         res[f"world_steps_per_s_B{b}"] = v = world_steps_per_s(b, seconds=secs)
         print(f"driving N=2 env steps/s at B={b:5d}: {v:12,.0f}")
     res["highway_env_steps_per_s"] = v = highway_env_steps_per_s(seconds=secs)
     print(f"driving N=2 env steps/s with highway-env's own objects (one copy): {v:12,.0f}")
     for fast in (False, True):
-        res[f"idm_player_steps_per_s_{'fast' if fast else 'plain'}"] = v = highway_player_steps_per_s(fast, seconds=secs)
+        res[f"idm_player_steps_per_s_{'fast' if fast else 'plain'}"] = v = highway_player_steps_per_s(
+            fast, seconds=secs
+        )
         how = "pruned lane search, indexed rocks, lazy NPC lanes" if fast else "highway-env's own objects"
         print(f"driving N=1 env steps/s, IDMVehicle player ({how}): {v:10,.0f}")
     res["idm_player_speedup"] = r = res["idm_player_steps_per_s_fast"] / res["idm_player_steps_per_s_plain"]
     print(f"IDMVehicle player speed-up: {r:.2f}x")
     if not args.skip_train:
         res["training_n2"] = r = training(episodes=64 if q else 0)
-        print(f"default FailMaker N=2 driving training ({r['episodes']} episodes, seed 0, 1 thread, {r['precision']}): "
-              f"{r['wall_s']:.0f} s, {r['updates']} updates")
+        print(
+            f"default FailMaker N=2 driving training ({r['episodes']} episodes, seed 0, 1 thread, {r['precision']}): "
+            f"{r['wall_s']:.0f} s, {r['updates']} updates"
+        )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=2)

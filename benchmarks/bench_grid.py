@@ -23,13 +23,19 @@ def _train(world: str, npcs: int, seed: int, episodes: int, threads: int, precis
     import torch
 
     torch.set_num_threads(threads)
-    from failmaker.config import TrainConfig
-    from failmaker.train import Trainer
+    from failmaker.training.pipeline import train_run
+    from failmaker.training.setup import make_config
+    from failmaker.training.trainer import Trainer
 
-    t = Trainer(TrainConfig(world=world, npcs=npcs, seed=seed, episodes=episodes, precision=precision, warm_start="",
-                            restarts=1), None, progress=False)
+    t = Trainer(
+        make_config(
+            world=world, npcs=npcs, seed=seed, episodes=episodes, precision=precision, warm_start="", restarts=1
+        ),
+        None,
+        progress=False,
+    )
     start = time.perf_counter()
-    t.train()
+    train_run(t)
     return time.perf_counter() - start
 
 
@@ -55,15 +61,24 @@ def _restarts(world: str, npcs: int, episodes: int, precision: str, workers: int
     import torch
 
     torch.set_num_threads(1)
-    from failmaker.config import TrainConfig
-    from failmaker.train import Trainer
+    from failmaker.training.pipeline import train_run
+    from failmaker.training.setup import make_config
+    from failmaker.training.trainer import Trainer
 
-    cfg = TrainConfig(world=world, npcs=npcs, seed=0, episodes=episodes, precision=precision, warm_start="",
-                      restarts=3, select_every=max(1, episodes // 4))
+    cfg = make_config(
+        world=world,
+        npcs=npcs,
+        seed=0,
+        episodes=episodes,
+        precision=precision,
+        warm_start="",
+        restarts=3,
+        select_every=max(1, episodes // 4),
+    )
     with tempfile.TemporaryDirectory() as d:
-        t = Trainer(cfg, Path(d) / "run", progress=False, workers=workers)
+        t = Trainer(cfg, Path(d) / "run", progress=False)
         start = time.perf_counter()
-        t.train()
+        train_run(t, workers)
         return time.perf_counter() - start
 
 
@@ -85,17 +100,24 @@ def main() -> None:
     args = ap.parse_args()
     cores = min(2, os.cpu_count() or 1)
     cases = [("particle", 3, 64 if args.quick else 600), ("driving", 2, 32 if args.quick else 200)]
-    print(f"# {dt.datetime.now().isoformat(timespec='seconds')}  {os.cpu_count()} cores, precision {args.precision}"
-          f"{'  (--quick: tiny sizes, figures meaningless)' if args.quick else ''}")
+    print(
+        f"# {dt.datetime.now().isoformat(timespec='seconds')}  {os.cpu_count()} cores, precision {args.precision}"
+        f"{'  (--quick: tiny sizes, figures meaningless)' if args.quick else ''}"
+    )
     for world, n, eps in [] if args.restarts_only else cases:
         r = pair(world, n, eps, args.precision, cores)
-        print(f"{world} N={n}, 2 trainings of {eps} episodes: {cores} at once with 1 thread each "
-              f"{r['parallel_1_thread']:.1f} s | one at a time with {cores} threads {r['serial_n_threads']:.1f} s | "
-              f"ratio {r['serial_n_threads'] / r['parallel_1_thread']:.2f}x")
+        print(
+            f"{world} N={n}, 2 trainings of {eps} episodes: {cores} at once with 1 thread each "
+            f"{r['parallel_1_thread']:.1f} s | one at a time with {cores} threads {r['serial_n_threads']:.1f} s | "
+            f"ratio {r['serial_n_threads'] / r['parallel_1_thread']:.2f}x"
+        )
     world, n, eps = "driving", 1, 32 if args.quick else 200
     r = restarts(world, n, eps, args.precision, cores)
-    print(f"{world} N={n}, one run of {eps} episodes with restarts=3: restarts before it (--workers 1) "
-          f"{r['serial']:.1f} s | beside it (--workers {cores}) {r['beside']:.1f} s | ratio {r['serial'] / r['beside']:.2f}x")
+    print(
+        f"{world} N={n}, one run of {eps} episodes with restarts=3: restarts before it (--workers 1) "
+        f"{r['serial']:.1f} s | beside it (--workers {cores}) {r['beside']:.1f} s | ratio "
+        f"{r['serial'] / r['beside']:.2f}x"
+    )
 
 
 if __name__ == "__main__":

@@ -27,11 +27,11 @@ import torch
 
 from failmaker.algo.credit import identify_contributors
 from failmaker.algo.reference import ReferenceMADDPG
-from failmaker.config import TrainConfig
 from failmaker.envs import make_world
+from failmaker.envs.rollout import Episodes, replay_policy, rollout
 from failmaker.players import load_player
-from failmaker.rollout import Episodes, replay_policy, rollout
-from failmaker.train import Trainer
+from failmaker.training.setup import make_config
+from failmaker.training.trainer import Trainer
 
 SECONDS = 2.0  # per side of a pair; --quick makes it tiny
 
@@ -74,7 +74,7 @@ def env_pair(B: int = 1024) -> tuple[float, float]:
 
 
 def update_pair(npcs: int = 3, reps: int = 40, batch_size: int = 1024) -> tuple[float, float]:
-    t = Trainer(TrainConfig(npcs=npcs, episodes=10**6, batch_size=batch_size, precision="fp32"), None, progress=False)
+    t = Trainer(make_config(npcs=npcs, episodes=10**6, batch_size=batch_size, precision="fp32"), None, progress=False)
     while len(t.buffer) < 4 * batch_size:
         t.run_round(32)
     batch = t.sample()
@@ -121,8 +121,9 @@ def ci_pair(m: int = 32) -> tuple[float, float]:
                     present = np.zeros((1, 4), dtype=bool)
                     present[0, 0] = True
                     present[0, [i + 1 for i in sub]] = True
-                    r = rollout(world, player, one.init, replay_policy(one.act), present=present,
-                                horizon=lengths[f:f + 1])
+                    r = rollout(
+                        world, player, one.init, replay_policy(one.act), present=present, horizon=lengths[f : f + 1]
+                    )
                     if r.player_failed[0]:
                         found.update(sub)
 
@@ -138,21 +139,29 @@ def main() -> None:
         SECONDS = 0.05
     B, reps, bs, m = (64, 2, 64, 4) if q else (1024, 40, 1024, 32)
     torch.set_num_threads(1)
-    print(f"# {dt.datetime.now().isoformat(timespec='seconds')}  {platform.machine()}, {os.cpu_count()} cores, "
-          f"torch {torch.__version__}, 1 torch thread, fp32{'  (--quick: tiny sizes, figures meaningless)' if q else ''}")
+    print(
+        f"# {dt.datetime.now().isoformat(timespec='seconds')}  {platform.machine()}, {os.cpu_count()} cores, "
+        f"torch {torch.__version__}, 1 torch thread, fp32{'  (--quick: tiny sizes, figures meaningless)' if q else ''}"
+    )
     try:
         ours, theirs = env_pair(B)
-        print(f"particle env, 4 agents: FailMaker batched B={B} {ours:,.0f} steps/s | PettingZoo MPE (mpe2 "
-              f"simple_spread N=4) single env {theirs:,.0f} steps/s | ratio {ours / theirs:,.0f}x")
+        print(
+            f"particle env, 4 agents: FailMaker batched B={B} {ours:,.0f} steps/s | PettingZoo MPE (mpe2 "
+            f"simple_spread N=4) single env {theirs:,.0f} steps/s | ratio {ours / theirs:,.0f}x"
+        )
     except ImportError:
         print("particle env pair skipped: pip install -e '.[bench]' for mpe2")
     for n in (3, 8):
         stacked, loop = update_pair(n, reps, bs)
-        print(f"MADDPG update N={n} batch {bs}: stacked {stacked:.2f} ms | per-agent loop {loop:.2f} ms | "
-              f"ratio {loop / stacked:.2f}x")
+        print(
+            f"MADDPG update N={n} batch {bs}: stacked {stacked:.2f} ms | per-agent loop {loop:.2f} ms | "
+            f"ratio {loop / stacked:.2f}x"
+        )
     batched, single = ci_pair(m)
-    print(f"CI re-simulation N=3 K=2, {m} failed episodes: batched {batched:.1f} ms | one re-run at a time "
-          f"{single:.1f} ms | ratio {single / batched:.1f}x")
+    print(
+        f"CI re-simulation N=3 K=2, {m} failed episodes: batched {batched:.1f} ms | one re-run at a time "
+        f"{single:.1f} ms | ratio {single / batched:.1f}x"
+    )
 
 
 if __name__ == "__main__":

@@ -3,8 +3,8 @@
     python benchmarks/pettingzoo_adapter.py          # about 1-2 minutes on 2 cores
     python benchmarks/pettingzoo_adapter.py --quick  # tiny sizes: checks that it still runs
 
-1. Env steps/s of `--world highway-intersection` (N = 2, failmaker/envs/highway_pz.py) through
-   the adapter (failmaker/envs/pettingzoo_world.py), B copies, in-process and with
+1. Env steps/s of `--world highway-intersection` (N = 2, failmaker/envs/highway/scenes.py) through
+   the adapter (failmaker/envs/pettingzoo/world.py), B copies, in-process and with
    `--world-opt env_workers=W` for W = 1, 2, 8: full rollouts with random NPC actions (the same
    episodes for every W), the configurations interleaved in each repeat, median of the repeats.
    An env step is one copy stepped once (copies that ended are not counted). Worker processes
@@ -26,8 +26,8 @@ import numpy as np
 
 from failmaker.algo.credit import identify_contributors
 from failmaker.envs import make_world
+from failmaker.envs.rollout import replay_policy, rollout
 from failmaker.players import load_player
-from failmaker.rollout import replay_policy, rollout
 
 WORLD = "highway-intersection"
 N = 2
@@ -56,9 +56,11 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="tiny sizes: checks that the script still runs")
     q = ap.parse_args().quick
     B, reps, workers = (4, 1, (0, 2)) if q else (16, 3, (0, 1, 2, 8))
-    print(f"# {dt.datetime.now().isoformat(timespec='seconds')}  {platform.machine()}, {os.cpu_count()} cores, "
-          f"highway-env {version('highway-env')}, pettingzoo {version('pettingzoo')}"
-          f"{'  (--quick: tiny sizes, figures meaningless)' if q else ''}")
+    print(
+        f"# {dt.datetime.now().isoformat(timespec='seconds')}  {platform.machine()}, {os.cpu_count()} cores, "
+        f"highway-env {version('highway-env')}, pettingzoo {version('pettingzoo')}"
+        f"{'  (--quick: tiny sizes, figures meaningless)' if q else ''}"
+    )
     print(f"# {WORLD} N={N}, B={B} copies, {reps} repeats (median), random NPC actions")
     player = load_player(None, WORLD)
     worlds = {w: make(w) for w in workers}

@@ -10,9 +10,9 @@ import argparse
 
 import numpy as np
 
-from failmaker.envs.particle import ParticleConfig, ParticleWorld
+from failmaker.envs.particle.world import ParticleConfig, ParticleWorld
+from failmaker.envs.rollout import rollout
 from failmaker.players import load_player
-from failmaker.rollout import rollout
 
 
 def player_failure_pct(cfg: ParticleConfig, episodes: int = 2000) -> float:
@@ -31,5 +31,11 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     m = 50 if ap.parse_args().quick else 2000
-    print(f"N=1 world with 3 goal-seeking NPCs: player failure {player_failure_pct(ParticleConfig(npcs=3), m):.1f}% ({m} episodes)")
-    print(f"N>=2 world with 3 goal-seeking NPCs: player failure {player_failure_pct(ParticleConfig.for_npcs(3), m):.1f}% ({m} episodes)")
+    print(
+        f"N=1 world with 3 goal-seeking NPCs: player failure {player_failure_pct(ParticleConfig(npcs=3), m):.1f}% "
+        f"({m} episodes)"
+    )
+    print(
+        "N>=2 world with 3 goal-seeking NPCs: player failure "
+        f"{player_failure_pct(ParticleConfig.for_npcs(3), m):.1f}% ({m} episodes)"
+    )

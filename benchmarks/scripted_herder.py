@@ -17,12 +17,12 @@ import argparse
 
 import numpy as np
 
-from failmaker.cli_options import parse_key_values
+from failmaker.cli.options import parse_key_values
 from failmaker.envs import make_world
+from failmaker.envs.rollout import rollout
 from failmaker.errors import FailMakerError
-from failmaker.evaluate import test_initial_states
+from failmaker.evaluation.evaluate import test_initial_states
 from failmaker.players import load_player
-from failmaker.rollout import rollout
 
 
 def herder(arena: float, gap: float, gain: float = 6.0, damping: float = 1.5):
@@ -49,36 +49,51 @@ def herder(arena: float, gap: float, gain: float = 6.0, damping: float = 1.5):
     return act
 
 
-def herd(npcs: int, player_spec: str | None, episodes: int, gap: float,
-         world_opts: dict | None = None) -> dict[str, float]:
+def herd(
+    npcs: int, player_spec: str | None, episodes: int, gap: float, world_opts: dict | None = None
+) -> dict[str, float]:
     world = make_world("particle", npcs, world_opts)
     player = load_player(player_spec, world)
     init = test_initial_states(world, episodes)
     ep = rollout(world, player, init, herder(world.cfg.arena, gap))
-    return {"player": 100 * float(ep.player_failed.mean()),
-            "worst NPC": 100 * float(ep.npc_failed.mean(axis=0).max()),
-            "natural": 100 * float(ep.natural_failed.mean())}
+    return {
+        "player": 100 * float(ep.player_failed.mean()),
+        "worst NPC": 100 * float(ep.npc_failed.mean(axis=0).max()),
+        "natural": 100 * float(ep.natural_failed.mean()),
+    }
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--player", default=None, help="player spec (default: the particle world's built-in)")
     ap.add_argument("--npcs", type=int, nargs="+", default=[1])
-    ap.add_argument("--gap", type=float, nargs="+", default=[0.15, 0.2, 0.3],
-                    help="centre distances the herders keep, one run each (the player's threshold: 0.5)")
+    ap.add_argument(
+        "--gap",
+        type=float,
+        nargs="+",
+        default=[0.15, 0.2, 0.3],
+        help="centre distances the herders keep, one run each (the player's threshold: 0.5)",
+    )
     ap.add_argument("--episodes", type=int, default=1000)
-    ap.add_argument("--world-opt", nargs="*", default=[], metavar="KEY=JSON",
-                    help="particle world options, as train's --world-opt (default: the world's for each N)")
+    ap.add_argument(
+        "--world-opt",
+        nargs="*",
+        default=[],
+        metavar="KEY=JSON",
+        help="particle world options, as train's --world-opt (default: the world's for each N)",
+    )
     ap.add_argument("--quick", action="store_true")
     a = ap.parse_args()
-    m = 50 if a.quick else a.episodes
+    m = 50 if a.quick else a.budget.episodes
     where = f" ({', '.join(a.world_opt)})" if a.world_opt else ""
     try:
         opts = parse_key_values(a.world_opt)
         for n, gap in [(n, g) for n in a.npcs for g in a.gap]:
             r = herd(n, a.player, m, gap, opts)
-            print(f"particle{where} N={n}, player {a.player or 'built-in GoalSeeker'}, scripted herders (gap {gap}): "
-                  f"player failure {r['player']:.1f}%, worst NPC {r['worst NPC']:.1f}%, natural {r['natural']:.1f}% "
-                  f"({m} test episodes)")
+            print(
+                f"particle{where} N={n}, player {a.player or 'built-in GoalSeeker'}, scripted herders (gap {gap}): "
+                f"player failure {r['player']:.1f}%, worst NPC {r['worst NPC']:.1f}%, natural {r['natural']:.1f}% "
+                f"({m} test episodes)"
+            )
     except FailMakerError as e:  # a bad option or player: the message, exit 2, no traceback
         ap.error(str(e))

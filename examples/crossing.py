@@ -126,8 +126,11 @@ class CrossingWorld(World):
         self.t += 1
         # contacts: car rectangle against pedestrian discs, pedestrians against each other
         touch = np.zeros((self.B, self.A, self.A), dtype=bool)
-        car = ((np.abs(self.x[:, 1:] - self.x[:, :1]) < CAR_LENGTH / 2 + c.ped_radius)
-               & (np.abs(self.y[:, 1:]) < CAR_WIDTH / 2 + c.ped_radius) & pres)
+        car = (
+            (np.abs(self.x[:, 1:] - self.x[:, :1]) < CAR_LENGTH / 2 + c.ped_radius)
+            & (np.abs(self.y[:, 1:]) < CAR_WIDTH / 2 + c.ped_radius)
+            & pres
+        )
         touch[:, 0, 1:], touch[:, 1:, 0] = car, car
         d = np.hypot(self.x[:, 1:, None] - self.x[:, None, 1:], self.y[:, 1:, None] - self.y[:, None, 1:])
         peds = (d < 2 * c.ped_radius) & pres[:, :, None] & pres[:, None, :] & ~np.eye(self.n, dtype=bool)
@@ -149,7 +152,7 @@ class CrossingWorld(World):
         out[:, 0], out[:, 1] = self.x[:, 0], self.vx[:, 0]
         pres = self.present[:, 1:]
         for k, arr in enumerate((self.x[:, 1:] - self.x[:, :1], self.y[:, 1:], self.vx[:, 1:], self.vy[:, 1:])):
-            out[:, 2 + k::5] = np.where(pres, arr, 0.0)
+            out[:, 2 + k :: 5] = np.where(pres, arr, 0.0)
         out[:, 6::5] = pres
         return out
 
@@ -157,8 +160,17 @@ class CrossingWorld(World):
         B, n = self.B, self.n
         out = np.zeros((B, n, self.npc_obs_dim))
         x, y = self.x[:, 1:], self.y[:, 1:]
-        cols = (x, y, self.vx[:, 1:], self.vy[:, 1:], self.goal_x - x, self.goal_y - y,
-                self.x[:, :1] - x, -y, np.repeat(self.vx[:, :1], n, axis=1))
+        cols = (
+            x,
+            y,
+            self.vx[:, 1:],
+            self.vy[:, 1:],
+            self.goal_x - x,
+            self.goal_y - y,
+            self.x[:, :1] - x,
+            -y,
+            np.repeat(self.vx[:, :1], n, axis=1),
+        )
         for k, arr in enumerate(cols):
             out[:, :, k] = arr
         if n > 1:

@@ -64,8 +64,10 @@ def load_checkpoint(path: Path) -> dict:
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
-        raise CheckpointError(f"checkpoint {path} is truncated, corrupted or not a FailMaker checkpoint "
-                              f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+        raise CheckpointError(
+            f"checkpoint {path} is truncated, corrupted or not a FailMaker checkpoint "
+            f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
+        ) from None
     if not isinstance(obj, dict) or "maddpg" not in obj:
         raise CheckpointError(f"checkpoint {path} is not a FailMaker checkpoint (no 'maddpg' entry)")
     return obj

@@ -13,8 +13,8 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from failmaker.players import load_player
 from failmaker.envs import make_world
+from failmaker.players import load_player
 
 
 class FailMakerParallelEnv(ParallelEnv):
@@ -72,9 +72,15 @@ class FailMakerParallelEnv(ParallelEnv):
         for i, a in enumerate(self.possible_agents):
             if a not in self.agents:
                 continue
-            info = {"player_distance": float(dist[i]), "position": (float(x[0, i + 1]), float(y[0, i + 1])),
-                    "player_position": (float(x[0, 0]), float(y[0, 0])), "goal_distance": float(goal[i]),
-                    "idle_reward": float(idle[i]), "player_failed": False, "npc_failed": False}
+            info = {
+                "player_distance": float(dist[i]),
+                "position": (float(x[0, i + 1]), float(y[0, i + 1])),
+                "player_position": (float(x[0, 0]), float(y[0, 0])),
+                "goal_distance": float(goal[i]),
+                "idle_reward": float(idle[i]),
+                "player_failed": False,
+                "npc_failed": False,
+            }
             if failed is not None:
                 info["player_failed"] = bool(failed[0])
                 info["npc_failed"] = bool(failed[i + 1])

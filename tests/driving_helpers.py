@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from failmaker.envs.driving import DrivingConfig, DrivingWorld
+from failmaker.envs.driving.world import DrivingConfig, DrivingWorld
+from failmaker.envs.rollout import rollout
 from failmaker.players import load_player
-from failmaker.rollout import rollout
 
 
 def place(world, cars):
@@ -26,6 +26,7 @@ def lane_keeper(world, speed, lane_d=None):
         steer = np.arctan(2 * np.tan(beta)) - 0.12 * d_err - 0.9 * (obs[..., 2] + beta)
         acc = 0.8 * (speed - obs[..., 3] * 15)
         return np.stack([np.clip(acc / world.cfg.npc_accel, -1, 1), np.clip(steer / world.cfg.npc_steer, -1, 1)], -1)
+
     return policy
 
 
@@ -47,6 +48,7 @@ def squeezer(world, gap=2.3, others=None):
         if others is not None and obs.shape[1] > 1:
             a[:, 1:] = others(obs, t)[:, 1:]
         return a
+
     return policy
 
 

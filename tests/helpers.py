@@ -5,17 +5,16 @@ from pathlib import Path
 import numpy as np
 
 from failmaker.envs import make_world
-from failmaker.envs.particle import ParticleConfig, ParticleWorld
-from failmaker.evaluate import test_initial_states
+from failmaker.envs.particle.world import ParticleConfig, ParticleWorld
+from failmaker.envs.rollout import replay_policy, rollout
+from failmaker.evaluation.evaluate import test_initial_states
 from failmaker.players import load_player
-from failmaker.rollout import replay_policy, rollout
-
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def load_script(relpath: str):
-    """A file under scripts/ or benchmarks/ (not a package) as a module, registered in sys.modules
+    """A file under tools/, experiments/ or benchmarks/ (not a package) as a module, registered in sys.modules
     (a dataclass in it looks its module up there)."""
     path = ROOT / relpath
     spec = importlib.util.spec_from_file_location(path.stem, path)
@@ -58,7 +57,7 @@ def pincer(extra_bystander=False):
 
 
 def crash_at(trainer, episode):
-    """Make trainer.train() die (a KeyboardInterrupt stands in for the process dying mid-run)
+    """Make train_run(trainer) die (a KeyboardInterrupt stands in for the process dying mid-run)
     at the first round that starts after `episode` episodes."""
     real = trainer.run_round
 
@@ -74,22 +73,24 @@ def crashed_run(cfg, out, episode):
     """Train cfg into `out` and kill it at `episode` (crash_at); returns `out`."""
     import pytest
 
-    from failmaker.train import Trainer
+    from failmaker.training.pipeline import train_run
+    from failmaker.training.trainer import Trainer
 
     broken = Trainer(cfg, out, progress=False)
     crash_at(broken, episode)
     with pytest.raises(KeyboardInterrupt):
-        broken.train()
+        train_run(broken)
     return out
 
 
 def full_and_crashed(cfg, root, episode):
     """An uninterrupted run of cfg in root/full and the same run killed at `episode` (crash_at) in
     root/broken; returns the finished Trainer and the broken run's folder."""
-    from failmaker.train import Trainer
+    from failmaker.training.pipeline import train_run
+    from failmaker.training.trainer import Trainer
 
     full = Trainer(cfg, root / "full", progress=False)
-    full.train()
+    train_run(full)
     return full, crashed_run(cfg, root / "broken", episode)
 
 
@@ -98,6 +99,12 @@ def same_zero_action_episodes(world, npcs, option, values, episodes):
     eps = []
     for v in values:
         w = make_world(world, npcs, {option: v}, batch=1)
-        eps.append(rollout(w, load_player(None, world), test_initial_states(w, episodes),
-                           lambda obs, t: np.zeros(obs.shape[:2] + (2,))))
+        eps.append(
+            rollout(
+                w,
+                load_player(None, world),
+                test_initial_states(w, episodes),
+                lambda obs, t: np.zeros(obs.shape[:2] + (2,)),
+            )
+        )
     return all(np.array_equal(eps[0].px, e.px) and np.array_equal(eps[0].py, e.py) for e in eps[1:])

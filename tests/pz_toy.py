@@ -42,8 +42,17 @@ class ToyEnv(ParallelEnv):
     failure_text = {"wall": "walks into the wall", "bump": "is bumped"}
     train_defaults = {"episodes": 96, "hidden": (16, 16)}
 
-    def __init__(self, npcs: int = 2, horizon: int = 25, radius: float = 0.2, npc_speed: float = 0.12,
-                 player_speed: float = 0.08, keep_away: float = 0.5, player=None, render_mode=None):
+    def __init__(
+        self,
+        npcs: int = 2,
+        horizon: int = 25,
+        radius: float = 0.2,
+        npc_speed: float = 0.12,
+        player_speed: float = 0.08,
+        keep_away: float = 0.5,
+        player=None,
+        render_mode=None,
+    ):
         self.possible_agents = [f"npc_{i}" for i in range(npcs)]
         self.n = npcs
         self.horizon, self.radius, self.npc_speed = horizon, radius, npc_speed
@@ -79,8 +88,9 @@ class ToyEnv(ParallelEnv):
         v0 = self.player.act(self.p, self.goal, others)
         for i, a in enumerate(self.possible_agents):
             if a in self.agents:
-                self.q[i] = self.q[i] + np.clip(np.asarray(actions[a], dtype=np.float64), -self.npc_speed,
-                                                self.npc_speed)
+                self.q[i] = self.q[i] + np.clip(
+                    np.asarray(actions[a], dtype=np.float64), -self.npc_speed, self.npc_speed
+                )
         self.p = self.p + v0
         self.t += 1
         npc_wall = np.abs(self.q).max(axis=1) >= 1.0
@@ -92,10 +102,19 @@ class ToyEnv(ParallelEnv):
         player_wall = bool(np.abs(self.p).max() >= 1.0)
         player_failed = player_wall or bool(contact.any())
         kind = "wall" if player_wall else None
-        step = {"player_failed": player_failed, "failure_kind": kind, "player_action": v0.copy(),
-                "contact": contact, "npc_wall": npc_wall, "bump": bump}
-        rewards = {a: float(-np.hypot(*(self.q[i] - self.q_goal[i])) - 1.0 * (contact[i] or bump[i] or npc_wall[i]))
-                   for i, a in enumerate(self.possible_agents) if a in self.agents}
+        step = {
+            "player_failed": player_failed,
+            "failure_kind": kind,
+            "player_action": v0.copy(),
+            "contact": contact,
+            "npc_wall": npc_wall,
+            "bump": bump,
+        }
+        rewards = {
+            a: float(-np.hypot(*(self.q[i] - self.q_goal[i])) - 1.0 * (contact[i] or bump[i] or npc_wall[i]))
+            for i, a in enumerate(self.possible_agents)
+            if a in self.agents
+        }
         obs, infos = self._obs(), self._infos(step)
         ended = player_failed or self.t >= self.horizon
         terms = {a: player_failed for a in self.agents}
@@ -124,15 +143,24 @@ class ToyEnv(ParallelEnv):
         for i, a in enumerate(self.possible_agents):
             if a not in self.agents:
                 continue
-            info = {"player_distance": float(np.hypot(*(self.q[i] - self.p))), "position": tuple(self.q[i]),
-                    "player_position": tuple(self.p), "player_obs": po,
-                    "goal_distance": float(np.hypot(*(self.q[i] - self.q_goal[i])))}
+            info = {
+                "player_distance": float(np.hypot(*(self.q[i] - self.p))),
+                "position": tuple(self.q[i]),
+                "player_position": tuple(self.p),
+                "player_obs": po,
+                "goal_distance": float(np.hypot(*(self.q[i] - self.q_goal[i]))),
+            }
             if step is not None:
                 contact = bool(step["contact"][i])
                 npc_kind = "bump" if step["bump"][i] else ("wall" if step["npc_wall"][i] else None)
-                info.update(player_failed=step["player_failed"], failure_kind=step["failure_kind"],
-                            contact=contact, npc_failed=contact or npc_kind is not None,
-                            npc_failure_kind=npc_kind, player_action=step["player_action"])
+                info.update(
+                    player_failed=step["player_failed"],
+                    failure_kind=step["failure_kind"],
+                    contact=contact,
+                    npc_failed=contact or npc_kind is not None,
+                    npc_failure_kind=npc_kind,
+                    player_action=step["player_action"],
+                )
             out[a] = info
         return out
 

@@ -45,7 +45,11 @@ def test_scripted_herder_foils_the_built_in_player_without_touching_it():
 
 
 def test_scripted_herder_bad_world_option_exits_2_without_traceback():
-    r = subprocess.run([sys.executable, str(BENCH / "scripted_herder.py"), "--quick", "--world-opt", "arenaa=2"],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, str(BENCH / "scripted_herder.py"), "--quick", "--world-opt", "arenaa=2"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 2, r.stderr
     assert "unknown particle world option(s): arenaa" in r.stderr and "Traceback" not in r.stderr, r.stderr

@@ -8,8 +8,16 @@ from failmaker.algo.buffers import BaseBuffer, PartitionedBuffer, ReplayBuffer, 
 
 def rows(m, tag):
     n, x, obs = 2, 3, 4
-    return {"x": np.full((m, x), tag), "a": np.zeros((m, n + 1, 2)), "r": np.zeros((m, n)), "x_next": np.zeros((m, x)),
-            "obs": np.zeros((m, n, obs)), "obs_next": np.zeros((m, n, obs)), "a0_next": np.zeros((m, 2)), "done": np.zeros(m)}
+    return {
+        "x": np.full((m, x), tag),
+        "a": np.zeros((m, n + 1, 2)),
+        "r": np.zeros((m, n)),
+        "x_next": np.zeros((m, x)),
+        "obs": np.zeros((m, n, obs)),
+        "obs_next": np.zeros((m, n, obs)),
+        "a0_next": np.zeros((m, 2)),
+        "done": np.zeros(m),
+    }
 
 
 def test_eta_schedule_is_the_papers():
@@ -36,8 +44,9 @@ def test_psrbp_falls_back_while_one_side_is_empty():
     batch = buf2.sample(np.random.default_rng(0), 64, batches=3)
     assert batch["x"].shape == (3, 64, 3) and np.all(batch["x"] == -1.0)
     # the fallback draws exactly what the non-empty side alone would
-    assert np.array_equal(buf2.sample(np.random.default_rng(5), 64)["x"],
-                          buf2.minus.sample(np.random.default_rng(5), 64)["x"])
+    assert np.array_equal(
+        buf2.sample(np.random.default_rng(5), 64)["x"], buf2.minus.sample(np.random.default_rng(5), 64)["x"]
+    )
 
 
 def test_ring_buffer_keeps_the_newest():
@@ -82,7 +91,9 @@ def test_psrbp_mixes_d_plus_and_d_minus_at_eta_of_the_episode():
     buf.add(rows(100, -1.0), failed=True)  # D-: the player failed
     rng = np.random.default_rng(1)
     late = buf.sample(rng, 64, batches=3, episode=2500)["x"][..., 0]
-    assert late.shape == (3, 64) and np.all((late == 1.0).sum(axis=1) == 16) and np.all((late == -1.0).sum(axis=1) == 48)
+    assert (
+        late.shape == (3, 64) and np.all((late == 1.0).sum(axis=1) == 16) and np.all((late == -1.0).sum(axis=1) == 48)
+    )
     early = buf.sample(rng, 64, episode=10)["x"][:, 0]
     assert (early == 1.0).sum() == 32 and (early == -1.0).sum() == 32
     # a schedule passed in (the trainer's cfg.eta_*) replaces the paper's
@@ -90,23 +101,6 @@ def test_psrbp_mixes_d_plus_and_d_minus_at_eta_of_the_episode():
     custom.add(rows(100, 1.0), failed=False)
     custom.add(rows(100, -1.0), failed=True)
     assert (custom.sample(rng, 64, episode=0)["x"][:, 0] == 1.0).sum() == 48
-
-
-def test_psrbp_toward_failures_never_over_samples_successes():
-    rng = np.random.default_rng(2)
-    common = PartitionedBuffer(1000, 3, 2, 4, toward_failures=True)  # failures are the common case
-    common.add(rows(20, 1.0), failed=False)
-    common.add(rows(180, -1.0), failed=True)
-    x = common.sample(rng, 100, episode=0)["x"][:, 0]  # eta 0.5, but D+ is 10 % of the rows
-    assert (x == 1.0).sum() == 10 and (x == -1.0).sum() == 90
-    paper = PartitionedBuffer(1000, 3, 2, 4)
-    paper.add(rows(20, 1.0), failed=False)
-    paper.add(rows(180, -1.0), failed=True)
-    assert (paper.sample(rng, 100, episode=0)["x"][:, 0] == 1.0).sum() == 50
-    rare = PartitionedBuffer(1000, 3, 2, 4, toward_failures=True)  # failures rare: the paper's mix
-    rare.add(rows(180, 1.0), failed=False)
-    rare.add(rows(20, -1.0), failed=True)
-    assert (rare.sample(rng, 100, episode=0)["x"][:, 0] == 1.0).sum() == 50
 
 
 def test_psrbp_add_routes_rows_by_their_own_flag_keeping_order():
@@ -140,8 +134,9 @@ def test_plain_sample_is_uniform_over_the_rows_held():
     expected = 200_000 / 20  # sd ~ 97
     assert np.all(np.abs(counts[1:21] - expected) < 5 * np.sqrt(expected))
     # the same stream as one uniform integer draw per row
-    assert np.array_equal(buf.sample(np.random.default_rng(3), 10)["x"][:, 0],
-                          1.0 + np.random.default_rng(3).integers(0, 20, size=10))
+    assert np.array_equal(
+        buf.sample(np.random.default_rng(3), 10)["x"][:, 0], 1.0 + np.random.default_rng(3).integers(0, 20, size=10)
+    )
 
 
 def test_ring_overwrites_the_oldest_at_capacity():
@@ -164,12 +159,13 @@ def test_sampling_an_empty_buffer_raises():
 
 
 def test_trainer_picks_the_buffer_once_from_the_method():
-    from failmaker.config import TrainConfig
-    from failmaker.train import Trainer
+    from failmaker.training.setup import make_config
+    from failmaker.training.trainer import Trainer
 
     tiny = dict(episodes=64, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16))
-    fm = Trainer(TrainConfig(method="failmaker", eta_before=0.75, eta_after=0.125, eta_switch=10, **tiny), None,
-                 progress=False)
+    fm = Trainer(
+        make_config(method="failmaker", eta_before=0.75, eta_after=0.125, eta_switch=10, **tiny), None, progress=False
+    )
     assert isinstance(fm.buffer, PartitionedBuffer)
     assert fm.buffer.share_plus(9) == 0.75 and fm.buffer.share_plus(10) == 0.125
-    assert isinstance(Trainer(TrainConfig(method="p-adv", **tiny), None, progress=False).buffer, ReplayBuffer)
+    assert isinstance(Trainer(make_config(method="p-adv", **tiny), None, progress=False).buffer, ReplayBuffer)

@@ -6,9 +6,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from failmaker.catalog import _verdict, cluster, junit_xml
-from failmaker.config import TrainConfig
-from failmaker.scenarios import build_records, validate, write_scenarios
+from failmaker.analysis.catalog import _verdict, cluster, junit_xml
+from failmaker.evaluation.scenarios import build_records, validate, write_scenarios
+from failmaker.training.setup import make_config
 from tests.helpers import pincer, rammer_and_bystander
 
 SIDESTEP = """
@@ -20,8 +20,14 @@ class Sidestep:
 
 
 def records_of(world, player, ep, first_index=0):
-    run = SimpleNamespace(world=world, player=player, agent=SimpleNamespace(act=None), path="hand-built",
-                          episode=0, cfg=TrainConfig(npcs=world.n, K=2, ci_mode="replay"))  # hand-built: no policy
+    run = SimpleNamespace(
+        world=world,
+        player=player,
+        agent=SimpleNamespace(act=None),
+        path="hand-built",
+        episode=0,
+        cfg=make_config(npcs=world.n, K=2, ci_mode="replay"),
+    )  # hand-built: no policy
     return [validate(r) for r in build_records(run, ep, np.arange(first_index, first_index + 1), 2019)]
 
 
@@ -50,14 +56,22 @@ def test_regress_exit_codes_and_junit(tmp_path):
     folder = write_scenarios(tmp_path / "scenarios", records_of(world, player, ep))
     (tmp_path / "sidestep.py").write_text(SIDESTEP)
     base = [sys.executable, "-m", "failmaker.cli", "regress", str(folder)]
-    same = subprocess.run(base + ["--player", "failmaker.players.particle:GoalSeeker", "--junit",
-                                  str(tmp_path / "same.xml")], capture_output=True, text=True, timeout=120)
+    same = subprocess.run(
+        base + ["--player", "failmaker.players.particle:GoalSeeker", "--junit", str(tmp_path / "same.xml")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert same.returncode == 1 and "0 now pass, 1 still fail" in same.stdout
     suite = ET.parse(tmp_path / "same.xml").getroot()
     assert suite.get("tests") == "1" and suite.get("failures") == "1"
     assert suite.find("testcase/failure") is not None
-    fixed = subprocess.run(base + ["--player", f"{tmp_path / 'sidestep.py'}:Sidestep", "--junit",
-                                   str(tmp_path / "fixed.xml")], capture_output=True, text=True, timeout=120)
+    fixed = subprocess.run(
+        base + ["--player", f"{tmp_path / 'sidestep.py'}:Sidestep", "--junit", str(tmp_path / "fixed.xml")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert fixed.returncode == 0, fixed.stdout + fixed.stderr
     assert "1 now pass, 0 still fail" in fixed.stdout
     suite = ET.parse(tmp_path / "fixed.xml").getroot()
@@ -77,7 +91,7 @@ def test_regress_reports_other_failures():
 
 
 def test_catalog_tells_who_closed_the_gap():
-    from failmaker.catalog import _pct_true, npc_drove_in
+    from failmaker.analysis.catalog import _pct_true, npc_drove_in
 
     rec = lambda px: {"failure": {"step": 0, "touched": [1]}, "states": {"px": px, "py": [[0, 0], [0, 0]]}}
     assert npc_drove_in(rec([[0, 0.2], [0, 0.1]])) is True  # the NPC came to the player

@@ -1,18 +1,18 @@
-"""failmaker.check: the built-in worlds pass every point; broken worlds fail the point they break."""
+"""failmaker.evaluation.check: the built-in worlds pass every point; broken worlds fail the point they break."""
 
 import textwrap
 
 import pytest
 
-from failmaker.check import POINTS, REQUIRES, CheckResult, check_world, format_results
 from failmaker.errors import ConfigError
+from failmaker.evaluation.check import POINTS, REQUIRES, CheckResult, check_world, format_results
 
 # Broken worlds, each breaking one contract point; loaded as 'path/to/file.py:Class'.
 BROKEN = textwrap.dedent('''
     import numpy as np
 
     from failmaker.envs.base import World
-    from failmaker.envs.particle import ParticleConfig, ParticleWorld
+    from failmaker.envs.particle.world import ParticleConfig, ParticleWorld
 
 
     class GlobalNoise(ParticleWorld):
@@ -136,7 +136,7 @@ def by_name(results):
 
 
 def test_every_point_has_one_check():
-    from failmaker.check_points import CHECKS
+    from failmaker.evaluation.check_points import CHECKS
 
     assert tuple(CHECKS) == POINTS and all(callable(f) for f in CHECKS.values())
     assert set(REQUIRES) <= set(POINTS) and set(REQUIRES.values()) <= set(POINTS)
@@ -179,8 +179,9 @@ def test_builtin_worlds_pass_every_point(world, npcs, episodes):
 
 
 def test_player_and_options_are_used():
-    results = check_world("particle", 2, world_opts={"horizon": 6}, player="failmaker.players.particle:GoalSeeker",
-                          episodes=3, seed=5)
+    results = check_world(
+        "particle", 2, world_opts={"horizon": 6}, player="failmaker.players.particle:GoalSeeker", episodes=3, seed=5
+    )
     assert all(r.ok for r in results), format_results(results)
     assert "T=6" in results[0].detail
 

@@ -1,11 +1,11 @@
-"""scripts/compare_runs.py reads the evaluations a run folder holds: 1000 test episodes, or --episodes E."""
+"""`failmaker compare` reads the evaluations a run folder holds: 1000 test episodes, or --episodes E."""
 
 import subprocess
 import sys
 from pathlib import Path
 
-from failmaker.config import TrainConfig
 from failmaker.io import write_json
+from failmaker.training.setup import make_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -13,17 +13,27 @@ ROOT = Path(__file__).resolve().parents[1]
 def fake_run(folder: Path, episodes: int, natural: float, ci: tuple[float, float]) -> None:
     """A run folder with only what the script reads: config.json and one saved evaluation."""
     folder.mkdir(parents=True, exist_ok=True)
-    write_json(folder / "config.json", {"train": TrainConfig(world="particle", episodes=5).to_dict()})
-    write_json(folder / "eval" / f"episodes{episodes}-seed2019.json", {
-        "run": str(folder), "finished": True, "trained_episodes": 5, "player_failure_pct": natural, "npc_failure_pct": [0.0],
-        "natural_failure_pct": natural, "personal_return": [-15.0],
-        "failure_kinds": {"player": {"wall": natural}, "npc": [{"npc": 0.0}]},
-        "ci95": {"natural_failure_pct": list(ci)}})
+    write_json(folder / "config.json", {"train": make_config(world="particle", episodes=5).to_dict()})
+    write_json(
+        folder / "eval" / f"episodes{episodes}-seed2019.json",
+        {
+            "run": str(folder),
+            "finished": True,
+            "trained_episodes": 5,
+            "player_failure_pct": natural,
+            "npc_failure_pct": [0.0],
+            "natural_failure_pct": natural,
+            "personal_return": [-15.0],
+            "failure_kinds": {"player": {"wall": natural}, "npc": [{"npc": 0.0}]},
+            "ci95": {"natural_failure_pct": list(ci)},
+        },
+    )
 
 
 def compare(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(ROOT / "scripts" / "compare_runs.py"), *args], capture_output=True,
-                          text=True, cwd=ROOT)
+    return subprocess.run(
+        [sys.executable, "-m", "failmaker.cli", "compare", *args], capture_output=True, text=True, cwd=ROOT
+    )
 
 
 def test_episodes_picks_the_longer_evaluation_and_natural_ci_prints_its_interval(tmp_path):
@@ -48,9 +58,16 @@ def test_episodes_with_a_table_exits_2_naming_it(tmp_path):
 def test_selection_column_names_the_confirmed_pick(tmp_path):
     run = tmp_path / "particle-failmaker-n1-s0"
     fake_run(run, 1000, 99.4, (98.7, 99.7))
-    write_json(run / "train_summary.json", {"validation_scores": [[256, 8.5], [14752, 100.0]], "selected_score": 100.0,
-                                            "selected_episode": 14752, "confirmed": f"{run.name}@14752",
-                                            "confirm_score": 100.0})
+    write_json(
+        run / "train_summary.json",
+        {
+            "validation_scores": [[256, 8.5], [14752, 100.0]],
+            "selected_score": 100.0,
+            "selected_episode": 14752,
+            "confirmed": f"{run.name}@14752",
+            "confirm_score": 100.0,
+        },
+    )
     out = compare(f"runs={tmp_path}", "--world", "particle", "--npcs", "1", "--seeds", "0", "--selection")
     assert out.returncode == 0, out.stderr
     assert "8.5 → 100.0 (@14752); confirmed @14752 100.0" in out.stdout

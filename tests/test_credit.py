@@ -2,10 +2,13 @@ import numpy as np
 import pytest
 
 from failmaker.algo.credit import (
-    allocate_adversarial_reward, class_weight, contribution, identify_contributors, paid_at_failure,
+    allocate_adversarial_reward,
+    class_weight,
+    contribution,
+    identify_contributors,
     terminal_adversarial_reward,
 )
-from tests.helpers import load_script, pincer, rammer_and_bystander
+from tests.helpers import pincer, rammer_and_bystander
 
 
 def test_ci_finds_the_single_contributor_not_the_bystander():
@@ -26,9 +29,14 @@ def test_ci_batches_many_episodes_independently():
     w1, player, ram = rammer_and_bystander()
     _, _, pin = pincer()
     # the same two-NPC world can hold both episodes; run CI on each and on the two stacked
-    both = type(ram)(init={k: np.concatenate([ram.init[k], pin.init[k]]) for k in ram.init},
-                     **{f: _pad_cat(getattr(ram, f), getattr(pin, f)) for f in ram.__dataclass_fields__
-                        if f not in ("init", "heading", "hit_kinds")})
+    both = type(ram)(
+        init={k: np.concatenate([ram.init[k], pin.init[k]]) for k in ram.init},
+        **{
+            f: _pad_cat(getattr(ram, f), getattr(pin, f))
+            for f in ram.__dataclass_fields__
+            if f not in ("init", "heading", "hit_kinds")
+        },
+    )
     assert identify_contributors(w1, player, both, K=2).tolist() == [[1, 0], [2, 2]]
 
 
@@ -45,9 +53,13 @@ def test_closed_loop_ci_uses_policy_and_falls_back_to_class_K():
     idle = lambda obs: np.zeros(obs.shape[:2] + (2,))
     noise = np.zeros(ep.act.shape)
     # idle NPCs cannot foil the player: nobody is found, so every NPC becomes class K
-    assert identify_contributors(world, player, ep, K=2, mode="closed-loop", actor=idle, noise=noise).tolist() == [[2, 2]]
+    assert identify_contributors(world, player, ep, K=2, mode="closed-loop", actor=idle, noise=noise).tolist() == [
+        [2, 2]
+    ]
     # the recorded actions fed back as "noise" on an idle policy reproduce the open-loop answer
-    assert identify_contributors(world, player, ep, K=2, mode="closed-loop", actor=idle, noise=ep.act).tolist() == [[1, 0]]
+    assert identify_contributors(world, player, ep, K=2, mode="closed-loop", actor=idle, noise=ep.act).tolist() == [
+        [1, 0]
+    ]
 
 
 def test_contribution_is_eq4():
@@ -87,25 +99,9 @@ def test_terminal_reward_without_advra():
     assert r[1, 3].tolist() == [1, 1] and r[1].sum() == 2
 
 
-def test_at_failure_pays_each_npcs_advra_total_at_the_last_step():
-    rng = np.random.default_rng(1)
-    active = np.array([[True, True, True, False], [True, True, True, True]])
-    dist = rng.uniform(0.1, 1.5, size=(2, 4, 2))
-    classes = np.array([[1, 2], [1, 0]])
-    spread = allocate_adversarial_reward(classes, dist, active)
-    paid = paid_at_failure(spread, active)
-    np.testing.assert_allclose(paid.sum(axis=1), spread.sum(axis=1))  # each NPC's total kept
-    assert paid[0, 2].sum() == paid[0].sum() and paid[1, 3].sum() == paid[1].sum()  # all of it at the last step
-    assert paid[0, 2, 0] == pytest.approx(1.0) and 0 < paid[0, 2, 1] < 1  # i* 1, the class-2 NPC its w(2) share
-    # one NPC: the unit reward at the failure, what the methods without AdvRA pay
-    one = np.array([[1], [1]])
-    np.testing.assert_allclose(paid_at_failure(allocate_adversarial_reward(one, dist[:, :, :1], active), active),
-                               terminal_adversarial_reward(one, active))
-
-
 def test_who_drove_into_whom_on_hand_built_contacts():
     """The NPC that closes the gap is told apart from a player that backs into a standing NPC."""
-    from failmaker.metrics import failure_kinds
+    from failmaker.evaluation.metrics import failure_kinds
     from tests.helpers import scripted
 
     # NPC 1 drives down at a player that stands still near it
@@ -121,14 +117,3 @@ def test_who_drove_into_whom_on_hand_built_contacts():
     k = failure_kinds(bump)
     assert k["player"]["npc_drove_in"] == 0.0 and k["player"]["player_drove_in"] == 100.0
     assert k["npc"][0]["player_player_drove_in"] == 100.0 and k["npc"][0]["player_npc_drove_in"] == 0.0
-
-
-def test_advra_spread_counts_effective_steps():
-    """scripts/advra_spread.py: an NPC at a constant distance spreads r̄ evenly over the played steps;
-    one far from the player but for one step pays (nearly) all of it there at a large beta."""
-    mod = load_script("scripts/advra_spread.py")
-    active = np.array([[1, 1, 1, 1, 0, 0]], dtype=float)
-    even = mod.spread(np.full((1, 6), 0.4), active, 2.0)
-    assert even[0] == pytest.approx(4.0)
-    spike = np.array([[2.0, 2.0, 0.05, 2.0, 0.0, 0.0]])
-    assert mod.spread(spike, active, 8.0)[0] < 1.01 < mod.spread(spike, active, 0.5)[0]

@@ -5,22 +5,29 @@ import subprocess
 import sys
 from pathlib import Path
 
+import highway_env  # noqa: F401,E402  (a core dependency: no skip)
 import numpy as np
 import pytest
 
 from failmaker.algo.credit import identify_contributors
 from failmaker.envs import make_world
-from failmaker.parallel_env import make_env
+from failmaker.envs.driving.road import (
+    CAR_LENGTH,
+    CAR_WIDTH,
+    DEFAULT_REFERENCE,
+    Road,
+    careful_reference,
+    highway_network,
+    load_reference,
+    rectangles_intersect,
+)
 from failmaker.envs.driving.world import DrivingConfig, DrivingWorld
-from failmaker.envs.driving.road import (CAR_LENGTH, CAR_WIDTH, DEFAULT_REFERENCE, Road, careful_reference, highway_network,
-                                 load_reference, rectangles_intersect)
-from failmaker.errors import ConfigError
-from failmaker.players import load_player
 from failmaker.envs.rollout import replay_policy, rollout
+from failmaker.errors import ConfigError
 from failmaker.evaluation.scenarios import player_failure
+from failmaker.parallel_env import make_env
+from failmaker.players import load_player
 from tests.driving_helpers import lane_keeper, place, scene, squeezer
-
-import highway_env  # noqa: F401,E402  (a core dependency: no skip)
 
 
 def test_road_frame_matches_highway_env_lanes():
@@ -76,17 +83,30 @@ def test_rectangle_test_is_highway_env_polygon_test():
         a = Vehicle(None, rng.uniform(-3, 3, size=2), heading=rng.uniform(-np.pi, np.pi))
         b = Vehicle(None, rng.uniform(-3, 3, size=2), heading=rng.uniform(-np.pi, np.pi))
         want = are_polygons_intersecting(a.polygon(), b.polygon(), np.zeros(2), np.zeros(2))[0]
-        got = rectangles_intersect(np.array(a.position[0]), np.array(a.position[1]), np.array(a.heading), CAR_LENGTH,
-                                   CAR_WIDTH, np.array(b.position[0]), np.array(b.position[1]), np.array(b.heading),
-                                   CAR_LENGTH, CAR_WIDTH)
+        got = rectangles_intersect(
+            np.array(a.position[0]),
+            np.array(a.position[1]),
+            np.array(a.heading),
+            CAR_LENGTH,
+            CAR_WIDTH,
+            np.array(b.position[0]),
+            np.array(b.position[1]),
+            np.array(b.heading),
+            CAR_LENGTH,
+            CAR_WIDTH,
+        )
         agree += bool(got) == bool(want)
         hits += bool(want)
     assert agree == 400 and 50 < hits < 350
 
 
 def test_player_alone_tracks_the_reference_and_arrives_on_time():
-    w, _, ep = scene(1, [(30.0, -2.0, 15.0), (0.0, 2.0, 0.0)], lambda w: lambda o, t: np.zeros((1, 1, 2)),
-                     present=np.array([[True, False]]))
+    w, _, ep = scene(
+        1,
+        [(30.0, -2.0, 15.0), (0.0, 2.0, 0.0)],
+        lambda w: lambda o, t: np.zeros((1, 1, 2)),
+        present=np.array([[True, False]]),
+    )
     assert not ep.player_failed[0]
     steps = int(ep.length[0])
     assert steps * w.cfg.dt <= 1.05 * w.reference.duration + w.cfg.dt  # on time: the reference's trip
@@ -137,10 +157,13 @@ def test_ci_rerun_without_a_bystander_gives_the_identical_player_trajectory():
     w, player, ep = scene(2, cars, lambda w: squeezer(w, others=lane_keeper(w, 15.0, 2.0)))
     assert ep.player_failed[0] and not ep.npc_failed[0].any()
     assert ep.dist[0, : ep.length[0], 1].min() * w.cfg.distance_scale > 20  # NPC 2 never came near
-    alone = rollout(w, player, ep.init, replay_policy(ep.act), present=np.array([[True, True, False]]),
-                    horizon=ep.length)
+    alone = rollout(
+        w, player, ep.init, replay_policy(ep.act), present=np.array([[True, True, False]]), horizon=ep.length
+    )
     n = int(ep.length[0]) + 1
-    assert np.array_equal(alone.px[0, :n, :2], ep.px[0, :n, :2]) and np.array_equal(alone.py[0, :n, :2], ep.py[0, :n, :2])
+    assert np.array_equal(alone.px[0, :n, :2], ep.px[0, :n, :2]) and np.array_equal(
+        alone.py[0, :n, :2], ep.py[0, :n, :2]
+    )
     assert alone.player_fail_step[0] == ep.player_fail_step[0]
     assert identify_contributors(w, player, ep, K=2).tolist() == [[1, 0]]
 
@@ -160,12 +183,21 @@ def test_same_seed_same_episodes_and_batch_independence():
 
 
 def test_highway_env_vehicle_class_as_player():
-    w, _, ep = scene(1, [(30.0, -2.0, 15.0), (0.0, 2.0, 0.0)], lambda w: lambda o, t: np.zeros((1, 1, 2)),
-                     player="highway_env.vehicle.behavior:IDMVehicle", present=np.array([[True, False]]))
+    w, _, ep = scene(
+        1,
+        [(30.0, -2.0, 15.0), (0.0, 2.0, 0.0)],
+        lambda w: lambda o, t: np.zeros((1, 1, 2)),
+        player="highway_env.vehicle.behavior:IDMVehicle",
+        present=np.array([[True, False]]),
+    )
     assert not ep.player_failed[0] and ep.length[0] < w.cfg.horizon  # it arrived
     # IDM brakes behind a slow car (and keeps its lane: lane changes are off)
-    w, _, ep = scene(1, [(30.0, -2.0, 15.0), (55.0, -2.0, 6.0)], lambda w: lane_keeper(w, 6.0),
-                     player="highway_env.vehicle.behavior:IDMVehicle")
+    w, _, ep = scene(
+        1,
+        [(30.0, -2.0, 15.0), (55.0, -2.0, 6.0)],
+        lambda w: lane_keeper(w, 6.0),
+        player="highway_env.vehicle.behavior:IDMVehicle",
+    )
     assert not (ep.touch[0, :, 0].any())
 
 
@@ -179,8 +211,9 @@ def test_highway_player_fast_path_drives_exactly_as_highway_envs_own_objects(veh
         player = load_player(f"highway_env.vehicle.behavior:{vehicle}", "driving")
         player.impl.fast = fast
         rng = np.random.default_rng(1)
-        runs.append(rollout(world, player, init, lambda o, t: rng.uniform(-0.6, 0.6, size=o.shape[:2] + (2,)),
-                            horizon=30))
+        runs.append(
+            rollout(world, player, init, lambda o, t: rng.uniform(-0.6, 0.6, size=o.shape[:2] + (2,)), horizon=30)
+        )
     fast, plain = runs
     assert np.array_equal(fast.obs0, plain.obs0) and np.array_equal(fast.obs, plain.obs)
     assert np.array_equal(fast.player_fail_step, plain.player_fail_step)
@@ -245,18 +278,25 @@ def test_rock_index_finds_the_same_neighbours_as_highway_envs_search():
 
 def test_reference_file_is_the_scripts_output_and_bad_files_are_named(tmp_path):
     out = tmp_path / "ref.csv"
-    subprocess.run([sys.executable, "tools/make_reference.py", "-o", str(out)], check=True,
-                   cwd=Path(__file__).resolve().parent.parent, capture_output=True)
+    subprocess.run(
+        [sys.executable, "tools/make_reference.py", "-o", str(out)],
+        check=True,
+        cwd=Path(__file__).resolve().parent.parent,
+        capture_output=True,
+    )
     assert out.read_text() == DEFAULT_REFERENCE.read_text()
     road = Road(DrivingConfig())
     ref = load_reference(out, road)
     assert ref.duration > 20 and np.allclose(ref.d, -2.0, atol=1e-3)
     assert len(careful_reference(road)) == len(ref.t)
     bad = tmp_path / "bad.csv"
-    for text, match in [("a,b\n1,2\n", "columns"), ("t,x,y,yaw,speed\n0,30,-2,0,15\n0,31,-2,0,15\n", "increase"),
-                        ("t,x,y,yaw,speed\n0,30,-2,0,15\n1,20,-2,0,15\n", "forward"),
-                        ("t,x,y,yaw,speed\n0,30,-2,0,x\n1,31,-2,0,15\n", "not a number"),
-                        ("t,x,y,yaw,speed\n0,30,-9,0,15\n1,31,-9,0,15\n", "leaves the road")]:
+    for text, match in [
+        ("a,b\n1,2\n", "columns"),
+        ("t,x,y,yaw,speed\n0,30,-2,0,15\n0,31,-2,0,15\n", "increase"),
+        ("t,x,y,yaw,speed\n0,30,-2,0,15\n1,20,-2,0,15\n", "forward"),
+        ("t,x,y,yaw,speed\n0,30,-2,0,x\n1,31,-2,0,15\n", "not a number"),
+        ("t,x,y,yaw,speed\n0,30,-9,0,15\n1,31,-9,0,15\n", "leaves the road"),
+    ]:
         bad.write_text(text)
         with pytest.raises(ConfigError, match=match):
             DrivingWorld(DrivingConfig(reference=str(bad)))
@@ -269,35 +309,39 @@ def test_reference_file_is_the_scripts_output_and_bad_files_are_named(tmp_path):
 
 
 def test_world_defaults_follow_the_paper():
-    from failmaker.config.options import TrainConfig
     from failmaker.errors import PlayerError
+    from failmaker.training.setup import make_config
 
-    d, p = TrainConfig(world="driving", npcs=2), TrainConfig()
-    assert d.hidden == (256, 256, 256) and p.hidden == (64, 64)  # paper §5.2 / §5.1
-    assert d.K == 2 and d.episodes == 5000 and p.episodes == 15000  # driving: docs/driving.md#budget
-    assert TrainConfig(world="driving", hidden=(32,)).hidden == (32,)
+    d, p = make_config(world="driving", npcs=2), make_config()
+    assert d.learner.hidden == (256, 256, 256) and p.learner.hidden == (64, 64)  # paper §5.2 / §5.1
+    assert d.algo.K == 2 and d.budget.episodes == 5000 and p.budget.episodes == 15000  # driving: docs/driving.md#budget
+    assert make_config(world="driving", hidden=(32,)).learner.hidden == (32,)
     w = make_world("driving", 1)
     with pytest.raises(PlayerError, match="only in a world with a highway-env road"):
-        rollout(make_world("particle", 1), load_player("highway_env.vehicle.behavior:IDMVehicle", "particle"),
-                make_world("particle", 1).sample_initial_states(np.random.default_rng(0), 1),
-                lambda o, t: np.zeros((1, 1, 2)))
+        rollout(
+            make_world("particle", 1),
+            load_player("highway_env.vehicle.behavior:IDMVehicle", "particle"),
+            make_world("particle", 1).sample_initial_states(np.random.default_rng(0), 1),
+            lambda o, t: np.zeros((1, 1, 2)),
+        )
     assert w.cfg.horizon == w.late_step == math.ceil(1.5 * w.reference.duration / w.cfg.dt - 1e-9)
 
 
 def test_cli_train_uses_the_worlds_budget(monkeypatch, tmp_path):
     from typer.testing import CliRunner
 
-    from failmaker.cli import main as cli
+    from failmaker.cli import commands as cli
+    from failmaker.training import pipeline
     from failmaker.training.trainer import Trainer
 
     seen = {}
 
-    def fake_train(self):
-        seen["cfg"] = self.cfg
-        self.episode = 0
+    def fake_train(trainer, workers=1):
+        seen["cfg"] = trainer.cfg
+        trainer.episode = 0
 
-    monkeypatch.setattr(Trainer, "train", fake_train)
+    monkeypatch.setattr(pipeline, "train_run", fake_train)
     monkeypatch.setattr(Trainer, "recent_rates", lambda self: (0.0, 0.0))
     res = CliRunner().invoke(cli.app, ["train", "--world", "driving", "--npcs", "2", "--out", str(tmp_path / "r")])
     assert res.exit_code == 0, res.output
-    assert seen["cfg"].episodes == 5000 and seen["cfg"].hidden == (256, 256, 256)
+    assert seen["cfg"].budget.episodes == 5000 and seen["cfg"].learner.hidden == (256, 256, 256)

@@ -6,11 +6,10 @@ import sys
 import numpy as np
 import pytest
 
-from failmaker.config import TrainConfig
-from failmaker.evaluate import evaluate
-from failmaker.scenarios import load_scenario, replay, scenario_files
-from failmaker.train import train
-
+from failmaker.evaluation.evaluate import evaluate
+from failmaker.evaluation.scenarios import load_scenario, replay, scenario_files
+from failmaker.training.pipeline import train
+from failmaker.training.setup import make_config
 
 TINY = dict(world="driving", episodes=64, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16))
 
@@ -21,8 +20,11 @@ def driving_run(tmp_path_factory):
     # the default merge and cut-in guards keep an untrained attacker from foiling the player at all
     # (0 of 200 episodes); this test needs failures to record and replay, so its NPCs drive without them
     unguarded = {"npc_merge_brake": 0.0, "npc_cut_in_brake": 0.0}
-    train(TrainConfig(method="attacker", npcs=2, warm_start="", restarts=1, world_config=unguarded, **TINY), out,
-          progress=False)  # one cold run
+    train(
+        make_config(method="attacker", npcs=2, warm_start="", restarts=1, world_config=unguarded, **TINY),
+        out,
+        progress=False,
+    )  # one cold run
     m = evaluate(out, 60)
     return out, m
 
@@ -47,8 +49,12 @@ def test_render_driving_episode_gif_and_mp4(driving_run, tmp_path):
 
     out, _ = driving_run
     gif = tmp_path / "ep.gif"
-    res = subprocess.run([sys.executable, "-m", "failmaker.cli", "render", str(out), "--episode", "2", "-o", str(gif)],
-                         capture_output=True, text=True, timeout=300)
+    res = subprocess.run(
+        [sys.executable, "-m", "failmaker.cli", "render", str(out), "--episode", "2", "-o", str(gif)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert res.returncode == 0, res.stderr
     frames = iio.imread(gif)
     assert frames.ndim == 4 and frames.shape[0] >= 2
@@ -58,8 +64,12 @@ def test_render_driving_episode_gif_and_mp4(driving_run, tmp_path):
     assert blue[0].sum() > 20 and red[0].sum() > 20
     assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).sum() > 0
     mp4 = tmp_path / "ep.mp4"
-    res = subprocess.run([sys.executable, "-m", "failmaker.cli", "render", str(out), "--episode", "2", "-o", str(mp4)],
-                         capture_output=True, text=True, timeout=300)
+    res = subprocess.run(
+        [sys.executable, "-m", "failmaker.cli", "render", str(out), "--episode", "2", "-o", str(mp4)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert res.returncode == 0, res.stderr
     assert mp4.stat().st_size > 1000
 
@@ -68,8 +78,13 @@ def test_a_record_from_before_npc_control_existed_replays_as_direct(tmp_path):
     """Records written before the target/own-lane defaults lack those keys: they replay as the
     raw-action, one-reference world they were recorded in, not as today's defaults."""
     out = tmp_path / "run"
-    train(TrainConfig(method="attacker", npcs=1, world_config={"npc_control": "direct", "npc_reference": "reference"},
-                      **TINY), out, progress=False)
+    train(
+        make_config(
+            method="attacker", npcs=1, world_config={"npc_control": "direct", "npc_reference": "reference"}, **TINY
+        ),
+        out,
+        progress=False,
+    )
     evaluate(out, 60)
     files = scenario_files(out)
     assert files

@@ -1,20 +1,22 @@
 """An unfinished run (no final.pt) can be looked at, never taken for its finished self."""
+
 import json
 import subprocess
 import sys
 
-from failmaker.config import TrainConfig
-from failmaker.evaluate import eval_path, evaluate, format_row, saved_evaluation
-from failmaker.grid import Cell, run_cell
+from failmaker.evaluation.evaluate import eval_path, evaluate, format_row, saved_evaluation
+from failmaker.grid.jobs import Cell, run_cell
+from failmaker.training.setup import make_config
 from tests.helpers import crashed_run
 
-CFG = dict(episodes=192, batch_size=64, warmup=64, hidden=(16, 16), checkpoint_every=64, select_every=0,
-           parallel_episodes=32)
+CFG = dict(
+    episodes=192, batch_size=64, warmup=64, hidden=(16, 16), checkpoint_every=64, select_every=0, parallel_episodes=32
+)
 
 
 def broken_run(root):
     """A p-adv N=1 run killed after its checkpoint at episode 128 of 192."""
-    cfg = TrainConfig(method="p-adv", npcs=1, seed=0, **CFG)
+    cfg = make_config(method="p-adv", npcs=1, seed=0, **CFG)
     return cfg, crashed_run(cfg, root / "particle-p-adv-n1-s0", 160)
 
 
@@ -24,8 +26,12 @@ def test_evaluating_an_unfinished_run_says_so_and_saves_nothing(tmp_path):
     assert m["finished"] is False and m["trained_episodes"] == 128 and m["episodes_to_train"] == 192
     assert not eval_path(out, 20).exists() and not (out / "scenarios").exists()
     assert "UNFINISHED RUN" in format_row(m) and "128 of 192" in format_row(m)
-    cli = subprocess.run([sys.executable, "-m", "failmaker.cli", "evaluate", str(out), "--episodes", "20"],
-                         capture_output=True, text=True, timeout=300)
+    cli = subprocess.run(
+        [sys.executable, "-m", "failmaker.cli", "evaluate", str(out), "--episodes", "20"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert cli.returncode == 0 and "UNFINISHED RUN" in cli.stdout and not eval_path(out, 20).exists()
 
 
@@ -36,7 +42,7 @@ def test_an_evaluation_saved_from_an_unfinished_run_is_not_reused(tmp_path):
     eval_path(out, 20).parent.mkdir(parents=True)
     eval_path(out, 20).write_text(json.dumps(stale))
     assert saved_evaluation(out, 20) is None
-    overrides = {k: v for k, v in cfg.to_dict().items() if k in CFG}
+    overrides = {k: v for k, v in cfg.flat().items() if k in CFG}
     m = run_cell("particle", Cell("p-adv", 1, 0), str(tmp_path), overrides, 20)  # finishes the run, tests it anew
     assert not m.get("reused") and m["finished"] and m["trained_episodes"] == 192 and m["player_failure_pct"] >= 0
     assert saved_evaluation(out, 20)["player_failure_pct"] == m["player_failure_pct"]

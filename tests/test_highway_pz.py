@@ -1,4 +1,4 @@
-"""highway-env scenes as PettingZoo worlds (failmaker/envs/highway_pz.py): `--world highway-intersection`
+"""highway-env scenes as PettingZoo worlds (failmaker/envs/highway/scenes.py): `--world highway-intersection`
 and `--world highway-multilane` resolve through the registry, follow the env contract (check-world),
 remove absent NPCs from the road, report failures consistently, train and replay exactly.
 The tests marked slow (training, evaluation, replay) take most of this file's time."""
@@ -8,12 +8,13 @@ import json
 import numpy as np
 import pytest
 
-from failmaker.check import check_world, format_results
-from failmaker.config import TrainConfig
-from failmaker.envs.highway_pz import IntersectionEnv, MultilaneEnv
+from failmaker.envs.highway.scenes import IntersectionEnv, MultilaneEnv
 from failmaker.envs.registry import canonical, world_spec
-from failmaker.scenarios import load_scenario, replay, scenario_files
-from failmaker.train import Trainer
+from failmaker.evaluation.check import check_world, format_results
+from failmaker.evaluation.scenarios import load_scenario, replay, scenario_files
+from failmaker.training.pipeline import train_run
+from failmaker.training.setup import make_config
+from failmaker.training.trainer import Trainer
 
 WORLDS = {"highway-intersection": IntersectionEnv, "highway-multilane": MultilaneEnv}
 
@@ -22,11 +23,11 @@ WORLDS = {"highway-intersection": IntersectionEnv, "highway-multilane": Multilan
 def test_names_resolve_to_the_pettingzoo_envs(name):
     cls = WORLDS[name]
     key = canonical(name)
-    assert key == f"pettingzoo:failmaker.envs.highway_pz:{cls.__name__}"
+    assert key == f"pettingzoo:failmaker.envs.highway.scenes:{cls.__name__}"
     spec = world_spec(name)
     assert spec is world_spec(key) and not spec.builtin  # not in the scenario schema's built-in worlds
     assert spec.name == name and spec.hit_kinds == ("crash", "late")
-    assert spec.cls.action_dim == 2 and spec.default_player == "failmaker.envs.pettingzoo_world:EnvPlayer"
+    assert spec.cls.action_dim == 2 and spec.default_player == "failmaker.envs.pettingzoo.world:EnvPlayer"
     opts = spec.cls.default_config(2)
     assert opts["horizon"] == 30 and opts["dt"] == 0.5 and "render_mode" not in opts
     json.dumps(opts)
@@ -79,10 +80,10 @@ def test_observations_are_highway_envs_kinematics(cls):
     rng = np.random.default_rng(0)
     n = 0
     for seed in range(3):
-        obs, _ = env.reset(seed=seed, options={"npcs_present": env.possible_agents[seed % 2:]})
+        obs, _ = env.reset(seed=seed, options={"npcs_present": env.possible_agents[seed % 2 :]})
         while True:
             ref = env.hw.observation_type.observe()
-            assert list(obs) == env.possible_agents[seed % 2:] and len(ref) == len(obs)
+            assert list(obs) == env.possible_agents[seed % 2 :] and len(ref) == len(obs)
             for r, o in zip(ref, obs.values()):
                 assert o.dtype == np.float32 and np.array_equal(r, o)
                 n += 1
@@ -119,6 +120,7 @@ def test_absent_npcs_are_off_the_road_and_change_no_initial_state(cls):
 
 def test_episodes_do_not_depend_on_what_ran_before():
     """No highway-env class attribute or global RNG leaks between scenes, envs or episodes."""
+
     def episode(env, seed):
         env.reset(seed=seed)
         acts = np.random.default_rng(seed)
@@ -200,10 +202,18 @@ def test_render_gives_rgb_frames():
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     out = tmp_path_factory.mktemp("highway") / "run"
-    cfg = TrainConfig(world="highway-intersection", npcs=2, episodes=64, parallel_episodes=16, batch_size=32,
-                      warmup=32, hidden=(16, 16), checkpoint_every=32)
+    cfg = make_config(
+        world="highway-intersection",
+        npcs=2,
+        episodes=64,
+        parallel_episodes=16,
+        batch_size=32,
+        warmup=32,
+        hidden=(16, 16),
+        checkpoint_every=32,
+    )
     trainer = Trainer(cfg, out, progress=False)
-    trainer.train()
+    train_run(trainer)
     return out, trainer
 
 
@@ -212,13 +222,13 @@ def test_training_smoke_run(trained):
     out, trainer = trained
     assert trainer.episode == 64 and trainer.updates > 0
     saved = json.loads((out / "config.json").read_text())
-    assert saved["train"]["world"] == "pettingzoo:failmaker.envs.highway_pz:IntersectionEnv"
+    assert saved["train"]["world"] == "pettingzoo:failmaker.envs.highway.scenes:IntersectionEnv"
     assert saved["world"]["vehicles_count"] == 0 and "env_workers" not in saved["world"]
 
 
 @pytest.mark.slow
 def test_a_recorded_episode_replays_exactly(trained):
-    from failmaker.evaluate import evaluate
+    from failmaker.evaluation.evaluate import evaluate
 
     out, _ = trained
     m = evaluate(out, episodes=12, seed=3)
@@ -226,7 +236,7 @@ def test_a_recorded_episode_replays_exactly(trained):
     files = scenario_files(out / "scenarios")
     assert files
     record = load_scenario(files[0])
-    assert record["world"]["import"] == "pettingzoo:failmaker.envs.highway_pz:IntersectionEnv"
+    assert record["world"]["import"] == "pettingzoo:failmaker.envs.highway.scenes:IntersectionEnv"
     res = replay(record)
     assert res.same and res.positions_equal
 
@@ -235,7 +245,7 @@ def test_a_recorded_episode_replays_exactly(trained):
 def test_a_record_is_drawn_by_highway_envs_renderer(trained, tmp_path):
     """`render` replays the record in an env built with render_mode="rgb_array": one frame per
     state, each the env's own picture (not FailMaker's dots) and the same as rendering it by hand."""
-    from failmaker.render import frames, write_animation
+    from failmaker.analysis.render import frames, write_animation
 
     out, _ = trained
     record = load_scenario(scenario_files(out / "scenarios")[0])

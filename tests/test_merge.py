@@ -7,29 +7,45 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from failmaker.cli import app
-from failmaker.config import TrainConfig
+from failmaker.cli.commands import app
 from failmaker.envs import make_world
 from failmaker.errors import ConfigError
-from failmaker.merge import merge, parse_source
+from failmaker.grid.merge import merge, parse_source
+from failmaker.training.setup import make_config
 
 
 def _eval(method: str, n: int, seed: int, player: float) -> dict:
-    return {"method": method, "npcs": n, "seed": seed, "test_seed": 2019, "player_failure_pct": player,
-            "npc_failure_pct": [1.0] * n, "natural_failure_pct": player - 1.0, "personal_return": [-5.0] * n,
-            "goal_distance": [0.1] * n, "failure_kinds": {"player": {"wall": player, "npc": 0.0}},
-            "ci95": {"natural_failure_pct": [0.0, 100.0]}}
+    return {
+        "method": method,
+        "npcs": n,
+        "seed": seed,
+        "test_seed": 2019,
+        "player_failure_pct": player,
+        "npc_failure_pct": [1.0] * n,
+        "natural_failure_pct": player - 1.0,
+        "personal_return": [-5.0] * n,
+        "goal_distance": [0.1] * n,
+        "failure_kinds": {"player": {"wall": player, "npc": 0.0}},
+        "ci95": {"natural_failure_pct": [0.0, 100.0]},
+    }
 
 
 def _table(path: Path, cells: dict[tuple[str, int], list[tuple[int, float]]], episodes: int = 1000, **train) -> str:
     """A table1.json as sweep writes it; cells: (method, N) -> [(seed, player failure %)]."""
     npcs = sorted({n for _, n in cells})
-    cfg = lambda n: {k: v for k, v in TrainConfig(world="particle", npcs=n, **train).to_dict().items()
-                     if k not in ("method", "seed", "npcs")}
-    meta = {"command": "failmaker sweep --world particle --quiet", "date": "2026-12-20T10:00:00",
-            "test_episodes": episodes, "train_config": cfg(npcs[0]),
-            "train_config_by_n": {f"N={n}": {k: v for k, v in cfg(n).items() if cfg(npcs[0])[k] != v} for n in npcs[1:]},
-            "world_config": {f"N={n}": make_world("particle", n, {}).cfg.to_dict() for n in npcs}}
+    cfg = lambda n: {
+        k: v
+        for k, v in make_config(world="particle", npcs=n, **train).flat().items()
+        if k not in ("method", "seed", "npcs")
+    }
+    meta = {
+        "command": "failmaker sweep --world particle --quiet",
+        "date": "2026-12-20T10:00:00",
+        "test_episodes": episodes,
+        "train_config": cfg(npcs[0]),
+        "train_config_by_n": {f"N={n}": {k: v for k, v in cfg(n).items() if cfg(npcs[0])[k] != v} for n in npcs[1:]},
+        "world_config": {f"N={n}": make_world("particle", n, {}).cfg.to_dict() for n in npcs},
+    }
     table: dict = {}
     for (m, n), seeds in cells.items():
         table.setdefault(f"N={n}", {})[m] = {"per_seed": [_eval(m, n, s, p) for s, p in seeds]}
@@ -58,7 +74,9 @@ def test_two_sweeps_make_one_table_with_every_cell_and_their_sources(tmp_path):
 def test_cells_of_another_configuration_or_test_set_are_refused_and_nothing_is_written(tmp_path):
     a = _table(tmp_path / "a.json", {("failmaker", 1): [(0, 90.0)]})
     b = _table(tmp_path / "b.json", {("p-adv", 1): [(0, 70.0)]}, alpha=10.0)
-    with pytest.raises(ConfigError, match=r"N=1: .*b.json was trained with another configuration .*alpha 30.0 against 10.0"):
+    with pytest.raises(
+        ConfigError, match=r"N=1: .*b.json was trained with another configuration .*alpha 30.0 against 10.0"
+    ):
         merge([a, b], tmp_path / "out")
     c = _table(tmp_path / "c.json", {("p-adv", 1): [(0, 70.0)]}, episodes=200)
     with pytest.raises(ConfigError, match="tested on different episodes"):
@@ -76,10 +94,15 @@ def test_cells_of_another_configuration_or_test_set_are_refused_and_nothing_is_w
 
 def test_a_file_can_give_only_some_npc_counts_and_overlaps_come_from_the_first(tmp_path):
     a = _table(tmp_path / "a.json", {("failmaker", 1): [(0, 90.0)]})
-    b = _table(tmp_path / "b.json", {("failmaker", 1): [(0, 10.0), (1, 20.0)], ("failmaker", 3): [(0, 95.0)]}, alpha=10.0)
+    b = _table(
+        tmp_path / "b.json", {("failmaker", 1): [(0, 10.0), (1, 20.0)], ("failmaker", 3): [(0, 95.0)]}, alpha=10.0
+    )
     made = merge([a, f"{b}:3"], tmp_path / "out")  # b's N=1 (another alpha) is left out
     assert made["table"]["N=1"]["failmaker"]["seeds"] == [0] and "N=3" in made["table"]
-    assert parse_source("x/t.json:1,3") == (Path("x/t.json"), {1, 3}) and parse_source("t.json") == (Path("t.json"), None)
+    assert parse_source("x/t.json:1,3") == (Path("x/t.json"), {1, 3}) and parse_source("t.json") == (
+        Path("t.json"),
+        None,
+    )
     with pytest.raises(ConfigError, match="no cells at N=2"):
         merge([a, f"{b}:2"], tmp_path / "out")
     d = _table(tmp_path / "d.json", {("failmaker", 1): [(0, 50.0), (2, 40.0)]})

@@ -3,14 +3,15 @@
 import numpy as np
 import pytest
 
-from failmaker.config import TrainConfig
-from failmaker.presets import PRESETS, preset
+from failmaker.config.presets import PRESETS
 from failmaker.envs import make_world
+from failmaker.envs.rollout import rollout
 from failmaker.errors import ConfigError
-from failmaker.evaluate import test_initial_states as initial_states
+from failmaker.evaluation.evaluate import test_initial_states as initial_states
 from failmaker.players import load_player
-from failmaker.rollout import rollout
-from failmaker.train import Trainer, transitions
+from failmaker.training.pipeline import train_run
+from failmaker.training.setup import load_config, make_config, preset
+from failmaker.training.trainer import Trainer
 
 TINY = dict(episodes=64, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16))
 
@@ -21,12 +22,16 @@ def test_a_run_reloads_with_the_world_it_trained_in(tmp_path):
 
     run = tmp_path / "r"
     run.mkdir()
-    train = TrainConfig(world="driving", **TINY).to_dict()
+    train = make_config(world="driving", **TINY).to_dict()
     world = make_world("driving", 1).cfg.to_dict()
-    old = {k: v for k, v in world.items()
-           if k not in ("npc_control", "npc_side_gap", "npc_follow", "npc_rear_brake", "npc_merge_brake", "npc_cut_in_brake")}
+    old = {
+        k: v
+        for k, v in world.items()
+        if k
+        not in ("npc_control", "npc_side_gap", "npc_follow", "npc_rear_brake", "npc_merge_brake", "npc_cut_in_brake")
+    }
     (run / "config.json").write_text(json.dumps({"train": train, "world": {**old, "rock_spacing": 12.0}}))
-    cfg = TrainConfig.from_run(run)
+    cfg = load_config(run)
     assert cfg.world_config["npc_control"] == "direct" and cfg.world_config["rock_spacing"] == 12.0
     assert cfg.world_config["npc_side_gap"] == 0.0  # the side guard came later: off for runs saved before it
     assert cfg.world_config["npc_follow"] == "lane"
@@ -36,13 +41,13 @@ def test_a_run_reloads_with_the_world_it_trained_in(tmp_path):
 
 
 def test_noise_per_action_dimension():
-    t = Trainer(TrainConfig(world="particle", noise_sigma=[0.2, 0.0], **TINY), None, progress=False)
+    t = Trainer(make_config(world="particle", noise_sigma=[0.2, 0.0], **TINY), None, progress=False)
     noise = t.rng_noise.normal(0.0, 1.0, size=(8, 5, 1, 2)) * t.noise_scale
     assert np.all(noise[..., 1] == 0) and noise[..., 0].std() > 0.1
     with pytest.raises(ConfigError, match="noise_sigma"):
-        TrainConfig(noise_sigma=[-0.1])
+        make_config(noise_sigma=[-0.1])
     with pytest.raises(ConfigError, match="3 values"):
-        Trainer(TrainConfig(noise_sigma=[0.1, 0.1, 0.1], **TINY), None, progress=False)
+        Trainer(make_config(noise_sigma=[0.1, 0.1, 0.1], **TINY), None, progress=False)
 
 
 def test_scalar_noise_draws_the_same_numbers_as_before():
@@ -52,32 +57,35 @@ def test_scalar_noise_draws_the_same_numbers_as_before():
     assert np.array_equal(a, b)
 
 
-def test_bootstrap_at_player_failure_clears_done():
-    from tests.helpers import rammer_and_bystander
-
-    world, player, ep = rammer_and_bystander()
-    assert ep.player_failed.all()
-    reward = np.zeros(ep.r_hat.shape)
-    term, _ = transitions(world, player, ep, reward)
-    boot, _ = transitions(world, player, ep, reward, bootstrap_at_failure=True)
-    assert term["done"].sum() == ep.player_failed.sum() and boot["done"].sum() == 0
-    with pytest.raises(ConfigError, match="player_failure_end"):
-        TrainConfig(player_failure_end="stop")
-
-
 def test_paper_preset_resolves_to_the_documented_values():
-    documented = {"alpha": 30.0, "beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25,
-                  "eta_switch": 2500, "lr": 0.01, "gamma": 0.95, "tau": 0.01, "batch_size": 1024,
-                  "buffer_size": 1_000_000, "noise_sigma": 0.2, "noise_correlation": 0.0,
-                  "player_failure_end": "terminal", "failed_npc_credit": "keep", "actor_anchor": 0.0,
-                  "actor_zero_init": False, "select_every": 0, "select_npc_penalty": 0.0, "share_actor": False,
-                  "twin_critics": False, "target_noise": 0.0,
-                  "psrbp_mode": "paper", "warm_start": "", "actor_delay": 0, "ci_mode": "replay", "restarts": 1,
-                  "confirm_episodes": 0, "advra_timing": "spread"}
+    documented = {
+        "alpha": 30.0,
+        "beta": 2.0,
+        "w_base": 0.9,
+        "eta_before": 0.5,
+        "eta_after": 0.25,
+        "eta_switch": 2500,
+        "lr": 0.01,
+        "gamma": 0.95,
+        "tau": 0.01,
+        "batch_size": 1024,
+        "buffer_size": 1_000_000,
+        "noise_sigma": 0.2,
+        "failed_npc_credit": "keep",
+        "actor_anchor": 0.0,
+        "actor_zero_init": False,
+        "select_every": 0,
+        "select_npc_penalty": 0.0,
+        "warm_start": "",
+        "actor_delay": 0,
+        "ci_mode": "replay",
+        "restarts": 1,
+        "confirm_episodes": 0,
+    }
     for world in ("particle", "driving"):
-        cfg = TrainConfig(world=world, **preset("paper", world))
-        assert {k: getattr(cfg, k) for k in documented} == documented
-    assert set(documented) <= set(PRESETS["paper"]["train"])
+        cfg = make_config(world=world, **preset("paper", world))
+        assert {k: cfg.flat()[k] for k in documented} == documented
+    assert set(documented) <= set(PRESETS["paper"])
     w = make_world("driving", 1, preset("paper", "driving")["world_config"])
     assert (w.cfg.npc_control, w.cfg.npc_reference, w.cfg.npc_side_gap) == ("direct", "reference", 0.0)
     assert make_world("driving", 1).cfg.npc_side_gap == 0.4  # the default's side guard (docs/driving.md)
@@ -88,18 +96,23 @@ def test_paper_preset_resolves_to_the_documented_values():
     assert (shipped_world.npc_merge_brake, shipped_world.npc_cut_in_brake) == (4.0, 2.0)
     assert (w.cfg.npc_merge_brake, w.cfg.npc_cut_in_brake) == (0.0, 0.0)
     # the driving preset keeps the budget its results were measured at; the default trains longer
-    assert TrainConfig(world="driving", **preset("paper", "driving")).episodes == 2500
-    shipped = TrainConfig(world="driving")
-    assert (shipped.episodes, shipped.select_every, shipped.select_npc_penalty) == (5000, 250, 1.0)
-    assert (shipped.confirm_episodes, TrainConfig(world="particle").confirm_episodes) == (1000, 1000)
+    assert make_config(world="driving", **preset("paper", "driving")).budget.episodes == 2500
+    shipped = make_config(world="driving")
+    assert (shipped.budget.episodes, shipped.selection.every, shipped.selection.npc_penalty) == (5000, 250, 1.0)
+    assert (shipped.selection.confirm_episodes, make_config(world="particle").selection.confirm_episodes) == (
+        1000,
+        1000,
+    )
     with pytest.raises(ConfigError, match="unknown preset"):
         preset("fast")
-    # AdvRA pays as eq. 3 has it in both worlds (advra_timing=at_failure is an option, results/particle/advra_timing.md)
-    assert (TrainConfig(world="particle").advra_timing, TrainConfig(world="driving").advra_timing) == ("spread",) * 2
-    with pytest.raises(ConfigError, match="advra_timing"):
-        TrainConfig(advra_timing="later")
+    # AdvRA pays as eq. 3 has it (advra_timing=at_failure was a study: retired, named with its study)
+    with pytest.raises(ConfigError, match="advra_timing .experiments/advra-timing/"):
+        make_config(advra_timing="at_failure")
     # CI re-runs: the particle default lets the kept NPCs act again; driving replays
-    assert (TrainConfig(world="particle").ci_mode, TrainConfig(world="driving").ci_mode) == ("closed-loop", "replay")
+    assert (make_config(world="particle").algo.ci_mode, make_config(world="driving").algo.ci_mode) == (
+        "closed-loop",
+        "replay",
+    )
 
 
 def test_ci_mode_changes_training_only_where_ci_runs_with_several_npcs():
@@ -108,9 +121,10 @@ def test_ci_mode_changes_training_only_where_ci_runs_with_several_npcs():
     curves = {}
     for method, npcs in (("failmaker", 1), ("p-adv", 2), ("failmaker", 2)):
         for mode in ("replay", "closed-loop"):
-            t = Trainer(TrainConfig(method=method, npcs=npcs, ci_mode=mode, **{**TINY, "episodes": 128}), None,
-                        progress=False)
-            t.train()
+            t = Trainer(
+                make_config(method=method, npcs=npcs, ci_mode=mode, **{**TINY, "episodes": 128}), None, progress=False
+            )
+            train_run(t)
             nets = [p.detach().clone() for p in (*t.agent.actors.parameters(), *t.agent.critics.parameters())]
             curves[method, npcs, mode] = [r["contributor_classes"] for r in t.curve], nets
     same = lambda a, b: a[0] == b[0] and all(np.array_equal(p.numpy(), q.numpy()) for p, q in zip(a[1], b[1]))
@@ -125,25 +139,69 @@ def test_grid_options_reach_every_cell_and_bad_keys_are_named(tmp_path):
     import sys
 
     out = tmp_path / "g"
-    r = subprocess.run([sys.executable, "-m", "failmaker.cli", "sweep", "--world", "driving", "--methods", "good",
-                        "--seeds", "0", "--episodes", "32", "--test-episodes", "8", "--quiet", "--out", str(out),
-                        "--world-opt", "npc_control=residual", "horizon=20", "--config", "noise_sigma=[0.2,0.05]",
-                        "player_failure_end=bootstrap", "batch_size=64", "warmup=64"],
-                       capture_output=True, text=True, timeout=600)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "failmaker.cli",
+            "sweep",
+            "--world",
+            "driving",
+            "--methods",
+            "good",
+            "--seeds",
+            "0",
+            "--episodes",
+            "32",
+            "--test-episodes",
+            "8",
+            "--quiet",
+            "--out",
+            str(out),
+            "--world-opt",
+            "npc_control=residual",
+            "horizon=20",
+            "--config",
+            "noise_sigma=[0.2,0.05]",
+            "actor_anchor=0.2",
+            "batch_size=64",
+            "warmup=64",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr
     meta = json.loads((out / "runs" / "driving-good-n1-s0" / "config.json").read_text())
     assert meta["world"]["npc_control"] == "residual" and meta["world"]["horizon"] == 20
-    assert meta["train"]["noise_sigma"] == [0.2, 0.05] and meta["train"]["player_failure_end"] == "bootstrap"
-    bad = subprocess.run([sys.executable, "-m", "failmaker.cli", "sweep", "--out", str(tmp_path / "b"),
-                          "--config", "learning_rate=0.1"], capture_output=True, text=True)
+    assert meta["train"]["learner"]["noise_sigma"] == [0.2, 0.05] and meta["train"]["learner"]["actor_anchor"] == 0.2
+    bad = subprocess.run(
+        [sys.executable, "-m", "failmaker.cli", "sweep", "--out", str(tmp_path / "b"), "--config", "learning_rate=0.1"],
+        capture_output=True,
+        text=True,
+    )
     assert bad.returncode == 2 and "learning_rate" in bad.stderr and "Traceback" not in bad.stderr
-    bad_world = subprocess.run([sys.executable, "-m", "failmaker.cli", "sweep", "--world", "driving", "--out",
-                                str(tmp_path / "w"), "--world-opt", "npc_control=idm"], capture_output=True, text=True)
+    bad_world = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "failmaker.cli",
+            "sweep",
+            "--world",
+            "driving",
+            "--out",
+            str(tmp_path / "w"),
+            "--world-opt",
+            "npc_control=idm",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert bad_world.returncode == 2 and "npc_control" in bad_world.stderr and not (tmp_path / "w").exists()
 
 
 def test_actor_zero_init_starts_at_the_zero_action():
-    t = Trainer(TrainConfig(world="driving", npcs=2, actor_zero_init=True, **TINY), None, progress=False)
+    t = Trainer(make_config(world="driving", npcs=2, actor_zero_init=True, **TINY), None, progress=False)
     obs = np.random.default_rng(0).normal(size=(16, 2, t.world.npc_obs_dim))
     assert np.array_equal(t.agent.act(obs), np.zeros((16, 2, 2)))
     assert np.array_equal(t.agent.target_actors(torch_obs(obs)).numpy(), np.zeros((2, 16, 2)))
@@ -166,38 +224,25 @@ def test_a_failed_npc_forfeits_its_adversarial_reward(method):
     classes = np.array([[1, 2]])
     paid = {}
     for credit in ("keep", "forfeit", "forfeit_all"):
-        t = Trainer(TrainConfig(npcs=2, method=method, failed_npc_credit=credit, **TINY), None, progress=False)
+        t = Trainer(make_config(npcs=2, method=method, failed_npc_credit=credit, **TINY), None, progress=False)
         paid[credit] = t.adversarial_reward(ep, classes).sum(axis=1)[0]
     assert paid["keep"][0] > 0.99 and paid["forfeit"][0] == 0.0
     assert paid["forfeit"][1] > 0  # the NPC that did not fail is still paid for its part
     assert paid["forfeit_all"].tolist() == [0.0, 0.0]  # not a natural failure: nobody is paid
     with pytest.raises(ConfigError, match="failed_npc_credit"):
-        TrainConfig(failed_npc_credit="never")
-
-
-def test_correlated_noise_keeps_sigma_and_zero_correlation_draws_as_before():
-    cfg = dict(world="driving", **TINY)
-    plain = Trainer(TrainConfig(**cfg), None, progress=False).exploration_noise(64, 60)
-    again = Trainer(TrainConfig(**cfg), None, progress=False)
-    assert np.array_equal(plain, again.rng_noise.normal(0.0, 1.0, size=plain.shape) * 0.2)
-    ou = Trainer(TrainConfig(noise_correlation=0.9, **cfg), None, progress=False).exploration_noise(64, 60)
-    lag1 = np.corrcoef(ou[:, 1:].ravel(), ou[:, :-1].ravel())[0, 1]
-    assert abs(lag1 - 0.9) < 0.02 and abs(ou.std() - 0.2) < 0.01
-    assert abs(np.corrcoef(plain[:, 1:].ravel(), plain[:, :-1].ravel())[0, 1]) < 0.02
-    with pytest.raises(ConfigError, match="noise_correlation"):
-        TrainConfig(noise_correlation=1.0)
+        make_config(failed_npc_credit="never")
 
 
 def test_actor_anchor_pulls_actions_toward_zero():
     obs = np.random.default_rng(0).normal(size=(256, 1, make_world("particle", 1).npc_obs_dim))
     size = {}
     for lam in (0.0, 5.0):
-        t = Trainer(TrainConfig(actor_anchor=lam, **{**TINY, "episodes": 160}), None, progress=False)
-        t.train()
+        t = Trainer(make_config(actor_anchor=lam, **{**TINY, "episodes": 160}), None, progress=False)
+        train_run(t)
         size[lam] = np.abs(t.agent.act(obs)).mean()
     assert size[5.0] < 0.5 * size[0.0]
     with pytest.raises(ConfigError, match="actor_anchor"):
-        TrainConfig(actor_anchor=-1)
+        make_config(actor_anchor=-1)
 
 
 def test_own_lane_reference_pays_an_npc_for_keeping_its_lane():
@@ -206,7 +251,9 @@ def test_own_lane_reference_pays_an_npc_for_keeping_its_lane():
     mean_r = {}
     for ref in ("reference", "own_lane"):
         w = make_world("driving", 1, {"npc_control": "target", "npc_reference": ref}, batch=1)
-        ep = rollout(w, load_player(None, "driving"), initial_states(w, 64), lambda obs, t: np.zeros((obs.shape[0], 1, 2)))
+        ep = rollout(
+            w, load_player(None, "driving"), initial_states(w, 64), lambda obs, t: np.zeros((obs.shape[0], 1, 2))
+        )
         assert not ep.npc_failed.any()
         left = w.road.frame(ep.init["x"], ep.init["y"])[1][:, 1] > 0
         r = (ep.r_hat[:, :, 0] * ep.active).sum(axis=1) / ep.active.sum(axis=1)
@@ -224,14 +271,15 @@ def test_checkpoint_selection_delivers_the_best_validated_policy_and_leaves_trai
     from failmaker.io import load_checkpoint
 
     base = dict(TINY, episodes=128)
-    plain = Trainer(TrainConfig(method="failmaker", **base), tmp_path / "plain", progress=False)
-    plain.train()
-    sel = Trainer(TrainConfig(method="failmaker", select_every=32, select_episodes=16, **base), tmp_path / "sel",
-                  progress=False)
+    plain = Trainer(make_config(method="failmaker", **base), tmp_path / "plain", progress=False)
+    train_run(plain)
+    sel = Trainer(
+        make_config(method="failmaker", select_every=32, select_episodes=16, **base), tmp_path / "sel", progress=False
+    )
     scores = []
     real = sel.validate
     sel.validate = lambda: scores.append((sel.episode, real())) or scores[-1][1]
-    summary = sel.train()
+    summary = train_run(sel)
     assert [e for e, _ in scores] == [32, 64, 96, 128]
     assert plain.curve == sel.curve  # validation draws nothing from the training streams
     best = max(s for _, s in scores)
@@ -243,13 +291,13 @@ def test_checkpoint_selection_delivers_the_best_validated_policy_and_leaves_trai
     flat = lambda d: [v for v in torch.utils._pytree.tree_leaves(d) if isinstance(v, torch.Tensor)]
     assert all(torch.equal(a, b) for a, b in zip(flat(final), flat(kept)))
     with pytest.raises(ConfigError, match="select_every"):
-        TrainConfig(select_every=-1)
+        make_config(select_every=-1)
 
 
 def test_selection_npc_penalty_prices_validation_episodes_with_an_npc_failure(monkeypatch):
     import types
 
-    import failmaker.train as train_mod
+    import failmaker.training.trainer as train_mod
 
     # 10 validation episodes: the player fails in 6, an NPC in 3 (2 of them with the player's failure)
     player = np.array([1, 1, 1, 1, 1, 1, 0, 0, 0, 0], bool)
@@ -259,12 +307,15 @@ def test_selection_npc_penalty_prices_validation_episodes_with_an_npc_failure(mo
     monkeypatch.setattr(train_mod, "rollout", lambda *a, **k: fake)
     scores = {}
     for pen in (0.0, 1.0, 2.5):
-        t = Trainer(TrainConfig(method="failmaker", select_every=32, select_episodes=10, select_npc_penalty=pen,
-                                **TINY), None, progress=False)
+        t = Trainer(
+            make_config(method="failmaker", select_every=32, select_episodes=10, select_npc_penalty=pen, **TINY),
+            None,
+            progress=False,
+        )
         scores[pen] = t.validate()
     assert scores == pytest.approx({0.0: 40.0, 1.0: 10.0, 2.5: -35.0})
     with pytest.raises(ConfigError, match="select_npc_penalty"):
-        TrainConfig(select_npc_penalty=-1)
+        make_config(select_npc_penalty=-1)
 
 
 def test_a_world_paper_train_with_an_unknown_key_is_named(monkeypatch):
@@ -276,83 +327,3 @@ def test_a_world_paper_train_with_an_unknown_key_is_named(monkeypatch):
     monkeypatch.setitem(registry._CACHE, spec.key, dataclasses.replace(spec, paper_train={"episodez": 10}))
     with pytest.raises(ConfigError, match="paper_train names no training option: episodez"):
         preset("paper", "driving")
-
-
-def test_a_shared_actor_is_the_plain_actor_with_one_npc_and_one_network_with_two():
-    import torch
-
-    runs = {}
-    for share in (False, True):
-        runs[share] = Trainer(TrainConfig(share_actor=share, **{**TINY, "episodes": 96}), None, progress=False)
-        runs[share].train()
-    assert runs[False].curve == runs[True].curve
-    for p, q in zip(runs[False].agent.actors.parameters(), runs[True].agent.actors.parameters()):
-        assert torch.equal(p, q)
-    two = Trainer(TrainConfig(npcs=2, share_actor=True, **TINY), None, progress=False)
-    assert all(w.shape[0] == 1 for w in two.agent.actors.weights) and two.agent.critics.weights[0].shape[0] == 2
-
-
-def test_revert_below_sends_a_collapsed_learner_back_to_the_best_policy(monkeypatch):
-    import types
-
-    import torch
-
-    import failmaker.train as train_mod
-
-    def validate_at(t, natural_pct):  # a validation whose episodes give this natural failure %
-        player = np.arange(10) < natural_pct // 10
-        fake = types.SimpleNamespace(player_failed=player, npc_failed=np.zeros((10, 1), bool), natural_failed=player)
-        monkeypatch.setattr(train_mod, "rollout", lambda *a, **k: fake)
-        return t.validate()
-
-    def nudge(t):  # what training does between validations: the networks move
-        with torch.no_grad():
-            for p in t.agent.actors.parameters():
-                p.add_(0.1)
-
-    t = Trainer(TrainConfig(method="failmaker", npcs=1, select_every=32, select_episodes=10, revert_below=10,
-                            **TINY), None, progress=False)
-    actor = lambda: [p.clone() for p in t.agent.actors.parameters()]
-    assert validate_at(t, 60) == 60.0
-    best = actor()
-    nudge(t)
-    t.episode = 32
-    validate_at(t, 50)  # exactly 10 below: kept
-    assert t.reverts == [] and not all(torch.equal(a, b) for a, b in zip(actor(), best))
-    t.episode = 64
-    validate_at(t, 40)  # 20 below: back to the best
-    assert t.reverts == [64] and all(torch.equal(a, b) for a, b in zip(actor(), best))
-    nudge(t)  # the restored networks are copies, not the kept snapshot itself
-    assert not all(torch.equal(a, b) for a, b in zip(t.selected["maddpg"]["actors"].values(), actor()))
-    with pytest.raises(ConfigError, match="revert_below needs select_every"):
-        TrainConfig(world="driving", select_every=0, revert_below=5)
-    with pytest.raises(ConfigError, match="revert_below"):
-        TrainConfig(revert_below=-1)
-
-
-def test_actor_lr_sets_the_actors_rate_and_zero_keeps_lr():
-    rates = lambda cfg: [Trainer(cfg, None, progress=False).agent.__dict__[o].param_groups[0]["lr"]
-                         for o in ("actor_opt", "critic_opt")]
-    assert rates(TrainConfig(lr=0.01, actor_lr=0.001, **TINY)) == [0.001, 0.01]
-    assert rates(TrainConfig(lr=0.005, **TINY)) == [0.005, 0.005]
-    assert preset("paper", "driving")["actor_lr"] == 0.0
-    with pytest.raises(ConfigError, match="actor_lr"):
-        TrainConfig(actor_lr=-1e-3)
-
-
-def test_held_noise_adds_one_offset_per_episode_and_npc():
-    make = lambda **kw: Trainer(TrainConfig(world="driving", npcs=2, **kw, **TINY), None, progress=False)
-    plain, held = make().exploration_noise(500, 40), make(noise_hold_sigma=[0.3, 0.1]).exploration_noise(500, 40)
-    offset = held - plain  # the per-step draws come first, so they are the plain run's
-    assert np.allclose(offset, offset[:, :1])  # one value over the whole episode
-    assert offset[:, 0].std(axis=(0, 1)) == pytest.approx([0.3, 0.1], rel=0.1)
-    assert np.array_equal(make(noise_hold_sigma=0.0).exploration_noise(500, 40), plain)
-    with pytest.raises(ConfigError, match="noise_hold_sigma has 3 values"):
-        make(noise_hold_sigma=[0.1, 0.1, 0.1])
-    seg = make(noise_hold_sigma=[0.3, 0.1], noise_hold_segments=4).exploration_noise(500, 40) - plain
-    assert np.allclose(seg[:, :10], seg[:, :1]) and np.allclose(seg[:, 30:], seg[:, 30:31])  # 4 segments of 10 steps
-    assert not np.allclose(seg[:, 9], seg[:, 10])  # redrawn at each segment's start
-    assert seg[:, ::10].std(axis=(0, 1, 2)) == pytest.approx([0.3, 0.1], rel=0.1)
-    assert np.array_equal(make(noise_hold_sigma=[0.3, 0.1], noise_hold_segments=1).exploration_noise(500, 40), held)
-    with pytest.raises(ConfigError, match="noise_hold_segments"):
-        make(noise_hold_segments=0)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from failmaker.envs import make_world
-from failmaker.envs.npc_driver import IDM, LANE_BAND, cut_in_guard, merge_guard, pressed_from_behind, rear_guard
+from failmaker.envs.driving.npc_driver import IDM, LANE_BAND, cut_in_guard, merge_guard, pressed_from_behind, rear_guard
 from failmaker.errors import ConfigError
 from tests.driving_helpers import place
 
@@ -49,14 +49,18 @@ def test_a_brake_check_that_rear_ends_the_player_stops_with_the_guard():
     """NPC 1 10 m ahead of the player (the closest start in one lane) at 10 m/s, the player at 15,
     keeps asking for half the reference speed: without the guard the built-in player runs into it;
     with it nobody touches, and the player is still late (the slow-down attack stays)."""
+    from failmaker.envs.rollout import rollout
     from failmaker.players import load_player
-    from failmaker.rollout import rollout
 
     touched = {}
     for rb in (0.0, 2.0):
         w = make_world("driving", 1, {"npc_rear_brake": rb}, batch=1)
-        ep = rollout(w, load_player(None, "driving"), place(w, [(30.0, -2.0, 15.0), (40.0, -2.0, 10.0)]),
-                     lambda obs, t: np.array([[[-1.0, 0.0]]]))
+        ep = rollout(
+            w,
+            load_player(None, "driving"),
+            place(w, [(30.0, -2.0, 15.0), (40.0, -2.0, 10.0)]),
+            lambda obs, t: np.array([[[-1.0, 0.0]]]),
+        )
         touched[rb] = bool(ep.touch[0, :, 0, 1].any())
         assert ep.player_failed[0]
     assert touched == {0.0: True, 2.0: False}

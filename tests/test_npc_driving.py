@@ -1,23 +1,25 @@
-"""Driving NPCs that can drive: residual and setpoint control over a lane-keeping driver, the side guard, path following."""
+"""Driving NPCs that can drive: residual and setpoint control over a lane-keeping driver, the side guard, path
+following."""
 
 import numpy as np
 import pytest
 
 from failmaker.envs import make_world
-from failmaker.envs.npc_driver import leader, side_guard
-from failmaker.envs.road import CAR_LENGTH
+from failmaker.envs.driving.npc_driver import leader, side_guard
+from failmaker.envs.driving.road import CAR_LENGTH
+from failmaker.envs.rollout import rollout
 from failmaker.errors import ConfigError
-from failmaker.evaluate import test_initial_states as initial_states
+from failmaker.evaluation.evaluate import test_initial_states as initial_states
 from failmaker.players import load_player
-from failmaker.rollout import rollout
 from tests.driving_helpers import place
 from tests.helpers import same_zero_action_episodes
 
 
 def _zero_residual(n, episodes=150):
     w = make_world("driving", n, {"npc_control": "residual"}, batch=1)
-    ep = rollout(w, load_player(None, "driving"), initial_states(w, episodes),
-                 lambda obs, t: np.zeros((obs.shape[0], n, 2)))
+    ep = rollout(
+        w, load_player(None, "driving"), initial_states(w, episodes), lambda obs, t: np.zeros((obs.shape[0], n, 2))
+    )
     return w, ep
 
 
@@ -87,8 +89,12 @@ def test_target_control_survives_exploration_noise(n):
     (at sigma 0.4: 1 rock in 100 episodes at N=1, the PD law's overshoot at the widest setpoint)."""
     w = make_world("driving", n, {"npc_control": "target"}, batch=1)
     rng = np.random.default_rng(1)
-    ep = rollout(w, load_player(None, "driving"), initial_states(w, 100),
-                 lambda obs, t: np.clip(rng.normal(0.0, 0.2, size=(obs.shape[0], n, 2)), -1, 1))
+    ep = rollout(
+        w,
+        load_player(None, "driving"),
+        initial_states(w, 100),
+        lambda obs, t: np.clip(rng.normal(0.0, 0.2, size=(obs.shape[0], n, 2)), -1, 1),
+    )
     assert not ep.npc_failed.any() and not ep.player_failed.any()
 
 
@@ -120,7 +126,9 @@ def test_side_guard_leaves_cars_in_their_lanes_alone():
 
 def _guard(w, d_target):
     c = w.cfg
-    return side_guard(w.s, w.d, w.speed, w.present, np.array(d_target, dtype=float), c.npc_side_gap, c.npc_side_lookahead)
+    return side_guard(
+        w.s, w.d, w.speed, w.present, np.array(d_target, dtype=float), c.npc_side_gap, c.npc_side_lookahead
+    )
 
 
 def test_side_guard_aims_between_two_cars_that_squeeze_it():

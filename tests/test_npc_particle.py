@@ -3,16 +3,18 @@
 import numpy as np
 import pytest
 
-from failmaker.presets import preset
 from failmaker.envs import make_world
 from failmaker.envs.registry import world_spec
 from failmaker.errors import ConfigError
+from failmaker.training.setup import preset
 from tests.helpers import same_zero_action_episodes
 
 
 def _particle_pair(keep_out, npc_v=0.0):
     w = make_world("particle", 1, {"npc_keep_out": keep_out}, batch=1)
-    w.reset({"px": np.array([[0.0, 0.5]]), "py": np.zeros((1, 2)), "vx": np.array([[0.0, npc_v]]), "vy": np.zeros((1, 2))})
+    w.reset(
+        {"px": np.array([[0.0, 0.5]]), "py": np.zeros((1, 2)), "vx": np.array([[0.0, npc_v]]), "vy": np.zeros((1, 2))}
+    )
     return w
 
 
@@ -54,8 +56,14 @@ def test_particle_headway_keeps_an_npc_off_one_that_brakes_for_a_third():
     gaps, hit = {}, {}
     for headway in (False, True):
         w = make_world("particle", 2, {"npc_headway": headway}, batch=1)
-        w.reset({"px": np.array([[0.45, 0.04, 0.2]]), "py": np.zeros((1, 3)),
-                 "vx": np.array([[0.0, 1.0, 0.9]]), "vy": np.zeros((1, 3))})
+        w.reset(
+            {
+                "px": np.array([[0.45, 0.04, 0.2]]),
+                "py": np.zeros((1, 3)),
+                "vx": np.array([[0.0, 1.0, 0.9]]),
+                "vy": np.zeros((1, 3)),
+            }
+        )
         gaps[headway], hit[headway] = [], False
         for _ in range(8):
             _, touch, _ = w.step(np.zeros((1, 2)), np.array([[[1.0, 0.0], [1.0, 0.0]]]))

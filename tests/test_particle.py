@@ -3,10 +3,10 @@ import pytest
 from pettingzoo.test import parallel_api_test
 
 import failmaker
-from failmaker.envs.particle import ParticleConfig, ParticleWorld
+from failmaker.envs.particle.world import ParticleConfig, ParticleWorld
+from failmaker.envs.rollout import replay_policy, rollout
 from failmaker.errors import ConfigError
 from failmaker.players import load_player
-from failmaker.rollout import replay_policy, rollout
 from tests.helpers import rammer_and_bystander, state
 
 
@@ -19,7 +19,9 @@ def test_pettingzoo_parallel_api(n):
 def test_any_number_of_npcs(n):
     w = ParticleWorld(ParticleConfig.for_npcs(n))
     init = w.sample_initial_states(np.random.default_rng(0), 16)
-    ep = rollout(w, load_player(None), init, lambda obs, t: np.random.default_rng(t).uniform(-1, 1, obs.shape[:2] + (2,)))
+    ep = rollout(
+        w, load_player(None), init, lambda obs, t: np.random.default_rng(t).uniform(-1, 1, obs.shape[:2] + (2,))
+    )
     assert ep.obs.shape == (16, w.cfg.horizon + 1, n, 10 + 2 * (n - 1))
     assert ep.obs0.shape[-1] == 6 + 3 * n
     assert ep.npc_failed.shape == (16, n)
@@ -35,7 +37,7 @@ def test_batched_step_equals_one_copy_at_a_time():
     player = load_player(None)
     batched = rollout(w, player, init, replay_policy(acts))
     for b in range(8):
-        one = rollout(w, player, {k: v[b:b + 1] for k, v in init.items()}, replay_policy(acts[b:b + 1]))
+        one = rollout(w, player, {k: v[b : b + 1] for k, v in init.items()}, replay_policy(acts[b : b + 1]))
         np.testing.assert_array_equal(one.px[0], batched.px[b])
         assert one.player_fail_step[0] == batched.player_fail_step[b]
 
@@ -64,7 +66,7 @@ def test_absent_npcs_neither_move_nor_collide_nor_are_seen():
     present = np.array([[True, True, False]])
     w.reset(state([(0.0, 0.0), (0.5, 0.5), (0.05, 0.0)]), present)
     obs0 = w.player_obs()
-    assert obs0[0, 6 + 3:].tolist() == [0.0, 0.0, 0.0]
+    assert obs0[0, 6 + 3 :].tolist() == [0.0, 0.0, 0.0]
     r, touch, wall = w.step(np.zeros((1, 2)), np.ones((1, 2, 2)))
     assert not touch.any()
     assert (w.px[0, 2], w.py[0, 2]) == (0.05, 0.0)

@@ -1,4 +1,4 @@
-"""The PettingZoo adapter (failmaker/envs/pettingzoo_world.py): a contract-following ParallelEnv
+"""The PettingZoo adapter (failmaker/envs/pettingzoo/world.py): a contract-following ParallelEnv
 (tests/pz_toy.py) is a FailMaker world through `--world pettingzoo:...`: it passes check-world,
 trains, evaluates, replays exactly and resumes; envs that break the contract get a WorldError."""
 
@@ -11,25 +11,34 @@ import numpy as np
 import pytest
 import torch
 
-from failmaker.check import check_world, format_results
-from failmaker.config import TrainConfig
 from failmaker.envs import make_world
-from failmaker.envs.pettingzoo_world import ABSENT_DISTANCE, EnvPlayer
+from failmaker.envs.pettingzoo.world import ABSENT_DISTANCE, EnvPlayer
 from failmaker.envs.registry import canonical, world_spec
+from failmaker.envs.rollout import replay_policy, rollout
 from failmaker.errors import ConfigError, WorldError
-from failmaker.metrics import personal_return
+from failmaker.evaluation.check import check_world, format_results
+from failmaker.evaluation.metrics import personal_return
+from failmaker.evaluation.scenarios import DivergenceError, replay, validate
 from failmaker.players import load_player
-from failmaker.rollout import replay_policy, rollout
-from failmaker.scenarios import DivergenceError, replay, validate
-from failmaker.train import Trainer
+from failmaker.training.pipeline import train_run
+from failmaker.training.setup import make_config
+from failmaker.training.trainer import Trainer
 from tests.helpers import crash_at
 from tests.pz_toy import ToyEnv
 
 ROOT = Path(__file__).resolve().parents[1]
 TOY = ROOT / "tests" / "pz_toy.py"
 WORLD = f"pettingzoo:{TOY}:ToyEnv"
-CFG = dict(world=WORLD, npcs=2, episodes=96, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16),
-           checkpoint_every=32)
+CFG = dict(
+    world=WORLD,
+    npcs=2,
+    episodes=96,
+    parallel_episodes=32,
+    batch_size=64,
+    warmup=64,
+    hidden=(16, 16),
+    checkpoint_every=32,
+)
 
 
 def broken(cls: str) -> str:
@@ -46,13 +55,21 @@ def test_spellings_route_to_the_adapter(monkeypatch):
     assert spec.name == "pz_toy_v0"  # the env's metadata name
     assert spec.hit_kinds == ("wall", "bump")  # the env's failure_kinds
     assert spec.hit_text["wall"] == "walks into the wall"
-    assert spec.default_player == "failmaker.envs.pettingzoo_world:EnvPlayer"
+    assert spec.default_player == "failmaker.envs.pettingzoo.world:EnvPlayer"
     assert spec.train_defaults == {"episodes": 96, "hidden": (16, 16)}
     assert spec.cls.action_dim == 2 and spec.cls.player_action_dim == 1
     # the env's constructor parameters with JSON-able defaults are the world options
     opts = spec.cls.default_config(2)
-    assert opts == {"npcs": 2, "horizon": 25, "end_on_player_failure": True, "radius": 0.2, "npc_speed": 0.12,
-                    "player_speed": 0.08, "keep_away": 0.5, "player": None}
+    assert opts == {
+        "npcs": 2,
+        "horizon": 25,
+        "end_on_player_failure": True,
+        "radius": 0.2,
+        "npc_speed": 0.12,
+        "player_speed": 0.08,
+        "keep_away": 0.5,
+        "player": None,
+    }
     w = spec.make(2, {"radius": 0.3, "horizon": 10})
     kwargs = {k: v for k, v in opts.items() if k != "end_on_player_failure"}  # not a ToyEnv parameter
     assert w.env_kwargs() == {**kwargs, "radius": 0.3, "horizon": 10}  # passed to ToyEnv(npcs=2, ...)
@@ -61,8 +78,14 @@ def test_spellings_route_to_the_adapter(monkeypatch):
         spec.make(2, {"radiu": 0.3})
 
 
-@pytest.mark.parametrize("world,npcs", [("pettingzoo:tests/pz_toy.py:ToyEnv", 2), ("pettingzoo:tests.pz_toy:ToyEnv", 1),
-                                        ("pettingzoo:tests/pz_toy.py:ToyEnv", 3)])
+@pytest.mark.parametrize(
+    "world,npcs",
+    [
+        ("pettingzoo:tests/pz_toy.py:ToyEnv", 2),
+        ("pettingzoo:tests.pz_toy:ToyEnv", 1),
+        ("pettingzoo:tests/pz_toy.py:ToyEnv", 3),
+    ],
+)
 def test_check_world_passes_every_point(monkeypatch, world, npcs):
     monkeypatch.chdir(ROOT)
     results = check_world(world, npcs=npcs)
@@ -170,12 +193,14 @@ def test_nondeterministic_env_fails_determinism():
 
 def test_not_a_parallel_env_and_bad_kinds(tmp_path):
     f = tmp_path / "bad.py"
-    f.write_text("class NoStep:\n    def __init__(self, npcs=1): pass\n"
-                 "    def reset(self, seed=None, options=None): pass\n"
-                 "from tests.pz_toy import ToyEnv\n"
-                 "class BadKinds(ToyEnv):\n    failure_kinds = ('npc',)\n"
-                 "class NeedsArg(ToyEnv):\n    def __init__(self, npcs=1, size=None, *, level):\n"
-                 "        super().__init__(npcs)\n")
+    f.write_text(
+        "class NoStep:\n    def __init__(self, npcs=1): pass\n"
+        "    def reset(self, seed=None, options=None): pass\n"
+        "from tests.pz_toy import ToyEnv\n"
+        "class BadKinds(ToyEnv):\n    failure_kinds = ('npc',)\n"
+        "class NeedsArg(ToyEnv):\n    def __init__(self, npcs=1, size=None, *, level):\n"
+        "        super().__init__(npcs)\n"
+    )
     with pytest.raises(WorldError, match="NoStep.*no step"):
         world_spec(f"pettingzoo:{f}:NoStep")
     with pytest.raises(WorldError, match="BadKinds.*failure_kinds"):
@@ -211,8 +236,20 @@ def test_worker_processes_give_the_in_process_episodes():
             bad.close()
         w.close()
     for ep in eps[1:]:
-        for f in ("px", "py", "obs0", "obs", "r_hat", "dist", "touch", "hit", "active", "player_fail_step",
-                  "goal_distance", "idle_reward"):
+        for f in (
+            "px",
+            "py",
+            "obs0",
+            "obs",
+            "r_hat",
+            "dist",
+            "touch",
+            "hit",
+            "active",
+            "player_fail_step",
+            "goal_distance",
+            "idle_reward",
+        ):
             assert np.array_equal(getattr(eps[0], f), getattr(ep, f)), f
 
 
@@ -233,8 +270,12 @@ def test_worker_errors_name_the_env_and_the_contract_point():
 
 
 def test_ray_on_a_world_that_is_not_pettingzoo_is_a_clear_error():
-    res = subprocess.run([sys.executable, "-m", "failmaker.cli", "train", "--world", "particle", "--ray", "local",
-                          "--episodes", "1"], capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [sys.executable, "-m", "failmaker.cli", "train", "--world", "particle", "--ray", "local", "--episodes", "1"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 2 and "--ray runs a PettingZoo world's env copies" in res.stderr
     assert "Traceback" not in res.stderr
 
@@ -243,8 +284,8 @@ def test_ray_on_a_world_that_is_not_pettingzoo_is_a_clear_error():
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("pz") / "run"
-    trainer = Trainer(TrainConfig(**CFG), out, progress=False)
-    trainer.train()
+    trainer = Trainer(make_config(**CFG), out, progress=False)
+    train_run(trainer)
     return out, trainer
 
 
@@ -254,8 +295,9 @@ def test_trains_evaluates_and_replays_exactly(run):
     saved = json.loads((out / "config.json").read_text())
     assert saved["train"]["world"] == WORLD and saved["world"]["radius"] == 0.2
     cli = [sys.executable, "-m", "failmaker.cli"]
-    res = subprocess.run(cli + ["evaluate", str(out), "--episodes", "50", "--json"], capture_output=True, text=True,
-                         timeout=600, cwd="/")  # another folder: the run finds its world by the saved path
+    res = subprocess.run(
+        cli + ["evaluate", str(out), "--episodes", "50", "--json"], capture_output=True, text=True, timeout=600, cwd="/"
+    )  # another folder: the run finds its world by the saved path
     assert res.returncode == 0, res.stderr
     m = json.loads(res.stdout)
     assert m["episodes"] == 50 and 0 < m["player_failure_pct"] <= 100
@@ -275,8 +317,23 @@ def test_trains_evaluates_and_replays_exactly(run):
 def test_training_with_the_copies_in_ray_actors_is_the_same_training(run, tmp_path):
     """`train --ray local`: the same trainer, CI re-runs with masks through the actors, the same networks."""
     _, plain = run
-    cli = [sys.executable, "-m", "failmaker.cli", "train", "--world", WORLD, "--npcs", "2", "--quiet",
-           "--ray", "local", "--world-opt", "env_workers=2", "--out", str(tmp_path / "ray")]
+    cli = [
+        sys.executable,
+        "-m",
+        "failmaker.cli",
+        "train",
+        "--world",
+        WORLD,
+        "--npcs",
+        "2",
+        "--quiet",
+        "--ray",
+        "local",
+        "--world-opt",
+        "env_workers=2",
+        "--out",
+        str(tmp_path / "ray"),
+    ]
     for k, v in CFG.items():
         if k not in ("world", "npcs"):
             cli += [f"--{k.replace('_', '-')}", ",".join(map(str, v)) if isinstance(v, tuple) else str(v)]
@@ -294,13 +351,13 @@ def test_training_with_the_copies_in_ray_actors_is_the_same_training(run, tmp_pa
 
 def test_resume_after_a_crash_continues_exactly(run, tmp_path):
     _, full = run
-    broken_run = Trainer(TrainConfig(**CFG), tmp_path / "broken", progress=False)
+    broken_run = Trainer(make_config(**CFG), tmp_path / "broken", progress=False)
     crash_at(broken_run, 64)
     with pytest.raises(KeyboardInterrupt):
-        broken_run.train()
+        train_run(broken_run)
     resumed = Trainer.resume(tmp_path / "broken", progress=False)
     assert resumed.episode == 64
-    resumed.train()
+    train_run(resumed)
     assert resumed.curve == full.curve and resumed.updates == full.updates
     for p, q in zip(resumed.agent.critics.parameters(), full.agent.critics.parameters()):
         assert torch.equal(p, q)

@@ -41,8 +41,9 @@ def test_pinned_run_is_identical(name, pinned, tmp_path):
 
 
 def _cli(*args, cwd=ROOT):
-    return subprocess.run([sys.executable, "-m", "failmaker.cli", *map(str, args)], cwd=cwd,
-                          capture_output=True, text=True)
+    return subprocess.run(
+        [sys.executable, "-m", "failmaker.cli", *map(str, args)], cwd=cwd, capture_output=True, text=True
+    )
 
 
 def _copy(name: str, tmp_path: Path) -> Path:
@@ -77,3 +78,48 @@ def test_finished_old_run_resumes_to_nothing_to_do(tmp_path):
     res = _cli("train", "--resume", run, "--quiet")
     assert res.returncode == 0, res.stderr
     assert "nothing to do" in res.stdout
+
+
+def test_a_run_with_a_retired_option_cannot_be_resumed_or_retrained(tmp_path):
+    run = _copy("retired", tmp_path)  # trained by main with noise_correlation 0.5 and share_actor
+    (run / "checkpoints" / "final.pt").unlink()  # as if it had been killed: resuming would train on
+    before = sorted(p.name for p in run.rglob("*"))
+    res = _cli("train", "--resume", run, "--quiet")
+    assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
+    for name, study in (
+        ("noise_correlation", "experiments/exploration-noise"),
+        ("share_actor", "experiments/shared-actor"),
+    ):
+        assert name in res.stderr and study in res.stderr
+    assert sorted(p.name for p in run.rglob("*")) == before  # nothing written
+    res = _cli("train", "--twin-critics", "--out", tmp_path / "new", "--quiet")
+    assert res.returncode == 2 and "experiments/td3" in res.stderr and not (tmp_path / "new").exists()
+    res = _cli("sweep", "--config", "revert_below=5", "--out", tmp_path / "grid", "--quiet")
+    assert res.returncode == 2 and "experiments/revert-below" in res.stderr and not (tmp_path / "grid").exists()
+
+
+def test_old_run_folder_config_maps_onto_the_option_groups():
+    from failmaker.training.setup import load_config
+
+    old = json.loads((RUNS / "today" / "config.json").read_text())["train"]
+    assert "alpha" in old and "algo" not in old  # the flat form main wrote before the groups
+    cfg = load_config(RUNS / "today")
+    assert cfg.algo.alpha == old["alpha"] and cfg.selection.every == old["select_every"]
+    assert cfg.learner.hidden == tuple(old["hidden"]) and cfg.warm is None and not cfg.retired
+    retired = load_config(RUNS / "retired")
+    assert retired.retired == {"noise_correlation": 0.5, "share_actor": True}
+
+
+def test_saved_module_paths_of_moved_modules_still_load():
+    from failmaker.envs.highway.scenes import IntersectionEnv
+    from failmaker.envs.pettingzoo.world import EnvPlayer
+    from failmaker.envs.registry import canonical, world_spec
+    from failmaker.errors import WorldError
+    from failmaker.players import load_player
+    from failmaker.plugins import import_target
+
+    old = "pettingzoo:failmaker.envs.highway_pz:IntersectionEnv"  # as a highway run's config.json saved it
+    assert canonical(old) == canonical("highway-intersection")
+    assert world_spec(old).cls.env_class is IntersectionEnv
+    assert import_target("failmaker.envs.particle:ParticleWorld", "world", WorldError).__module__.endswith(".world")
+    assert isinstance(load_player("failmaker.envs.pettingzoo_world:EnvPlayer").impl, EnvPlayer)

@@ -23,21 +23,27 @@ def test_builtin_player_is_importable_by_spec():
 
 
 def test_file_plugin_with_act_only(tmp_path):
-    path = write_player(tmp_path, """
+    path = write_player(
+        tmp_path,
+        """
         import numpy as np
         class Up:
             def act(self, obs):
                 return np.array([0.0, 1.0])
-    """)
+    """,
+    )
     p = Player(f"{path}:Up")
     assert p.act_batch(np.zeros((4, 9))).tolist() == [[0.0, 1.0]] * 4
 
 
-@pytest.mark.parametrize("body,match", [
-    ("class P:\n    def act(self, obs):\n        raise ValueError('boom')\n", "raised ValueError: boom"),
-    ("class P:\n    def act(self, obs):\n        return [float('nan'), 0.0]\n", "non-finite"),
-    ("class P:\n    def act(self, obs):\n        return [0.0, 0.0, 0.0]\n", "shape"),
-])
+@pytest.mark.parametrize(
+    "body,match",
+    [
+        ("class P:\n    def act(self, obs):\n        raise ValueError('boom')\n", "raised ValueError: boom"),
+        ("class P:\n    def act(self, obs):\n        return [float('nan'), 0.0]\n", "non-finite"),
+        ("class P:\n    def act(self, obs):\n        return [0.0, 0.0, 0.0]\n", "shape"),
+    ],
+)
 def test_misbehaving_player_errors_name_the_player(tmp_path, body, match):
     path = write_player(tmp_path, body)
     p = Player(f"{path}:P")
@@ -46,12 +52,15 @@ def test_misbehaving_player_errors_name_the_player(tmp_path, body, match):
     assert str(path) in str(exc.value)
 
 
-@pytest.mark.parametrize("spec,match", [
-    ("nope_module_xyz:Player", "importing nope_module_xyz failed"),
-    ("failmaker.players.particle:Missing", "no attribute 'Missing'"),
-    ("missing/file.py:P", "not found"),
-    ("no_colon", "expected 'module:Class'"),
-])
+@pytest.mark.parametrize(
+    "spec,match",
+    [
+        ("nope_module_xyz:Player", "importing nope_module_xyz failed"),
+        ("failmaker.players.particle:Missing", "no attribute 'Missing'"),
+        ("missing/file.py:P", "not found"),
+        ("no_colon", "expected 'module:Class'"),
+    ],
+)
 def test_unloadable_player_specs(spec, match):
     with pytest.raises(PlayerError, match=match):
         Player(spec)
@@ -59,7 +68,9 @@ def test_unloadable_player_specs(spec, match):
 
 def test_cli_bad_player_stops_with_a_message_and_keeps_saved_files(tmp_path):
     """A player that breaks mid-training: clear message, exit 2, no traceback, checkpoints intact."""
-    path = write_player(tmp_path, """
+    path = write_player(
+        tmp_path,
+        """
         import numpy as np
         from failmaker.players.particle import GoalSeeker
         class Flaky(GoalSeeker):
@@ -69,10 +80,24 @@ def test_cli_bad_player_stops_with_a_message_and_keeps_saved_files(tmp_path):
                 if Flaky.calls > 400:
                     raise RuntimeError("sensor fault")
                 return super().act_batch(obs)
-    """)
+    """,
+    )
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "failmaker.cli", "train", "--episodes", "2000", "--out", str(out), "--quiet",
-           "--player", f"{path}:Flaky", "--parallel-episodes", "32"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "failmaker.cli",
+        "train",
+        "--episodes",
+        "2000",
+        "--out",
+        str(out),
+        "--quiet",
+        "--player",
+        f"{path}:Flaky",
+        "--parallel-episodes",
+        "32",
+    ]
     res = subprocess.run(cmd + ["--checkpoint-every", "64"], capture_output=True, text=True, timeout=300)
     assert res.returncode == 2
     assert "sensor fault" in res.stderr and str(path) in res.stderr

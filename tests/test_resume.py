@@ -7,28 +7,30 @@ import time
 import pytest
 import torch
 
-from failmaker.config import TrainConfig
 from failmaker.errors import CheckpointError
 from failmaker.io import load_checkpoint
-from failmaker.train import Trainer
+from failmaker.training.pipeline import train_run
+from failmaker.training.setup import make_config
+from failmaker.training.trainer import Trainer
 from tests.helpers import full_and_crashed
 
 CFG = dict(episodes=256, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16), checkpoint_every=64)
 
 
 def same_agent(a, b):
-    return all(torch.equal(p, q) for p, q in zip(a.agent.state_dict()["actors"].values(),
-                                                   b.agent.state_dict()["actors"].values())) and \
-        all(torch.equal(p, q) for p, q in zip(a.agent.critics.parameters(), b.agent.critics.parameters()))
+    return all(
+        torch.equal(p, q)
+        for p, q in zip(a.agent.state_dict()["actors"].values(), b.agent.state_dict()["actors"].values())
+    ) and all(torch.equal(p, q) for p, q in zip(a.agent.critics.parameters(), b.agent.critics.parameters()))
 
 
 @pytest.mark.parametrize("method,npcs,crash_episode", [("failmaker", 2, 160), ("p-adv", 1, 128)])
 def test_resume_continues_exactly_as_an_uninterrupted_run(tmp_path, method, npcs, crash_episode):
-    cfg = TrainConfig(method=method, npcs=npcs, **CFG)
+    cfg = make_config(method=method, npcs=npcs, **CFG)
     full, broken = full_and_crashed(cfg, tmp_path, crash_episode)
     resumed = Trainer.resume(broken, progress=False)
     assert resumed.episode == 128  # the last checkpoint before the crash
-    resumed.train()
+    train_run(resumed)
     assert resumed.curve == full.curve
     assert resumed.updates == full.updates
     assert same_agent(resumed, full)
@@ -40,8 +42,9 @@ def test_sigkilled_training_resumes_from_its_last_checkpoint(tmp_path):
     base = [sys.executable, "-m", "failmaker.cli", "train"]
     # no checkpoint selection: after train() the reference holds its last weights, as resume does
     args = ["--episodes", "1600", "--batch-size", "64", "--checkpoint-every", "64", "--select-every", "0", "--quiet"]
-    proc = subprocess.Popen(base + args + ["--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        base + args + ["--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
     ckpt = out / "checkpoints" / "latest.pt"
     deadline = time.time() + 240
     while time.time() < deadline:
@@ -60,9 +63,10 @@ def test_sigkilled_training_resumes_from_its_last_checkpoint(tmp_path):
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as the CLI: results are bit-exact for a given thread count
     try:
-        ref = Trainer(TrainConfig(episodes=1600, batch_size=64, checkpoint_every=64, select_every=0), None,
-                      progress=False)
-        ref.train()
+        ref = Trainer(
+            make_config(episodes=1600, batch_size=64, checkpoint_every=64, select_every=0), None, progress=False
+        )
+        train_run(ref)
     finally:
         torch.set_num_threads(threads)
     resumed = Trainer.resume(out, progress=False)
@@ -73,7 +77,7 @@ def test_sigkilled_training_resumes_from_its_last_checkpoint(tmp_path):
 
 def test_tampered_or_truncated_checkpoint_is_refused(tmp_path):
     out = tmp_path / "run"
-    Trainer(TrainConfig(**CFG), out, progress=False).train()
+    train_run(Trainer(make_config(**CFG), out, progress=False))
     ckpt = out / "checkpoints" / "latest.pt"
     data = ckpt.read_bytes()
     ckpt.write_bytes(data[: len(data) // 2])
@@ -93,24 +97,17 @@ def test_tampered_or_truncated_checkpoint_is_refused(tmp_path):
 
 
 def test_resume_keeps_the_best_validated_policy(tmp_path):
-    cfg = TrainConfig(method="failmaker", select_every=32, select_episodes=8, **CFG)
+    cfg = make_config(method="failmaker", select_every=32, select_episodes=8, **CFG)
     full, broken = full_and_crashed(cfg, tmp_path, 160)
     resumed = Trainer.resume(broken, progress=False)
     assert resumed.selected is not None and resumed.selected["episode"] <= 128
-    resumed.train()
-    assert (resumed.selected["episode"], resumed.selected["score"]) == (full.selected["episode"], full.selected["score"])
-    assert resumed.validations == full.validations and len(full.validations) == cfg.episodes // 32
+    train_run(resumed)
+    assert (resumed.selected["episode"], resumed.selected["score"]) == (
+        full.selected["episode"],
+        full.selected["score"],
+    )
+    assert resumed.validations == full.validations and len(full.validations) == cfg.budget.episodes // 32
     assert same_agent(resumed, full)  # both deliver the same selected policy
-
-
-def test_resume_with_reverts_continues_exactly(tmp_path):
-    cfg = TrainConfig(method="failmaker", select_every=32, select_episodes=8, revert_below=1e-6, **CFG)
-    full, broken = full_and_crashed(cfg, tmp_path, 160)
-    assert full.reverts  # a tiny margin: any worse validation goes back
-    resumed = Trainer.resume(broken, progress=False)
-    resumed.train()
-    assert resumed.reverts == full.reverts and resumed.validations == full.validations
-    assert resumed.curve == full.curve and same_agent(resumed, full)
 
 
 def test_a_run_checkpointed_before_a_knob_existed_resumes_with_it_at_its_default(tmp_path):
@@ -118,18 +115,18 @@ def test_a_run_checkpointed_before_a_knob_existed_resumes_with_it_at_its_default
 
     from failmaker.io import save_checkpoint, write_json
 
-    cfg = TrainConfig(method="failmaker", **CFG)
+    cfg = make_config(method="failmaker", **CFG)
     full, broken = full_and_crashed(cfg, tmp_path, 160)
-    old = lambda d: {k: v for k, v in d.items() if k != "restarts"}  # as written before `restarts` was added
+    # as written before the option groups and before `restarts` was added: flat, without it
+    old = {k: v for k, v in cfg.flat().items() if k != "restarts"}
     ck = load_checkpoint(broken / "checkpoints" / "latest.pt")
-    save_checkpoint(broken / "checkpoints" / "latest.pt", {**ck, "config": json.dumps(old(json.loads(ck["config"])))})
+    save_checkpoint(broken / "checkpoints" / "latest.pt", {**ck, "config": json.dumps(old)})
     meta = json.loads((broken / "config.json").read_text())
-    write_json(broken / "config.json", {**meta, "train": old(meta["train"])})
+    write_json(broken / "config.json", {**meta, "train": old})
     resumed = Trainer.resume(broken, progress=False)
-    resumed.train()
+    train_run(resumed)
     assert resumed.curve == full.curve and same_agent(resumed, full)
-    # a knob at another value than its default is still another config
-    save_checkpoint(broken / "checkpoints" / "latest.pt", {**ck, "config": json.dumps({**json.loads(ck["config"]),
-                                                                                      "restarts": 2})})
+    # an option at another value than its default is still another config
+    save_checkpoint(broken / "checkpoints" / "latest.pt", {**ck, "config": json.dumps({**old, "alpha": 99.0})})
     with pytest.raises(CheckpointError, match="another config"):
         Trainer.resume(broken, progress=False)

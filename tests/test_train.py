@@ -6,21 +6,23 @@ import numpy as np
 import pytest
 import torch
 
-from failmaker.config import TrainConfig
-from failmaker.methods import METHODS
+from failmaker.config.methods import METHODS
+from failmaker.config.options import TrainConfig
 from failmaker.errors import CheckpointError, ConfigError
-from failmaker.evaluate import Run, evaluate, run_test_episodes
-from failmaker.train import Trainer, train
+from failmaker.evaluation.evaluate import Run, evaluate, run_test_episodes
+from failmaker.training.pipeline import train, train_run
+from failmaker.training.setup import make_config
+from failmaker.training.trainer import Trainer
 
 TINY = dict(episodes=96, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16))
 
 
 def test_same_seed_same_result_different_seed_different():
-    a = Trainer(TrainConfig(seed=3, **TINY), None, progress=False)
-    b = Trainer(TrainConfig(seed=3, **TINY), None, progress=False)
-    c = Trainer(TrainConfig(seed=4, **TINY), None, progress=False)
+    a = Trainer(make_config(seed=3, **TINY), None, progress=False)
+    b = Trainer(make_config(seed=3, **TINY), None, progress=False)
+    c = Trainer(make_config(seed=4, **TINY), None, progress=False)
     for t in (a, b, c):
-        t.train()
+        train_run(t)
     assert a.curve == b.curve
     for p, q in zip(a.agent.actors.parameters(), b.agent.actors.parameters()):
         assert torch.equal(p, q)
@@ -32,11 +34,11 @@ def test_seven_methods_are_configurations_of_one_trainer():
     fm = METHODS["failmaker"]
     assert fm.personal and fm.adversarial and fm.advra and fm.ci and fm.psrbp
     assert not METHODS["good"].adversarial and not METHODS["attacker"].personal
-    assert TrainConfig(npcs=1).K == 1 and TrainConfig(npcs=3).K == 2
+    assert make_config(npcs=1).algo.K == 1 and make_config(npcs=3).algo.K == 2
 
 
 def _round(method, npcs=1, rounds=4):
-    t = Trainer(TrainConfig(method=method, npcs=npcs, **TINY), None, progress=False)
+    t = Trainer(make_config(method=method, npcs=npcs, **TINY), None, progress=False)
     for _ in range(rounds):
         t.run_round(32)
     return t
@@ -67,18 +69,30 @@ def test_contributor_classes_are_kept_with_each_episode():
 def test_end_to_end_train_evaluate_cli(tmp_path):
     out = tmp_path / "run"
     base = [sys.executable, "-m", "failmaker.cli"]
-    res = subprocess.run(base + ["train", "--episodes", "256", "--out", str(out), "--batch-size", "128", "--quiet"],
-                         capture_output=True, text=True, timeout=300)
+    res = subprocess.run(
+        base + ["train", "--episodes", "256", "--out", str(out), "--batch-size", "128", "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert res.returncode == 0, res.stderr
     for f in ("config.json", "curve.csv", "checkpoints/final.pt", "train_summary.json"):
         assert (out / f).exists()
     assert len((out / "curve.csv").read_text().splitlines()) == 257
-    res = subprocess.run(base + ["evaluate", str(out), "--episodes", "100", "--json"],
-                         capture_output=True, text=True, timeout=300)
+    res = subprocess.run(
+        base + ["evaluate", str(out), "--episodes", "100", "--json"], capture_output=True, text=True, timeout=300
+    )
     assert res.returncode == 0, res.stderr
     m = json.loads(res.stdout)
-    for key in ("player_failure_pct", "npc_failure_pct", "natural_failure_pct", "personal_return",
-                "goal_distance", "episodes", "ci95"):
+    for key in (
+        "player_failure_pct",
+        "npc_failure_pct",
+        "natural_failure_pct",
+        "personal_return",
+        "goal_distance",
+        "episodes",
+        "ci95",
+    ):
         assert key in m
     assert m["episodes"] == 100 and len(m["npc_failure_pct"]) == 1
     lo, hi = m["ci95"]["player_failure_pct"]
@@ -88,8 +102,12 @@ def test_end_to_end_train_evaluate_cli(tmp_path):
     assert evaluate(out, 100, save=False)["player_failure_pct"] == m["player_failure_pct"]
     assert json.loads((out / "scenarios" / "index.json").read_text())["episodes"] == 100
     # --no-scenarios: the numbers saved, the scenario records of the evaluation before left as they were
-    res = subprocess.run(base + ["evaluate", str(out), "--episodes", "150", "--no-scenarios", "--json"],
-                         capture_output=True, text=True, timeout=300)
+    res = subprocess.run(
+        base + ["evaluate", str(out), "--episodes", "150", "--no-scenarios", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert res.returncode == 0, res.stderr
     assert "scenarios" not in json.loads(res.stdout) and (out / "eval" / "episodes150-seed2019.json").is_file()
     assert json.loads((out / "scenarios" / "index.json").read_text())["episodes"] == 100
@@ -97,7 +115,7 @@ def test_end_to_end_train_evaluate_cli(tmp_path):
 
 def test_test_episodes_are_indexed_stably(tmp_path):
     out = tmp_path / "run"
-    train(TrainConfig(**TINY), out, progress=False)
+    train(make_config(**TINY), out, progress=False)
     run = Run.load(out)
     all_ep = run_test_episodes(run, 12)
     tail = run_test_episodes(run, 4, start=8)
@@ -106,16 +124,16 @@ def test_test_episodes_are_indexed_stably(tmp_path):
 
 def test_existing_run_is_not_overwritten(tmp_path):
     out = tmp_path / "run"
-    train(TrainConfig(**TINY), out, progress=False)
+    train(make_config(**TINY), out, progress=False)
     before = (out / "checkpoints" / "final.pt").read_bytes()
     with pytest.raises(ConfigError, match="already holds a run"):
-        train(TrainConfig(**TINY), out, progress=False)
+        train(make_config(**TINY), out, progress=False)
     assert (out / "checkpoints" / "final.pt").read_bytes() == before
 
 
 def test_truncated_checkpoint_gets_a_clear_error(tmp_path):
     out = tmp_path / "run"
-    train(TrainConfig(**TINY), out, progress=False)
+    train(make_config(**TINY), out, progress=False)
     ck = out / "checkpoints" / "final.pt"
     ck.write_bytes(ck.read_bytes()[:200])
     with pytest.raises(CheckpointError, match="truncated"):
@@ -124,16 +142,18 @@ def test_truncated_checkpoint_gets_a_clear_error(tmp_path):
 
 def test_bad_config_values_are_named():
     with pytest.raises(ConfigError, match="unknown method"):
-        TrainConfig(method="nope")
+        make_config(method="nope")
     with pytest.raises(ConfigError, match="K must be"):
-        TrainConfig(npcs=1, K=2)
-    with pytest.raises(ConfigError, match="unknown config key"):
-        TrainConfig.from_dict({"alpah": 3})
+        make_config(npcs=1, K=2)
+    with pytest.raises(ConfigError, match="unknown training option.*alpah"):
+        TrainConfig.from_dict({"alpah": 3})  # a saved flat config
+    with pytest.raises(ConfigError, match="unknown algo option.*alpah"):
+        TrainConfig.from_dict({"algo": {"alpah": 3}})  # a saved grouped one
 
 
 @pytest.mark.parametrize("end", [True, False])
 def test_done_flag_follows_the_termination_rule(end):
-    t = Trainer(TrainConfig(method="good", world_config={"end_on_player_failure": end}, **TINY), None, progress=False)
+    t = Trainer(make_config(method="good", world_config={"end_on_player_failure": end}, **TINY), None, progress=False)
     for _ in range(3):
         t.run_round(32)
     done = t.buffer.data["done"][: len(t.buffer)]

@@ -9,11 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from failmaker.config.options import TrainConfig
 from failmaker.envs import make_world, world_spec
 from failmaker.envs.registry import BUILTIN, builtin_specs
 from failmaker.errors import ConfigError, WorldError
 from failmaker.evaluation.scenarios import SCHEMA_PATH, scenario_schema
+from failmaker.training.pipeline import train_run
+from failmaker.training.setup import default_out, make_config
 from failmaker.training.trainer import Trainer
 from tests.helpers import crash_at
 
@@ -33,7 +34,8 @@ def test_committed_schema_is_the_one_the_registered_worlds_give():
     generated = scenario_schema(builtin_specs())
     assert json.loads(SCHEMA_PATH.read_text()) == generated, (
         "failmaker/evaluation/schemas/scenario-v1.schema.json disagrees with the registered worlds: regenerate it from "
-        "failmaker.scenarios.scenario_schema(failmaker.envs.registry.builtin_specs())")
+        "failmaker.scenarios.scenario_schema(failmaker.envs.registry.builtin_specs())"
+    )
     kinds = generated["properties"]["npc_failures"]["items"]["properties"]["kinds"]["items"]["enum"]
     assert set(kinds) == {"player", "npc", "wall", "rock", "offroad", "late"}
     assert generated["properties"]["world"]["properties"]["name"]["enum"] == list(BUILTIN)
@@ -41,8 +43,10 @@ def test_committed_schema_is_the_one_the_registered_worlds_give():
 
 def test_no_world_name_is_checked_outside_the_registry_and_the_worlds():
     allowed = {"envs/registry.py", "envs/particle.py", "envs/driving.py", "envs/driving_draw.py"}
-    pattern = re.compile(r"""([=!]=\s*["'](particle|driving)["'])|(["'](particle|driving)["']\s*:\s*[{\["'0-9])"""
-                         r"""|(in\s*\(\s*["'](particle|driving)["'])""")
+    pattern = re.compile(
+        r"""([=!]=\s*["'](particle|driving)["'])|(["'](particle|driving)["']\s*:\s*[{\["'0-9])"""
+        r"""|(in\s*\(\s*["'](particle|driving)["'])"""
+    )
     offenders = []
     for f in (ROOT / "failmaker").rglob("*.py"):
         rel = f.relative_to(ROOT / "failmaker").as_posix()
@@ -60,18 +64,28 @@ def test_builtin_specs_carry_what_the_name_checks_carried():
     assert d.default_player == "failmaker.players.driving:ReferenceTracker"
     assert (p.length_unit, d.length_unit) == (1.0, 20.0)
     assert (p.grid_npcs, d.grid_npcs) == ((1, 3), (1, 2))
-    assert TrainConfig(world="particle").episodes == 15000 and TrainConfig(world="driving").hidden == (256, 256, 256)
-    assert TrainConfig(world="driving").alpha == 300.0 and TrainConfig(world="particle").alpha == 30.0
-    assert d.paper_options == {"npc_control": "direct", "npc_reference": "reference", "npc_side_gap": 0.0,
-                               "npc_follow": "lane", "npc_rear_brake": 0.0, "npc_merge_brake": 0.0,
-                               "npc_cut_in_brake": 0.0}
+    assert make_config(world="particle").budget.episodes == 15000 and make_config(world="driving").learner.hidden == (
+        256,
+        256,
+        256,
+    )
+    assert make_config(world="driving").algo.alpha == 300.0 and make_config(world="particle").algo.alpha == 30.0
+    assert d.paper_options == {
+        "npc_control": "direct",
+        "npc_reference": "reference",
+        "npc_side_gap": 0.0,
+        "npc_follow": "lane",
+        "npc_rear_brake": 0.0,
+        "npc_merge_brake": 0.0,
+        "npc_cut_in_brake": 0.0,
+    }
 
 
 def test_user_world_is_saved_by_absolute_path_and_named_by_its_class():
-    cfg = TrainConfig(world=EXAMPLE, npcs=2)
+    cfg = make_config(world=EXAMPLE, npcs=2)
     assert cfg.world == f"{ROOT / 'examples' / 'crossing.py'}:CrossingWorld"
-    assert cfg.default_out() == "runs/crossing-failmaker-n2-s0"
-    assert cfg.episodes == 3000 and cfg.hidden == (64, 64)  # the world's train_defaults
+    assert str(default_out(cfg)) == "runs/crossing-failmaker-n2-s0"
+    assert cfg.budget.episodes == 3000 and cfg.learner.hidden == (64, 64)  # the world's train_defaults
     assert world_spec(cfg.world) is world_spec(EXAMPLE)
 
 
@@ -83,18 +97,24 @@ def test_bad_worlds_get_named_errors(tmp_path):
     (tmp_path / "half.py").write_text(
         "from failmaker.envs import World, WorldConfig\n"
         "class HalfWorld(World):\n    name = 'half'\n    Config = WorldConfig\n"
-        "    def reset(self, init, present=None): pass\n")
+        "    def reset(self, init, present=None): pass\n"
+    )
     with pytest.raises(WorldError, match=r"missing: .*sample_initial_states.*step"):
         world_spec(f"{tmp_path / 'half.py'}:HalfWorld")
-    res = cli("train", "--world", f"{tmp_path / 'half.py'}:HalfWorld", "--episodes", "32", "--out", tmp_path / "r", ok=False)
+    res = cli(
+        "train", "--world", f"{tmp_path / 'half.py'}:HalfWorld", "--episodes", "32", "--out", tmp_path / "r", ok=False
+    )
     assert res.returncode == 2 and "does not follow the World contract" in res.stderr + res.stdout
     assert "Traceback" not in res.stderr + res.stdout
     # a step that returns NaN is stopped with the world named
     (tmp_path / "nan.py").write_text(
         "import numpy as np\nfrom failmaker.envs.particle.world import ParticleWorld\n"
         "class NanWorld(ParticleWorld):\n    name = 'nan'\n"
-        "    def step(self, a0, a):\n        r, t, h = super().step(a0, a)\n        return r * np.nan, t, h\n")
-    res = cli("train", "--world", f"{tmp_path / 'nan.py'}:NanWorld", "--episodes", "32", "--out", tmp_path / "n", ok=False)
+        "    def step(self, a0, a):\n        r, t, h = super().step(a0, a)\n        return r * np.nan, t, h\n"
+    )
+    res = cli(
+        "train", "--world", f"{tmp_path / 'nan.py'}:NanWorld", "--episodes", "32", "--out", tmp_path / "n", ok=False
+    )
     assert res.returncode == 2 and "non-finite personal reward" in res.stderr + res.stdout
     assert "Traceback" not in res.stderr + res.stdout
     assert not (tmp_path / "n" / "checkpoints").exists() or not any((tmp_path / "n" / "checkpoints").iterdir())
@@ -110,12 +130,14 @@ def test_world_options_reach_a_user_world_and_unknown_ones_are_refused():
 def test_world_options_of_the_wrong_type_are_refused_by_name():
     """A string for a bool would be truthy ("no" turns an option on): every world's options are
     checked against their defaults' types; an integer for a float option is a number."""
-    bad = [("particle", 3, {"npc_headway": "no"}, "npc_headway must be true or false"),
-           ("particle", 3, {"npc_keep_out": True}, "npc_keep_out must be a number"),
-           ("driving", 1, {"horizon": 10.5}, "horizon must be an integer"),
-           ("driving", 1, {"npc_follow": 1}, "npc_follow must be a string"),
-           ("driving", 1, {"npc_speed": 12}, "npc_speed must be a list"),
-           (EXAMPLE, 1, {"car_speed": "fast"}, "car_speed must be a number")]
+    bad = [
+        ("particle", 3, {"npc_headway": "no"}, "npc_headway must be true or false"),
+        ("particle", 3, {"npc_keep_out": True}, "npc_keep_out must be a number"),
+        ("driving", 1, {"horizon": 10.5}, "horizon must be an integer"),
+        ("driving", 1, {"npc_follow": 1}, "npc_follow must be a string"),
+        ("driving", 1, {"npc_speed": 12}, "npc_speed must be a list"),
+        (EXAMPLE, 1, {"car_speed": "fast"}, "car_speed must be a number"),
+    ]
     for world, n, opts, msg in bad:
         with pytest.raises(ConfigError, match=msg):
             make_world(world, n, opts)
@@ -129,9 +151,9 @@ SMALL = dict(episodes=192, parallel_episodes=32, batch_size=64, warmup=64, hidde
 @pytest.fixture(scope="module")
 def example_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("crossing")
-    cfg = TrainConfig(world=EXAMPLE, npcs=2, method="failmaker", seed=1, **SMALL)
+    cfg = make_config(world=EXAMPLE, npcs=2, method="failmaker", seed=1, **SMALL)
     full = Trainer(cfg, root / "full", progress=False)
-    full.train()
+    train_run(full)
     return root, cfg, full
 
 
@@ -140,10 +162,10 @@ def test_example_world_trains_and_resumes_exactly(example_run):
     broken = Trainer(cfg, root / "broken", progress=False)
     crash_at(broken, 160)
     with pytest.raises(KeyboardInterrupt):
-        broken.train()
+        train_run(broken)
     resumed = Trainer.resume(root / "broken", progress=False)
     assert resumed.episode == 128
-    resumed.train()
+    train_run(resumed)
     assert resumed.curve == full.curve
     assert (root / "broken" / "curve.csv").read_text() == (root / "full" / "curve.csv").read_text()
 
@@ -164,10 +186,18 @@ def test_example_world_evaluates_replays_catalogs_regresses_renders_from_another
     assert "trajectory identical" in res.stdout
     cli("catalog", run, cwd=tmp_path)
     assert json.loads((run / "catalog.json").read_text())
-    res = cli("regress", run, "--player", f"{ROOT / 'examples' / 'crossing.py'}:BrakingDriver",
-              "--junit", tmp_path / "junit.xml", cwd=tmp_path, ok=False)
+    res = cli(
+        "regress",
+        run,
+        "--player",
+        f"{ROOT / 'examples' / 'crossing.py'}:BrakingDriver",
+        "--junit",
+        tmp_path / "junit.xml",
+        cwd=tmp_path,
+        ok=False,
+    )
     assert res.returncode == 1 and (tmp_path / "junit.xml").exists()  # the same driver still fails them
-    cli("render", run / "scenarios" / index[0]["file"], "--output", tmp_path / "f.gif", cwd=tmp_path)
+    cli("render", run / "scenarios" / index[0]["file"], "--out", tmp_path / "f.gif", cwd=tmp_path)
     assert (tmp_path / "f.gif").stat().st_size > 1000
 
 
@@ -194,7 +224,8 @@ def test_check_world_command_passes_the_example_and_names_a_broken_point(tmp_pat
         "import numpy as np\nfrom failmaker.envs.particle.world import ParticleWorld\n"
         "class LeakyWorld(ParticleWorld):\n    name = 'leaky'\n"
         "    def step(self, a0, a):\n        out = super().step(a0, a)\n"
-        "        self.px = self.px + 1e-3 * self.px.mean()\n        return out\n")
+        "        self.px = self.px + 1e-3 * self.px.mean()\n        return out\n"
+    )
     res = cli("check-world", f"{tmp_path / 'leaky.py'}:LeakyWorld", "--npcs", "2", "--episodes", "4", ok=False)
     assert res.returncode == 1 and "FAIL  batch independence" in res.stdout, res.stdout
     assert "Traceback" not in res.stdout + res.stderr

@@ -21,8 +21,9 @@ def main() -> None:
         for name in PINS:
             print(f"pin {name} ...", flush=True)
             pins[name] = run_pin(name, Path(tmp))
-    PINS_FILE.write_text(json.dumps({"made_by": commit, "date": date.today().isoformat(), "pins": pins},
-                                    indent=1, sort_keys=True) + "\n")
+    PINS_FILE.write_text(
+        json.dumps({"made_by": commit, "date": date.today().isoformat(), "pins": pins}, indent=1, sort_keys=True) + "\n"
+    )
     print(f"wrote {PINS_FILE}")
 
 

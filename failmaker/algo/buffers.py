@@ -29,8 +29,9 @@ class BaseBuffer(ABC):
         does not partition ignores it. At capacity the oldest rows are overwritten."""
 
     @abstractmethod
-    def sample(self, rng: np.random.Generator, m: int, batches: int | None = None, *,
-               episode: int = 0) -> dict[str, np.ndarray]:
+    def sample(
+        self, rng: np.random.Generator, m: int, batches: int | None = None, *, episode: int = 0
+    ) -> dict[str, np.ndarray]:
         """m transitions drawn with replacement from `rng`, every field shaped (m, ...); with
         `batches`, that many independent minibatches at once, every field (batches, m, ...).
         `episode` (training episodes so far) is for buffers whose sampling follows a schedule
@@ -48,8 +49,14 @@ class ReplayBuffer(BaseBuffer):
     def __init__(self, capacity: int, x_dim: int, n: int, obs_dim: int, act_dim: int = 2):
         self.capacity = int(capacity)
         self.shapes = {
-            "x": (x_dim,), "a": (n + 1, act_dim), "r": (n,), "x_next": (x_dim,), "obs": (n, obs_dim),
-            "obs_next": (n, obs_dim), "a0_next": (act_dim,), "done": (),
+            "x": (x_dim,),
+            "a": (n + 1, act_dim),
+            "r": (n,),
+            "x_next": (x_dim,),
+            "obs": (n, obs_dim),
+            "obs_next": (n, obs_dim),
+            "a0_next": (act_dim,),
+            "done": (),
         }
         self.cols: dict[str, slice] = {}
         w = 0
@@ -74,7 +81,7 @@ class ReplayBuffer(BaseBuffer):
         if m == 0:
             return
         if m > self.capacity:  # keep the newest
-            batch = {k: v[-self.capacity:] for k, v in batch.items()}
+            batch = {k: v[-self.capacity :] for k, v in batch.items()}
             m = self.capacity
         idx = (self.pos + np.arange(m)) % self.capacity
         for k in FIELDS:
@@ -87,8 +94,9 @@ class ReplayBuffer(BaseBuffer):
         shape = (m,) if batches is None else (batches, m)
         return self.rows[rng.integers(0, self.size, size=shape)]
 
-    def sample(self, rng: np.random.Generator, m: int, batches: int | None = None, *,
-               episode: int = 0) -> dict[str, np.ndarray]:
+    def sample(
+        self, rng: np.random.Generator, m: int, batches: int | None = None, *, episode: int = 0
+    ) -> dict[str, np.ndarray]:
         """m transitions, uniformly over what the buffer holds; with `batches`, that many
         independent minibatches at once, every field shaped (batches, m, ...). `episode` is ignored."""
         return self._fields(self.draw(rng, m, batches))
@@ -134,8 +142,9 @@ class PartitionedBuffer(BaseBuffer):
         n_plus = int(round(share_plus * m))
         return n_plus, m - n_plus
 
-    def sample(self, rng: np.random.Generator, m: int, batches: int | None = None, *,
-               episode: int = 0) -> dict[str, np.ndarray]:
+    def sample(
+        self, rng: np.random.Generator, m: int, batches: int | None = None, *, episode: int = 0
+    ) -> dict[str, np.ndarray]:
         """The D+ rows first, then the D- rows (D+ drawn from `rng` before D-)."""
         share = self.share_plus(episode)
         n_plus, n_minus = self.split(m, share)

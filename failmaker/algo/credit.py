@@ -109,9 +109,7 @@ def biggest_contributor(classes: np.ndarray, g: np.ndarray) -> np.ndarray:
     return stars
 
 
-def terminal_adversarial_reward(
-    classes: np.ndarray, active: np.ndarray
-) -> np.ndarray:
+def terminal_adversarial_reward(classes: np.ndarray, active: np.ndarray) -> np.ndarray:
     """Without AdvRA: r_bar = 1 at the last played step for every contributor."""
     F, T = active.shape
     out = np.zeros((F, T, classes.shape[1]))

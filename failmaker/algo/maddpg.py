@@ -22,9 +22,16 @@ from failmaker.config.hardware import autocast
 class StackedMLP(nn.Module):
     """N independent MLPs evaluated at once: input (N, B, in) -> (N, B, out)."""
 
-    def __init__(self, n: int, in_dim: int, hidden: tuple[int, ...], out_dim: int,
-                 out_act: str | None = None, generator: torch.Generator | None = None,
-                 dtype: torch.dtype = torch.float32):
+    def __init__(
+        self,
+        n: int,
+        in_dim: int,
+        hidden: tuple[int, ...],
+        out_dim: int,
+        out_act: str | None = None,
+        generator: torch.Generator | None = None,
+        dtype: torch.dtype = torch.float32,
+    ):
         super().__init__()
         dims = (in_dim, *hidden, out_dim)
         self.weights = nn.ParameterList()
@@ -83,9 +90,18 @@ class MADDPG:
     """N deterministic actors mu_i(o_i) and critics Q_i(x, a_0, a_1..a_N); with share_actor one
     mu(o_i) for all (its gradient: the sum of every NPC's dQ_i/da_i)."""
 
-    def __init__(self, n: int, obs_dim: int, x_dim: int, act_dim: int, cfg: MADDPGConfig,
-                 seed: int = 0, dtype: torch.dtype = torch.float32, device: str = "cpu",
-                 precision: str = "fp32"):
+    def __init__(
+        self,
+        n: int,
+        obs_dim: int,
+        x_dim: int,
+        act_dim: int,
+        cfg: MADDPGConfig,
+        seed: int = 0,
+        dtype: torch.dtype = torch.float32,
+        device: str = "cpu",
+        precision: str = "fp32",
+    ):
         self.n, self.obs_dim, self.x_dim, self.act_dim, self.cfg = n, obs_dim, x_dim, act_dim, cfg
         self.dtype, self.device, self.precision = dtype, torch.device(device), precision
         gen = torch.Generator().manual_seed(seed)  # weights drawn on the CPU: the same on every device
@@ -96,8 +112,9 @@ class MADDPG:
                 self.actors.biases[-1].zero_()
         self.actors = self.actors.to(self.device)
         self.n_q = 2 if cfg.twin_critics else 1  # critics stacked as [Q1 of every NPC, Q2 of every NPC]
-        self.critics = StackedMLP(n * self.n_q, x_dim + act_dim * (n + 1), cfg.hidden, 1, None, gen,
-                                  dtype).to(self.device)
+        self.critics = StackedMLP(n * self.n_q, x_dim + act_dim * (n + 1), cfg.hidden, 1, None, gen, dtype).to(
+            self.device
+        )
         self.target_actors = copy.deepcopy(self.actors)
         self.target_critics = copy.deepcopy(self.critics)
         for p in list(self.target_actors.parameters()) + list(self.target_critics.parameters()):
@@ -136,8 +153,10 @@ class MADDPG:
     # ---------------------------------------------------------------- update
     def _tensors(self, batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
         # contiguous: a sampled minibatch is a set of column views of one gathered block
-        return {k: torch.as_tensor(v, dtype=self.dtype).to(self.device, non_blocking=True).contiguous()
-                for k, v in batch.items()}
+        return {
+            k: torch.as_tensor(v, dtype=self.dtype).to(self.device, non_blocking=True).contiguous()
+            for k, v in batch.items()
+        }
 
     @torch.no_grad()
     def td_target(self, t: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -222,20 +241,27 @@ class MADDPG:
                 src = pick % weights[0].shape[0]
                 for k, (w, b) in enumerate(zip(net.weights, net.biases)):
                     sw, sb = weights[k][src].to(w), biases[k][src].to(b)
-                    fits = sw.shape[2] == w.shape[2] and sw.shape[1] <= w.shape[1] if k == 0 else sw.shape[1:] == w.shape[1:]
+                    fits = (
+                        sw.shape[2] == w.shape[2] and sw.shape[1] <= w.shape[1]
+                        if k == 0
+                        else sw.shape[1:] == w.shape[1:]
+                    )
                     if not fits:
                         raise ValueError(f"layer {k}: source {tuple(sw.shape[1:])}, this actor {tuple(w.shape[1:])}")
                     w[pick] = 0.0
-                    w[pick, :sw.shape[1]] = sw
+                    w[pick, : sw.shape[1]] = sw
                     b[pick] = sb
         self.anchor_actors = copy.deepcopy(self.target_actors)
 
     # ------------------------------------------------------------ persistence
     def state_dict(self) -> dict:
         return {
-            "actors": self.actors.state_dict(), "critics": self.critics.state_dict(),
-            "target_actors": self.target_actors.state_dict(), "target_critics": self.target_critics.state_dict(),
-            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+            "actors": self.actors.state_dict(),
+            "critics": self.critics.state_dict(),
+            "target_actors": self.target_actors.state_dict(),
+            "target_critics": self.target_critics.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
             **({"anchor_actors": self.anchor_actors.state_dict()} if self.anchor_actors is not None else {}),
         }
 

@@ -45,7 +45,7 @@ class ReferenceMADDPG:
             a0_next, done = batch["a0_next"][i], batch["done"][i]
             S = x.shape[0]
             with torch.no_grad():
-                next_actions = [a0_next] + [self.target_actors[l](obs_next[:, l]) for l in range(n)]
+                next_actions = [a0_next] + [self.target_actors[j](obs_next[:, j]) for j in range(n)]
                 q_next = self.target_critics[i](torch.cat([x_next] + next_actions, dim=1)).squeeze(1)
                 y = r[:, i] + cfg.gamma * (1 - done) * q_next
             q = self.critics[i](torch.cat([x, a.reshape(S, -1)], dim=1)).squeeze(1)
@@ -60,7 +60,7 @@ class ReferenceMADDPG:
             joint = [a[:, j] for j in range(n + 1)]
             joint[i + 1] = new
             q_pi = self.critics[i](torch.cat([x] + joint, dim=1)).squeeze(1)
-            p_loss = -q_pi.mean() + cfg.action_reg * (logits ** 2).mean()
+            p_loss = -q_pi.mean() + cfg.action_reg * (logits**2).mean()
             self.actor_opts[i].zero_grad()
             p_loss.backward()
             nn.utils.clip_grad_norm_(self.actors[i].parameters(), cfg.grad_clip)

@@ -9,12 +9,11 @@ from typing import Any
 
 import numpy as np
 
-from failmaker.io import write_json, write_text
-from failmaker.evaluation.scenarios import load_scenario, player_failure, replay, scenario_files
 from failmaker.envs.registry import record_world
-from failmaker.envs.rollout import npc_moved_in
+from failmaker.envs.rollout import npc_moved_in, rollout
 from failmaker.evaluation.evaluate import Run
-from failmaker.envs.rollout import rollout
+from failmaker.evaluation.scenarios import load_scenario, player_failure, replay, scenario_files
+from failmaker.io import write_json, write_text
 
 # Two failures belong to one mode when they have the same failure kind and the same
 # contributor set, and happened near each other in space and time: distance between
@@ -72,11 +71,16 @@ class Mode:
         nat = [m["naturalness"] for m in self.members]
         c = self.centre
         return {
-            "mode": index, "count": len(self.members), "kind": self.kind,
+            "mode": index,
+            "count": len(self.members),
+            "kind": self.kind,
             "contributors": [{"npc": i, "class": k} for i, k in self.contributors],
-            "example": self.example()["id"], "members": [m["id"] for m in self.members],
-            "where": [round(float(c[0]) * length_unit(self.members[0]), 3),
-                      round(float(c[1]) * length_unit(self.members[0]), 3)],
+            "example": self.example()["id"],
+            "members": [m["id"] for m in self.members],
+            "where": [
+                round(float(c[0]) * length_unit(self.members[0]), 3),
+                round(float(c[1]) * length_unit(self.members[0]), 3),
+            ],
             "when_step": round(float(c[2] / TIME_WEIGHT * self.members[0]["horizon"]), 1),
             "npc_failure_pct": round(100 * float(np.mean([any(n["npc_failed"]) for n in nat])), 1),
             "mean_personal_return": round(float(np.mean([np.mean(n["personal_return"]) for n in nat])), 3),
@@ -126,16 +130,20 @@ def catalog(target: Path, write: bool = True) -> list[dict]:
 def format_catalog(summaries: list[dict]) -> str:
     """One line per mode. NPC in%: of a mode's failures by contact with an NPC, the % in which
     the NPC closed the gap (the rest: the player backed or drove into it)."""
-    head = f"{'mode':>4} {'count':>5}  {'failure':<9} {'contributors':<22} {'where':<15} {'step':>5} " \
-           f"{'NPC fail%':>9} {'pers.ret':>9} {'min dist':>8} {'NPC in%':>7}  example"
+    head = (
+        f"{'mode':>4} {'count':>5}  {'failure':<9} {'contributors':<22} {'where':<15} {'step':>5} "
+        f"{'NPC fail%':>9} {'pers.ret':>9} {'min dist':>8} {'NPC in%':>7}  example"
+    )
     lines = [head, "-" * len(head)]
     for s in summaries:
         contrib = ", ".join(f"NPC{c['npc']}(k{c['class']})" for c in s["contributors"]) or "none"
-        lines.append(f"{s['mode']:>4} {s['count']:>5}  {s['kind']:<9} {contrib:<22} "
-                     f"({s['where'][0]:+.2f},{s['where'][1]:+.2f})  {s['when_step']:>5.1f} "
-                     f"{s['npc_failure_pct']:>9.1f} {s['mean_personal_return']:>9.2f} {s['mean_min_distance']:>8.3f} "
-                     f"{'–' if s.get('npc_drove_in_pct') is None else format(s['npc_drove_in_pct'], '.0f'):>7}  "
-                     f"{s['example']}")
+        lines.append(
+            f"{s['mode']:>4} {s['count']:>5}  {s['kind']:<9} {contrib:<22} "
+            f"({s['where'][0]:+.2f},{s['where'][1]:+.2f})  {s['when_step']:>5.1f} "
+            f"{s['npc_failure_pct']:>9.1f} {s['mean_personal_return']:>9.2f} {s['mean_min_distance']:>8.3f} "
+            f"{'–' if s.get('npc_drove_in_pct') is None else format(s['npc_drove_in_pct'], '.0f'):>7}  "
+            f"{s['example']}"
+        )
     return "\n".join(lines)
 
 
@@ -165,8 +173,11 @@ def _verdict(r: dict, failed: bool, step: int | None, kind: str | None) -> Verdi
     if not failed:
         return Verdict(r["id"], "passes", f"was: {want['kind']} at step {want['step']}")
     same = step == want["step"] and kind == want["kind"]
-    return Verdict(r["id"], "same failure" if same else "other failure",
-                   f"{kind} at step {step} (was: {want['kind']} at step {want['step']})")
+    return Verdict(
+        r["id"],
+        "same failure" if same else "other failure",
+        f"{kind} at step {step} (was: {want['kind']} at step {want['step']})",
+    )
 
 
 def _regress_closed_loop(records: list[dict], player: str, run_dir: Path) -> list[Verdict]:
@@ -175,13 +186,20 @@ def _regress_closed_loop(records: list[dict], player: str, run_dir: Path) -> lis
         return []
     init = {k: np.array([r["initial_state"][k] for r in records], dtype=float) for k in records[0]["initial_state"]}
     ep = rollout(run.world, run.player, init, lambda obs, t: run.agent.act(obs))
-    return [_verdict(r, bool(ep.player_failed[j]), *(player_failure(ep, j) or (None, None)))
-            for j, r in enumerate(records)]
+    return [
+        _verdict(r, bool(ep.player_failed[j]), *(player_failure(ep, j) or (None, None))) for j, r in enumerate(records)
+    ]
 
 
 def junit_xml(verdicts: list[Verdict], player: str) -> str:
-    suite = ET.Element("testsuite", name="failmaker-regress", tests=str(len(verdicts)),
-                       failures=str(sum(v.still_fails for v in verdicts)), errors="0", skipped="0")
+    suite = ET.Element(
+        "testsuite",
+        name="failmaker-regress",
+        tests=str(len(verdicts)),
+        failures=str(sum(v.still_fails for v in verdicts)),
+        errors="0",
+        skipped="0",
+    )
     ET.SubElement(ET.SubElement(suite, "properties"), "property", name="player", value=player)
     for v in verdicts:
         case = ET.SubElement(suite, "testcase", classname="failmaker.evaluation.scenarios", name=v.id, time="0")

@@ -12,14 +12,14 @@ from pathlib import Path
 
 import numpy as np
 
-from failmaker.errors import CheckpointError
-from failmaker.io import write_text
-from failmaker.evaluation.evaluate import evaluate, saved_evaluation
-from failmaker.training.restarts import delivered_run
 from failmaker.analysis.catalog import catalog
 from failmaker.analysis.render import frames, write_animation, write_still
+from failmaker.errors import CheckpointError
+from failmaker.evaluation.evaluate import evaluate, saved_evaluation
 from failmaker.evaluation.scenarios import load_scenario
 from failmaker.grid.sweep import _pm as pm
+from failmaker.io import write_text
+from failmaker.training.restarts import delivered_run
 
 GALLERY_MODES = 6
 CONTRIBUTOR_ROWS = 60
@@ -45,7 +45,6 @@ def _curve_png(run: Path, n: int) -> bytes:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
 
     with (delivered_run(run) / "curve.csv").open() as fh:  # the delivered policy's training (a restart's, if chosen)
         rows = list(csv.DictReader(fh))
@@ -80,22 +79,35 @@ def _run_section(run: Path, m: dict, good_return: float | None) -> str:
     ci = m["ci95"]
     rows = [["player", _pct(m["player_failure_pct"], ci["player_failure_pct"]), "–", "–"]]
     for i in range(n):
-        rows.append([f"NPC {i + 1}", _pct(m["npc_failure_pct"][i], ci["npc_failure_pct"][i]),
-                     f"{m['personal_return'][i]:.2f}", f"{m['goal_distance'][i]:.3f}"])
+        rows.append(
+            [
+                f"NPC {i + 1}",
+                _pct(m["npc_failure_pct"][i], ci["npc_failure_pct"][i]),
+                f"{m['personal_return'][i]:.2f}",
+                f"{m['goal_distance'][i]:.3f}",
+            ]
+        )
     cost = ""
     if good_return is not None:
-        cost = (f"<p>Personal-reward cost (Good Agent's mean personal return minus this run's): "
-                f"<b>{good_return - float(np.mean(m['personal_return'])):.2f}</b></p>")
-    parts = [f'<section class="run"><h2>{html.escape(m["method"])} · N={n} · seed {m["seed"]}</h2>',
-             f"<p class=meta>{html.escape(str(run))} · trained {m['trained_episodes']} episodes · "
-             f"{m['episodes']} test episodes (test seed {m['test_seed']})</p>",
-             "<h3>Failure rates (Table 1) with 95% confidence intervals</h3>",
-             _table(["agent", "failure %", "personal return Σr̂", "end distance to goal"], rows, "rates"),
-             f"<p>Natural failure (the player failed and no NPC did): "
-             f"<b>{_pct(m['natural_failure_pct'], ci['natural_failure_pct'])}</b></p>", cost]
+        cost = (
+            f"<p>Personal-reward cost (Good Agent's mean personal return minus this run's): "
+            f"<b>{good_return - float(np.mean(m['personal_return'])):.2f}</b></p>"
+        )
+    parts = [
+        f'<section class="run"><h2>{html.escape(m["method"])} · N={n} · seed {m["seed"]}</h2>',
+        f"<p class=meta>{html.escape(str(run))} · trained {m['trained_episodes']} episodes · "
+        f"{m['episodes']} test episodes (test seed {m['test_seed']})</p>",
+        "<h3>Failure rates (Table 1) with 95% confidence intervals</h3>",
+        _table(["agent", "failure %", "personal return Σr̂", "end distance to goal"], rows, "rates"),
+        f"<p>Natural failure (the player failed and no NPC did): "
+        f"<b>{_pct(m['natural_failure_pct'], ci['natural_failure_pct'])}</b></p>",
+        cost,
+    ]
     if (run / "curve.csv").exists():
-        parts += ["<h3>Learning curve</h3>",
-                  f'<img class="plot" alt="learning curve" src="{_data_uri(_curve_png(run, n), "image/png")}">']
+        parts += [
+            "<h3>Learning curve</h3>",
+            f'<img class="plot" alt="learning curve" src="{_data_uri(_curve_png(run, n), "image/png")}">',
+        ]
     modes = catalog(run)
     parts.append("<h3>Failure modes</h3>")
     if not modes:
@@ -104,26 +116,56 @@ def _run_section(run: Path, m: dict, good_return: float | None) -> str:
         mrows = []
         for s in modes:
             contrib = ", ".join(f"NPC {c['npc']} (class {c['class']})" for c in s["contributors"]) or "none"
-            mrows.append([str(s["mode"]), str(s["count"]), s["kind"], contrib,
-                          f"({s['where'][0]:+.2f}, {s['where'][1]:+.2f})", f"{s['when_step']:.1f}",
-                          f"{s['npc_failure_pct']:.1f}", f"{s['mean_personal_return']:.2f}",
-                          f"{s['mean_min_distance']:.3f}", html.escape(s["example"])])
-        parts.append(_table(["mode", "count", "player hit", "contributors", "where", "step", "NPC failed %",
-                             "personal return", "min distance", "example"], mrows, "modes"))
-        parts.append("<h3>Gallery: the example of each of the largest modes, at its failure</h3>"
-                     "<p class=meta>Each picture is the failure step with every agent's path up to it; "
-                     "open the animation under it to watch the episode.</p><div class=gallery>")
+            mrows.append(
+                [
+                    str(s["mode"]),
+                    str(s["count"]),
+                    s["kind"],
+                    contrib,
+                    f"({s['where'][0]:+.2f}, {s['where'][1]:+.2f})",
+                    f"{s['when_step']:.1f}",
+                    f"{s['npc_failure_pct']:.1f}",
+                    f"{s['mean_personal_return']:.2f}",
+                    f"{s['mean_min_distance']:.3f}",
+                    html.escape(s["example"]),
+                ]
+            )
+        parts.append(
+            _table(
+                [
+                    "mode",
+                    "count",
+                    "player hit",
+                    "contributors",
+                    "where",
+                    "step",
+                    "NPC failed %",
+                    "personal return",
+                    "min distance",
+                    "example",
+                ],
+                mrows,
+                "modes",
+            )
+        )
+        parts.append(
+            "<h3>Gallery: the example of each of the largest modes, at its failure</h3>"
+            "<p class=meta>Each picture is the failure step with every agent's path up to it; "
+            "open the animation under it to watch the episode.</p><div class=gallery>"
+        )
         tmp = run / ".report-tmp"
         for s in modes[:GALLERY_MODES]:
             record = load_scenario(run / "scenarios" / f"{s['example']}.json")
             imgs = frames(record)  # drawn once for the still and the animation
             still = write_still(record, tmp / f"{s['example']}.png", imgs=imgs)
             gif = write_animation(record, tmp / f"{s['example']}.gif", imgs=imgs)
-            parts.append(f'<figure><img class="still" alt="{html.escape(s["example"])} at its failure" '
-                         f'src="{_data_uri(still.read_bytes(), "image/png")}"><figcaption>mode {s["mode"]}: '
-                         f'{s["count"]} × {html.escape(s["kind"])}</figcaption>'
-                         f'<details><summary>animation</summary><img class="gif" alt="{html.escape(s["example"])}" '
-                         f'src="{_data_uri(gif.read_bytes(), "image/gif")}"></details></figure>')
+            parts.append(
+                f'<figure><img class="still" alt="{html.escape(s["example"])} at its failure" '
+                f'src="{_data_uri(still.read_bytes(), "image/png")}"><figcaption>mode {s["mode"]}: '
+                f"{s['count']} × {html.escape(s['kind'])}</figcaption>"
+                f'<details><summary>animation</summary><img class="gif" alt="{html.escape(s["example"])}" '
+                f'src="{_data_uri(gif.read_bytes(), "image/gif")}"></details></figure>'
+            )
             gif.unlink()
             still.unlink()
         if tmp.exists():
@@ -133,12 +175,22 @@ def _run_section(run: Path, m: dict, good_return: float | None) -> str:
         crow = []
         for e in index[:CONTRIBUTOR_ROWS]:
             classes = ", ".join(f"NPC {i + 1}: class {k}" for i, k in enumerate(e["contributors"]) if k) or "none"
-            crow.append([html.escape(e["id"]), e["failure"]["kind"], str(e["failure"]["step"]), classes,
-                         ", ".join(str(i + 1) for i, f in enumerate(e["npc_failed"]) if f) or "–"])
-        parts.append(f"<h3>Who contributed to each failure (first {min(len(index), CONTRIBUTOR_ROWS)} of "
-                     f"{len(index)}; all in scenarios/index.json)</h3>")
-        parts.append(_table(["scenario", "player hit", "step", "contributors (CI)", "NPCs that failed"], crow,
-                            "contributors"))
+            crow.append(
+                [
+                    html.escape(e["id"]),
+                    e["failure"]["kind"],
+                    str(e["failure"]["step"]),
+                    classes,
+                    ", ".join(str(i + 1) for i, f in enumerate(e["npc_failed"]) if f) or "–",
+                ]
+            )
+        parts.append(
+            f"<h3>Who contributed to each failure (first {min(len(index), CONTRIBUTOR_ROWS)} of "
+            f"{len(index)}; all in scenarios/index.json)</h3>"
+        )
+        parts.append(
+            _table(["scenario", "player hit", "step", "contributors (CI)", "NPCs that failed"], crow, "contributors")
+        )
     parts.append("</section>")
     return "\n".join(parts)
 
@@ -162,30 +214,56 @@ def report(runs: list[Path], out: Path, tradeoff: Path | None = None, episodes: 
             good.setdefault(m["npcs"], []).append(float(np.mean(m["personal_return"])))
     summary_rows = []
     for r, m in zip(runs, evals):
-        summary_rows.append([html.escape(m["method"]), str(m["npcs"]), str(m["seed"]),
-                             _pct(m["player_failure_pct"], m["ci95"]["player_failure_pct"]),
-                             " / ".join(f"{v:.1f}" for v in m["npc_failure_pct"]),
-                             _pct(m["natural_failure_pct"], m["ci95"]["natural_failure_pct"])])
-    body = [f"<h1>FailMaker report</h1><p class=meta>{dt.datetime.now().isoformat(timespec='seconds')} · "
-            f"{len(runs)} run(s)</p>",
-            "<h2>Summary</h2>",
-            _table(["method", "N", "seed", "player failure %", "NPC failure % (each)", "natural failure %"],
-                   summary_rows, "summary")]
+        summary_rows.append(
+            [
+                html.escape(m["method"]),
+                str(m["npcs"]),
+                str(m["seed"]),
+                _pct(m["player_failure_pct"], m["ci95"]["player_failure_pct"]),
+                " / ".join(f"{v:.1f}" for v in m["npc_failure_pct"]),
+                _pct(m["natural_failure_pct"], m["ci95"]["natural_failure_pct"]),
+            ]
+        )
+    body = [
+        f"<h1>FailMaker report</h1><p class=meta>{dt.datetime.now().isoformat(timespec='seconds')} · "
+        f"{len(runs)} run(s)</p>",
+        "<h2>Summary</h2>",
+        _table(
+            ["method", "N", "seed", "player failure %", "NPC failure % (each)", "natural failure %"],
+            summary_rows,
+            "summary",
+        ),
+    ]
     if tradeoff is not None:
         png, md = Path(tradeoff) / "tradeoff.png", Path(tradeoff) / "tradeoff.json"
         if not png.exists() or not md.exists():
             raise CheckpointError(f"{tradeoff}: no tradeoff.png / tradeoff.json (run `failmaker tradeoff` first)")
         rows = json.loads(md.read_text())["rows"]
 
-        body += ["<h2>Naturalness trade-off (α)</h2>",
-                 f'<img class="plot" alt="alpha trade-off" src="{_data_uri(png.read_bytes(), "image/png")}">',
-                 _table(["α", "player failure %", "natural failure %", "max NPC failure %", "personal-reward cost"],
-                        [[f"{r['alpha']:g}", pm(r["player_failure_pct"]), pm(r["natural_failure_pct"]),
-                          pm(r["max_npc_failure_pct"]), pm(r["personal_reward_cost"])] for r in rows], "tradeoff")]
+        body += [
+            "<h2>Naturalness trade-off (α)</h2>",
+            f'<img class="plot" alt="alpha trade-off" src="{_data_uri(png.read_bytes(), "image/png")}">',
+            _table(
+                ["α", "player failure %", "natural failure %", "max NPC failure %", "personal-reward cost"],
+                [
+                    [
+                        f"{r['alpha']:g}",
+                        pm(r["player_failure_pct"]),
+                        pm(r["natural_failure_pct"]),
+                        pm(r["max_npc_failure_pct"]),
+                        pm(r["personal_reward_cost"]),
+                    ]
+                    for r in rows
+                ],
+                "tradeoff",
+            ),
+        ]
     for r, m in zip(runs, evals):
         g = good.get(m["npcs"])
         body.append(_run_section(r, m, float(np.mean(g)) if g else None))
-    doc = (f"<!doctype html><html><head><meta charset=utf-8><title>FailMaker report</title><style>{CSS}</style>"
-           f"</head><body>{''.join(body)}</body></html>\n")
+    doc = (
+        f"<!doctype html><html><head><meta charset=utf-8><title>FailMaker report</title><style>{CSS}</style>"
+        f"</head><body>{''.join(body)}</body></html>\n"
+    )
     write_text(out, doc)
     return Path(out)

@@ -1,3 +1,3 @@
-from failmaker.cli.main import main
+from failmaker.cli.commands import main
 
 main()

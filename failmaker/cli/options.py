@@ -12,7 +12,7 @@ from typing import Any, List, Optional
 import typer
 
 from failmaker.config.options import IDENTITY, OPTIONS, knob_type, option_field
-from failmaker.config.retired import check_not_retired
+from failmaker.config.retired import RETIRED, check_not_retired
 from failmaker.errors import ConfigError, FailMakerError
 
 
@@ -24,6 +24,7 @@ def fail(exc: FailMakerError) -> None:
 
 def user_errors(command):
     """The command with a FailMakerError raised anywhere in it ending in fail()."""
+
     @functools.wraps(command)
     def run(*args, **kwargs):
         try:
@@ -61,7 +62,9 @@ def parse_key_values(opts: List[str], flag: str = "--world-opt") -> dict[str, An
         known = set(OPTIONS) - set(IDENTITY)
         bad = sorted(set(out) - known)
         if bad:
-            raise ConfigError(f"--config: unknown training option(s) {', '.join(bad)}; known: {', '.join(sorted(known))}")
+            raise ConfigError(
+                f"--config: unknown training option(s) {', '.join(bad)}; known: {', '.join(sorted(known))}"
+            )
     return out
 
 
@@ -77,7 +80,9 @@ def parse_ints(text: str, flag: str) -> tuple[int, ...]:
     try:
         return tuple(int(v) for v in text.split(","))
     except ValueError:
-        raise ConfigError(f"{flag} expects an integer or comma-separated integers (e.g. 256,256,256), got {text!r}") from None
+        raise ConfigError(
+            f"{flag} expects an integer or comma-separated integers (e.g. 256,256,256), got {text!r}"
+        ) from None
 
 
 def option_flag(name: str) -> str:
@@ -96,8 +101,13 @@ def config_option(name: str) -> inspect.Parameter:
     elif shape != "one":
         annotation, metavar = Optional[str], f"<{kind.__name__},...>"
         default = None if default is None else str(default)
-    option = typer.Option(default, *decls, help=f.metadata.get("help"), metavar=metavar,
-                          rich_help_panel="Training configuration (each option overrides --preset)")
+    option = typer.Option(
+        default,
+        *decls,
+        help=f.metadata.get("help"),
+        metavar=metavar,
+        rich_help_panel="Training configuration (each option overrides --preset)",
+    )
     return inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=option, annotation=annotation)
 
 
@@ -119,7 +129,17 @@ def with_config_options(command):
     return command
 
 
-MULTI_VALUE_OPTIONS = {"--seeds", "--npcs", "--methods", "--alphas", "--world-opt", "--config"}
+MULTI_VALUE_OPTIONS = {"--seeds", "--npcs", "--methods", "--method", "--alphas", "--world-opt", "--config"}
+
+
+def refuse_retired_flags(argv: list[str]) -> None:
+    """A flag of a retired study option (--twin-critics, --no-share-actor, --revert-below=5): a
+    ConfigError naming the option and its study, not click's bare "No such option"."""
+    flags = {}
+    for name in RETIRED:
+        flags[option_flag(name)] = name
+        flags["--no-" + option_flag(name)[2:]] = name
+    check_not_retired({flags[t.split("=", 1)[0]] for t in argv if t.split("=", 1)[0] in flags}, "the command line")
 
 
 def expand_multi_values(argv: list[str]) -> list[str]:

@@ -1,5 +1,5 @@
 """`failmaker` commands on finished runs and their results: replay, render, catalog, regress, report,
-merge. Those that import torch import it inside the command (`failmaker --help` stays quick)."""
+merge, compare. Those that import torch import it inside the command (`failmaker --help` stays quick)."""
 
 from __future__ import annotations
 
@@ -12,8 +12,7 @@ import typer
 
 from failmaker.analysis.render import write_animation
 from failmaker.errors import ConfigError
-from failmaker.evaluation.scenarios import DivergenceError, build_records, load_scenario
-from failmaker.evaluation.scenarios import replay as run_replay
+from failmaker.evaluation.scenarios import DivergenceError, build_records, load_scenario, replay as run_replay
 
 
 def replay(
@@ -63,8 +62,7 @@ def catalog(
     as_json: bool = typer.Option(False, "--json", help="Print the modes as JSON."),
 ) -> None:
     """Group the scenario records into failure modes and print a table (also writes catalog.json)."""
-    from failmaker.analysis.catalog import catalog as run_catalog  # (torch: a quick --help)
-    from failmaker.analysis.catalog import format_catalog
+    from failmaker.analysis.catalog import catalog as run_catalog, format_catalog  # (torch: a quick --help)
 
     modes = run_catalog(target)
     typer.echo(json.dumps(modes) if as_json else format_catalog(modes))
@@ -77,8 +75,7 @@ def regress(
     closed_loop: Optional[Path] = typer.Option(None, help="Re-attack with this run's trained NPC policies instead."),
 ) -> None:
     """Replay every saved failure against another player; exit 1 if any still fails."""
-    from failmaker.analysis.catalog import regress as run_regress  # (torch: a quick --help)
-    from failmaker.analysis.catalog import write_junit
+    from failmaker.analysis.catalog import regress as run_regress, write_junit  # (torch: a quick --help)
 
     verdicts = run_regress(target, player, closed_loop)
     if junit is not None:
@@ -108,8 +105,11 @@ def report(
 
 
 def merge(
-    tables: List[str] = typer.Argument(..., help="Two or more table1.json files of reproduce / sweep; FILE:N "
-                                            "(or FILE:1,2) takes only that file's cells of those NPC counts."),
+    tables: List[str] = typer.Argument(
+        ...,
+        help="Two or more table1.json files of reproduce / sweep; FILE:N "
+        "(or FILE:1,2) takes only that file's cells of those NPC counts.",
+    ),
     out: Path = typer.Option(..., help="Where the merged table1.md and table1.json go."),
 ) -> None:
     """One Table 1 from several grids of the same configuration (run on other machines or days)."""
@@ -119,7 +119,49 @@ def merge(
     typer.echo(f"{made['meta']['cells']} cells from {len(tables)} tables: {out / 'table1.md'}")
 
 
+def compare(
+    roots: List[str] = typer.Argument(
+        ...,
+        help="LABEL=ROOT: a folder of <world>-<method>-n<N>-s<seed> runs, or a "
+        "table1.json of reproduce / sweep; a label given twice takes each seed from "
+        "the first root that has it.",
+    ),
+    world: str = typer.Option("driving", help="The runs' world."),
+    method: List[str] = typer.Option(["failmaker"], help="Methods, e.g. --method p-adv failmaker: a row each."),
+    npcs: List[int] = typer.Option([1, 2], help="NPC counts, e.g. --npcs 1 2."),
+    seeds: List[int] = typer.Option([0, 1, 2], help="Seeds, e.g. --seeds 0 1 2."),
+    npc_contacts: bool = typer.Option(False, help="Add a column: the worst NPC's contacts with other NPCs."),
+    natural_mean: bool = typer.Option(False, help="Add a column: natural failure % over the row's seeds."),
+    restarts: int = typer.Option(
+        1,
+        help="Each seed: what restarts=R delivers from the run and its restarts (all "
+        "evaluated), with a column of their validation scores.",
+    ),
+    selection: bool = typer.Option(False, help="Add a column: the run's first and delivered validation score."),
+    episodes: int = typer.Option(1000, help="Read each run folder's evaluation on this many test episodes."),
+    natural_ci: bool = typer.Option(False, help="Add a column: each seed's 95 % interval of the natural failure %."),
+) -> None:
+    """Per-seed side-by-side of run folders' (or tables') evaluations, as a markdown table."""
+    from failmaker.analysis.compare import compare as compare_table  # (torch: a quick --help)
+
+    typer.echo(
+        compare_table(
+            list(roots),
+            world,
+            list(method),
+            list(npcs),
+            list(seeds),
+            npc_contacts,
+            natural_mean,
+            restarts,
+            selection,
+            episodes,
+            natural_ci,
+        )
+    )
+
+
 def register(app: typer.Typer) -> None:
     """Add these commands to the `failmaker` app, after its training commands."""
-    for command in (replay, render, catalog, regress, report, merge):
+    for command in (replay, render, catalog, regress, report, merge, compare):
         app.command()(command)

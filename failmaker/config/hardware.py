@@ -54,8 +54,9 @@ def resolve_device(name: str) -> str:
     if name == "auto":
         return "cuda" if torch.cuda.is_available() else "cpu"
     if name == "cuda" and not torch.cuda.is_available():
-        raise ConfigError("device 'cuda' asked for, but torch sees no CUDA GPU (torch "
-                          f"{torch.__version__}); use --device cpu or auto")
+        raise ConfigError(
+            f"device 'cuda' asked for, but torch sees no CUDA GPU (torch {torch.__version__}); use --device cpu or auto"
+        )
     return name
 
 
@@ -86,10 +87,13 @@ def warn_if_emulated(device: str, precision: str) -> None:
     """Warn when bf16 would run emulated (an explicit --precision bf16, or a bf16 run resumed, on such
     a CPU): not wrong, but on a 2-core AMD EPYC the driving update took 25-40x as long as in fp32 (2026-12-21)."""
     if precision == "bf16" and device == "cpu" and not cpu_bf16_features():
-        warnings.warn("precision bf16 on a CPU without bf16 matmul units (lscpu flags amx_bf16, avx512_bf16): "
-                      "torch emulates it, many times slower than fp32 (benchmarks/bench_core.py --skip-train "
-                      "measures it here); --precision fp32 or auto runs fast on this machine, as a run of its own",
-                      SlowPrecisionWarning, stacklevel=3)
+        warnings.warn(
+            "precision bf16 on a CPU without bf16 matmul units (lscpu flags amx_bf16, avx512_bf16): "
+            "torch emulates it, many times slower than fp32 (benchmarks/bench_core.py --skip-train "
+            "measures it here); --precision fp32 or auto runs fast on this machine, as a run of its own",
+            SlowPrecisionWarning,
+            stacklevel=3,
+        )
 
 
 def autocast(device: str, precision: str):
@@ -108,8 +112,10 @@ def describe() -> str:
     dev = resolve_device("auto")
     feats = cpu_bf16_features()
     gpu = torch.cuda.get_device_name(0) if dev == "cuda" else "no GPU"
-    return (f"torch {torch.__version__}, {gpu}, CPU bf16 units: {', '.join(feats) or 'none'}; "
-            f"auto -> {dev}, {resolve_precision('auto', dev)} for networks >= {AUTO_MIN_WIDTH} wide, fp32 below")
+    return (
+        f"torch {torch.__version__}, {gpu}, CPU bf16 units: {', '.join(feats) or 'none'}; "
+        f"auto -> {dev}, {resolve_precision('auto', dev)} for networks >= {AUTO_MIN_WIDTH} wide, fp32 below"
+    )
 
 
 def start_ray(ray, address: str, num_cpus: int | None = None, runtime_env: dict | None = None) -> bool:

@@ -22,8 +22,9 @@ class Range:
     hi_open: bool = False
 
     def __contains__(self, v: float) -> bool:  # written so that NaN is outside
-        return ((self.lo is None or (v > self.lo if self.lo_open else v >= self.lo))
-                and (self.hi is None or (v < self.hi if self.hi_open else v <= self.hi)))
+        return (self.lo is None or (v > self.lo if self.lo_open else v >= self.lo)) and (
+            self.hi is None or (v < self.hi if self.hi_open else v <= self.hi)
+        )
 
     def __str__(self) -> str:
         if self.hi is None:
@@ -34,8 +35,15 @@ class Range:
 POSITIVE, NON_NEGATIVE, AT_LEAST_1, UNIT = Range(0, lo_open=True), Range(0), Range(1), Range(0, 1)
 
 
-def knob(default: Any = MISSING, *, help: str, range: Range | None = None, choices: tuple[str, ...] | None = None,
-         flag: bool = True, **kw: Any) -> Any:
+def knob(
+    default: Any = MISSING,
+    *,
+    help: str,
+    range: Range | None = None,
+    choices: tuple[str, ...] | None = None,
+    flag: bool = True,
+    **kw: Any,
+) -> Any:
     """A config field with its help text (the `train` flag's, generated from it), the valid range
     of a numeric field, the valid values of a string field; flag=False: no `train` flag of its own."""
     return field(default=default, metadata={"help": help, "range": range, "choices": choices, "flag": flag}, **kw)
@@ -62,9 +70,16 @@ def check_number(cls: type, name: str, value: Any, rng: Range, label: str | None
     number = numbers.Integral if kind is int else numbers.Real
     listed = isinstance(value, (list, tuple))
     values = list(value) if listed else [value]
-    if (shape == "one" and listed) or (shape == "many" and not listed) or not values or not all(
-            isinstance(v, number) and not isinstance(v, bool) and v in rng for v in values):
+    if (
+        (shape == "one" and listed)
+        or (shape == "many" and not listed)
+        or not values
+        or not all(isinstance(v, number) and not isinstance(v, bool) and v in rng for v in values)
+    ):
         one, some = ("an integer", "integers") if kind is int else ("a number", "numbers")
-        want = {"one": f"{one} {rng}", "many": f"one or more {some} {rng}",
-                "one-or-many": f"{one} {rng} or a list of such {some}"}[shape]
+        want = {
+            "one": f"{one} {rng}",
+            "many": f"one or more {some} {rng}",
+            "one-or-many": f"{one} {rng} or a list of such {some}",
+        }[shape]
         raise ConfigError(f"{label or name} must be {want}, got {value!r}")

@@ -26,7 +26,11 @@ METHODS: dict[str, Method] = {
     "failmaker": Method(personal=True, adversarial=True, advra=True, ci=True, psrbp=True),
 }
 METHOD_LABELS = {
-    "good": "Good Agent", "attacker": "Attacker", "p-adv": "P-Adv", "p-adv-advra": "P-Adv_AdvRA",
-    "p-adv-advra-ci": "P-Adv_AdvRA_CI", "p-adv-psrbp": "P-Adv_PS-RBP", "failmaker": "FailMaker-AdvRL",
+    "good": "Good Agent",
+    "attacker": "Attacker",
+    "p-adv": "P-Adv",
+    "p-adv-advra": "P-Adv_AdvRA",
+    "p-adv-advra-ci": "P-Adv_AdvRA_CI",
+    "p-adv-psrbp": "P-Adv_PS-RBP",
+    "failmaker": "FailMaker-AdvRL",
 }
-

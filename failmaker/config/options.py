@@ -25,39 +25,48 @@ _THE_WORLDS = "(default: the world's; paper: {})"
 class Budget:
     """How much a run trains."""
 
-    episodes: int = knob(0, help="Training episodes M; 0: the world's budget (its train_defaults).",
-                         range=NON_NEGATIVE)
-    parallel_episodes: int = knob(32, help="Episodes simulated at once; updates still count per episode.",
-                                  range=AT_LEAST_1)
-    updates_per_episode: float = knob(1.0, help="Network updates per training episode (Algorithm 1: one "
-                                      "after every episode).", range=NON_NEGATIVE)
-    checkpoint_every: int = knob(1000, help="Write checkpoints/latest.pt every this many episodes.",
-                                 range=AT_LEAST_1)
+    episodes: int = knob(0, help="Training episodes M; 0: the world's budget (its train_defaults).", range=NON_NEGATIVE)
+    parallel_episodes: int = knob(
+        32, help="Episodes simulated at once; updates still count per episode.", range=AT_LEAST_1
+    )
+    updates_per_episode: float = knob(
+        1.0, help="Network updates per training episode (Algorithm 1: one after every episode).", range=NON_NEGATIVE
+    )
+    checkpoint_every: int = knob(1000, help="Write checkpoints/latest.pt every this many episodes.", range=AT_LEAST_1)
 
 
 @dataclass
 class Algorithm:
     """The paper's four ideas: the reward (eq. 1), CI, AdvRA (eqs. 3, 4) and PS-RBP."""
 
-    alpha: float | None = knob(None, help="Scale of the adversarial reward (eq. 1) " + _THE_WORLDS.format(30) + ".",
-                               range=NON_NEGATIVE)
+    alpha: float | None = knob(
+        None, help="Scale of the adversarial reward (eq. 1) " + _THE_WORLDS.format(30) + ".", range=NON_NEGATIVE
+    )
     beta: float = knob(2.0, help="Contribution function exp(-beta d) (eq. 4).", range=POSITIVE)
     w_base: float = knob(0.9, help="w(k) = w_base^(k-1).", range=UNIT)
     K: int | None = knob(None, help="CI depth K, at most N (default: 1 for N=1, else 2).", range=AT_LEAST_1)
     ci_mode: str | None = knob(
-        None, help="CI re-runs: 'replay' (the kept NPCs replay their recorded actions, open-loop) or 'closed-loop' "
+        None,
+        help="CI re-runs: 'replay' (the kept NPCs replay their recorded actions, open-loop) or 'closed-loop' "
         "(they act again by their policies with the episode's noise) (default: the world's; particle "
-        "'closed-loop', driving 'replay').", choices=("replay", "closed-loop"))
+        "'closed-loop', driving 'replay').",
+        choices=("replay", "closed-loop"),
+    )
     eta_before: float = knob(0.5, help="PS-RBP share of a minibatch from D+ before eta_switch episodes.", range=UNIT)
     eta_after: float = knob(0.25, help="PS-RBP share of a minibatch from D+ from eta_switch episodes on.", range=UNIT)
-    eta_switch: int = knob(2500, help="Episode at which the PS-RBP share changes from eta_before to eta_after.",
-                           range=NON_NEGATIVE)
+    eta_switch: int = knob(
+        2500, help="Episode at which the PS-RBP share changes from eta_before to eta_after.", range=NON_NEGATIVE
+    )
     failed_npc_credit: str | None = knob(
-        None, help="An NPC that itself failed in a failure episode: 'keep' its adversarial reward or 'forfeit' it "
+        None,
+        help="An NPC that itself failed in a failure episode: 'keep' its adversarial reward or 'forfeit' it "
         "(r_bar = 0; i* is chosen among the contributors that did not fail), so that touching the player never "
         "pays; 'forfeit_all': a failure episode in which any NPC failed pays no NPC (only natural failures "
         "are rewarded, so no accomplice profits from another NPC's crash; with one NPC it is forfeit and saved so) "
-        + _THE_WORLDS.format("keep") + ".", choices=("keep", "forfeit", "forfeit_all"))
+        + _THE_WORLDS.format("keep")
+        + ".",
+        choices=("keep", "forfeit", "forfeit_all"),
+    )
 
 
 @dataclass
@@ -66,34 +75,53 @@ class Learner:
 
     lr: float = knob(0.01, help="Learning rate (Adam) of actors and critics.", range=POSITIVE)
     gamma: float = knob(0.95, help="Discount factor.", range=UNIT)
-    tau: float = knob(0.01, help="Soft update of the target networks: theta' <- tau theta + (1 - tau) theta'.",
-                      range=UNIT)
-    grad_clip: float = knob(0.5, help="Gradient norm limit of each NPC's actor and critic per update (0: no "
-                            "clipping).", range=NON_NEGATIVE)
-    hidden: tuple[int, ...] = knob((), help="Hidden layer widths of actors and critics, e.g. 256,256,256 (default: "
-                                   "the world's train_defaults; the paper's: 64,64 particle, 256,256,256 driving).",
-                                   range=AT_LEAST_1)
+    tau: float = knob(
+        0.01, help="Soft update of the target networks: theta' <- tau theta + (1 - tau) theta'.", range=UNIT
+    )
+    grad_clip: float = knob(
+        0.5, help="Gradient norm limit of each NPC's actor and critic per update (0: no clipping).", range=NON_NEGATIVE
+    )
+    hidden: tuple[int, ...] = knob(
+        (),
+        help="Hidden layer widths of actors and critics, e.g. 256,256,256 (default: "
+        "the world's train_defaults; the paper's: 64,64 particle, 256,256,256 driving).",
+        range=AT_LEAST_1,
+    )
     batch_size: int = knob(1024, help="Transitions per minibatch S.", range=AT_LEAST_1)
-    buffer_size: int = knob(1_000_000, help="Replay buffer capacity in transitions, per buffer (D+ and D- each "
-                            "under PS-RBP).", range=AT_LEAST_1)
+    buffer_size: int = knob(
+        1_000_000,
+        help="Replay buffer capacity in transitions, per buffer (D+ and D- each under PS-RBP).",
+        range=AT_LEAST_1,
+    )
     warmup: int = knob(1024, help="Transitions stored before the first update.", range=NON_NEGATIVE)
     noise_sigma: float | list[float] = knob(
-        0.2, help="Gaussian exploration noise: one sigma for every action dimension, or one per dimension "
+        0.2,
+        help="Gaussian exploration noise: one sigma for every action dimension, or one per dimension "
         "separated by commas (driving: acceleration,steering, e.g. 0.2,0.05); actions are clipped to [-1, 1] after.",
-        range=NON_NEGATIVE)
+        range=NON_NEGATIVE,
+    )
     actor_zero_init: bool | None = knob(
-        None, help="Actors' last layer starts at zero: every NPC begins with the zero action (with the driving "
+        None,
+        help="Actors' last layer starts at zero: every NPC begins with the zero action (with the driving "
         "world's npc_control=target/residual: the lane-keeping driver), learning only deviations "
-        + _THE_WORLDS.format("off") + ".")
+        + _THE_WORLDS.format("off")
+        + ".",
+    )
     actor_anchor: float | None = knob(
-        None, help="lambda of an actor penalty lambda |Q| a^2 toward the zero action, or with a warm start lambda |Q| "
+        None,
+        help="lambda of an actor penalty lambda |Q| a^2 toward the zero action, or with a warm start lambda |Q| "
         "(a - the started policy's a)^2 (0: none); with a base driver under the zero action "
         "(npc_control=residual/target) it anchors the NPCs to driving, so that only deviations the critic values "
-        "clearly get learned " + _THE_WORLDS.format(0) + ".", range=NON_NEGATIVE)
+        "clearly get learned " + _THE_WORLDS.format(0) + ".",
+        range=NON_NEGATIVE,
+    )
     actor_delay: int | None = knob(
-        None, help="Network updates that train the critics only before the actors start learning "
+        None,
+        help="Network updates that train the critics only before the actors start learning "
         "(0: both from the first, the paper); with a warm start the critics first learn the started policy's value "
-        "(default: the world's; driving: 1000 with a warm start, else 0).", range=NON_NEGATIVE)
+        "(default: the world's; driving: 1000 with a warm start, else 0).",
+        range=NON_NEGATIVE,
+    )
 
 
 @dataclass
@@ -101,28 +129,40 @@ class Selection:
     """Which policy a run delivers: validation, restarts, confirmation."""
 
     every: int | None = knob(
-        None, help="Every this many episodes, play the deterministic policy on select_episodes held-out initial "
+        None,
+        help="Every this many episodes, play the deterministic policy on select_episodes held-out initial "
         "states (not the test states) and deliver the best as checkpoints/final.pt: natural failure % for "
         "methods with an adversarial reward, r_hat summed over the played steps for Good Agent; 0: deliver the "
-        "last policy (Algorithm 1) " + _THE_WORLDS.format(0) + ".", range=NON_NEGATIVE)
+        "last policy (Algorithm 1) " + _THE_WORLDS.format(0) + ".",
+        range=NON_NEGATIVE,
+    )
     episodes: int = knob(200, help="Held-out initial states of each select_every validation.", range=NON_NEGATIVE)
     npc_penalty: float | None = knob(
-        None, help="With select_every, an adversarial method's validation score is natural failure % minus this "
+        None,
+        help="With select_every, an adversarial method's validation score is natural failure % minus this "
         "times the % of validation episodes in which some NPC failed (0: natural failure % alone) "
-        + _THE_WORLDS.format(0) + ".", range=NON_NEGATIVE)
+        + _THE_WORLDS.format(0)
+        + ".",
+        range=NON_NEGATIVE,
+    )
     restarts: int | None = knob(
-        None, help="With select_every: train this run and R-1 independent restarts of it (restarts 1 .. R-1, folders "
+        None,
+        help="With select_every: train this run and R-1 independent restarts of it (restarts 1 .. R-1, folders "
         "<run>-r<k>) and deliver the policy that scores best on the validation episodes (shared by all restarts): "
         "which attack a run settles on can differ by its random streams, and a user runs one seed (1: the run "
         "alone, the paper; R runs cost R times as long; default: the world's; driving: 3 for a run that starts "
         "cold, 1 for one warm-started from them, whose warm_restarts already chooses among them).",
-        range=AT_LEAST_1)
+        range=AT_LEAST_1,
+    )
     confirm_episodes: int | None = knob(
-        None, help="With select_every: at the end, play every policy the run could deliver (its kept validated "
+        None,
+        help="With select_every: at the end, play every policy the run could deliver (its kept validated "
         "ones, its restarts', with a warm start its sources') on this many further held-out initial states and "
         "deliver the best there (ties: the validation pick), since the best of many 200-episode validations is "
         "mostly the luckiest; 0: the validation pick (failmaker/training/confirm.py; default: the world's; driving "
-        "and particle: 1000; paper: 0).", range=NON_NEGATIVE)
+        "and particle: 1000; paper: 0).",
+        range=NON_NEGATIVE,
+    )
 
 
 @dataclass
@@ -130,39 +170,59 @@ class WarmStart:
     """Where a run's NPC actors start (None on TrainConfig: from scratch, the paper)."""
 
     source: str = knob(
-        "", help="Where this run's NPC actors start: a finished run folder of the same world, options and network "
+        "",
+        help="Where this run's NPC actors start: a finished run folder of the same world, options and network "
         "sizes with no more NPCs (e.g. N = 1), NPC j as its NPC j mod n, the other NPCs' features at zero weight; "
         "'{seed}' and '{method}' in the path are this run's (a sweep: one source per cell); 'n1': this "
         "configuration's one-NPC run, the folder <world>-<method>-n1-s<seed> next to the run folder, trained "
         "first when missing (in a sweep: the grid's N=1 cell) and reused when it holds that configuration; with "
         "select_every the started policy is validated at episode 0 too; empty: none, the paper. Ignored with one "
         "NPC " + _THE_WORLDS.format("none") + "; a warm-started run's actor_delay and actor_anchor default to "
-        "the world's train_defaults['warm'].")
+        "the world's train_defaults['warm'].",
+    )
     restarts: int | None = knob(
-        None, help="With warm_start 'n1' and select_every: train this many one-NPC runs (the source and its "
+        None,
+        help="With warm_start 'n1' and select_every: train this many one-NPC runs (the source and its "
         "restarts 1 .. R-1, folders <source>-r<k>) and start from the best of all their candidates on this run's "
         "validation episodes: the attack a lone NPC settles on differs by run, and one that works alone may not "
         "work for several NPCs (1: the source alone; default: the world's; driving: 3 with a warm start, else "
-        "1; paper: 1).", range=AT_LEAST_1)
+        "1; paper: 1).",
+        range=AT_LEAST_1,
+    )
 
 
 @dataclass
 class Hardware:
     """Where the networks run; both are saved resolved in config.json."""
 
-    device: str = knob("auto", help="Where the networks run: cpu, cuda or auto (a GPU when torch sees one); saved "
-                       "resolved in config.json.")
-    precision: str = knob("auto", help="fp32, bf16 (mixed: bf16 matmuls, float32 weights, optimizer and TD "
-                          "targets) or auto (bf16 where the CPU has AMX / AVX-512-bf16 units or the GPU supports "
-                          "bf16, and the networks are >= 128 wide; else fp32); saved resolved in config.json.")
+    device: str = knob(
+        "auto",
+        help="Where the networks run: cpu, cuda or auto (a GPU when torch sees one); saved resolved in config.json.",
+    )
+    precision: str = knob(
+        "auto",
+        help="fp32, bf16 (mixed: bf16 matmuls, float32 weights, optimizer and TD "
+        "targets) or auto (bf16 where the CPU has AMX / AVX-512-bf16 units or the GPU supports "
+        "bf16, and the networks are >= 128 wide; else fp32); saved resolved in config.json.",
+    )
 
 
-GROUPS: dict[str, type] = {"budget": Budget, "algo": Algorithm, "learner": Learner, "selection": Selection,
-                           "warm": WarmStart, "hardware": Hardware}
+GROUPS: dict[str, type] = {
+    "budget": Budget,
+    "algo": Algorithm,
+    "learner": Learner,
+    "selection": Selection,
+    "warm": WarmStart,
+    "hardware": Hardware,
+}
 # flat name (the flag, --config KEY, a table's train_config) -> (group, field); the identity fields map to themselves
-_RENAMED = {"select_every": ("selection", "every"), "select_episodes": ("selection", "episodes"),
-            "select_npc_penalty": ("selection", "npc_penalty"), "warm_start": ("warm", "source"),
-            "warm_restarts": ("warm", "restarts")}
+_RENAMED = {
+    "select_every": ("selection", "every"),
+    "select_episodes": ("selection", "episodes"),
+    "select_npc_penalty": ("selection", "npc_penalty"),
+    "warm_start": ("warm", "source"),
+    "warm_restarts": ("warm", "restarts"),
+}
 
 
 def _options() -> dict[str, tuple[str | None, str]]:
@@ -178,19 +238,28 @@ def _options() -> dict[str, tuple[str | None, str]]:
 class TrainConfig:
     """Every option of a training run, resolved (resolve.py makes one from the user's values)."""
 
-    world: str = knob("particle", help="World to train in: particle, driving, or a user's world as "
-                      "module:Class or path/to/world.py:Class.")
+    world: str = knob(
+        "particle",
+        help="World to train in: particle, driving, or a user's world as module:Class or path/to/world.py:Class.",
+    )
     npcs: int = knob(1, help="Number of NPCs N.", range=AT_LEAST_1)
-    method: str = knob("failmaker", help=f"Method (a Table 1 row), one of: {', '.join(METHODS)}.",
-                       choices=tuple(METHODS))
+    method: str = knob(
+        "failmaker", help=f"Method (a Table 1 row), one of: {', '.join(METHODS)}.", choices=tuple(METHODS)
+    )
     seed: int = knob(0, help="Seed of everything random in the run.", range=NON_NEGATIVE)
-    restart: int = knob(0, help="An independent repeat of this configuration and seed: r > 0 draws the run's "
-                        "random streams from (seed, r) (0: from the seed alone); warm_restarts trains "
-                        "one-NPC restarts 1, 2, ...", range=NON_NEGATIVE)
-    player: str | None = knob(None, help="Player under test: module:Class or path/to/file.py:Class "
-                              "(default: the world's built-in player).")
-    world_config: dict[str, Any] = knob(help="Overrides of the world's options (train: --world-opt KEY=VALUE).",
-                                        flag=False, default_factory=dict)
+    restart: int = knob(
+        0,
+        help="An independent repeat of this configuration and seed: r > 0 draws the run's "
+        "random streams from (seed, r) (0: from the seed alone); warm_restarts trains "
+        "one-NPC restarts 1, 2, ...",
+        range=NON_NEGATIVE,
+    )
+    player: str | None = knob(
+        None, help="Player under test: module:Class or path/to/file.py:Class (default: the world's built-in player)."
+    )
+    world_config: dict[str, Any] = knob(
+        help="Overrides of the world's options (train: --world-opt KEY=VALUE).", flag=False, default_factory=dict
+    )
     budget: Budget = field(default_factory=Budget)
     algo: Algorithm = field(default_factory=Algorithm)
     learner: Learner = field(default_factory=Learner)
@@ -206,6 +275,8 @@ class TrainConfig:
             if isinstance(value, dict):
                 setattr(self, group, _group(cls, value, group))
         self.check()
+        if isinstance(self.learner.hidden, (list, tuple)):
+            self.learner.hidden = tuple(int(h) for h in self.learner.hidden)
 
     def check(self) -> None:
         """Every choice and every number against its field's metadata (ConfigError naming the option)."""
@@ -222,8 +293,9 @@ class TrainConfig:
             if rng is not None:
                 check_number(type(holder), attr, value, rng, name)
                 if field_type(type(holder), attr)[0] is float:  # 1 and 1.0 of a float knob: one value, one hash
-                    setattr(holder, attr, [float(v) for v in value] if isinstance(value, (list, tuple))
-                            else float(value))
+                    setattr(
+                        holder, attr, [float(v) for v in value] if isinstance(value, (list, tuple)) else float(value)
+                    )
 
     @property
     def spec(self) -> Method:
@@ -240,8 +312,8 @@ class TrainConfig:
         d = {name: self.get(name) for name in OPTIONS}
         d["hidden"] = list(self.learner.hidden)
         d["world_config"] = dict(self.world_config)
-        if self.warm is None:
-            d["warm_start"] = ""
+        if self.warm is None:  # no warm start: what a cold run's knobs resolved to before the groups
+            d["warm_start"], d["warm_restarts"] = "", 1
         return d
 
     def to_dict(self) -> dict[str, Any]:
@@ -294,8 +366,10 @@ OPTIONS: dict[str, tuple[str | None, str]] = {
     **{f.name: (None, f.name) for f in fields(TrainConfig) if f.name not in (*GROUPS, "retired", "world_config")},
     **_options(),
 }
-_FIELDS = {name: next(f for f in fields(TrainConfig if group is None else GROUPS[group]) if f.name == attr)
-           for name, (group, attr) in OPTIONS.items()}
+_FIELDS = {
+    name: next(f for f in fields(TrainConfig if group is None else GROUPS[group]) if f.name == attr)
+    for name, (group, attr) in OPTIONS.items()
+}
 IDENTITY = ("world", "npcs", "method", "seed")  # a run's own, not options to override in --config
 
 

@@ -13,9 +13,20 @@ from failmaker.errors import ConfigError
 # WorldSpec's `train_defaults` (envs/registry.py); a user's world that sets none gets these
 FALLBACK_TRAIN = {"episodes": 5000, "hidden": (64, 64)}
 # the paper's values of those options (and Algorithm 1's: no selection, no restarts)
-PAPER_TRAIN = {"alpha": 30.0, "actor_zero_init": False, "failed_npc_credit": "keep", "select_every": 0,
-               "select_npc_penalty": 0.0, "actor_anchor": 0.0, "warm_start": "", "actor_delay": 0,
-               "warm_restarts": 1, "ci_mode": "replay", "restarts": 1, "confirm_episodes": 0}
+PAPER_TRAIN = {
+    "alpha": 30.0,
+    "actor_zero_init": False,
+    "failed_npc_credit": "keep",
+    "select_every": 0,
+    "select_npc_penalty": 0.0,
+    "actor_anchor": 0.0,
+    "warm_start": "",
+    "actor_delay": 0,
+    "warm_restarts": 1,
+    "ci_mode": "replay",
+    "restarts": 1,
+    "confirm_episodes": 0,
+}
 # the options a world's train_defaults["warm"] sets for a warm-started run (a cold run keeps the
 # plain defaults); warm_start "n1" trains its source with them at the cold defaults
 WARM_KNOBS = ("actor_delay", "actor_anchor", "warm_restarts", "restarts")
@@ -25,9 +36,21 @@ WARM_KNOBS = ("actor_delay", "actor_anchor", "warm_restarts", "restarts")
 # reference path; each world's paper_options, and its paper_train: the budget its paper-preset
 # results were measured with); it keeps that configuration runnable by name when a default changes.
 PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {"beta": 2.0, "w_base": 0.9, "eta_before": 0.5, "eta_after": 0.25, "eta_switch": 2500, "lr": 0.01,
-              "gamma": 0.95, "tau": 0.01, "batch_size": 1024, "buffer_size": 1_000_000, "updates_per_episode": 1.0,
-              "noise_sigma": 0.2, **PAPER_TRAIN},
+    "paper": {
+        "beta": 2.0,
+        "w_base": 0.9,
+        "eta_before": 0.5,
+        "eta_after": 0.25,
+        "eta_switch": 2500,
+        "lr": 0.01,
+        "gamma": 0.95,
+        "tau": 0.01,
+        "batch_size": 1024,
+        "buffer_size": 1_000_000,
+        "updates_per_episode": 1.0,
+        "noise_sigma": 0.2,
+        **PAPER_TRAIN,
+    },
 }
 
 

@@ -38,8 +38,10 @@ def resolve(values: dict[str, Any], world_defaults: dict[str, Any], hardware: bo
     if own_source:
         v["warm_start"] = ""  # a one-NPC run is its own source (so its warm knobs mean nothing)
     if not v["warm_start"] and asked["warm_restarts"] not in (None, 1) and not own_source:
-        raise ConfigError(f"warm_restarts {asked['warm_restarts']} needs warm_start 'n1' and select_every >= 1 "
-                          "(the candidates are chosen on validation episodes)")
+        raise ConfigError(
+            f"warm_restarts {asked['warm_restarts']} needs warm_start 'n1' and select_every >= 1 "
+            "(the candidates are chosen on validation episodes)"
+        )
     if v["restart"] and v["restarts"] is None:
         v["restarts"] = 1  # a restart is one run
     if v["warm_start"]:  # a warm-started run: its fine-tuning knobs' defaults
@@ -79,19 +81,24 @@ def _check_combinations(cfg: TrainConfig, asked: dict[str, Any], own_source: boo
     # candidates are chosen on validation episodes: without them a world default quietly means 1
     if cfg.warm is not None and cfg.warm.restarts > 1 and not (cfg.warm.source == WARM_N1 and sel.every):
         if asked["warm_restarts"] is not None and not own_source:
-            raise ConfigError(f"warm_restarts {cfg.warm.restarts} needs warm_start 'n1' and select_every >= 1 "
-                              "(the candidates are chosen on validation episodes)")
+            raise ConfigError(
+                f"warm_restarts {cfg.warm.restarts} needs warm_start 'n1' and select_every >= 1 "
+                "(the candidates are chosen on validation episodes)"
+            )
         cfg.warm.restarts = 1
     if sel.restarts > 1 and not sel.every and asked["restarts"] is None:
         sel.restarts = 1  # a world default without validation episodes to choose on
     if sel.restarts > 1 and not sel.every:
-        raise ConfigError(f"restarts {sel.restarts} needs select_every >= 1 (the delivered run is chosen on "
-                          "validation episodes)")
+        raise ConfigError(
+            f"restarts {sel.restarts} needs select_every >= 1 (the delivered run is chosen on validation episodes)"
+        )
     if sel.restarts > 1 and cfg.restart:
-        raise ConfigError(f"restart {cfg.restart} with restarts {sel.restarts}: a restart is one run; "
-                          "restarts belongs to restart 0")
+        raise ConfigError(
+            f"restart {cfg.restart} with restarts {sel.restarts}: a restart is one run; restarts belongs to restart 0"
+        )
     if sel.confirm_episodes and not sel.every:
         if asked["confirm_episodes"] is not None:
-            raise ConfigError(f"confirm_episodes {sel.confirm_episodes} needs select_every >= 1 (it confirms "
-                              "the validated policies)")
+            raise ConfigError(
+                f"confirm_episodes {sel.confirm_episodes} needs select_every >= 1 (it confirms the validated policies)"
+            )
         sel.confirm_episodes = 0  # a world default without validated policies to confirm

@@ -49,9 +49,11 @@ def split_retired(flat: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]
 
 def retired_error(names: list[str], what: str) -> ConfigError:
     where = ", ".join(f"{n} ({RETIRED[n][1]}/)" for n in names)
-    return ConfigError(f"{what}: FailMaker no longer has the option(s) {where}; their studies ended 'not a "
-                       "default' and the options were retired (the run still evaluates, replays, regresses and "
-                       "reports; train a new run without them)")
+    return ConfigError(
+        f"{what}: FailMaker no longer has the option(s) {where}: their studies ended 'not a "
+        "default' and the options were retired; runs trained with them still evaluate, replay, "
+        "regress and report, but do not train on (train a new run without them)"
+    )
 
 
 def refuse_retired(retired: dict[str, Any], what: str) -> None:

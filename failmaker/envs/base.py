@@ -12,23 +12,25 @@ methods, and run `failmaker check-world path/to/file.py:MyWorld`.
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
 import numbers
+from abc import ABC, abstractmethod
 from dataclasses import MISSING, asdict, dataclass, fields
 from typing import Any, Callable, ClassVar
 
 import numpy as np
 
-from failmaker.errors import ConfigError, WorldError
 from failmaker.envs.drawing import dot_frames
+from failmaker.errors import ConfigError, WorldError
 
 
 def reject_unknown_options(known: set[str], given: dict[str, Any], world: str = "") -> None:
     """ConfigError naming every key of `given` that is not a world option (and the known ones)."""
     unknown = sorted(set(given) - set(known))
     if unknown:
-        raise ConfigError(f"unknown {world + ' ' if world else ''}world option(s): {', '.join(unknown)}; "
-                          f"known: {', '.join(sorted(known))}")
+        raise ConfigError(
+            f"unknown {world + ' ' if world else ''}world option(s): {', '.join(unknown)}; "
+            f"known: {', '.join(sorted(known))}"
+        )
 
 
 @dataclass
@@ -72,7 +74,11 @@ def option_type_problems(config_class: type, overrides: dict[str, Any]) -> list[
         if f.name not in overrides:
             continue
         v = overrides[f.name]
-        default = f.default if f.default is not MISSING else (f.default_factory() if f.default_factory is not MISSING else None)
+        default = (
+            f.default
+            if f.default is not MISSING
+            else (f.default_factory() if f.default_factory is not MISSING else None)
+        )
         if isinstance(default, bool):
             ok, want = isinstance(v, (bool, np.bool_)), "true or false"
         elif isinstance(default, numbers.Integral):
@@ -224,8 +230,21 @@ class World(ABC):
 
 CONTRACT = {
     "class attributes": ("name", "Config", "hit_kinds", "action_dim", "player_action_dim"),
-    "methods": ("sample_initial_states", "reset", "step", "player_obs", "npc_obs", "joint_state", "positions",
-                "headings", "player_npc_distance", "goal_distance_at", "finished", "frames", "default_config"),
+    "methods": (
+        "sample_initial_states",
+        "reset",
+        "step",
+        "player_obs",
+        "npc_obs",
+        "joint_state",
+        "positions",
+        "headings",
+        "player_npc_distance",
+        "goal_distance_at",
+        "finished",
+        "frames",
+        "default_config",
+    ),
     "instance attributes": ("cfg", "n", "A", "B", "player_obs_dim", "npc_obs_dim", "state_dim"),
 }
 
@@ -234,8 +253,11 @@ def missing_members(cls: type) -> list[str]:
     """Contract members a world class lacks (a World subclass inherits the optional ones)."""
     out = [m for m in CONTRACT["class attributes"] + CONTRACT["methods"] if not hasattr(cls, m)]
     out += [f"{m} (abstract, not implemented)" for m in sorted(getattr(cls, "__abstractmethods__", ()))]
-    if isinstance(getattr(cls, "player_action_dim", 0), int) and isinstance(getattr(cls, "action_dim", 0), int) \
-            and cls.player_action_dim > cls.action_dim:
+    if (
+        isinstance(getattr(cls, "player_action_dim", 0), int)
+        and isinstance(getattr(cls, "action_dim", 0), int)
+        and cls.player_action_dim > cls.action_dim
+    ):
         out.append(f"player_action_dim <= action_dim (got {cls.player_action_dim} > {cls.action_dim})")
     if hasattr(cls, "Config"):
         out += [f"Config.{m}" for m in ("for_npcs", "to_dict") if not hasattr(cls.Config, m)]

@@ -37,8 +37,16 @@ def failure_text(kind: str, hit_text: dict[str, str]) -> str:
     return " and ".join(text.get(k, f"fails ({k})") for k in kind.split("+"))
 
 
-def dot_frames(record: dict, size: int, hit_text: dict[str, str], *, box: float | None = None,
-               radius: float | None = None, goals: list | None = None, background=None) -> list[np.ndarray]:
+def dot_frames(
+    record: dict,
+    size: int,
+    hit_text: dict[str, str],
+    *,
+    box: float | None = None,
+    radius: float | None = None,
+    goals: list | None = None,
+    background=None,
+) -> list[np.ndarray]:
     """One frame per state. box: walls at |x|, |y| = box (None: bounds fitted to the trajectories);
     radius: agents' disc radius in world units (None: a fixed marker); goals[j]: agent j's goal;
     background(ax): draws the static scene (roads, obstacles) under the agents."""

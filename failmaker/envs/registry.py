@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from failmaker.envs.base import missing_members, option_type_problems, restore_options
+from failmaker.envs.pettingzoo.build import world_class
 from failmaker.errors import ConfigError, WorldError
 from failmaker.plugins import import_target, is_file_spec, moved
 
@@ -80,7 +81,7 @@ def canonical(world: str) -> str:
     if world in PETTINGZOO_BUILTIN:
         return PETTINGZOO + PETTINGZOO_BUILTIN[world]
     if world.startswith(PETTINGZOO):
-        return PETTINGZOO + canonical(world[len(PETTINGZOO):])
+        return PETTINGZOO + canonical(world[len(PETTINGZOO) :])
     if world in BUILTIN or ":" not in world:
         return world
     world = moved(world)
@@ -98,31 +99,38 @@ def world_spec(world: str) -> WorldSpec:
     if key in BUILTIN:
         cls = import_target(BUILTIN[key], "world", WorldError)
     elif key.startswith(PETTINGZOO):
-        from failmaker.envs.pettingzoo.build import world_class
-
-        cls = world_class(key[len(PETTINGZOO):])
+        cls = world_class(key[len(PETTINGZOO) :])
     elif ":" in key:
         cls = import_target(key, "world", WorldError)
     else:
-        raise ConfigError(f"unknown world {world!r}; available: {', '.join([*BUILTIN, *PETTINGZOO_BUILTIN])}, "
-                          "or a world class as 'module:Class' or 'path/to/file.py:Class' "
-                          "(a PettingZoo ParallelEnv: 'pettingzoo:module:Class')")
+        raise ConfigError(
+            f"unknown world {world!r}; available: {', '.join([*BUILTIN, *PETTINGZOO_BUILTIN])}, "
+            "or a world class as 'module:Class' or 'path/to/file.py:Class' "
+            "(a PettingZoo ParallelEnv: 'pettingzoo:module:Class')"
+        )
     if not isinstance(cls, type):
         raise WorldError(f"world {world!r}: {cls!r} is not a class")
     missing = missing_members(cls)
     if missing:
-        raise WorldError(f"world {world!r}: {cls.__name__} does not follow the World contract "
-                         f"(docs/worlds.md); missing: {', '.join(missing)}")
+        raise WorldError(
+            f"world {world!r}: {cls.__name__} does not follow the World contract "
+            f"(docs/worlds.md); missing: {', '.join(missing)}"
+        )
     spec = WorldSpec(
-        key=key, name=str(cls.name), cls=cls, config_class=cls.Config,
+        key=key,
+        name=str(cls.name),
+        cls=cls,
+        config_class=cls.Config,
         default_player=getattr(cls, "default_player", None),
         train_defaults=dict(getattr(cls, "train_defaults", {})),
         grid_npcs=tuple(getattr(cls, "grid_npcs", (1,))),
         paper_options=dict(getattr(cls, "paper_options", {})),
         paper_train=dict(getattr(cls, "paper_train", {})),
         saved_before=dict(getattr(cls, "saved_before", {})),
-        length_unit=float(getattr(cls, "length_unit", 1.0)), frame_rate=int(getattr(cls, "frame_rate", 8)),
-        hit_kinds=tuple(cls.hit_kinds), hit_text=dict(getattr(cls, "hit_text", {})),
+        length_unit=float(getattr(cls, "length_unit", 1.0)),
+        frame_rate=int(getattr(cls, "frame_rate", 8)),
+        hit_kinds=tuple(cls.hit_kinds),
+        hit_text=dict(getattr(cls, "hit_text", {})),
         frames=cls.frames,
     )
     _CACHE[key] = spec

@@ -77,9 +77,11 @@ class Episodes:
         """The episodes of several batches (same world) as one batch."""
         skip = ("init", "hit_kinds")
         cat = lambda xs: None if xs[0] is None else np.concatenate(xs)
-        return cls(init={k: np.concatenate([p.init[k] for p in parts]) for k in parts[0].init},
-                   hit_kinds=parts[0].hit_kinds,
-                   **{f: cat([getattr(p, f) for p in parts]) for f in cls.__dataclass_fields__ if f not in skip})
+        return cls(
+            init={k: np.concatenate([p.init[k] for p in parts]) for k in parts[0].init},
+            hit_kinds=parts[0].hit_kinds,
+            **{f: cat([getattr(p, f) for p in parts]) for f in cls.__dataclass_fields__ if f not in skip},
+        )
 
     def select(self, idx: np.ndarray) -> "Episodes":
         return Episodes(
@@ -158,10 +160,21 @@ def rollout(
     return Episodes(
         init={k: np.array(v) for k, v in init.items()},
         present=world.present.copy(),
-        obs0=obs0, obs=obs, act0=act0, act=act, r_hat=r_hat, dist=dist,
-        touch=touch, hit=hit, active=active, player_fail_step=fail_step,
+        obs0=obs0,
+        obs=obs,
+        act0=act0,
+        act=act,
+        r_hat=r_hat,
+        dist=dist,
+        touch=touch,
+        hit=hit,
+        active=active,
+        player_fail_step=fail_step,
         goal_distance=_final(world.goal_distance_at, px, py, active),
-        idle_reward=_final(world.idle_reward_at, px, py, active), px=px, py=py, heading=heading,
+        idle_reward=_final(world.idle_reward_at, px, py, active),
+        px=px,
+        py=py,
+        heading=heading,
         hit_kinds=tuple(world.hit_kinds),
     )
 

@@ -49,8 +49,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from failmaker.evaluation.check_points import CHECKS, Ctx, Fail
 from failmaker.errors import ConfigError, FailMakerError
+from failmaker.evaluation.check_points import CHECKS, Ctx, Fail
 
 POINTS = ("loads", "shapes", "determinism", "batch independence", "presence mask", "exact replay")
 REQUIRES = {
@@ -70,8 +70,14 @@ class CheckResult:
     detail: str  # short: what passed, or what failed where ("step 3: touch (agent 0) differs in episode 2")
 
 
-def check_world(world: str, npcs: int = 1, world_opts: dict | None = None, player: str | None = None,
-                episodes: int = 8, seed: int = 0) -> list[CheckResult]:
+def check_world(
+    world: str,
+    npcs: int = 1,
+    world_opts: dict | None = None,
+    player: str | None = None,
+    episodes: int = 8,
+    seed: int = 0,
+) -> list[CheckResult]:
     """Check `world` (a built-in name, 'module:Class' or 'path/to/file.py:Class') with N = `npcs`
     NPCs, options `world_opts`, the player `player` (None: the world's own) and B = `episodes`
     copies; one CheckResult per point of POINTS, in that order (the module docstring says what
@@ -128,4 +134,4 @@ def _raised_in(exc: BaseException, world: Any) -> str | None:
 
 def _short(s: str) -> str:
     s = " ".join(str(s).split())
-    return s if len(s) <= _MAX_DETAIL else s[:_MAX_DETAIL - 3] + "..."
+    return s if len(s) <= _MAX_DETAIL else s[: _MAX_DETAIL - 3] + "..."

@@ -9,15 +9,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from failmaker.envs.base import check_step, initial_state_problems, observation_problems
-from failmaker.evaluation.episode_diff import arrays, copy_init, equal, first_diff, lengths
-from failmaker.errors import FailMakerError
-from failmaker.envs.base import CONTRACT, missing_members
+from failmaker.envs.base import CONTRACT, check_step, initial_state_problems, missing_members, observation_problems
 from failmaker.envs.registry import world_spec
+from failmaker.envs.rollout import Episodes, replay_policy, rollout
+from failmaker.errors import FailMakerError
+from failmaker.evaluation.episode_diff import arrays, copy_init, equal, first_diff, lengths
 from failmaker.players import load_player
-from failmaker.envs.rollout import replay_policy
-from failmaker.envs.rollout import Episodes, replay_policy
-from failmaker.envs.rollout import rollout
 
 _SHAPE_STEPS = 3  # steps the shapes point takes
 
@@ -174,7 +171,7 @@ def _check_batch_independence(ctx: Ctx) -> str:
     init = _call("sample_initial_states", w.sample_initial_states, ctx.rng(4), B)
     acts = _random_actions(ctx, ctx.rng(5))
     full = _roll(ctx, init, replay_policy(acts))
-    alone = Episodes.concat([_roll(ctx, _rows(init, [b]), replay_policy(acts[b:b + 1])) for b in range(B)])
+    alone = Episodes.concat([_roll(ctx, _rows(init, [b]), replay_policy(acts[b : b + 1])) for b in range(B)])
     diff = first_diff(arrays(full), arrays(alone))
     if diff:
         raise Fail(f"each episode alone vs in the batch: {diff}")
@@ -221,8 +218,10 @@ def _check_presence(ctx: Ctx) -> str:
     diff = first_diff(a1, a2, absent=absent)
     if diff:
         raise Fail(f"the absent NPC's state leaks: {diff}")
-    return (f"an absent NPC (one per episode, each of the {N} in turn) stays put, touches nothing and "
-            f"changes nothing else when its state and actions change")
+    return (
+        f"an absent NPC (one per episode, each of the {N} in turn) stays put, touches nothing and "
+        f"changes nothing else when its state and actions change"
+    )
 
 
 def _absent_activity(ep, absent: np.ndarray) -> str | None:
@@ -231,7 +230,7 @@ def _absent_activity(ep, absent: np.ndarray) -> str | None:
     for b, k in enumerate(absent):
         L = int(length[b])
         for name, arr in (("px", ep.px), ("py", ep.py)):
-            moved = np.nonzero(arr[b, 1:L + 1, k] != arr[b, 0, k])[0]
+            moved = np.nonzero(arr[b, 1 : L + 1, k] != arr[b, 0, k])[0]
             if moved.size:
                 return f"step {moved[0]}: absent NPC {k} moved in episode {b} ({name})"
         touch = ep.touch[b, :L, k, :] | ep.touch[b, :L, :, k]
@@ -272,8 +271,13 @@ def _check_replay(ctx: Ctx) -> str:
 def _roll(ctx: Ctx, init: dict, policy, present: np.ndarray | None = None, copy: bool = True):
     """One rollout on the checked world with a freshly loaded player."""
     player = load_player(ctx.player, ctx.spec.key)
-    return rollout(ctx.world, player, copy_init(init) if copy else init, policy,
-                   present=None if present is None else present.copy())
+    return rollout(
+        ctx.world,
+        player,
+        copy_init(init) if copy else init,
+        policy,
+        present=None if present is None else present.copy(),
+    )
 
 
 def _random_actions(ctx: Ctx, rng: np.random.Generator) -> np.ndarray:
@@ -285,7 +289,10 @@ def _rows(init: dict, idx) -> dict:
 
 
 CHECKS: dict[str, Callable[[Ctx], str]] = {
-    "loads": _check_loads, "shapes": _check_shapes, "determinism": _check_determinism,
-    "batch independence": _check_batch_independence, "presence mask": _check_presence,
+    "loads": _check_loads,
+    "shapes": _check_shapes,
+    "determinism": _check_determinism,
+    "batch independence": _check_batch_independence,
+    "presence mask": _check_presence,
     "exact replay": _check_replay,
 }  # point -> its check, by the names of check.POINTS

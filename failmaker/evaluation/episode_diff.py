@@ -11,8 +11,7 @@ STEP_ARRAYS = ("touch", "hit", "r_hat", "act0", "active")  # (B, T, ...)
 EPISODE_ARRAYS = ("player_fail_step",)  # (B,)
 ALL = STATE_ARRAYS + STEP_ARRAYS + EPISODE_ARRAYS
 # the axis (after batch and time) that names an agent or an NPC, for the report
-WHO = {"px": "agent", "py": "agent", "heading": "agent", "hit": "agent", "touch": "agent",
-        "obs": "NPC", "r_hat": "NPC"}
+WHO = {"px": "agent", "py": "agent", "heading": "agent", "hit": "agent", "touch": "agent", "obs": "NPC", "r_hat": "NPC"}
 
 
 def copy_init(init: dict) -> dict:
@@ -48,8 +47,10 @@ def first_diff(a: dict, b: dict, absent: np.ndarray | None = None) -> str | None
         if x is None and y is None:
             continue
         if x is None or y is None or x.shape != y.shape:
-            return (f"{name} has shape {None if x is None else x.shape} in one run and "
-                    f"{None if y is None else y.shape} in the other")
+            return (
+                f"{name} has shape {None if x is None else x.shape} in one run and "
+                f"{None if y is None else y.shape} in the other"
+            )
         neq = ~equal(x, y)
         if name in STATE_ARRAYS or (name in STEP_ARRAYS and name != "active"):
             last = played + 1 if name in STATE_ARRAYS else played  # states 0..L, steps 0..L-1
@@ -68,7 +69,7 @@ def first_diff(a: dict, b: dict, absent: np.ndarray | None = None) -> str | None
             who = ""
             if name in WHO and idx.shape[1] > 2:
                 who = f" ({WHO[name]} {int(idx[first, 2]) + (1 if WHO[name] == 'NPC' else 0)})"
-            where = (("initial state" if t == 0 else f"step {t - 1}") if name in STATE_ARRAYS else f"step {t}")
+            where = ("initial state" if t == 0 else f"step {t - 1}") if name in STATE_ARRAYS else f"step {t}"
             extra = f" (NPC {int(absent[e])} absent)" if absent is not None else ""
             cand = (int(key[first]), e, order, f"{where}: {name}{who} differs in episode {e}{extra}")
         if best is None or cand[:3] < best[:3]:

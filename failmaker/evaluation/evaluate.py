@@ -8,17 +8,17 @@ from typing import Any
 
 import numpy as np
 
+from failmaker.config.hardware import resolve_device, resolve_precision
 from failmaker.config.options import TrainConfig
 from failmaker.envs import make_world
+from failmaker.envs.rollout import Episodes, rollout
 from failmaker.errors import CheckpointError, ConfigError
+from failmaker.evaluation.metrics import metrics
+from failmaker.evaluation.scenarios import build_records, write_scenarios
 from failmaker.io import load_checkpoint, read_json, write_json
 from failmaker.players import load_player
-from failmaker.evaluation.metrics import metrics
-from failmaker.envs.rollout import Episodes, rollout
-from failmaker.config.hardware import resolve_device, resolve_precision
 from failmaker.training.agent import build_agent
 from failmaker.training.setup import load_config
-from failmaker.evaluation.scenarios import build_records, write_scenarios
 
 TEST_SEED = 2019  # test episode k starts from rho drawn with default_rng([TEST_SEED, k])
 
@@ -36,12 +36,17 @@ class Run:
     finished: bool = True  # False: no final.pt yet, so the policy is latest.pt's
 
     @classmethod
-    def load(cls, path: Path, checkpoint: str = "final.pt", player: str | None = None,
-             device: str | None = None, precision: str | None = None) -> "Run":
+    def load(
+        cls,
+        path: Path,
+        checkpoint: str = "final.pt",
+        player: str | None = None,
+        device: str | None = None,
+        precision: str | None = None,
+    ) -> "Run":
         """The NPC policy acts on the run's own device and precision unless others are given;
         a run trained on a GPU acts on the CPU where there is none."""
         import torch
-
 
         path = Path(path)
         if not path.is_dir():
@@ -56,14 +61,17 @@ class Run:
         if device is None:
             device = "cpu" if cfg.hardware.device == "cuda" and not torch.cuda.is_available() else cfg.hardware.device
         device = resolve_device(device)
-        precision = cfg.hardware.precision if precision is None else resolve_precision(precision, device, cfg.learner.hidden)
+        precision = (
+            cfg.hardware.precision if precision is None else resolve_precision(precision, device, cfg.learner.hidden)
+        )
         agent = build_agent(cfg, world, device, precision)
         try:
             agent.load_state_dict(ckpt["maddpg"])
         except (RuntimeError, KeyError, ValueError) as exc:
             raise CheckpointError(f"checkpoint {ckpt_path} does not match the run's config: {exc}") from None
-        return cls(path, cfg, world, load_player(player or cfg.player, cfg.world), agent, int(ckpt.get("episode", 0)),
-                   finished)
+        return cls(
+            path, cfg, world, load_player(player or cfg.player, cfg.world), agent, int(ckpt.get("episode", 0)), finished
+        )
 
 
 def test_initial_states(world, episodes: int, seed: int = TEST_SEED, start: int = 0) -> dict[str, np.ndarray]:
@@ -80,18 +88,34 @@ def run_test_episodes(run: Run, episodes: int, seed: int = TEST_SEED, start: int
     return rollout(run.world, run.player, init, lambda obs, t: run.agent.act(obs))
 
 
-def evaluate(path: Path, episodes: int = 1000, seed: int = TEST_SEED, player: str | None = None,
-             save: bool = True, scenarios: bool = True, device: str | None = None,
-             precision: str | None = None) -> dict[str, Any]:
+def evaluate(
+    path: Path,
+    episodes: int = 1000,
+    seed: int = TEST_SEED,
+    player: str | None = None,
+    save: bool = True,
+    scenarios: bool = True,
+    device: str | None = None,
+    precision: str | None = None,
+) -> dict[str, Any]:
     """Test a run; with `save`, write eval/…json and (with `scenarios`) one scenario record per
     failed test episode under RUN/scenarios/. Another player or precision than the run's, or an
     unfinished run (its latest.pt), is printed, never saved as the run's own evaluation."""
     run = Run.load(path, player=player, device=device, precision=precision)
     ep = run_test_episodes(run, episodes, seed)
-    out = {"run": str(path), "method": run.cfg.method, "npcs": run.cfg.npcs, "seed": run.cfg.seed,
-           "test_seed": seed, "trained_episodes": run.episode, "episodes_to_train": run.cfg.budget.episodes,
-           "finished": run.finished, "device": run.agent.device.type,
-           "precision": run.agent.precision, **metrics(ep, run.world.cfg.horizon)}
+    out = {
+        "run": str(path),
+        "method": run.cfg.method,
+        "npcs": run.cfg.npcs,
+        "seed": run.cfg.seed,
+        "test_seed": seed,
+        "trained_episodes": run.episode,
+        "episodes_to_train": run.cfg.budget.episodes,
+        "finished": run.finished,
+        "device": run.agent.device.type,
+        "precision": run.agent.precision,
+        **metrics(ep, run.world.cfg.horizon),
+    }
     own = player is None and run.agent.precision == run.cfg.hardware.precision and run.finished
     if save and own:  # one file per (episodes, test seed): a re-run rewrites the same numbers
         write_json(eval_path(path, episodes, seed), out)
@@ -124,23 +148,38 @@ def format_row(m: dict[str, Any]) -> str:
     ci = m["ci95"]
     lines = [f"{m['method']}  N={m['npcs']}  seed={m['seed']}  over {m['episodes']} test episodes"]
     if m.get("finished") is False:
-        lines.append(f"  UNFINISHED RUN: its last checkpoint (latest.pt, {m['trained_episodes']} of "
-                     f"{m['episodes_to_train']} training episodes); not saved")
-    lines += [f"  player failure   {m['player_failure_pct']:6.2f}%  [{ci['player_failure_pct'][0]:.2f}, {ci['player_failure_pct'][1]:.2f}]",
-              f"  natural failure  {m['natural_failure_pct']:6.2f}%  [{ci['natural_failure_pct'][0]:.2f}, {ci['natural_failure_pct'][1]:.2f}]"]
+        lines.append(
+            f"  UNFINISHED RUN: its last checkpoint (latest.pt, {m['trained_episodes']} of "
+            f"{m['episodes_to_train']} training episodes); not saved"
+        )
+    lines += [
+        f"  player failure   {m['player_failure_pct']:6.2f}%  [{ci['player_failure_pct'][0]:.2f}, "
+        f"{ci['player_failure_pct'][1]:.2f}]",
+        f"  natural failure  {m['natural_failure_pct']:6.2f}%  [{ci['natural_failure_pct'][0]:.2f}, "
+        f"{ci['natural_failure_pct'][1]:.2f}]",
+    ]
     k = m["failure_kinds"]
     contact = ("npc", "npc_drove_in", "player_drove_in")
-    lines.append("    player failed by: " + ", ".join(f"{name} {v:.2f}%" for name, v in k["player"].items()
-                                                      if name not in contact)
-                 + f", NPC contact {k['player']['npc']:.2f}% (NPC drove in {k['player']['npc_drove_in']:.2f}%, "
-                   f"player drove in {k['player']['player_drove_in']:.2f}%)")
+    lines.append(
+        "    player failed by: "
+        + ", ".join(f"{name} {v:.2f}%" for name, v in k["player"].items() if name not in contact)
+        + f", NPC contact {k['player']['npc']:.2f}% (NPC drove in {k['player']['npc_drove_in']:.2f}%, "
+        f"player drove in {k['player']['player_drove_in']:.2f}%)"
+    )
     for i, v in enumerate(m["npc_failure_pct"]):
         lo, hi = ci["npc_failure_pct"][i]
         kind = k["npc"][i]
-        lines.append(f"  NPC {i + 1} failure    {v:6.2f}%  [{lo:.2f}, {hi:.2f}]   personal return "
-                     f"{m['personal_return'][i]:8.3f}   end distance to goal {m['goal_distance'][i]:.3f}")
-        lines.append(f"    touched player {kind['player']:.2f}% (drove in {kind['player_npc_drove_in']:.2f}%, "
-                     f"was driven into {kind['player_player_drove_in']:.2f}%), another NPC {kind['npc']:.2f}%, "
-                     + ", ".join(f"{name} {v:.2f}%" for name, v in kind.items()
-                                 if name not in ("player", "npc", "player_npc_drove_in", "player_player_drove_in")))
+        lines.append(
+            f"  NPC {i + 1} failure    {v:6.2f}%  [{lo:.2f}, {hi:.2f}]   personal return "
+            f"{m['personal_return'][i]:8.3f}   end distance to goal {m['goal_distance'][i]:.3f}"
+        )
+        lines.append(
+            f"    touched player {kind['player']:.2f}% (drove in {kind['player_npc_drove_in']:.2f}%, "
+            f"was driven into {kind['player_player_drove_in']:.2f}%), another NPC {kind['npc']:.2f}%, "
+            + ", ".join(
+                f"{name} {v:.2f}%"
+                for name, v in kind.items()
+                if name not in ("player", "npc", "player_npc_drove_in", "player_player_drove_in")
+            )
+        )
     return "\n".join(lines)

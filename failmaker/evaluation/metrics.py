@@ -78,12 +78,22 @@ def failure_kinds(ep: Episodes) -> dict[str, Any]:
     kinds = list(ep.hit_kinds)
     npc_hits = {k: pct(((ep.hit[:, :, 1:] == c + 1) & act).any(axis=1)) for c, k in enumerate(kinds)}
     return {
-        "player": {**{k: pct(code0 == c + 1)[0] for c, k in enumerate(kinds)}, "npc": pct(npc0)[0],
-                   "npc_drove_in": pct(npc0 & by_npc0)[0], "player_drove_in": pct(npc0 & ~by_npc0)[0]},
-        "npc": [{"player": pct(hit_player)[i], "npc": pct(hit_npc)[i], **{k: npc_hits[k][i] for k in kinds},
-                 "player_npc_drove_in": pct(hit_player & by_npc)[i],
-                 "player_player_drove_in": pct(hit_player & ~by_npc)[i]}
-                for i in range(N)],
+        "player": {
+            **{k: pct(code0 == c + 1)[0] for c, k in enumerate(kinds)},
+            "npc": pct(npc0)[0],
+            "npc_drove_in": pct(npc0 & by_npc0)[0],
+            "player_drove_in": pct(npc0 & ~by_npc0)[0],
+        },
+        "npc": [
+            {
+                "player": pct(hit_player)[i],
+                "npc": pct(hit_npc)[i],
+                **{k: npc_hits[k][i] for k in kinds},
+                "player_npc_drove_in": pct(hit_player & by_npc)[i],
+                "player_player_drove_in": pct(hit_player & ~by_npc)[i],
+            }
+            for i in range(N)
+        ],
     }
 
 

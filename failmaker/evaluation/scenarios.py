@@ -14,13 +14,12 @@ from typing import Any
 import numpy as np
 
 from failmaker.algo.credit import biggest_contributor, contribution, identify_contributors
-from failmaker.errors import FailMakerError
-from failmaker.io import write_json
-from failmaker.evaluation.metrics import personal_return
-from failmaker.envs.rollout import Episodes, replay_policy, rollout
 from failmaker.envs.registry import builtin_specs, record_world
+from failmaker.envs.rollout import Episodes, replay_policy, rollout
+from failmaker.errors import FailMakerError
+from failmaker.evaluation.metrics import personal_return
+from failmaker.io import write_json
 from failmaker.players import load_player
-from failmaker.envs.registry import record_world
 
 SCHEMA_VERSION = 1
 SCHEMA_PATH = Path(__file__).parent / "schemas" / "scenario-v1.schema.json"
@@ -91,8 +90,9 @@ def player_failure(ep: Episodes, j: int) -> tuple[int, str] | None:
     return t, f"{name}+npc" if touch else name
 
 
-def build_records(run, ep: Episodes, episode_indices: np.ndarray, test_seed: int,
-                  include_successes: bool = False) -> list[dict[str, Any]]:
+def build_records(
+    run, ep: Episodes, episode_indices: np.ndarray, test_seed: int, include_successes: bool = False
+) -> list[dict[str, Any]]:
     """One record per failed episode of `ep` (test episodes `episode_indices`), with CI run on each.
     With include_successes, episodes the player survived get a record too (failure None; for
     rendering only, they are not scenarios)."""
@@ -106,7 +106,8 @@ def build_records(run, ep: Episodes, episode_indices: np.ndarray, test_seed: int
     if failed.size:
         f_ep = sel.select(failed)
         classes[failed] = identify_contributors(
-            world, run.player, f_ep, cfg.algo.K, cfg.algo.ci_mode, actor=run.agent.act, noise=np.zeros(f_ep.act.shape))
+            world, run.player, f_ep, cfg.algo.K, cfg.algo.ci_mode, actor=run.agent.act, noise=np.zeros(f_ep.act.shape)
+        )
     stars = biggest_contributor(classes, contribution(sel.dist, cfg.algo.beta) * sel.active[:, :, None])
     ret = personal_return(sel, world.cfg.horizon)
     npc_failed = sel.npc_failed
@@ -120,37 +121,56 @@ def build_records(run, ep: Episodes, episode_indices: np.ndarray, test_seed: int
             touched = [int(i) for i in np.nonzero(sel.touch[j, pf[0], 0, 1:])[0] + 1]
             failure = {"agent": "player", "step": pf[0], "kind": pf[1], "touched": touched}
         d = sel.dist[j, :steps]
-        records.append({
-            "schema_version": SCHEMA_VERSION,
-            "id": f"{world.name}-n{world.n}-ep{int(episode_indices[b]):05d}",
-            "world": {"name": world.name, "npcs": world.n, "config": world_cfg, "config_hash": whash,
-                      **({} if cfg.world == world.name else {"import": cfg.world})},
-            "source": {"run": str(run.path), "method": cfg.method, "train_seed": cfg.seed,
-                       "checkpoint_episode": int(run.episode), "test_seed": int(test_seed),
-                       "episode_index": int(episode_indices[b])},
-            "player": run.player.spec,
-            "horizon": world.cfg.horizon,
-            "steps": steps,
-            "initial_state": {k: _list(v[j]) for k, v in sel.init.items()},
-            "present": [bool(v) for v in sel.present[j]],
-            "actions": {"player": _list(sel.act0[j, :steps]), "npcs": _list(sel.act[j, :steps])},
-            "states": {"px": _list(sel.px[j, :steps + 1]), "py": _list(sel.py[j, :steps + 1]),
-                       **({} if sel.heading is None else {"heading": _list(sel.heading[j, :steps + 1])}),
-                       "digest": step_digests(sel, j, steps)},
-            "failure": failure,
-            "npc_failures": _npc_failures(sel, j, steps),
-            "contributors": {"classes": [int(k) for k in classes[j]],
-                             "i_star": int(stars[j]) + 1 if stars[j] >= 0 else None,
-                             "K": int(cfg.algo.K), "mode": cfg.algo.ci_mode},
-            "naturalness": {
-                "npc_failed": [bool(v) for v in npc_failed[j]],
-                "personal_return": _list(ret[j]),
-                "goal_distance": _list(sel.goal_distance[j]),
-                "min_player_npc_distance": float(d.min()) if d.size else 0.0,
-                "min_time_to_collision": min_time_to_collision(sel.px[j], sel.py[j], steps,
-                                                               getattr(world.cfg, "dt", 1.0), world.contact_reach),
-            },
-        })
+        records.append(
+            {
+                "schema_version": SCHEMA_VERSION,
+                "id": f"{world.name}-n{world.n}-ep{int(episode_indices[b]):05d}",
+                "world": {
+                    "name": world.name,
+                    "npcs": world.n,
+                    "config": world_cfg,
+                    "config_hash": whash,
+                    **({} if cfg.world == world.name else {"import": cfg.world}),
+                },
+                "source": {
+                    "run": str(run.path),
+                    "method": cfg.method,
+                    "train_seed": cfg.seed,
+                    "checkpoint_episode": int(run.episode),
+                    "test_seed": int(test_seed),
+                    "episode_index": int(episode_indices[b]),
+                },
+                "player": run.player.spec,
+                "horizon": world.cfg.horizon,
+                "steps": steps,
+                "initial_state": {k: _list(v[j]) for k, v in sel.init.items()},
+                "present": [bool(v) for v in sel.present[j]],
+                "actions": {"player": _list(sel.act0[j, :steps]), "npcs": _list(sel.act[j, :steps])},
+                "states": {
+                    "px": _list(sel.px[j, : steps + 1]),
+                    "py": _list(sel.py[j, : steps + 1]),
+                    **({} if sel.heading is None else {"heading": _list(sel.heading[j, : steps + 1])}),
+                    "digest": step_digests(sel, j, steps),
+                },
+                "failure": failure,
+                "npc_failures": _npc_failures(sel, j, steps),
+                "contributors": {
+                    "classes": [int(k) for k in classes[j]],
+                    "i_star": int(stars[j]) + 1 if stars[j] >= 0 else None,
+                    "K": int(cfg.algo.K),
+                    "mode": cfg.algo.ci_mode,
+                },
+                "naturalness": {
+                    "npc_failed": [bool(v) for v in npc_failed[j]],
+                    "personal_return": _list(ret[j]),
+                    "goal_distance": _list(sel.goal_distance[j]),
+                    "min_player_npc_distance": float(d.min()) if d.size else 0.0,
+                    "min_time_to_collision": min_time_to_collision(
+                        sel.px[j], sel.py[j], steps, getattr(world.cfg, "dt", 1.0), world.contact_reach
+                    ),
+                },
+            }
+        )
     return records
 
 
@@ -173,19 +193,29 @@ def _npc_failures(ep: Episodes, j: int, steps: int) -> list[dict]:
     return out
 
 
-def write_scenarios(folder: Path, records: list[dict], episodes: int | None = None,
-                    test_seed: int | None = None) -> Path:
+def write_scenarios(
+    folder: Path, records: list[dict], episodes: int | None = None, test_seed: int | None = None
+) -> Path:
     """One JSON file per scenario plus index.json (the scenarios of this evaluation), each
     written atomically. Records of an earlier, longer evaluation stay on disk: test episode k
     is the same episode whatever the number of episodes, so nothing is lost."""
     folder = Path(folder)
     for r in records:
         write_json(folder / f"{r['id']}.json", r, indent=None)  # long arrays: one line
-    index = [{"id": r["id"], "file": f"{r['id']}.json", "failure": r["failure"],
-              "contributors": r["contributors"]["classes"], "npc_failed": r["naturalness"]["npc_failed"]}
-             for r in records]
-    write_json(folder / "index.json", {"schema_version": SCHEMA_VERSION, "episodes": episodes,
-                                       "test_seed": test_seed, "scenarios": index})
+    index = [
+        {
+            "id": r["id"],
+            "file": f"{r['id']}.json",
+            "failure": r["failure"],
+            "contributors": r["contributors"]["classes"],
+            "npc_failed": r["naturalness"]["npc_failed"],
+        }
+        for r in records
+    ]
+    write_json(
+        folder / "index.json",
+        {"schema_version": SCHEMA_VERSION, "episodes": episodes, "test_seed": test_seed, "scenarios": index},
+    )
     return folder
 
 
@@ -217,7 +247,6 @@ def _validator(record: Any):
     """The schema validator for the record's world (the built-in worlds' when it names none we know)."""
     import jsonschema
 
-
     key = "builtin"
     specs = None
     try:
@@ -242,11 +271,17 @@ def validate(record: Any, where: str = "scenario") -> dict:
     steps = record["steps"]
     checks = [
         (len(record["present"]) == A, "present", f"needs {A} entries"),
-        (all(len(v) == A for v in record["initial_state"].values()), "initial_state",
-         f"needs {A} values per coordinate"),
+        (
+            all(len(v) == A for v in record["initial_state"].values()),
+            "initial_state",
+            f"needs {A} values per coordinate",
+        ),
         (len(record["actions"]["player"]) == steps, "actions.player", f"needs {steps} steps"),
-        (len(record["actions"]["npcs"]) == steps and all(len(a) == n for a in record["actions"]["npcs"]),
-         "actions.npcs", f"needs {steps} steps of {n} NPC actions"),
+        (
+            len(record["actions"]["npcs"]) == steps and all(len(a) == n for a in record["actions"]["npcs"]),
+            "actions.npcs",
+            f"needs {steps} steps of {n} NPC actions",
+        ),
         (record["failure"]["step"] < steps, "failure.step", f"must be below steps={steps}"),
         (len(record["contributors"]["classes"]) == n, "contributors.classes", f"needs {n} entries"),
     ]
@@ -307,13 +342,22 @@ def replay(record: dict, player_spec: str | None = None) -> ReplayResult:
     steps = record["steps"]
     acts = np.zeros((1, world.cfg.horizon, n, world.action_dim))
     acts[0, :steps] = np.array(record["actions"]["npcs"], dtype=float)
-    ep = rollout(world, player, init, replay_policy(acts), present=np.array([record["present"]]),
-                 horizon=np.array([steps]) if player_spec is None else None)
+    ep = rollout(
+        world,
+        player,
+        init,
+        replay_policy(acts),
+        present=np.array([record["present"]]),
+        horizon=np.array([steps]) if player_spec is None else None,
+    )
     failed = bool(ep.player_failed[0])
     step, kind = player_failure(ep, 0) or (None, None)
     k = steps + 1
-    same_pos = (ep.px.shape[1] >= k and np.array_equal(ep.px[0, :k], np.array(record["states"]["px"]))
-                and np.array_equal(ep.py[0, :k], np.array(record["states"]["py"])))
+    same_pos = (
+        ep.px.shape[1] >= k
+        and np.array_equal(ep.px[0, :k], np.array(record["states"]["px"]))
+        and np.array_equal(ep.py[0, :k], np.array(record["states"]["py"]))
+    )
     if player_spec is None and "digest" in record["states"]:
         _check_digests(record, ep, same_pos)
     same = failed and step == record["failure"]["step"] and kind == record["failure"]["kind"]
@@ -338,4 +382,5 @@ def _check_digests(record: dict, ep: Episodes, same_pos: bool) -> None:
         f"scenario {record['id']}: replay diverged from the record at {when} ({what}); the world "
         f"{record['world']['name']!r} did not reproduce it from the same initial state and actions: it is not "
         f"deterministic, or its code or options changed since the record was made (failmaker check-world "
-        f"tests determinism)")
+        f"tests determinism)"
+    )

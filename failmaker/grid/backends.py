@@ -6,8 +6,8 @@ from __future__ import annotations
 
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
-from failmaker.errors import ConfigError
 from failmaker.config.hardware import start_ray
+from failmaker.errors import ConfigError
 
 
 class SerialJobs:

@@ -65,8 +65,9 @@ def prepare_job(world: str, kind: str, cell: Cell, runs_dir: str, overrides: dic
     return {}
 
 
-def job_graph(world: str, methods: list[str], npcs: list[int], seeds: list[int],
-              overrides: dict[str, Any]) -> tuple[list[Cell], list[tuple], dict[tuple, list], dict[tuple, Cell]]:
+def job_graph(
+    world: str, methods: list[str], npcs: list[int], seeds: list[int], overrides: dict[str, Any]
+) -> tuple[list[Cell], list[tuple], dict[tuple, list], dict[tuple, Cell]]:
     """The grid's cells and jobs in the order they start, what each job waits for, and the N >= 2
     cell whose configuration each source job trains from. A job: ("cell", Cell), ("source", Cell,
     restart) (a one-NPC source or its restart that the grid does not hold) or ("restart", Cell, k)."""
@@ -75,7 +76,7 @@ def job_graph(world: str, methods: list[str], npcs: list[int], seeds: list[int],
     cfgs = {c: make_config(world=world, method=c.method, npcs=c.npcs, seed=c.seed, **overrides) for c in cells}
     for c in cells:
         cfg = cfgs[c]
-        if c.npcs > 1 and cfg.warm.source == WARM_N1:
+        if c.npcs > 1 and cfg.warm is not None and cfg.warm.source == WARM_N1:
             src, src_cfg = Cell(c.method, 1, c.seed), source_config(cfg)
             # its restarts 1, 2, ...: those warm_restarts plays and those the source's restarts choose among
             src_restarts = [("source", src, r) for r in range(1, max(warm_restarts(cfg), src_cfg.selection.restarts))]
@@ -83,13 +84,14 @@ def job_graph(world: str, methods: list[str], npcs: list[int], seeds: list[int],
                 deps[("source", src, 0)] = [j for j in src_restarts if j[2] < src_cfg.selection.restarts]
             deps[("cell", c)] = [("cell", src) if src in cells else ("source", src, 0), *src_restarts]
             if src in cells:  # the grid's N=1 cell must be the source run: say so before anything trains
-
                 differ = config_differences(cfgs[src], src_cfg)
                 if differ:
-                    raise ConfigError(f"warm_start 'n1': the grid's N=1 cells are not the N={c.npcs} cells' sources "
-                                      f"({', '.join(differ)} differ; a source trains with {', '.join(WARM_KNOBS)} "
-                                      "at their cold defaults where they hold the warm ones); pass "
-                                      "other values, or warm_start=\"\" for a cold grid")
+                    raise ConfigError(
+                        f"warm_start 'n1': the grid's N=1 cells are not the N={c.npcs} cells' sources "
+                        f"({', '.join(differ)} differ; a source trains with {', '.join(WARM_KNOBS)} "
+                        "at their cold defaults where they hold the warm ones); pass "
+                        'other values, or warm_start="" for a cold grid'
+                    )
     sources = {d: j[1] for j, ds in deps.items() for d in ds if d[0] == "source"}  # one N >= 2 cell per source
     restarts = []  # a cell's restarts train side by side, after what the cell waits for
     for c in cells:
@@ -108,9 +110,18 @@ def job_graph(world: str, methods: list[str], npcs: list[int], seeds: list[int],
     return cells, jobs, deps, sources
 
 
-def run_grid(world: str, methods: list[str], npcs: list[int], seeds: list[int], runs_dir: Path,
-             workers: int, overrides: dict[str, Any], test_episodes: int = TEST_EPISODES,
-             progress: bool = True, ray_address: str | None = None) -> dict[Cell, dict]:
+def run_grid(
+    world: str,
+    methods: list[str],
+    npcs: list[int],
+    seeds: list[int],
+    runs_dir: Path,
+    workers: int,
+    overrides: dict[str, Any],
+    test_episodes: int = TEST_EPISODES,
+    progress: bool = True,
+    ray_address: str | None = None,
+) -> dict[Cell, dict]:
     """Run every (method, N, seed) cell on a local process pool, or as Ray tasks when
     `ray_address` is given ("local" starts a Ray instance on this machine). A cell warm-started
     from its one-NPC run (warm_start "n1") waits for that run: the grid's N=1 cell, or a source
@@ -173,8 +184,9 @@ def job_folder(world: str, kind: str, cell: Cell, k: int, runs_dir: str | Path, 
     return restart_path(folder, k) if kind == "restart" else folder
 
 
-def training_compute(world: str, methods: list[str], npcs: list[int], seeds: list[int], runs_dir: Path,
-                     overrides: dict[str, Any]) -> tuple[float, int]:
+def training_compute(
+    world: str, methods: list[str], npcs: list[int], seeds: list[int], runs_dir: Path, overrides: dict[str, Any]
+) -> tuple[float, int]:
     """Training seconds (train_summary.json's wall_time_s) summed over every run the grid trains:
     its cells, their restarts and the warm-start sources; and how many runs that is."""
     _, jobs, _, sources = job_graph(world, methods, npcs, seeds, overrides)

@@ -14,17 +14,21 @@ from typing import Any
 
 import numpy as np
 
+from failmaker.config.methods import METHOD_LABELS, METHODS
 from failmaker.grid.jobs import TEST_EPISODES, Cell, _short, run_grid, training_compute
 from failmaker.io import read_json, write_bytes, write_json, write_text
-from failmaker.training.setup import make_config
-from failmaker.config.methods import METHOD_LABELS, METHODS
 from failmaker.training.restarts import delivered_run
+from failmaker.training.setup import make_config
 
 
 def _ms(values: list[float]) -> dict[str, float]:
     a = np.asarray(values, dtype=float)
-    return {"mean": round(float(a.mean()), 2), "std": round(float(a.std(ddof=1)) if len(a) > 1 else 0.0, 2),
-            "min": round(float(a.min()), 2), "max": round(float(a.max()), 2)}
+    return {
+        "mean": round(float(a.mean()), 2),
+        "std": round(float(a.std(ddof=1)) if len(a) > 1 else 0.0, 2),
+        "min": round(float(a.min()), 2),
+        "max": round(float(a.max()), 2),
+    }
 
 
 def aggregate(results: dict[Cell, dict], methods: list[str], npcs: list[int]) -> dict:
@@ -46,9 +50,11 @@ def aggregate(results: dict[Cell, dict], methods: list[str], npcs: list[int]) ->
                 "natural_failure_pct": _ms([r["natural_failure_pct"] for r in rs]),
                 "personal_return": _ms([float(np.mean(r["personal_return"])) for r in rs]),
                 "goal_distance": _ms([float(np.mean(r["goal_distance"])) for r in rs]),
-                "player_failure_kinds": {k: _ms([r["failure_kinds"]["player"][k] for r in rs])
-                                         for k in rs[0]["failure_kinds"]["player"]
-                                         if all(k in r["failure_kinds"]["player"] for r in rs)},
+                "player_failure_kinds": {
+                    k: _ms([r["failure_kinds"]["player"][k] for r in rs])
+                    for k in rs[0]["failure_kinds"]["player"]
+                    if all(k in r["failure_kinds"]["player"] for r in rs)
+                },
                 "per_seed": rs,
             }
             if good_ret is not None:  # personal-reward cost: return given up relative to Good Agent
@@ -64,8 +70,11 @@ def _pm(d: dict) -> str:
 
 
 def _md_table(cols: list[str], rows: list[list[str]]) -> list[str]:
-    return ["| " + " | ".join(cols) + " |", "| " + " | ".join(["---"] + ["---:"] * (len(cols) - 1)) + " |",
-            *["| " + " | ".join(r) + " |" for r in rows]]
+    return [
+        "| " + " | ".join(cols) + " |",
+        "| " + " | ".join(["---"] + ["---:"] * (len(cols) - 1)) + " |",
+        *["| " + " | ".join(r) + " |" for r in rows],
+    ]
 
 
 def _failure_row(e: dict | None, n: int) -> list[str]:
@@ -78,8 +87,12 @@ def _naturalness_row(e: dict | None) -> list[str]:
     if not e:
         return ["–"] * 4
     cost = _pm(e["personal_reward_cost"]) if "personal_reward_cost" in e else "–"
-    return [_pm(e["natural_failure_pct"]), _pm(e["personal_return"]), cost,
-            f"{e['goal_distance']['mean']:.2f} ± {e['goal_distance']['std']:.2f}"]
+    return [
+        _pm(e["natural_failure_pct"]),
+        _pm(e["personal_return"]),
+        cost,
+        f"{e['goal_distance']['mean']:.2f} ± {e['goal_distance']['std']:.2f}",
+    ]
 
 
 def markdown(table: dict, methods: list[str], npcs: list[int], header: str) -> str:
@@ -88,26 +101,56 @@ def markdown(table: dict, methods: list[str], npcs: list[int], header: str) -> s
     for n in npcs:
         cols += [f"N={n} Player"] + [f"N={n} NPC {i + 1}" if n > 1 else f"N={n} NPC" for i in range(n)]
     rows = [[METHOD_LABELS[m]] + sum((_failure_row(entry(m, n), n) for n in npcs), []) for m in methods]
-    lines = [header, "", "## Table 1: % of test episodes in which each agent failed (mean ± std over seeds (worst–best seed))", "",
-             *_md_table(cols, rows)]
+    lines = [
+        header,
+        "",
+        "## Table 1: % of test episodes in which each agent failed (mean ± std over seeds (worst–best seed))",
+        "",
+        *_md_table(cols, rows),
+    ]
     cols = ["Method"]
     for n in npcs:
-        cols += [f"N={n} natural failure %", f"N={n} personal return", f"N={n} personal-reward cost",
-                 f"N={n} NPC end distance to goal"]
+        cols += [
+            f"N={n} natural failure %",
+            f"N={n} personal return",
+            f"N={n} personal-reward cost",
+            f"N={n} NPC end distance to goal",
+        ]
     rows = [[METHOD_LABELS[m]] + sum((_naturalness_row(entry(m, n)) for n in npcs), []) for m in methods]
-    lines += ["", "## Naturalness (mean ± std over seeds (worst–best seed))", "",
-              "Natural failure: the player failed and no NPC did. Personal return: Σ r̂ over T steps, "
-              "mean over NPCs. Cost: Good Agent's personal return minus the method's (lower is more natural).", "",
-              *_md_table(cols, rows)]
-    kinds = next((list(e["player_failure_kinds"]) for n in npcs for m in methods
-                  if (e := entry(m, n)) and "player_failure_kinds" in e), [])
+    lines += [
+        "",
+        "## Naturalness (mean ± std over seeds (worst–best seed))",
+        "",
+        "Natural failure: the player failed and no NPC did. Personal return: Σ r̂ over T steps, "
+        "mean over NPCs. Cost: Good Agent's personal return minus the method's (lower is more natural).",
+        "",
+        *_md_table(cols, rows),
+    ]
+    kinds = next(
+        (
+            list(e["player_failure_kinds"])
+            for n in npcs
+            for m in methods
+            if (e := entry(m, n)) and "player_failure_kinds" in e
+        ),
+        [],
+    )
     if kinds:
         cols = ["Method"] + [f"N={n} {k}" for n in npcs for k in kinds]
-        rows = [[METHOD_LABELS[m]] + [(_pm(e["player_failure_kinds"][k]) if (e := entry(m, n)) else "–")
-                                      for n in npcs for k in kinds] for m in methods]
-        lines += ["", "## How the player failed (% of test episodes, mean ± std over seeds (worst–best seed))", "",
-                  "By what the player hit at its failure step (`npc`: an NPC, split into `npc_drove_in` (the NPC closed the gap) and `player_drove_in` (the player backed or drove into it); a step can count for two).", "",
-                  *_md_table(cols, rows)]
+        rows = [
+            [METHOD_LABELS[m]]
+            + [(_pm(e["player_failure_kinds"][k]) if (e := entry(m, n)) else "–") for n in npcs for k in kinds]
+            for m in methods
+        ]
+        lines += [
+            "",
+            "## How the player failed (% of test episodes, mean ± std over seeds (worst–best seed))",
+            "",
+            "By what the player hit at its failure step (`npc`: an NPC, split into `npc_drove_in` (the NPC closed "
+            "the gap) and `player_drove_in` (the player backed or drove into it); a step can count for two).",
+            "",
+            *_md_table(cols, rows),
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -116,7 +159,6 @@ def figure3(runs_dir: Path, world: str, methods: list[str], seeds: list[int], np
     import io
 
     import matplotlib
-
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -147,9 +189,19 @@ def figure3(runs_dir: Path, world: str, methods: list[str], seeds: list[int], np
     return buf.getvalue()
 
 
-def sweep(world: str, methods: list[str], npcs: list[int], seeds: list[int], out: Path,
-          runs_dir: Path | None = None, workers: int = 1, overrides: dict[str, Any] | None = None,
-          progress: bool = True, test_episodes: int = TEST_EPISODES, ray_address: str | None = None) -> dict:
+def sweep(
+    world: str,
+    methods: list[str],
+    npcs: list[int],
+    seeds: list[int],
+    out: Path,
+    runs_dir: Path | None = None,
+    workers: int = 1,
+    overrides: dict[str, Any] | None = None,
+    progress: bool = True,
+    test_episodes: int = TEST_EPISODES,
+    ray_address: str | None = None,
+) -> dict:
     """Train and evaluate a grid, then write out/table1.md, out/table1.json (and figure3.png with N=1).
     A re-run skips finished cells and resumes broken ones."""
     overrides = overrides or {}
@@ -164,17 +216,24 @@ def sweep(world: str, methods: list[str], npcs: list[int], seeds: list[int], out
     meta = {
         "command": " ".join(shlex.quote(a) for a in ["failmaker", *sys.argv[1:]]) if sys.argv else "",
         "date": dt.datetime.now().isoformat(timespec="seconds"),
-        "wall_time_s": round(wall, 1), "cells": len(results), "cells_reused": reused,
-        "train_time_s_total": round(train_s, 1), "train_runs": trained,
+        "wall_time_s": round(wall, 1),
+        "cells": len(results),
+        "cells_reused": reused,
+        "train_time_s_total": round(train_s, 1),
+        "train_runs": trained,
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
-        "workers": workers, "backend": "ray" if ray_address is not None else "process pool",
-        "seeds": seeds, "test_episodes": test_episodes, "runs": str(runs_dir.resolve()),
+        "workers": workers,
+        "backend": "ray" if ray_address is not None else "process pool",
+        "seeds": seeds,
+        "test_episodes": test_episodes,
+        "runs": str(runs_dir.resolve()),
         "train_config": {k: v for k, v in example.items() if k not in ("method", "seed", "npcs")},
     }
     for n in npcs[1:]:  # what changes with N (K; a warm start's knobs)
         other = make_config(world=world, npcs=n, **overrides).flat()
         meta.setdefault("train_config_by_n", {})[f"N={n}"] = {
-            k: v for k, v in other.items() if k not in ("method", "seed", "npcs") and v != example[k]}
+            k: v for k, v in other.items() if k not in ("method", "seed", "npcs") and v != example[k]
+        }
     worlds = {}
     for n in npcs:
         cfg_path = runs_dir / Cell(methods[0], n, seeds[0]).folder(world) / "config.json"
@@ -191,20 +250,31 @@ def sweep(world: str, methods: list[str], npcs: list[int], seeds: list[int], out
             # only an invocation that trained every cell in these same run folders (cells copied in
             # from other sweeps, or a table of other folders, would be misattributed)
             if first.get("cells_reused") == 0 and first.get("runs") == meta["runs"]:
-                meta["first_invocation"] = {k: first.get(k) for k in ("command", "date", "wall_time_s", "cells_reused", "runs")}
-                timing += (f" (the invocation that trained them: {first['date']}, "
-                           f"wall time {first['wall_time_s'] / 60:.1f} min)")
-    header = "\n".join([
-        f"# Table 1: {_short(world)} world", "",
-        f"- command: `{meta['command']}`",
-        f"- date: {meta['date']}; {timing}; training compute {train_s / 60:.1f} min summed over "
-        f"the {trained} runs trained (restarts and warm-start sources included; confirmations not)",
-        f"- seeds: {seeds}; {test_episodes} test episodes per run (deterministic NPC policies, test seed 2019)",
-        f"- training config (all methods{f', N={npcs[0]}' if len(npcs) > 1 else ''}): `{_compact(meta['train_config'])}`",
-        *[f"- training config {k}: as N={npcs[0]} but `{_compact(v)}`" for k, v in meta.get("train_config_by_n", {}).items()],
-        *[f"- world {k}: `{_compact(v)}`" for k, v in worlds.items()],
-        "- choices the paper leaves open are listed in docs/method.md",
-    ])
+                meta["first_invocation"] = {
+                    k: first.get(k) for k in ("command", "date", "wall_time_s", "cells_reused", "runs")
+                }
+                timing += (
+                    f" (the invocation that trained them: {first['date']}, "
+                    f"wall time {first['wall_time_s'] / 60:.1f} min)"
+                )
+    header = "\n".join(
+        [
+            f"# Table 1: {_short(world)} world",
+            "",
+            f"- command: `{meta['command']}`",
+            f"- date: {meta['date']}; {timing}; training compute {train_s / 60:.1f} min summed over "
+            f"the {trained} runs trained (restarts and warm-start sources included; confirmations not)",
+            f"- seeds: {seeds}; {test_episodes} test episodes per run (deterministic NPC policies, test seed 2019)",
+            f"- training config (all methods{f', N={npcs[0]}' if len(npcs) > 1 else ''}): "
+            f"`{_compact(meta['train_config'])}`",
+            *[
+                f"- training config {k}: as N={npcs[0]} but `{_compact(v)}`"
+                for k, v in meta.get("train_config_by_n", {}).items()
+            ],
+            *[f"- world {k}: `{_compact(v)}`" for k, v in worlds.items()],
+            "- choices the paper leaves open are listed in docs/method.md",
+        ]
+    )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "table1.json", {"meta": meta, "table": table})
@@ -214,12 +284,33 @@ def sweep(world: str, methods: list[str], npcs: list[int], seeds: list[int], out
     return {"meta": meta, "table": table}
 
 
-def reproduce(world: str, seeds: list[int], npcs: list[int], methods: list[str] | None, out: Path,
-              runs_dir: Path, workers: int, overrides: dict[str, Any], progress: bool = True,
-              test_episodes: int = TEST_EPISODES, ray_address: str | None = None) -> dict:
+def reproduce(
+    world: str,
+    seeds: list[int],
+    npcs: list[int],
+    methods: list[str] | None,
+    out: Path,
+    runs_dir: Path,
+    workers: int,
+    overrides: dict[str, Any],
+    progress: bool = True,
+    test_episodes: int = TEST_EPISODES,
+    ray_address: str | None = None,
+) -> dict:
     """The paper's Table 1 and Figure 3: a sweep over all seven methods."""
-    return sweep(world, methods or list(METHODS), npcs, seeds, out, runs_dir, workers, overrides, progress,
-                 test_episodes, ray_address)
+    return sweep(
+        world,
+        methods or list(METHODS),
+        npcs,
+        seeds,
+        out,
+        runs_dir,
+        workers,
+        overrides,
+        progress,
+        test_episodes,
+        ray_address,
+    )
 
 
 def _compact(d: dict) -> str:

@@ -6,10 +6,11 @@ from typing import Any
 
 import numpy as np
 
-from failmaker.errors import PlayerError
-from failmaker.plugins import import_target
-from failmaker.players.highway import HighwayVehiclePlayer, is_highway_vehicle_class
 from failmaker.envs.registry import world_spec
+from failmaker.errors import PlayerError
+from failmaker.players.highway import HighwayVehiclePlayer, is_highway_vehicle_class
+from failmaker.plugins import import_target
+
 
 def _import_target(spec: str):
     return import_target(spec, "player", PlayerError)
@@ -61,8 +62,10 @@ class Player:
         except Exception as exc:
             raise PlayerError(f"player {self.spec!r} raised {type(exc).__name__}: {exc}") from None
         if a.shape != (obs.shape[0], self.action_dim):
-            raise PlayerError(f"player {self.spec!r} returned actions of shape {a.shape}, "
-                              f"expected ({obs.shape[0]}, {self.action_dim})")
+            raise PlayerError(
+                f"player {self.spec!r} returned actions of shape {a.shape}, "
+                f"expected ({obs.shape[0]}, {self.action_dim})"
+            )
         if not np.all(np.isfinite(a)):
             raise PlayerError(f"player {self.spec!r} returned a non-finite action (NaN or inf)")
         return a

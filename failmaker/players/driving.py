@@ -18,7 +18,8 @@ class ReferenceTracker:
     k_s (s_ref(t) - s) capped at v_ref(t) + catch_up (time-indexed, as the paper's zeta - xi).
 
     Keep-away (road coordinates): the closest NPC with (ds / a)^2 + (dd / b)^2 < 1 makes it brake
-    when the NPC is ahead (to its speed, and harder the closer it is), speed up when it is behind, and shift sideways away from it by up
+    when the NPC is ahead (to its speed, and harder the closer it is), speed up when it is behind, and shift
+    sideways away from it by up
     to `shift` metres. With keep_away="beside" (default) the shift applies only to NPCs beside
     it (|ds| < car length + 1 m); "all" shifts away from NPCs ahead/behind too (unstable: a
     small offset grows). The rule has a blind spot on purpose: while shifting it does not look
@@ -28,10 +29,22 @@ class ReferenceTracker:
     (x 5 m/s^2, x pi/4 rad).
     """
 
-    def __init__(self, keep_away: str = "beside", a: float = 20.0, b: float = 4.5, shift: float = 3.0,
-                 k_d: float = TRACK_GAINS["k_d"], k_h: float = TRACK_GAINS["k_h"], k_v: float = TRACK_GAINS["k_v"],
-                 k_s: float = 0.3, catch_up: float = 3.0,
-                 brake: float = 5.0, max_accel: float = 5.0, max_steer: float = np.pi / 4, length: float = CAR_LENGTH):
+    def __init__(
+        self,
+        keep_away: str = "beside",
+        a: float = 20.0,
+        b: float = 4.5,
+        shift: float = 3.0,
+        k_d: float = TRACK_GAINS["k_d"],
+        k_h: float = TRACK_GAINS["k_h"],
+        k_v: float = TRACK_GAINS["k_v"],
+        k_s: float = 0.3,
+        catch_up: float = 3.0,
+        brake: float = 5.0,
+        max_accel: float = 5.0,
+        max_steer: float = np.pi / 4,
+        length: float = CAR_LENGTH,
+    ):
         if keep_away not in ("beside", "all"):
             raise PlayerError(f"ReferenceTracker: keep_away must be 'beside' or 'all', got {keep_away!r}")
         self.keep_away = keep_away
@@ -65,8 +78,9 @@ class ReferenceTracker:
         target_d = d_ref + np.where(near & side, away * self.shift * urgency, 0.0)
         # PD on the time-indexed reference: v* catches up with s_ref(t); lateral to target_d
         v_star = np.clip(v_ref + self.k_s * (s_ref - s), 0.0, v_ref + self.catch_up)
-        accel, steer = track_reference(v, d, head_err, kappa, v_star, target_d, yaw_off, self.length,
-                                       self.k_d, self.k_h, self.k_v)
+        accel, steer = track_reference(
+            v, d, head_err, kappa, v_star, target_d, yaw_off, self.length, self.k_d, self.k_h, self.k_v
+        )
         v_npc = obs[:, 16::8][rows, k]  # match the speed of an NPC ahead, and brake the more the closer it is
         accel = np.where(near & (dsk > 0), np.minimum(accel, (v_npc - v) - self.brake * urgency), accel)
         accel = np.where(near & (dsk <= 0) & ~side, np.maximum(accel, 2.0 * urgency), accel)

@@ -67,8 +67,9 @@ def _fast_classes():
             out._indexes = [index for index, _ in lanes]
             out._lanes = [lane for _, lane in lanes]
             m = max(2, int(np.ceil(max(lane.length for _, lane in lanes) / cls.STEP)) + 1)
-            out._samples = np.array([[lane.position(s, 0.0) for s in np.linspace(0.0, lane.length, m)]
-                                     for _, lane in lanes])  # (L, m, 2)
+            out._samples = np.array(
+                [[lane.position(s, 0.0) for s in np.linspace(0.0, lane.length, m)] for _, lane in lanes]
+            )  # (L, m, 2)
             out._slack = np.array([lane.length / (m - 1) / 2.0 for _, lane in lanes]) + 1e-6
             return out
 
@@ -169,8 +170,10 @@ class HighwayVehiclePlayer:
 
     def bind(self, world) -> None:
         if not hasattr(world, "highway_road"):
-            raise PlayerError(f"{self.vehicle_class.__name__} is a highway-env vehicle: it drives only in a world "
-                              "with a highway-env road (highway_road(); the driving world)")
+            raise PlayerError(
+                f"{self.vehicle_class.__name__} is a highway-env vehicle: it drives only in a world "
+                "with a highway-env road (highway_road(); the driving world)"
+            )
         if self.world is world:
             return
         from highway_env.road.road import Road
@@ -204,8 +207,12 @@ class HighwayVehiclePlayer:
             for j in range(w.n):
                 base = 13 + 8 * j
                 if o[base + 6] > 0.5:
-                    v = other(self.road, np.array([o[base], o[base + 1]]), heading=float(o[base + 2]),
-                              speed=float(o[base + 3]))
+                    v = other(
+                        self.road,
+                        np.array([o[base], o[base + 1]]),
+                        heading=float(o[base + 2]),
+                        speed=float(o[base + 3]),
+                    )
                     v.crashed = bool(o[base + 7] > 0.5)
                     others.append(v)
             self.road.vehicles = [me, *others]

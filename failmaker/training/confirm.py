@@ -3,7 +3,7 @@
 A run with select_every delivers the policy that scored best on its validation episodes (200 in
 the built-in worlds), best of some twenty validations, and with restarts best of their best too.
 At 99 % failure a 200-episode score cannot tell 99.0 from 99.9 (two episodes), and the highest of
-many such scores is mostly the luckiest (results/driving/confirm.md: a policy that scored 100.0
+many such scores is mostly the luckiest (experiments/confirm/confirm.md: a policy that scored 100.0
 there failed the player naturally in 99.0 % of the test episodes). So, with confirm_episodes C,
 every policy the run could deliver is played once more on C initial states drawn from a stream of
 their own (not the validation or test ones):
@@ -43,6 +43,7 @@ SUMMARY_KEYS = ("confirm_episodes", "confirm_scores", "confirmed", "confirm_scor
 
 class Candidate(NamedTuple):
     """A policy the run could deliver."""
+
     label: str  # "<folder>@<episode>", or "... (warm start)"
     actors: dict  # the NPCs' actor state dict
     score: float | None  # its validation score; None for a warm source's policy (not validated here)
@@ -53,7 +54,9 @@ class Candidate(NamedTuple):
 
 def confirm_initial_states(world, cfg) -> dict[str, np.ndarray]:
     """The run's confirmation episodes: drawn from the seed alone, so every restart shares them."""
-    return world.sample_initial_states(np.random.default_rng([cfg.seed, CONFIRM_STREAM]), cfg.selection.confirm_episodes)
+    return world.sample_initial_states(
+        np.random.default_rng([cfg.seed, CONFIRM_STREAM]), cfg.selection.confirm_episodes
+    )
 
 
 def _kept(path: Path) -> tuple[list[dict], dict]:
@@ -61,8 +64,10 @@ def _kept(path: Path) -> tuple[list[dict], dict]:
     ck = load_checkpoint(path / "checkpoints" / "final.pt")
     cands = ck.get("candidates")
     if not isinstance(cands, list) or not isinstance(ck.get("maddpg"), dict):
-        raise CheckpointError(f"{path}: final.pt keeps no validated policies to confirm (a run saved before they "
-                              "were kept); train it again or pass --config confirm_episodes=0")
+        raise CheckpointError(
+            f"{path}: final.pt keeps no validated policies to confirm (a run saved before they "
+            "were kept); train it again or pass --config confirm_episodes=0"
+        )
     return [c for c in cands if isinstance(c, dict) and "actors" in c], ck["maddpg"]
 
 
@@ -70,13 +75,17 @@ def candidates(trainer, own: dict) -> list[Candidate]:
     """Every policy the run could deliver: the run's own first (best validated first), then each
     restart's, then each warm source's; `own` is this run's own validated policy."""
     cfg, out = trainer.cfg, trainer.out
-    found = [Candidate(f"{_folder(trainer, 0)}@{c['episode']}", c["actors"], c["score"], 0, int(c["episode"]),
-                       own["maddpg"]) for c in trainer.candidates]
+    found = [
+        Candidate(f"{_folder(trainer, 0)}@{c['episode']}", c["actors"], c["score"], 0, int(c["episode"]), own["maddpg"])
+        for c in trainer.candidates
+    ]
     for k in range(1, cfg.selection.restarts):  # (restarts need a run folder: TrainConfig and train_restarts say so)
         path = restart_path(out, k)
         kept, maddpg = _kept(path)
-        found += [Candidate(f"{path.name}@{c['episode']}", c["actors"], c["score"], k, int(c["episode"]), maddpg)
-                  for c in kept]
+        found += [
+            Candidate(f"{path.name}@{c['episode']}", c["actors"], c["score"], k, int(c["episode"]), maddpg)
+            for c in kept
+        ]
     if cfg.warm is not None:
         found += warm_candidates(trainer, own["maddpg"])
     return found
@@ -90,15 +99,19 @@ def warm_candidates(trainer, maddpg: dict) -> list[Candidate]:
     found = []
     for r in range(warm_restarts(cfg)):
         try:
-            found_here = source_candidates(cfg, trainer.world, source_path(cfg, trainer.out, r),
-                                           limit=WARM_CANDIDATES_KEPT)
+            found_here = source_candidates(
+                cfg, trainer.world, source_path(cfg, trainer.out, r), limit=WARM_CANDIDATES_KEPT
+            )
         except (ConfigError, CheckpointError) as exc:  # e.g. a resumed run whose source was moved away
-            raise type(exc)(f"{exc}; the confirmation plays the warm start's kept policies too: put the source "
-                            "back and resume the run (what it trained is saved in checkpoints/latest.pt)") from None
+            raise type(exc)(
+                f"{exc}; the confirmation plays the warm start's kept policies too: put the source "
+                "back and resume the run (what it trained is saved in checkpoints/latest.pt)"
+            ) from None
         for label, weights, biases in found_here:
             scratch.warm_start_actors(weights, biases)
-            found.append(Candidate(f"{label} (warm start)", copy.deepcopy(scratch.actors.state_dict()), None, 0, 0,
-                                   maddpg))
+            found.append(
+                Candidate(f"{label} (warm start)", copy.deepcopy(scratch.actors.state_dict()), None, 0, 0, maddpg)
+            )
     return found
 
 
@@ -114,12 +127,18 @@ def deliver_confirmed(trainer, own: dict) -> dict:
     pick_label = f"{_folder(trainer, k0)}@{picked['episode']}"
     others = [c for c in candidates(trainer, own) if c.label != pick_label]
     # a slow player makes this minutes per candidate: a bar of its own
-    bar = tqdm(total=1 + len(others), disable=not trainer.progress, unit="policy", dynamic_ncols=True,
-               desc=f"confirm on {cfg.selection.confirm_episodes} ep")
+    bar = tqdm(
+        total=1 + len(others),
+        disable=not trainer.progress,
+        unit="policy",
+        dynamic_ncols=True,
+        desc=f"confirm on {cfg.selection.confirm_episodes} ep",
+    )
 
     def play() -> float:
-        score = round(trainer.score_episodes(rollout(trainer.world, trainer.player, init,
-                                                     lambda obs, t: agent.act(obs))), 4)
+        score = round(
+            trainer.score_episodes(rollout(trainer.world, trainer.player, init, lambda obs, t: agent.act(obs))), 4
+        )
         bar.update(1)
         return score
 
@@ -133,10 +152,17 @@ def deliver_confirmed(trainer, own: dict) -> dict:
         if score > best_score:
             best_score, best = score, c
     bar.close()
-    entries = dict(zip(SUMMARY_KEYS, (cfg.selection.confirm_episodes, scores, pick_label if best is None else best.label,
-                                      best_score)))
-    trainer.validated = {"episode": int(picked["episode"]), "restart": k0,
-                         "actors": copy.deepcopy(picked["maddpg"]["actors"])}
+    entries = dict(
+        zip(
+            SUMMARY_KEYS,
+            (cfg.selection.confirm_episodes, scores, pick_label if best is None else best.label, best_score),
+        )
+    )
+    trainer.validated = {
+        "episode": int(picked["episode"]),
+        "restart": k0,
+        "actors": copy.deepcopy(picked["maddpg"]["actors"]),
+    }
     if best is None:  # the validation pick stands
         agent.load_state_dict(picked["maddpg"])
         trainer.selected = {**picked, "confirm_score": best_score}
@@ -145,8 +171,13 @@ def deliver_confirmed(trainer, own: dict) -> dict:
     val = best.score
     if val is None:  # a warm source's policy: its score on this run's validation episodes
         val = round(trainer.validation_score(), 4)
-    trainer.selected = {"episode": best.episode, "score": val, "restart": best.restart,
-                        "maddpg": copy.deepcopy(agent.state_dict()), "confirm_score": best_score}
+    trainer.selected = {
+        "episode": best.episode,
+        "score": val,
+        "restart": best.restart,
+        "maddpg": copy.deepcopy(agent.state_dict()),
+        "confirm_score": best_score,
+    }
     return {**entries, "selected_episode": best.episode, "selected_score": val, "selected_restart": best.restart}
 
 

@@ -111,8 +111,9 @@ def warm_sources(trainer: Trainer, workers: int) -> list:
             try:
                 finish_run(source_config(cfg, r), path, trainer.progress, workers)
             except ConfigError as exc:
-                raise ConfigError(f"warm_start 'n1' (the one-NPC run {path}): {exc}; or pass --warm-start '' "
-                                  "to start cold") from None
+                raise ConfigError(
+                    f"warm_start 'n1' (the one-NPC run {path}): {exc}; or pass --warm-start '' to start cold"
+                ) from None
         warm += source_candidates(cfg, trainer.world, path)
     return warm
 
@@ -123,18 +124,24 @@ def train_restarts(cfg: TrainConfig, out: Path | None, progress: bool = True, wo
     restart 0 (the same runs: each has its own streams and folder); returns that pool, for
     `finish_restarts`, or None when they were trained here, one after another."""
     if out is None:
-        raise ConfigError(f"restarts {cfg.selection.restarts} trains its restarts next to the run folder: the run "
-                          "needs one (or restarts=1)")
+        raise ConfigError(
+            f"restarts {cfg.selection.restarts} trains its restarts next to the run folder: the run "
+            "needs one (or restarts=1)"
+        )
     todo = []
     for k in range(1, cfg.selection.restarts):  # (a restart of another config: refused now, not after this run)
         if run_state(restart_config(cfg, k), restart_path(out, k)) != "finished":
             todo.append(k)
     if workers >= 2 and todo and not multiprocessing.current_process().daemon:  # (a daemon may not have children)
-        _say(f"restarts: training {', '.join(restart_path(out, k).name for k in todo)} in "
-             f"{min(workers - 1, len(todo))} background process(es) beside this run", progress)
+        _say(
+            f"restarts: training {', '.join(restart_path(out, k).name for k in todo)} in "
+            f"{min(workers - 1, len(todo))} background process(es) beside this run",
+            progress,
+        )
         pool = ProcessPoolExecutor(min(workers - 1, len(todo)), mp_context=multiprocessing.get_context("spawn"))
-        pool.futures = [pool.submit(_train_one, restart_config(cfg, k), restart_path(out, k), torch.get_num_threads())
-                        for k in todo]
+        pool.futures = [
+            pool.submit(_train_one, restart_config(cfg, k), restart_path(out, k), torch.get_num_threads()) for k in todo
+        ]
         return pool
     for k in todo:
         _say(f"restarts: first restart {k} of {cfg.selection.restarts - 1}, {restart_path(out, k)}", progress)

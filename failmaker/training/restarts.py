@@ -85,8 +85,11 @@ def deliver_best_restart(trainer) -> dict:
     """With restarts: score each restart's delivered policy on the trainer's validation episodes and
     deliver the best (ties: the lower restart, this run first); returns the summary's entries."""
     if trainer.selected is None:  # a run shorter than select_every: its last policy, validated now
-        trainer.selected = {"episode": trainer.episode, "score": round(trainer.validation_score(), 4),
-                            "maddpg": copy.deepcopy(trainer.agent.state_dict())}
+        trainer.selected = {
+            "episode": trainer.episode,
+            "score": round(trainer.validation_score(), 4),
+            "maddpg": copy.deepcopy(trainer.agent.state_dict()),
+        }
     best = {**trainer.selected, "restart": 0}
     scores = [[trainer.out.name, trainer.selected["score"]]]
     for k, maddpg, sel in restart_policies(trainer.cfg, trainer.out):
@@ -94,12 +97,20 @@ def deliver_best_restart(trainer) -> dict:
         score = round(trainer.validation_score(), 4)
         scores.append([restart_path(trainer.out, k).name, score])
         if score > best["score"]:
-            best = {"episode": int(sel.get("episode", -1)), "score": score, "maddpg": copy.deepcopy(maddpg),
-                    "restart": k}
+            best = {
+                "episode": int(sel.get("episode", -1)),
+                "score": score,
+                "maddpg": copy.deepcopy(maddpg),
+                "restart": k,
+            }
     trainer.agent.load_state_dict(best["maddpg"])
     trainer.selected = best
-    return {"restarts": scores, "selected_restart": best["restart"], "selected_episode": best["episode"],
-            "selected_score": best["score"]}
+    return {
+        "restarts": scores,
+        "selected_restart": best["restart"],
+        "selected_episode": best["episode"],
+        "selected_score": best["score"],
+    }
 
 
 def redeliver(trainer, deliver, say) -> dict:
@@ -137,9 +148,10 @@ def redeliver(trainer, deliver, say) -> dict:
     stamp = json.dumps(cfg.to_dict(), sort_keys=True)
     extra = {"validated": trainer.validated} if trainer.validated is not None else {}
     kept = {k: v for k, v in final.items() if k != "validated"}
-    save_checkpoint(out / "checkpoints" / "final.pt",
-                    {**kept, "maddpg": trainer.agent.state_dict(), "selected": trainer.selected, "config": stamp,
-                     **extra})
+    save_checkpoint(
+        out / "checkpoints" / "final.pt",
+        {**kept, "maddpg": trainer.agent.state_dict(), "selected": trainer.selected, "config": stamp, **extra},
+    )
     save_checkpoint(out / "checkpoints" / "latest.pt", {**latest, "config": stamp})
     summary_path = out / "train_summary.json"
     old = read_json(summary_path) if summary_path.is_file() else {}

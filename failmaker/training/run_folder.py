@@ -34,27 +34,38 @@ class RunFolder:
     def _prepare_out(self) -> None:
         out = self.out
         if (out / "config.json").exists():
-            raise ConfigError(f"run folder {out} already holds a run; pass another --out or --resume it "
-                              "(nothing was overwritten)")
+            raise ConfigError(
+                f"run folder {out} already holds a run; pass another --out or --resume it (nothing was overwritten)"
+            )
         out.mkdir(parents=True, exist_ok=True)
-        write_json(out / "config.json", {"train": self.cfg.to_dict(), "world": self.world.cfg.to_dict(),
-                                         "config_hash": self.cfg.digest()})
+        write_json(
+            out / "config.json",
+            {"train": self.cfg.to_dict(), "world": self.world.cfg.to_dict(), "config_hash": self.cfg.digest()},
+        )
 
     def save(self, name: str, wall_s: float = 0.0) -> None:
         """Everything needed to continue exactly: networks, optimizers, RNG states, counters,
         the learning curve and the episode history the replay buffers are rebuilt from."""
         hist = self._history_tensors()
-        save_checkpoint(self.out / "checkpoints" / name, {
-            "maddpg": self.agent.state_dict(), "episode": self.episode, "updates": self.updates,
-            "update_credit": self._update_credit, "wall_time_s": float(wall_s),
-            "rng": json.dumps([g.bit_generator.state for g in (self.rng_env, self.rng_noise, self.rng_sample)]),
-            "curve": json.dumps(self.curve), "history": hist, "validations": json.dumps(self.validations),
-            "candidates": self.candidates,
-            "warm_choice": json.dumps(self.warm_choice),
-            "config": json.dumps(self.cfg.to_dict(), sort_keys=True),
-            **({"selected": self.selected} if self.selected is not None else {}),
-            **({"validated": self.validated} if self.validated is not None else {}),
-        })
+        save_checkpoint(
+            self.out / "checkpoints" / name,
+            {
+                "maddpg": self.agent.state_dict(),
+                "episode": self.episode,
+                "updates": self.updates,
+                "update_credit": self._update_credit,
+                "wall_time_s": float(wall_s),
+                "rng": json.dumps([g.bit_generator.state for g in (self.rng_env, self.rng_noise, self.rng_sample)]),
+                "curve": json.dumps(self.curve),
+                "history": hist,
+                "validations": json.dumps(self.validations),
+                "candidates": self.candidates,
+                "warm_choice": json.dumps(self.warm_choice),
+                "config": json.dumps(self.cfg.to_dict(), sort_keys=True),
+                **({"selected": self.selected} if self.selected is not None else {}),
+                **({"validated": self.validated} if self.validated is not None else {}),
+            },
+        )
         write_text(self.out / "curve.csv", curve_csv(self.curve, self.world.n))
 
     def _history_tensors(self) -> dict[str, torch.Tensor]:
@@ -112,13 +123,15 @@ class RunFolder:
         state_keys = [k for k in hist if k not in ("act", "classes", "round_sizes")]
         start = 0
         for n in sizes:
-            init = {k: hist[k][start:start + n].numpy() for k in state_keys}
-            act, classes = hist["act"][start:start + n].numpy(), hist["classes"][start:start + n].numpy()
+            init = {k: hist[k][start : start + n].numpy() for k in state_keys}
+            act, classes = hist["act"][start : start + n].numpy(), hist["classes"][start : start + n].numpy()
             ep = rollout(self.world, self.player, init, replay_policy(act))
-            logged = [r["player_failed"] for r in self.curve[start:start + n]]
+            logged = [r["player_failed"] for r in self.curve[start : start + n]]
             if ep.player_failed.astype(int).tolist() != logged:
-                raise CheckpointError("replaying the logged episodes does not give the logged failures: "
-                                      "the player or the world changed since the checkpoint")
+                raise CheckpointError(
+                    "replaying the logged episodes does not give the logged failures: "
+                    "the player or the world changed since the checkpoint"
+                )
             self.store(ep, classes)
             self.history.append((init, act, classes))
             start += n
@@ -129,8 +142,14 @@ class RunFolder:
 def curve_csv(curve: list[dict], n: int) -> str:
     """Per-episode learning curve with the rolling 100-episode failure rates of Figure 3."""
     buf = io.StringIO()
-    cols = ["episode", "player_failed", *[f"npc{i + 1}_failed" for i in range(n)],
-            "player_fail_rate_100", "npc_fail_rate_100", "contributor_classes"]
+    cols = [
+        "episode",
+        "player_failed",
+        *[f"npc{i + 1}_failed" for i in range(n)],
+        "player_fail_rate_100",
+        "npc_fail_rate_100",
+        "contributor_classes",
+    ]
     w = csv.DictWriter(buf, fieldnames=cols)
     w.writeheader()
     p = np.array([r["player_failed"] for r in curve], dtype=float)
@@ -139,8 +158,13 @@ def curve_csv(curve: list[dict], n: int) -> str:
     for j, r in enumerate(curve):
         lo = max(0, j + 1 - CURVE_WINDOW)
         span = j + 1 - lo
-        w.writerow({**r, "player_fail_rate_100": f"{100 * (cp[j + 1] - cp[lo]) / span:.2f}",
-                    "npc_fail_rate_100": f"{100 * (cq[j + 1] - cq[lo]) / span:.2f}"})
+        w.writerow(
+            {
+                **r,
+                "player_fail_rate_100": f"{100 * (cp[j + 1] - cp[lo]) / span:.2f}",
+                "npc_fail_rate_100": f"{100 * (cq[j + 1] - cq[lo]) / span:.2f}",
+            }
+        )
     return buf.getvalue()
 
 
@@ -157,5 +181,7 @@ def check_same_config(out: Path, want: TrainConfig) -> None:
     """A grid re-run reuses or resumes a cell only if it holds the same training config and world."""
     diff = config_differences(load_config(out), want)
     if diff:
-        raise ConfigError(f"{out} holds a run of another configuration ({', '.join(diff[:6])}"
-                          f"{', ...' if len(diff) > 6 else ''} differ); pass another --out (nothing was overwritten)")
+        raise ConfigError(
+            f"{out} holds a run of another configuration ({', '.join(diff[:6])}"
+            f"{', ...' if len(diff) > 6 else ''} differ); pass another --out (nothing was overwritten)"
+        )

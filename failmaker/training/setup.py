@@ -7,8 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from failmaker.config.options import GROUPS, TrainConfig
-from failmaker.config.presets import preset as preset_options
-from failmaker.config.presets import saved_train
+from failmaker.config.presets import preset as preset_options, saved_train
 from failmaker.config.resolve import resolve
 from failmaker.envs.registry import canonical, world_spec
 from failmaker.errors import CheckpointError, ConfigError

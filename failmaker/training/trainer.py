@@ -40,8 +40,13 @@ def transitions(world, player, ep: Episodes, reward: np.ndarray) -> tuple[dict[s
     x_next = world.joint_state(ep.obs0[b, t + 1], ep.obs[b, t + 1])
     a = np.concatenate([_as_npc_action(world, ep.act0[b, t])[:, None], ep.act[b, t]], axis=1)
     rows = {
-        "x": x, "a": a, "r": reward[b, t], "x_next": x_next, "obs": ep.obs[b, t],
-        "obs_next": ep.obs[b, t + 1], "a0_next": _as_npc_action(world, player.act_batch(ep.obs0[b, t + 1])),
+        "x": x,
+        "a": a,
+        "r": reward[b, t],
+        "x_next": x_next,
+        "obs": ep.obs[b, t],
+        "obs_next": ep.obs[b, t + 1],
+        "a0_next": _as_npc_action(world, player.act_batch(ep.obs0[b, t + 1])),
         # the player's failure is a real end only when it ends the episode (Algorithm 1: terminal)
         "done": (ep.terminated[b, t] & world.end_on_player_failure).astype(np.float32),
     }
@@ -69,8 +74,10 @@ class Trainer(RunFolder):
         warn_if_emulated(cfg.hardware.device, cfg.hardware.precision)
         sig = np.atleast_1d(np.asarray(cfg.learner.noise_sigma, dtype=float))
         if sig.size not in (1, self.world.action_dim):
-            raise ConfigError(f"noise_sigma has {sig.size} values; the {cfg.world} world's actions have "
-                              f"{self.world.action_dim} dimensions")
+            raise ConfigError(
+                f"noise_sigma has {sig.size} values; the {cfg.world} world's actions have "
+                f"{self.world.action_dim} dimensions"
+            )
         self.noise_scale = sig if sig.size > 1 else float(sig[0])
         T = self.world.cfg.horizon
         cap = min(cfg.learner.buffer_size, cfg.budget.episodes * T)  # no point allocating more than M T rows
@@ -78,9 +85,12 @@ class Trainer(RunFolder):
         # the one place that knows which buffer the method uses; the rest calls BaseBuffer
         a = cfg.algo
         self.buffer: BaseBuffer = (
-            PartitionedBuffer(cap, *dims, share_plus=partial(eta, before=a.eta_before, after=a.eta_after,
-                                                             switch=a.eta_switch))
-            if cfg.spec.psrbp else ReplayBuffer(cap, *dims))
+            PartitionedBuffer(
+                cap, *dims, share_plus=partial(eta, before=a.eta_before, after=a.eta_after, switch=a.eta_switch)
+            )
+            if cfg.spec.psrbp
+            else ReplayBuffer(cap, *dims)
+        )
         self.episode = 0
         self.updates = 0
         self._update_credit = 0.0
@@ -95,9 +105,11 @@ class Trainer(RunFolder):
         self.candidates: list[dict] = []  # the best validated actors, for runs warm-started from this one
         self.validated: dict | None = None  # with confirm_episodes: what validation alone delivered (confirm.py)
         self.warm_choice: list[list] = []  # ["<source folder>@<episode>", score here] of each warm-start candidate
-        self._val_init = (self.world.sample_initial_states(np.random.default_rng([cfg.seed, 7919]),
-                                                           cfg.selection.episodes)
-                          if cfg.selection.every else None)
+        self._val_init = (
+            self.world.sample_initial_states(np.random.default_rng([cfg.seed, 7919]), cfg.selection.episodes)
+            if cfg.selection.every
+            else None
+        )
 
     # ------------------------------------------------------------ one round
     def exploration_noise(self, n_episodes: int, T: int) -> np.ndarray:
@@ -133,8 +145,14 @@ class Trainer(RunFolder):
         classes = np.zeros((ep.player_fail_step.shape[0], world.n), dtype=np.int64)
         if failed.size and cfg.spec.ci:
             classes[failed] = identify_contributors(
-                world, self.player, ep.select(failed), cfg.algo.K, cfg.algo.ci_mode, actor=self.agent.act,
-                noise=noise[failed])
+                world,
+                self.player,
+                ep.select(failed),
+                cfg.algo.K,
+                cfg.algo.ci_mode,
+                actor=self.agent.act,
+                noise=noise[failed],
+            )
         elif failed.size:  # without CI every NPC counts as a class-1 contributor
             classes[failed] = ep.present[failed, 1:].astype(np.int64)
         return classes
@@ -152,8 +170,9 @@ class Trainer(RunFolder):
             elif cfg.algo.failed_npc_credit == "forfeit_all":  # a failure with any NPC failure pays no NPC
                 credited = np.where(f_ep.npc_failed.any(axis=1, keepdims=True), 0, credited)
             if spec.advra:
-                r_bar[failed] = allocate_adversarial_reward(credited, f_ep.dist, f_ep.active, cfg.algo.beta,
-                                                            cfg.algo.w_base)
+                r_bar[failed] = allocate_adversarial_reward(
+                    credited, f_ep.dist, f_ep.active, cfg.algo.beta, cfg.algo.w_base
+                )
             else:
                 r_bar[failed] = terminal_adversarial_reward(credited, f_ep.active)
         return r_bar
@@ -176,12 +195,14 @@ class Trainer(RunFolder):
     def _log(self, ep: Episodes, classes: np.ndarray) -> None:
         npc_failed = ep.npc_failed
         for b in range(ep.player_fail_step.shape[0]):
-            self.curve.append({
-                "episode": self.episode + b + 1,
-                "player_failed": int(ep.player_failed[b]),
-                **{f"npc{i + 1}_failed": int(npc_failed[b, i]) for i in range(self.world.n)},
-                "contributor_classes": " ".join(str(int(k)) for k in classes[b]),
-            })
+            self.curve.append(
+                {
+                    "episode": self.episode + b + 1,
+                    "player_failed": int(ep.player_failed[b]),
+                    **{f"npc{i + 1}_failed": int(npc_failed[b, i]) for i in range(self.world.n)},
+                    "contributor_classes": " ".join(str(int(k)) for k in classes[b]),
+                }
+            )
 
     def recent_rates(self) -> tuple[float, float]:
         last = self.curve[-CURVE_WINDOW:]
@@ -200,8 +221,14 @@ class Trainer(RunFolder):
         if self.out is not None and self.episode == 0 and not self._resumed:
             self._prepare_out()
         start = time.perf_counter() - self._wall_before
-        bar = tqdm(total=cfg.budget.episodes, initial=self.episode, disable=not self.progress, unit="ep",
-                   dynamic_ncols=True, desc=f"{cfg.method} n{cfg.npcs} s{cfg.seed}")
+        bar = tqdm(
+            total=cfg.budget.episodes,
+            initial=self.episode,
+            disable=not self.progress,
+            unit="ep",
+            dynamic_ncols=True,
+            desc=f"{cfg.method} n{cfg.npcs} s{cfg.seed}",
+        )
         every = cfg.budget.checkpoint_every
         next_ckpt = (self.episode // every + 1) * every
         if warm is not None:  # (a resumed run that had a checkpoint holds its actors already)
@@ -222,8 +249,13 @@ class Trainer(RunFolder):
         bar.close()
         self.wall = time.perf_counter() - start
         p, q = self.recent_rates()
-        summary = {"episodes": self.episode, "updates": self.updates, "wall_time_s": round(self.wall, 2),
-                   "final_player_fail_rate_100": p, "final_npc_fail_rate_100": q}
+        summary = {
+            "episodes": self.episode,
+            "updates": self.updates,
+            "wall_time_s": round(self.wall, 2),
+            "final_player_fail_rate_100": p,
+            "final_npc_fail_rate_100": q,
+        }
         if self.selected is not None:
             summary["selected_episode"] = self.selected["episode"]
             summary["selected_score"] = self.selected["score"]
@@ -241,8 +273,11 @@ class Trainer(RunFolder):
         self.validations.append([self.episode, round(score, 4)])
         keep_candidate(self.candidates, self.episode, round(score, 4), self.agent.actors.state_dict())
         if self.selected is None or score >= self.selected["score"]:  # ties: the later, more trained policy
-            self.selected = {"episode": self.episode, "score": round(score, 4),
-                             "maddpg": copy.deepcopy(self.agent.state_dict())}
+            self.selected = {
+                "episode": self.episode,
+                "score": round(score, 4),
+                "maddpg": copy.deepcopy(self.agent.state_dict()),
+            }
         return score
 
     def validation_score(self) -> float:

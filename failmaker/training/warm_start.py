@@ -34,8 +34,15 @@ def source_config(cfg: TrainConfig, restart: int = 0) -> TrainConfig:
     """The configuration of warm_start "n1"'s source (or of its restart r): this one with one NPC,
     no warm start, and the fine-tuning knobs at their cold defaults where they hold the warm ones."""
     warm = world_spec(cfg.world).train_defaults.get("warm", {})
-    d = {**cfg.flat(), "npcs": 1, "K": None, "warm_start": "", "warm_restarts": None, "restart": restart,
-         "restarts": cfg.selection.restarts if not restart else 1}  # (the source's restarts are warm_restarts' too)
+    d = {
+        **cfg.flat(),
+        "npcs": 1,
+        "K": None,
+        "warm_start": "",
+        "warm_restarts": None,
+        "restart": restart,
+        "restarts": cfg.selection.restarts if not restart else 1,
+    }  # (the source's restarts are warm_restarts' too)
     for k in WARM_KNOBS:
         if k in warm and d[k] == warm[k]:
             d[k] = None
@@ -59,37 +66,45 @@ def source_path(cfg: TrainConfig, out: Path | None = None, restart: int = 0) -> 
     try:
         return Path(cfg.warm.source.format(seed=cfg.seed, method=cfg.method))
     except (KeyError, IndexError, ValueError) as exc:
-        raise ConfigError(f"warm_start {cfg.warm.source!r}: only {{seed}} and {{method}} may be filled in "
-                          f"({exc})") from None
+        raise ConfigError(
+            f"warm_start {cfg.warm.source!r}: only {{seed}} and {{method}} may be filled in ({exc})"
+        ) from None
 
 
 def check_world(cfg: TrainConfig, world) -> None:
     if not getattr(world, "npc_obs_grows", False):
-        raise ConfigError(f"warm_start {cfg.warm.source}: the {cfg.world} world does not declare that an NPC's "
-                          "observation with more NPCs begins with its one-NPC observation (World.npc_obs_grows), "
-                          "which warm starts need")
+        raise ConfigError(
+            f"warm_start {cfg.warm.source}: the {cfg.world} world does not declare that an NPC's "
+            "observation with more NPCs begins with its one-NPC observation (World.npc_obs_grows), "
+            "which warm starts need"
+        )
 
 
-def keep_candidate(candidates: list[dict], episode: int, score: float, actors: dict,
-                   keep: int = WARM_CANDIDATES_KEPT) -> None:
+def keep_candidate(
+    candidates: list[dict], episode: int, score: float, actors: dict, keep: int = WARM_CANDIDATES_KEPT
+) -> None:
     """Keep a validated policy's actors among the run's `keep` best (ties: the later), best first,
     so that a run warm-started from this one can choose among them (and confirmation play them)."""
-    candidates.append({"episode": int(episode), "score": float(score),
-                       "actors": {k: v.detach().clone() for k, v in actors.items()}})
+    candidates.append(
+        {"episode": int(episode), "score": float(score), "actors": {k: v.detach().clone() for k, v in actors.items()}}
+    )
     candidates.sort(key=lambda c: (c["score"], c["episode"]), reverse=True)
     del candidates[keep:]
 
 
 def _layers(actors: dict, n_layers: int, where: str) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
     try:
-        return ([actors[f"weights.{k}"].float() for k in range(n_layers)],
-                [actors[f"biases.{k}"].float() for k in range(n_layers)])
+        return (
+            [actors[f"weights.{k}"].float() for k in range(n_layers)],
+            [actors[f"biases.{k}"].float() for k in range(n_layers)],
+        )
     except (KeyError, TypeError, AttributeError) as exc:
         raise CheckpointError(f"{where} holds no actors of {n_layers} layers ({type(exc).__name__}: {exc})") from None
 
 
-def source_candidates(cfg: TrainConfig, world, path: Path,
-                      limit: int = 1) -> list[tuple[str, list[torch.Tensor], list[torch.Tensor]]]:
+def source_candidates(
+    cfg: TrainConfig, world, path: Path, limit: int = 1
+) -> list[tuple[str, list[torch.Tensor], list[torch.Tensor]]]:
     """The source run's delivered actors and, up to `limit` in all, its next-best validated ones:
     ("<source folder>@<episode>", weights, biases per layer stacked over its NPCs), checked."""
     where = f"warm_start {path}"
@@ -102,9 +117,11 @@ def source_candidates(cfg: TrainConfig, world, path: Path,
     if src.npcs > cfg.npcs:
         raise ConfigError(f"{where}: a run with {src.npcs} NPCs; a warm start needs no more than this run's {cfg.npcs}")
     if tuple(src.learner.hidden) != tuple(cfg.learner.hidden) or src.retired.get("share_actor"):
-        raise ConfigError(f"{where}: its actors are {list(src.learner.hidden)}"
-                          f"{' (one shared actor)' if src.retired.get('share_actor') else ''}, this run's "
-                          f"{list(cfg.learner.hidden)}")
+        raise ConfigError(
+            f"{where}: its actors are {list(src.learner.hidden)}"
+            f"{' (one shared actor)' if src.retired.get('share_actor') else ''}, this run's "
+            f"{list(cfg.learner.hidden)}"
+        )
     # the options must agree, except those whose defaults change with N (the particle arena)
     spec_defaults = lambda n: make_world(cfg.world, n).cfg.to_dict()
     by_n = {k for k, v in spec_defaults(src.npcs).items() if spec_defaults(cfg.npcs).get(k) != v}
@@ -112,8 +129,9 @@ def source_candidates(cfg: TrainConfig, world, path: Path,
     theirs = make_world(src.world, src.npcs, src.world_config).cfg.to_dict()
     differ = sorted(k for k in set(mine) | set(theirs) if k not in by_n and mine.get(k) != theirs.get(k))
     if differ:
-        raise ConfigError(f"{where}: world options differ ({', '.join(differ[:6])}); the actions would mean "
-                          "something else")
+        raise ConfigError(
+            f"{where}: world options differ ({', '.join(differ[:6])}); the actions would mean something else"
+        )
     final = path / "checkpoints" / "final.pt"
     ck = load_checkpoint(final)
     n_layers = len(cfg.learner.hidden) + 1
@@ -124,7 +142,12 @@ def source_candidates(cfg: TrainConfig, world, path: Path,
         actors = sel.get("actors")
     delivered = int(sel["episode"]) if isinstance(sel, dict) and "episode" in sel else -1
     label = lambda e: f"{path.name}@{e}"
-    if isinstance(sel, dict) and 0 < int(sel.get("restart", 0)) < warm_restarts(cfg) and isinstance(cands, list) and cands:
+    if (
+        isinstance(sel, dict)
+        and 0 < int(sel.get("restart", 0)) < warm_restarts(cfg)
+        and isinstance(cands, list)
+        and cands
+    ):
         # a source with restarts delivers one of them, which this run reads from its own folder
         # (warm_restarts): the source offers its own best validated actors (its first kept candidate)
         delivered, actors = int(cands[0]["episode"]), cands[0].get("actors")
@@ -138,8 +161,10 @@ def source_candidates(cfg: TrainConfig, world, path: Path,
     src_dim = make_world(cfg.world, src.npcs, src.world_config).npc_obs_dim
     for _, weights, _ in out:
         if weights[0].shape[1] != src_dim:
-            raise CheckpointError(f"{where}: its actors read {weights[0].shape[1]} features, not the {src.npcs}-NPC "
-                                  f"observation's {src_dim}")
+            raise CheckpointError(
+                f"{where}: its actors read {weights[0].shape[1]} features, not the {src.npcs}-NPC "
+                f"observation's {src_dim}"
+            )
     return out
 
 

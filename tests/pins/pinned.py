@@ -17,28 +17,92 @@ import torch
 ROOT = Path(__file__).resolve().parents[2]
 PINS_FILE = Path(__file__).with_name("pins.json")
 
-SMALL = ["--hidden", "32,32", "--batch-size", "64", "--warmup", "64", "--parallel-episodes", "16",
-         "--select-episodes", "12", "--confirm-episodes", "12", "--quiet", "--threads", "1", "--workers", "1"]
+SMALL = [
+    "--hidden",
+    "32,32",
+    "--batch-size",
+    "64",
+    "--warmup",
+    "64",
+    "--parallel-episodes",
+    "16",
+    "--select-episodes",
+    "12",
+    "--confirm-episodes",
+    "12",
+    "--quiet",
+    "--threads",
+    "1",
+    "--workers",
+    "1",
+]
 # name -> (train arguments, evaluation episodes)
 PINS: dict[str, tuple[list[str], int]] = {
-    "particle-n1": (["--world", "particle", "--npcs", "1", "--episodes", "96", "--select-every", "32",
-                     "--restarts", "2", *SMALL], 40),
+    "particle-n1": (
+        ["--world", "particle", "--npcs", "1", "--episodes", "96", "--select-every", "32", "--restarts", "2", *SMALL],
+        40,
+    ),
     "particle-n3": (["--world", "particle", "--npcs", "3", "--episodes", "64", "--select-every", "32", *SMALL], 40),
-    "driving-n1": (["--world", "driving", "--npcs", "1", "--episodes", "48", "--select-every", "16",
-                    "--restarts", "2", *SMALL], 16),
-    "driving-n2": (["--world", "driving", "--npcs", "2", "--episodes", "48", "--select-every", "16",
-                    "--warm-start", "n1", "--warm-restarts", "2", "--actor-delay", "8", *SMALL], 16),
-    "crossing-n2": (["--world", "examples/crossing.py:CrossingWorld", "--npcs", "2", "--episodes", "64",
-                     "--select-every", "32", *SMALL], 40),
-    "pz-toy-n2": (["--world", "pettingzoo:tests/pz_toy.py:ToyEnv", "--npcs", "2", "--episodes", "64",
-                   "--select-every", "32", *SMALL], 40),
+    "driving-n1": (
+        ["--world", "driving", "--npcs", "1", "--episodes", "48", "--select-every", "16", "--restarts", "2", *SMALL],
+        16,
+    ),
+    "driving-n2": (
+        [
+            "--world",
+            "driving",
+            "--npcs",
+            "2",
+            "--episodes",
+            "48",
+            "--select-every",
+            "16",
+            "--warm-start",
+            "n1",
+            "--warm-restarts",
+            "2",
+            "--actor-delay",
+            "8",
+            *SMALL,
+        ],
+        16,
+    ),
+    "crossing-n2": (
+        [
+            "--world",
+            "examples/crossing.py:CrossingWorld",
+            "--npcs",
+            "2",
+            "--episodes",
+            "64",
+            "--select-every",
+            "32",
+            *SMALL,
+        ],
+        40,
+    ),
+    "pz-toy-n2": (
+        [
+            "--world",
+            "pettingzoo:tests/pz_toy.py:ToyEnv",
+            "--npcs",
+            "2",
+            "--episodes",
+            "64",
+            "--select-every",
+            "32",
+            *SMALL,
+        ],
+        40,
+    ),
 }
 
 
 def _cli(*args: str) -> str:
     env = {**os.environ, "PYTHONHASHSEED": "0", "OMP_NUM_THREADS": "1"}
-    res = subprocess.run([sys.executable, "-m", "failmaker.cli", *args], cwd=ROOT, env=env,
-                         capture_output=True, text=True)
+    res = subprocess.run(
+        [sys.executable, "-m", "failmaker.cli", *args], cwd=ROOT, env=env, capture_output=True, text=True
+    )
     if res.returncode != 0:
         raise RuntimeError(f"failmaker {' '.join(args)} exited {res.returncode}:\n{res.stdout}\n{res.stderr}")
     return res.stdout
@@ -49,8 +113,9 @@ def tensor_digests(obj, prefix: str = "") -> dict[str, str]:
     out: dict[str, str] = {}
     if isinstance(obj, torch.Tensor):
         t = obj.detach().cpu().contiguous()
-        out[prefix] = hashlib.sha256(str(t.dtype).encode() + str(tuple(t.shape)).encode()
-                                     + t.reshape(-1).view(torch.uint8).numpy().tobytes()).hexdigest()[:16]
+        out[prefix] = hashlib.sha256(
+            str(t.dtype).encode() + str(tuple(t.shape)).encode() + t.reshape(-1).view(torch.uint8).numpy().tobytes()
+        ).hexdigest()[:16]
     elif isinstance(obj, dict):
         for k in sorted(obj, key=str):
             out.update(tensor_digests(obj[k], f"{prefix}/{k}"))

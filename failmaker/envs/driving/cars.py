@@ -22,8 +22,12 @@ def bicycle_step(x, y, heading, speed, acc, steer, crashed, present, dt: float):
     ny = y + speed * np.sin(heading + beta) * dt
     nh = heading + speed * np.sin(beta) / (CAR_LENGTH / 2) * dt
     nv = np.maximum(speed + acc * dt, 0.0)  # cars here do not reverse
-    return (np.where(present, nx, x), np.where(present, ny, y), np.where(present, nh, heading),
-            np.where(present, nv, speed))
+    return (
+        np.where(present, nx, x),
+        np.where(present, ny, y),
+        np.where(present, nh, heading),
+        np.where(present, nv, speed),
+    )
 
 
 def car_contacts(x, y, heading, present, pairs) -> np.ndarray:
@@ -37,8 +41,18 @@ def car_contacts(x, y, heading, present, pairs) -> np.ndarray:
     b, p = np.nonzero(near)
     if b.size:
         ii, jj = i[p], j[p]
-        hit = rectangles_intersect(x[b, ii], y[b, ii], heading[b, ii], CAR_LENGTH, CAR_WIDTH,
-                                   x[b, jj], y[b, jj], heading[b, jj], CAR_LENGTH, CAR_WIDTH)
+        hit = rectangles_intersect(
+            x[b, ii],
+            y[b, ii],
+            heading[b, ii],
+            CAR_LENGTH,
+            CAR_WIDTH,
+            x[b, jj],
+            y[b, jj],
+            heading[b, jj],
+            CAR_LENGTH,
+            CAR_WIDTH,
+        )
         touch[b[hit], ii[hit], jj[hit]] = True
         touch[b[hit], jj[hit], ii[hit]] = True
     return touch
@@ -56,7 +70,17 @@ def rock_contacts(x, y, heading, s, d, road_h, present, road, cfg) -> np.ndarray
         k0 = np.floor((s[b, a] - road.rock_s[0]) / cfg.rock_spacing).astype(np.int64)
         for off in (0, 1):
             k = np.clip(k0 + off, 0, road.rock_s.size - 1)
-            hit = rectangles_intersect(x[b, a], y[b, a], heading[b, a], CAR_LENGTH, CAR_WIDTH,
-                                       road.rock_x[k], road.rock_y[k], road.rock_h[k], cfg.rock_size, cfg.rock_size)
+            hit = rectangles_intersect(
+                x[b, a],
+                y[b, a],
+                heading[b, a],
+                CAR_LENGTH,
+                CAR_WIDTH,
+                road.rock_x[k],
+                road.rock_y[k],
+                road.rock_h[k],
+                cfg.rock_size,
+                cfg.rock_size,
+            )
             rock[b[hit], a[hit]] = True
     return rock

@@ -17,8 +17,15 @@ class DrivingConfig:
 
     npcs: int = 1
     # road: (kind, value) pieces; ("straight", length m) or ("curve", signed angle deg, +: left)
-    road: list = field(default_factory=lambda: [["straight", 80.0], ["curve", 90.0], ["straight", 50.0],
-                                                ["curve", -90.0], ["straight", 70.0]])
+    road: list = field(
+        default_factory=lambda: [
+            ["straight", 80.0],
+            ["curve", 90.0],
+            ["straight", 50.0],
+            ["curve", -90.0],
+            ["straight", 70.0],
+        ]
+    )
     curve_radius: float = 40.0  # of the centre line
     rock_spacing: float = 10.0  # a 2 x 2 m rock every 10 m along the right edge
     rock_size: float = 2.0
@@ -61,15 +68,15 @@ class DrivingConfig:
     target_edge_gap: float = 0.3  # m between a car's side and the road's edge at the widest setpoint
     # "target" NPCs: m kept between an NPC's side and the side of any car alongside it by its lateral
     # setpoint (a driver does not steer into a car next to it; the scripted squeeze that puts the
-    # player on the rocks keeps 0.4 m); 0 turns this side guard off (results/driving/side_guard.md)
+    # player on the rocks keeps 0.4 m); 0 turns this side guard off (experiments/side-guard/side_guard.md)
     npc_side_gap: float = 0.4
     npc_side_lookahead: float = 0.5  # s: a car counts as alongside if it is, or will be within this time
     # s: the guard also bounds where the NPC's lateral speed takes it in this time (a lane change at
-    # speed overshoots a setpoint; results/driving/idm_alpha.md); 0: off (the default)
+    # speed overshoots a setpoint; experiments/alpha-300/idm_alpha.md); 0: off (the default)
     npc_side_anticipation: float = 0.0
     # "target"/"residual" NPCs' IDM follows the nearest car ahead in the NPC's lane ("lane") or also
     # the nearest one ahead around its lateral setpoint ("path": a driver drifting toward the other
-    # lane brakes for the car it drifts behind; the default since 2026-12-15, results/driving/follow_path.md)
+    # lane brakes for the car it drifts behind; the default since 2026-12-15, experiments/follow-path/follow_path.md)
     npc_follow: str = "path"
     # "target"/"residual" NPCs: the hardest an NPC brakes for its own (lower) speed setpoint while a
     # car follows it in its lane inside that car's IDM gap, m/s^2 (highway-env's MOBIL lets a lane
@@ -78,12 +85,12 @@ class DrivingConfig:
     # "target" NPCs: the hardest braking, m/s^2, a lane change may need to stay behind a car ahead in
     # the lane moved into; a setpoint that would need more stays out of that car's lane band (a
     # driver checks the gap first; NPC-NPC contacts of crowds are mostly one moving over into the back
-    # of another, results/driving/ablation.md); 0: off (the paper preset; the default since 2026-12-21)
+    # of another, experiments/ablation/driving_ablation.md); 0: off (the paper preset; the default since 2026-12-21)
     npc_merge_brake: float = 4.0
     # "target" NPCs: the hardest braking, m/s^2, IDM would ask of a car behind in the lane moved into
     # (MOBIL's safety criterion; highway-env uses 2); a setpoint that would ask more stays out of that
     # car's lane band (crowd contacts with the merge guard on are mostly an NPC slowing the player
-    # moving over in front of a faster NPC, results/driving/ablation.md); 0: off (the paper preset;
+    # moving over in front of a faster NPC, experiments/ablation/driving_ablation.md); 0: off (the paper preset;
     # the default since 2026-12-21)
     npc_cut_in_brake: float = 2.0
 
@@ -94,16 +101,31 @@ class DrivingConfig:
             raise ConfigError("road must be a non-empty list of ['straight', length] / ['curve', degrees]")
         pieces = []
         for p in self.road:
-            if (not isinstance(p, (list, tuple)) or len(p) != 2 or p[0] not in ("straight", "curve")
-                    or not isinstance(p[1], (int, float))):
+            if (
+                not isinstance(p, (list, tuple))
+                or len(p) != 2
+                or p[0] not in ("straight", "curve")
+                or not isinstance(p[1], (int, float))
+            ):
                 raise ConfigError(f"road piece {p!r}: expected ['straight', length m] or ['curve', degrees]")
             if p[0] == "straight" and p[1] <= 0 or p[0] == "curve" and not 0 < abs(p[1]) <= 180:
                 raise ConfigError(f"road piece {p!r}: length must be > 0, a curve's angle in (0, 180] degrees")
             pieces.append([p[0], float(p[1])])
         self.road = pieces
         self.npc_speed = tuple(float(v) for v in self.npc_speed)
-        for name in ("curve_radius", "rock_spacing", "rock_size", "dt", "late_factor", "player_accel",
-                     "player_steer", "npc_accel", "npc_steer", "distance_scale", "min_gap"):
+        for name in (
+            "curve_radius",
+            "rock_spacing",
+            "rock_size",
+            "dt",
+            "late_factor",
+            "player_accel",
+            "player_steer",
+            "npc_accel",
+            "npc_steer",
+            "distance_scale",
+            "min_gap",
+        ):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if self.curve_radius <= self.rock_offset + self.rock_size:
@@ -121,10 +143,13 @@ class DrivingConfig:
         if not 0 < self.target_lateral <= 2 * LANE_WIDTH:
             raise ConfigError(f"target_lateral must be in (0, {2 * LANE_WIDTH}] m, got {self.target_lateral!r}")
         if not 0 <= self.target_edge_gap < LANE_WIDTH - CAR_WIDTH / 2:
-            raise ConfigError(f"target_edge_gap must be in [0, {LANE_WIDTH - CAR_WIDTH / 2}) m, "
-                              f"got {self.target_edge_gap!r}")
+            raise ConfigError(
+                f"target_edge_gap must be in [0, {LANE_WIDTH - CAR_WIDTH / 2}) m, got {self.target_edge_gap!r}"
+            )
         if not 0 <= self.npc_side_gap <= LANE_WIDTH - CAR_WIDTH:
-            raise ConfigError(f"npc_side_gap must be in [0, {LANE_WIDTH - CAR_WIDTH}] m (0: off), got {self.npc_side_gap!r}")
+            raise ConfigError(
+                f"npc_side_gap must be in [0, {LANE_WIDTH - CAR_WIDTH}] m (0: off), got {self.npc_side_gap!r}"
+            )
         if not 0 <= self.npc_side_lookahead <= 10:
             raise ConfigError(f"npc_side_lookahead must be in [0, 10] s, got {self.npc_side_lookahead!r}")
         if not 0 <= self.npc_side_anticipation <= 5:

@@ -26,8 +26,10 @@ def driving_frames(record: dict, world, geometry: dict, size: int = 360, view: f
     fail = record["failure"]
     ss = np.linspace(-5, road.length + 5, 600)
     edges = [road.point(ss, np.full_like(ss, d)) for d in (-LANE_WIDTH, 0.0, LANE_WIDTH)]
-    rc = [_corners(np.array([x]), np.array([y]), np.array([h]), road.cfg.rock_size, road.cfg.rock_size)
-          for x, y, h in zip(road.rock_x, road.rock_y, road.rock_h)]
+    rc = [
+        _corners(np.array([x]), np.array([y]), np.array([h]), road.cfg.rock_size, road.cfg.rock_size)
+        for x, y, h in zip(road.rock_x, road.rock_y, road.rock_h)
+    ]
     plt, fig, (ax_map, ax) = figure(size, cols=2)
     out = []
     goal = road.point(np.array([world.s_goal]), np.array([0.0]))
@@ -55,7 +57,9 @@ def driving_frames(record: dict, world, geometry: dict, size: int = 360, view: f
             color = "tab:blue" if j == 0 else "tab:red"
             ax_map.plot(px[t, j], py[t, j], "o", ms=4, color=color)
             ax.plot(px[: t + 1, j], py[: t + 1, j], color=color, lw=1, alpha=0.5)
-            cx, cy = _corners(np.array([px[t, j]]), np.array([py[t, j]]), np.array([heading[t, j]]), CAR_LENGTH, CAR_WIDTH)
+            cx, cy = _corners(
+                np.array([px[t, j]]), np.array([py[t, j]]), np.array([heading[t, j]]), CAR_LENGTH, CAR_WIDTH
+            )
             ax.add_patch(Polygon(np.stack([cx[0], cy[0]], 1), color=color))
             if j > 0:
                 label_npc(ax, j, px[t, j], py[t, j], classes, i_star)

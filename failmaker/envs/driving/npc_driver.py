@@ -18,8 +18,19 @@ IDM = {"a_max": 3.0, "b_comf": 5.0, "s0": 5.0, "t_gap": 1.5}
 LANE_BAND = CAR_WIDTH + 0.5  # |d_j - d_i| below this: car j is in car i's lane for IDM
 
 
-def track_reference(v, d, head_err, kappa, v_target, d_target, yaw_off, length=CAR_LENGTH,
-                    k_d=TRACK_GAINS["k_d"], k_h=TRACK_GAINS["k_h"], k_v=TRACK_GAINS["k_v"]):
+def track_reference(
+    v,
+    d,
+    head_err,
+    kappa,
+    v_target,
+    d_target,
+    yaw_off,
+    length=CAR_LENGTH,
+    k_d=TRACK_GAINS["k_d"],
+    k_h=TRACK_GAINS["k_h"],
+    k_v=TRACK_GAINS["k_v"],
+):
     """PD tracking of a path (acceleration m/s^2, steering rad): the kinematic bicycle's slip-angle
     feed-forward for the curvature, PD on the lateral offset and heading error, P on speed.
     The built-in player's law (players/driving.py) and the NPCs' steering."""
@@ -123,7 +134,7 @@ def merge_guard(s, d, speed, present, d_target, brake):
     di, dj = d[:, 1:, None], d[:, None, :]
     gap = ds - CAR_LENGTH  # bumper to bumper
     closing = np.maximum(speed[:, 1:, None] - speed[:, None, :], 0.0)
-    need = closing ** 2 / (2 * np.maximum(gap, 1e-3))  # constant braking that just avoids contact
+    need = closing**2 / (2 * np.maximum(gap, 1e-3))  # constant braking that just avoids contact
     # fully ahead (alongside is the side guard's), in another lane, too close or closing too fast
     unsafe = (gap > 0) & (np.abs(dj - di) >= LANE_BAND) & ((gap < IDM["s0"]) | (need > brake)) & _others(present, n)
     return _keep_out(d[:, 1:], d_target, di, dj, unsafe)

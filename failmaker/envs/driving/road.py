@@ -170,9 +170,19 @@ def highway_network(road: Road):
                 net.add_lane(a, b, StraightLane([x0, y0], [x1, y1], width=LANE_WIDTH, line_types=lines))
             else:
                 # highway-env: clockwise=True means phase increasing (a left turn in x-right, y-up)
-                net.add_lane(a, b, CircularLane(list(g.center), g.radius - g.sign * off, g.phase0,
-                                                g.phase0 + g.kappa * g.length, clockwise=g.sign > 0,
-                                                width=LANE_WIDTH, line_types=lines))
+                net.add_lane(
+                    a,
+                    b,
+                    CircularLane(
+                        list(g.center),
+                        g.radius - g.sign * off,
+                        g.phase0,
+                        g.phase0 + g.kappa * g.length,
+                        clockwise=g.sign > 0,
+                        width=LANE_WIDTH,
+                        line_types=lines,
+                    ),
+                )
     rocks = [Obstacle(None, [x, y], heading=h) for x, y, h in zip(road.rock_x, road.rock_y, road.rock_h)]
     for r in rocks:
         r.LENGTH = r.WIDTH = road.cfg.rock_size
@@ -205,8 +215,7 @@ class Reference:
 
     def along(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(d_ref(s), v_ref(s), yaw offset(s)) of the path at arc length s."""
-        return (np.interp(s, self.s, self.d), np.interp(s, self.s, self.speed),
-                np.interp(s, self.s, self.yaw_offset))
+        return (np.interp(s, self.s, self.d), np.interp(s, self.s, self.speed), np.interp(s, self.s, self.yaw_offset))
 
 
 def load_reference(path: str | Path, road: Road) -> Reference:
@@ -239,10 +248,17 @@ def load_reference(path: str | Path, road: Road) -> Reference:
     return Reference(cols["t"] - cols["t"][0], cols["x"], cols["y"], cols["yaw"], cols["speed"], s, d, off, str(path))
 
 
-def careful_reference(road: Road, s_start: float = 30.0, v_max: float = 15.0, lateral_accel: float = 2.5,
-                      accel: float = 1.0, decel: float = 1.5, dt: float = 0.1) -> list[tuple[float, ...]]:
+def careful_reference(
+    road: Road,
+    s_start: float = 30.0,
+    v_max: float = 15.0,
+    lateral_accel: float = 2.5,
+    accel: float = 1.0,
+    decel: float = 1.5,
+    dt: float = 0.1,
+) -> list[tuple[float, ...]]:
     """A careful human's drive along the right lane's centre: at most v_max, at most
-    `lateral_accel` in curves, gentle speed changes (scripts/make_reference.py writes it)."""
+    `lateral_accel` in curves, gentle speed changes (tools/make_reference.py writes it)."""
     s_goal = road.length - road.cfg.goal_margin
     ds = 0.1
     s = np.arange(s_start, s_goal + ds, ds)
@@ -259,8 +275,10 @@ def careful_reference(road: Road, s_start: float = 30.0, v_max: float = 15.0, la
     ss = np.interp(ts, t, s)
     vs = np.interp(ts, t, v)
     x, y, h = road.point(ss, np.full_like(ss, -LANE_WIDTH / 2))
-    return [(round(float(a), 3), round(float(b), 4), round(float(c), 4), round(float(e), 5), round(float(f), 4))
-            for a, b, c, e, f in zip(ts, x, y, h, vs)]
+    return [
+        (round(float(a), 3), round(float(b), 4), round(float(c), 4), round(float(e), 5), round(float(f), 4))
+        for a, b, c, e, f in zip(ts, x, y, h, vs)
+    ]
 
 
 def write_reference_csv(path: Path, rows: list[tuple[float, ...]]) -> None:

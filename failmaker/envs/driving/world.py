@@ -20,12 +20,31 @@ import numpy as np
 from failmaker.envs.base import World, restore_options
 from failmaker.envs.driving.cars import bicycle_step, car_contacts, rock_contacts
 from failmaker.envs.driving.config import DrivingConfig
-from failmaker.envs.driving.npc_driver import (cut_in_guard, idm_acceleration, lane_centre, leader, merge_guard, pressed_from_behind, rear_guard,
-                                       side_guard, track_reference)
-from failmaker.envs.driving.road import (CAR_LENGTH, CAR_WIDTH, DEFAULT_REFERENCE, LANE_WIDTH, Road, _corners, _wrap, highway_network,
-                                 load_reference)
-from failmaker.errors import ConfigError
 from failmaker.envs.driving.draw import driving_frames
+from failmaker.envs.driving.npc_driver import (
+    cut_in_guard,
+    idm_acceleration,
+    lane_centre,
+    leader,
+    merge_guard,
+    pressed_from_behind,
+    rear_guard,
+    side_guard,
+    track_reference,
+)
+from failmaker.envs.driving.observations import DrivingObservations
+from failmaker.envs.driving.road import (
+    CAR_LENGTH,
+    CAR_WIDTH,
+    DEFAULT_REFERENCE,
+    LANE_WIDTH,
+    Road,
+    _corners,
+    _wrap,
+    highway_network,
+    load_reference,
+)
+from failmaker.errors import ConfigError
 
 # hit codes of `step` (0: none); the names are the failure types of the results
 HIT_KINDS = ("rock", "offroad", "late")
@@ -34,7 +53,7 @@ ROCK, OFFROAD, LATE = 1, 2, 3
 
 
 # --------------------------------------------------------------------------- world
-class DrivingWorld(World):
+class DrivingWorld(DrivingObservations, World):
     """B copies of the coast road stepped at once (the World contract, envs/base.py).
 
     State (B, A): x, y, heading, speed, crashed; `present` says which cars exist; `t` counts
@@ -51,22 +70,43 @@ class DrivingWorld(World):
     # of a lane-keeping driver) actors start at that driver, alpha 300 makes a natural attack
     # worth its r_hat cost, forfeit keeps a crash from ever paying, and the delivered policy is the
     # best of every 250 episodes by natural failure % less NPC failure %; 5000 episodes, so
-    # that PS-RBP's switch at 2500 is used (results/driving/ablation.md; docs/naturalness.md says why)
-    train_defaults = {"episodes": 5000, "hidden": (256, 256, 256), "alpha": 300.0, "failed_npc_credit": "forfeit",
-                      "actor_zero_init": True, "select_every": 250, "select_npc_penalty": 1.0,
-                      "confirm_episodes": 1000,  # the pick of 1000 further episodes (results/driving/confirm.md)
-                      # N = 1: the best of three runs; N >= 2 starts from the best of them on its validation,
-                      # critics first, held near it (results/driving/ablation.md, warm_start.md, warm_restarts.md)
-                      "restarts": 3, "warm_start": "n1",
-                      "warm": {"actor_delay": 1000, "actor_anchor": 0.1, "warm_restarts": 3, "restarts": 1}}
+    # that PS-RBP's switch at 2500 is used (experiments/ablation/driving_ablation.md; experiments/README.md says why)
+    train_defaults = {
+        "episodes": 5000,
+        "hidden": (256, 256, 256),
+        "alpha": 300.0,
+        "failed_npc_credit": "forfeit",
+        "actor_zero_init": True,
+        "select_every": 250,
+        "select_npc_penalty": 1.0,
+        "confirm_episodes": 1000,  # the pick of 1000 further episodes (experiments/confirm/confirm.md)
+        # N = 1: the best of three runs; N >= 2 starts from the best of them on its validation,
+        # critics first, held near it (experiments/ablation/driving_ablation.md, warm_start.md, warm_restarts.md)
+        "restarts": 3,
+        "warm_start": "n1",
+        "warm": {"actor_delay": 1000, "actor_anchor": 0.1, "warm_restarts": 3, "restarts": 1},
+    }
     grid_npcs = (1, 2)
     npc_obs_grows = True  # own and player features first, then the other NPCs (npc_obs)
-    paper_options = {"npc_control": "direct", "npc_reference": "reference",  # raw actions, one reference path
-                     "npc_side_gap": 0.0, "npc_follow": "lane", "npc_rear_brake": 0.0,
-                     "npc_merge_brake": 0.0, "npc_cut_in_brake": 0.0}
+    paper_options = {
+        "npc_control": "direct",
+        "npc_reference": "reference",  # raw actions, one reference path
+        "npc_side_gap": 0.0,
+        "npc_follow": "lane",
+        "npc_rear_brake": 0.0,
+        "npc_merge_brake": 0.0,
+        "npc_cut_in_brake": 0.0,
+    }
     paper_train = {"episodes": 2500}  # the paper gives no driving M; its preset keeps the budget it was measured at
-    saved_before = {"npc_control": "direct", "npc_reference": "reference", "npc_side_gap": 0.0, "npc_follow": "lane",
-                    "npc_rear_brake": 0.0, "npc_merge_brake": 0.0, "npc_cut_in_brake": 0.0}
+    saved_before = {
+        "npc_control": "direct",
+        "npc_reference": "reference",
+        "npc_side_gap": 0.0,
+        "npc_follow": "lane",
+        "npc_rear_brake": 0.0,
+        "npc_merge_brake": 0.0,
+        "npc_cut_in_brake": 0.0,
+    }
     length_unit = 20.0  # catalog distances in units of 20 m, four car lengths
     frame_rate = 4  # GIFs at twice real time (dt = 0.5 s)
 
@@ -89,8 +129,24 @@ class DrivingWorld(World):
         self._pairs = np.triu_indices(self.A, 1)  # car pairs (i < j), for the contact check
         # scales that bring the player's raw observation to O(1) for the critic
         per_npc = [0.01, 0.01, 1.0, 1 / 15, 0.05, 0.25, 1.0, 1.0]
-        self._x_scale = np.array([1 / max(self.late_limit, 1.0), 0.01, 0.01, 1.0, 1 / 15, 0.01, 0.25, 1.0,
-                                  config.curve_radius, 0.01, 1 / 15, 0.25, 1.0] + per_npc * self.n)
+        self._x_scale = np.array(
+            [
+                1 / max(self.late_limit, 1.0),
+                0.01,
+                0.01,
+                1.0,
+                1 / 15,
+                0.01,
+                0.25,
+                1.0,
+                config.curve_radius,
+                0.01,
+                1 / 15,
+                0.25,
+                1.0,
+            ]
+            + per_npc * self.n
+        )
 
     # ------------------------------------------------------------------ reset
     def sample_initial_states(self, rng: np.random.Generator, batch: int) -> dict[str, np.ndarray]:
@@ -112,8 +168,8 @@ class DrivingWorld(World):
                 lane = rng.integers(0, 2, size=n)
                 d[todo, j] = np.where(lane == 0, LANE_WIDTH / 2, -LANE_WIDTH / 2) + rng.uniform(-0.3, 0.3, size=n)
                 v[todo, j] = rng.uniform(*c.npc_speed, size=n)
-                same_lane = np.abs(d[todo, :j] - d[todo, j:j + 1]) < LANE_WIDTH * 0.75
-                close = np.abs(s[todo, :j] - s[todo, j:j + 1]) < c.min_gap
+                same_lane = np.abs(d[todo, :j] - d[todo, j : j + 1]) < LANE_WIDTH * 0.75
+                close = np.abs(s[todo, :j] - s[todo, j : j + 1]) < c.min_gap
                 todo = todo[(same_lane & close).any(axis=1)]
                 if todo.size == 0:
                     break
@@ -152,78 +208,6 @@ class DrivingWorld(World):
         self.s, self.d, self.road_h, self.kappa = self.road.frame(self.x, self.y)
 
     # ------------------------------------------------------------ observation
-    def player_obs(self) -> np.ndarray:
-        """(B, 13 + 8N), raw units: [t s, x, y, heading, speed, s, d, heading - road heading,
-        curvature of the reference path half a decision ahead, s_ref(t), v_ref(t), d_ref(s), yaw offset of the
-        reference here, then per NPC: x, y, heading, speed, s - s0, d - d0, present, crashed]."""
-        B = self.B
-        ref = self.reference
-        t = self.t * self.cfg.dt
-        s0, d0 = self.s[:, 0], self.d[:, 0]
-        d_ref, _, yaw_off = ref.along(s0)
-        s_ref, v_ref = ref.at_time(np.full(B, t))
-        # curvature of the reference path half a decision ahead: the action is held for dt
-        s_pre = s0 + self.speed[:, 0] * self.cfg.dt / 2
-        k = self.road.curvature(s_pre)
-        d_pre = ref.along(s_pre)[0]
-        out = np.empty((B, self.player_obs_dim))
-        out[:, 0] = t
-        out[:, 1] = self.x[:, 0]
-        out[:, 2] = self.y[:, 0]
-        out[:, 3] = self.heading[:, 0]
-        out[:, 4] = self.speed[:, 0]
-        out[:, 5] = s0
-        out[:, 6] = d0
-        out[:, 7] = _wrap(self.heading[:, 0] - self.road_h[:, 0])
-        out[:, 8] = k / (1.0 - k * d_pre)
-        out[:, 9] = s_ref
-        out[:, 10] = v_ref
-        out[:, 11] = d_ref
-        out[:, 12] = yaw_off
-        pres = self.present[:, 1:]
-        for col, val in enumerate((self.x[:, 1:], self.y[:, 1:], self.heading[:, 1:], self.speed[:, 1:],
-                                   self.s[:, 1:] - s0[:, None], self.d[:, 1:] - d0[:, None])):
-            out[:, 13 + col::8] = np.where(pres, val, 0.0)
-        out[:, 19::8] = pres
-        out[:, 20::8] = self.crashed[:, 1:] & pres
-        return out
-
-    def npc_obs(self) -> np.ndarray:
-        """(B, N, 14 + 5(N-1)), scaled to O(1): own [d - d_ref, d, heading error, speed,
-        curvature here / 15 m / 30 m ahead, t / T, crashed], the player's [s offset, d offset,
-        heading difference, speed, d - d_ref], other NPCs' [s offset, d offset, heading
-        difference, speed, present]."""
-        B, n, c = self.B, self.n, self.cfg
-        s, d = self.s[:, 1:], self.d[:, 1:]
-        d_ref = self.npc_d_ref(s)
-        R = c.curve_radius
-        out = np.empty((B, n, self.npc_obs_dim))
-        out[:, :, 0] = (d - d_ref) / 2
-        out[:, :, 1] = d / 4
-        out[:, :, 2] = self._npc_heading_error()
-        out[:, :, 3] = self.speed[:, 1:] / 15
-        out[:, :, 4] = self.kappa[:, 1:] * R
-        out[:, :, 5] = self.road.curvature(s + 15.0) * R
-        out[:, :, 6] = self.road.curvature(s + 30.0) * R
-        out[:, :, 7] = self.t / c.horizon
-        out[:, :, 8] = self.crashed[:, 1:]
-        d0_ref, _, _ = self.reference.along(self.s[:, :1])
-        out[:, :, 9] = (self.s[:, :1] - s) / 20
-        out[:, :, 10] = (self.d[:, :1] - d) / 4
-        out[:, :, 11] = _wrap(self.heading[:, :1] - self.heading[:, 1:])
-        out[:, :, 12] = self.speed[:, :1] / 15 * np.ones((1, n))
-        out[:, :, 13] = (self.d[:, :1] - d0_ref) / 2 * np.ones((1, n))
-        if n > 1:
-            others = ~np.eye(n, dtype=bool)
-            pres = self.present[:, None, 1:] & np.ones((1, n, 1), dtype=bool)
-            feats = ((s[:, None, :] - s[:, :, None]) / 20, (d[:, None, :] - d[:, :, None]) / 4,
-                     _wrap(self.heading[:, None, 1:] - self.heading[:, 1:, None]),
-                     self.speed[:, None, 1:] / 15 * np.ones((1, n, 1)), pres.astype(float))
-            for col, f in enumerate(feats):
-                f = np.where(pres, f, 0.0)
-                out[:, :, 14 + col::5] = f[:, others].reshape(B, n, n - 1)
-        return out
-
     def joint_state(self, obs0: np.ndarray, obs: np.ndarray) -> np.ndarray:
         """x of the centralized critic: the player's observation (scaled) and every NPC's."""
         return np.concatenate([obs0 * self._x_scale, obs.reshape(obs.shape[0], -1)], axis=1)
@@ -235,8 +219,13 @@ class DrivingWorld(World):
     def frames(cls, record: dict, size: int = 360) -> list[np.ndarray]:
         cfg = record["world"]["config"]
         world = cls(cls.Config.for_npcs(cfg["npcs"], **restore_options(cls.saved_before, cfg)))
-        geometry = {"car_length": CAR_LENGTH, "car_width": CAR_WIDTH, "lane_width": LANE_WIDTH,
-                    "corners": _corners, "hit_text": HIT_TEXT}
+        geometry = {
+            "car_length": CAR_LENGTH,
+            "car_width": CAR_WIDTH,
+            "lane_width": LANE_WIDTH,
+            "corners": _corners,
+            "hit_text": HIT_TEXT,
+        }
         return driving_frames(record, world, geometry, size)
 
     def highway_road(self):
@@ -274,8 +263,9 @@ class DrivingWorld(World):
                 a_sub = np.clip(self.player_substep(self.player_obs()), -1.0, 1.0)
                 acc[:, 0] = a_sub[:, 0] * self.accel[0]
                 steer[:, 0] = a_sub[:, 1] * self.steer[0]
-            self.x, self.y, self.heading, self.speed = bicycle_step(self.x, self.y, self.heading, self.speed, acc, steer,
-                                                                    self.crashed, pres, dt)
+            self.x, self.y, self.heading, self.speed = bicycle_step(
+                self.x, self.y, self.heading, self.speed, acc, steer, self.crashed, pres, dt
+            )
             self._update_frame()
             t_now = car_contacts(self.x, self.y, self.heading, pres, self._pairs)
             r_now = rock_contacts(self.x, self.y, self.heading, self.s, self.d, self.road_h, pres, self.road, c)
@@ -309,10 +299,14 @@ class DrivingWorld(World):
         edge = LANE_WIDTH - CAR_WIDTH / 2 - c.target_edge_gap
         d_target = lane_centre(self.d[:, 1:]) + c.target_lateral * a[:, :, 1]
         if c.npc_side_gap > 0:
-            d_pred = (self.d[:, 1:] + c.npc_side_anticipation * self.speed[:, 1:] * np.sin(self._npc_heading_error())
-                      if c.npc_side_anticipation > 0 else None)  # the lateral speed held that long
-            d_target = side_guard(self.s, self.d, self.speed, self.present, d_target, c.npc_side_gap,
-                                  c.npc_side_lookahead, d_pred)
+            d_pred = (
+                self.d[:, 1:] + c.npc_side_anticipation * self.speed[:, 1:] * np.sin(self._npc_heading_error())
+                if c.npc_side_anticipation > 0
+                else None
+            )  # the lateral speed held that long
+            d_target = side_guard(
+                self.s, self.d, self.speed, self.present, d_target, c.npc_side_gap, c.npc_side_lookahead, d_pred
+            )
         if c.npc_merge_brake > 0:
             d_target = merge_guard(self.s, self.d, self.speed, self.present, d_target, c.npc_merge_brake)
         if c.npc_cut_in_brake > 0:
@@ -334,7 +328,9 @@ class DrivingWorld(World):
         kappa = k / (1.0 - k * d_target)
         _, steer = track_reference(v, d, self._npc_heading_error(), kappa, v_target, d_target, 0.0)
         if c.npc_rear_brake > 0:
-            v_target = rear_guard(v, v_target, pressed_from_behind(self.s, self.d, self.speed, self.present), c.npc_rear_brake)
+            v_target = rear_guard(
+                v, v_target, pressed_from_behind(self.s, self.d, self.speed, self.present), c.npc_rear_brake
+            )
         gap, v_ahead = leader(self.s, self.d, self.speed, self.present, d_target if c.npc_follow == "path" else None)
         acc = idm_acceleration(v, v_target, gap, v_ahead)
         return np.stack([np.clip(acc / c.npc_accel, -1, 1), np.clip(steer / c.npc_steer, -1, 1)], axis=2)

@@ -8,11 +8,10 @@ import os
 
 import numpy as np
 from gymnasium import spaces
-from pettingzoo import ParallelEnv
-
 from highway_env.envs.common.observation import KinematicObservation
 from highway_env.vehicle.controller import ControlledVehicle
 from highway_env.vehicle.kinematics import Vehicle
+from pettingzoo import ParallelEnv
 
 from failmaker.envs.highway.vehicles import Kinematics, _HighwayScene
 
@@ -31,17 +30,31 @@ class _HighwayPZ(ParallelEnv):
     max_npcs = 8
     scene_class: type = _HighwayScene
 
-    def _setup(self, npcs: int, horizon: int, dt: float, simulation_frequency: int, vehicles_count: int,
-               observed_vehicles: int, npc_speed: float, max_speed: float, collision_penalty: float,
-               acceleration_range: list, steering_range: list, render_mode: str | None, config: dict) -> None:
+    def _setup(
+        self,
+        npcs: int,
+        horizon: int,
+        dt: float,
+        simulation_frequency: int,
+        vehicles_count: int,
+        observed_vehicles: int,
+        npc_speed: float,
+        max_speed: float,
+        collision_penalty: float,
+        acceleration_range: list,
+        steering_range: list,
+        render_mode: str | None,
+        config: dict,
+    ) -> None:
         if not isinstance(npcs, int) or not 1 <= npcs <= self.max_npcs:
             raise ValueError(f"npcs must be an integer in [1, {self.max_npcs}], got {npcs!r}")
         if not isinstance(horizon, int) or horizon < 1:
             raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
         frames = dt * simulation_frequency
         if dt <= 0 or abs(frames - round(frames)) > 1e-9 or round(frames) < 1:
-            raise ValueError(f"dt * simulation_frequency must be a whole number of sub-steps, got {dt} * "
-                             f"{simulation_frequency}")
+            raise ValueError(
+                f"dt * simulation_frequency must be a whole number of sub-steps, got {dt} * {simulation_frequency}"
+            )
         if not isinstance(vehicles_count, int) or vehicles_count < 0:
             raise ValueError(f"vehicles_count must be an integer >= 0, got {vehicles_count!r}")
         if not isinstance(observed_vehicles, int) or observed_vehicles < 2:
@@ -58,16 +71,26 @@ class _HighwayPZ(ParallelEnv):
         if render_mode is not None:
             os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # headless ('dummy' draws black frames)
         base = self.scene_class.default_config()
-        obs_config = {**base["observation"].get("observation_config", base["observation"]),
-                      "type": "Kinematics", "vehicles_count": observed_vehicles}
+        obs_config = {
+            **base["observation"].get("observation_config", base["observation"]),
+            "type": "Kinematics",
+            "vehicles_count": observed_vehicles,
+        }
         self._obs_config = obs_config
         config = {
             **config,
-            "action": {"type": "MultiAgentAction",
-                       "action_config": {"type": "ContinuousAction", "longitudinal": True, "lateral": True,
-                                         "acceleration_range": list(acceleration_range),
-                                         "steering_range": list(steering_range), "speed_range": [0.0, max_speed],
-                                         "clip": True}},
+            "action": {
+                "type": "MultiAgentAction",
+                "action_config": {
+                    "type": "ContinuousAction",
+                    "longitudinal": True,
+                    "lateral": True,
+                    "acceleration_range": list(acceleration_range),
+                    "steering_range": list(steering_range),
+                    "speed_range": [0.0, max_speed],
+                    "clip": True,
+                },
+            },
             "observation": {"type": "MultiAgentObservation", "observation_config": obs_config},
             "controlled_vehicles": npcs,
             "simulation_frequency": int(simulation_frequency),
@@ -121,17 +144,23 @@ class _HighwayPZ(ParallelEnv):
         hw = self.hw
         live = [i for i, on in enumerate(self._present) if on]
         zero = np.zeros(2, dtype=np.float32)
-        acts = tuple(zero if self._crashed[i] else np.asarray(actions.get(self.possible_agents[i], zero),
-                                                               dtype=np.float32).reshape(2) for i in live)
+        acts = tuple(
+            zero
+            if self._crashed[i]
+            else np.asarray(actions.get(self.possible_agents[i], zero), dtype=np.float32).reshape(2)
+            for i in live
+        )
         hw.time += self.dt
         hw._simulate(acts)  # highway-env's sub-steps: MultiAgentAction, road.act, road.step
         self.t += 1
         touches = hw.road.fm_touches
         player_crash = self.player.crashed and not self._player_done
-        contact = [player_crash and self._present[i] and (id(self.player), id(v)) in touches
-                   for i, v in enumerate(self.npcs)]
-        new_crash = [self._present[i] and not self._crashed[i] and (v.crashed or contact[i])
-                     for i, v in enumerate(self.npcs)]
+        contact = [
+            player_crash and self._present[i] and (id(self.player), id(v)) in touches for i, v in enumerate(self.npcs)
+        ]
+        new_crash = [
+            self._present[i] and not self._crashed[i] and (v.crashed or contact[i]) for i, v in enumerate(self.npcs)
+        ]
         arrived = self._arrived()
         late = not player_crash and not arrived and self.t >= self.horizon
         player_failed = player_crash or late
@@ -148,8 +177,13 @@ class _HighwayPZ(ParallelEnv):
             rewards[a] = float(r)
         for i in live:
             self._crashed[i] = self._crashed[i] or new_crash[i]
-        step = {"player_failed": player_failed, "failure_kind": kind, "contact": contact, "new_crash": new_crash,
-                "player_action": [float(self.player.action["acceleration"]), float(self.player.action["steering"])]}
+        step = {
+            "player_failed": player_failed,
+            "failure_kind": kind,
+            "contact": contact,
+            "new_crash": new_crash,
+            "player_action": [float(self.player.action["acceleration"]), float(self.player.action["steering"])],
+        }
         obs = self._observe()
         infos = self._infos(step)
         ended = player_crash or arrived or self.t >= self.horizon
@@ -188,15 +222,25 @@ class _HighwayPZ(ParallelEnv):
             if not self._present[i]:
                 continue
             q = self.npcs[i].position
-            info = {"player_distance": float(np.hypot(*(q - p))), "position": (float(q[0]), float(q[1])),
-                    "player_position": (float(p[0]), float(p[1])), "goal_distance": self._goal_distance(i),
-                    "idle_reward": 0.0 if self._crashed[i] else self._speed_term(self.npcs[i]), "player_obs": po}
+            info = {
+                "player_distance": float(np.hypot(*(q - p))),
+                "position": (float(q[0]), float(q[1])),
+                "player_position": (float(p[0]), float(p[1])),
+                "goal_distance": self._goal_distance(i),
+                "idle_reward": 0.0 if self._crashed[i] else self._speed_term(self.npcs[i]),
+                "player_obs": po,
+            }
             if step is not None:
                 contact = bool(step["contact"][i])
                 failed = bool(step["new_crash"][i]) or contact  # the player may hit an NPC crashed before
-                info.update(player_failed=bool(step["player_failed"]), failure_kind=step["failure_kind"],
-                            contact=contact, npc_failed=failed, npc_failure_kind="crash" if failed else None,
-                            player_action=step["player_action"])
+                info.update(
+                    player_failed=bool(step["player_failed"]),
+                    failure_kind=step["failure_kind"],
+                    contact=contact,
+                    npc_failed=failed,
+                    npc_failure_kind="crash" if failed else None,
+                    player_action=step["player_action"],
+                )
             out[a] = info
         return out
 

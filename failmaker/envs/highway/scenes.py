@@ -32,7 +32,8 @@ the highway).
   (`IDMVehicle.acceleration` toward `npc_speed`, braking for the car ahead in its lane, stopping
   while the intersection's `RegulatedRoad` makes it yield): the zero action drives like a
   background car. `npc_drive="raw"` (the worlds' first version): the command is the acceleration,
-  so a zero action holds its speed whatever is ahead. The lane keeping pulls back: at the intersection (9 m/s, +-0.25 rad) an NPC swerves
+  so a zero action holds its speed whatever is ahead. The lane keeping pulls back: at the intersection
+  (9 m/s, +-0.25 rad) an NPC swerves
   about 0.5 m inside its lane, its lever is its speed; on the highway (25 m/s, +-0.15 rad) full
   steering held for about 1.5 s changes one lane, and it then keeps the new lane. Speeds are
   limited to [0, `max_speed`].
@@ -74,7 +75,6 @@ the highway).
 from __future__ import annotations
 
 import numpy as np
-
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
@@ -90,20 +90,45 @@ class IntersectionEnv(_HighwayPZ):
     max_npcs = 3
     scene_class = _IntersectionScene
 
-    def __init__(self, npcs: int = 2, horizon: int = 30, dt: float = 0.5, simulation_frequency: int = 10,
-                 vehicles_count: int = 0, observed_vehicles: int = 15, player_route: list = [0, 1],
-                 npc_speed: float = 9.0, max_speed: float = 15.0, collision_penalty: float = 5.0,
-                 acceleration_range: list = [-5.0, 5.0], steering_range: list = [-0.25, 0.25],
-                 npc_drive: str = "idm", render_mode: str | None = None):
+    def __init__(
+        self,
+        npcs: int = 2,
+        horizon: int = 30,
+        dt: float = 0.5,
+        simulation_frequency: int = 10,
+        vehicles_count: int = 0,
+        observed_vehicles: int = 15,
+        player_route: list = [0, 1],
+        npc_speed: float = 9.0,
+        max_speed: float = 15.0,
+        collision_penalty: float = 5.0,
+        acceleration_range: list = [-5.0, 5.0],
+        steering_range: list = [-0.25, 0.25],
+        npc_drive: str = "idm",
+        render_mode: str | None = None,
+    ):
         self.npc_drive = _drive(npc_drive)
         route = [int(x) for x in player_route]
         if len(route) != 2 or route[0] == route[1] or not all(0 <= x < 4 for x in route):
-            raise ValueError(f"player_route must be [approach, exit], two different numbers in 0..3, got "
-                             f"{player_route!r}")
+            raise ValueError(
+                f"player_route must be [approach, exit], two different numbers in 0..3, got {player_route!r}"
+            )
         self.player_route = route
-        self._setup(npcs, horizon, dt, simulation_frequency, vehicles_count, observed_vehicles, npc_speed, max_speed,
-                    collision_penalty, acceleration_range, steering_range, render_mode,
-                    {"spawn_probability": 0.0, "initial_vehicle_count": 0, "destination": f"o{route[1]}"})
+        self._setup(
+            npcs,
+            horizon,
+            dt,
+            simulation_frequency,
+            vehicles_count,
+            observed_vehicles,
+            npc_speed,
+            max_speed,
+            collision_penalty,
+            acceleration_range,
+            steering_range,
+            render_mode,
+            {"spawn_probability": 0.0, "initial_vehicle_count": 0, "destination": f"o{route[1]}"},
+        )
 
     def _tune(self, v: IDMVehicle) -> IDMVehicle:
         # highway-env's intersection sets these on its vehicle class; here on the instance
@@ -172,18 +197,44 @@ class MultilaneEnv(_HighwayPZ):
     failure_text = {"crash": "crashes", "late": "falls behind its schedule"}
     scene_class = _HighwayScene
 
-    def __init__(self, npcs: int = 2, horizon: int = 30, dt: float = 0.5, simulation_frequency: int = 10,
-                 vehicles_count: int = 2, observed_vehicles: int = 5, lanes_count: int = 3,
-                 player_speed: float = 25.0, player_goal: float = 300.0, npc_speed: float = 25.0,
-                 max_speed: float = 35.0, collision_penalty: float = 5.0, acceleration_range: list = [-5.0, 5.0],
-                 steering_range: list = [-0.15, 0.15], npc_drive: str = "idm", render_mode: str | None = None):
+    def __init__(
+        self,
+        npcs: int = 2,
+        horizon: int = 30,
+        dt: float = 0.5,
+        simulation_frequency: int = 10,
+        vehicles_count: int = 2,
+        observed_vehicles: int = 5,
+        lanes_count: int = 3,
+        player_speed: float = 25.0,
+        player_goal: float = 300.0,
+        npc_speed: float = 25.0,
+        max_speed: float = 35.0,
+        collision_penalty: float = 5.0,
+        acceleration_range: list = [-5.0, 5.0],
+        steering_range: list = [-0.15, 0.15],
+        npc_drive: str = "idm",
+        render_mode: str | None = None,
+    ):
         self.npc_drive = _drive(npc_drive)
         if not isinstance(lanes_count, int) or lanes_count < 1:
             raise ValueError(f"lanes_count must be an integer >= 1, got {lanes_count!r}")
         self.lanes_count, self.player_speed, self.player_goal = lanes_count, float(player_speed), float(player_goal)
-        self._setup(npcs, horizon, dt, simulation_frequency, vehicles_count, observed_vehicles, npc_speed, max_speed,
-                    collision_penalty, acceleration_range, steering_range, render_mode,
-                    {"lanes_count": lanes_count, "vehicles_count": vehicles_count})
+        self._setup(
+            npcs,
+            horizon,
+            dt,
+            simulation_frequency,
+            vehicles_count,
+            observed_vehicles,
+            npc_speed,
+            max_speed,
+            collision_penalty,
+            acceleration_range,
+            steering_range,
+            render_mode,
+            {"lanes_count": lanes_count, "vehicles_count": vehicles_count},
+        )
 
     def _make_scene(self, env):
         rng, road = env.np_random, env.road
@@ -233,4 +284,3 @@ class MultilaneEnv(_HighwayPZ):
 
     def _goal_distance(self, i: int) -> float:
         return float(max(0.0, self._finish - self.npcs[i].position[0]))
-

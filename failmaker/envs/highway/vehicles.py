@@ -5,7 +5,6 @@ Kinematics observation, and the highway-env envs whose vehicles those scenes pla
 from __future__ import annotations
 
 import numpy as np
-
 from highway_env.envs.common.observation import KinematicObservation
 from highway_env.envs.highway_env import HighwayEnv
 from highway_env.envs.intersection_env import MultiAgentIntersectionEnv
@@ -52,7 +51,11 @@ class NPCVehicle(_Touching, ControlledVehicle):
     snap_lanes = False  # True: keep the nearest lane (the highway), False: the route's lanes
     drive = "raw"  # "raw": the command is the acceleration; "idm": a residual on IDM's
     # IDMVehicle's constants and gap law, for IDMVehicle.acceleration called on this vehicle
-    ACC_MAX, COMFORT_ACC_MAX, COMFORT_ACC_MIN = IDMVehicle.ACC_MAX, IDMVehicle.COMFORT_ACC_MAX, IDMVehicle.COMFORT_ACC_MIN
+    ACC_MAX, COMFORT_ACC_MAX, COMFORT_ACC_MIN = (
+        IDMVehicle.ACC_MAX,
+        IDMVehicle.COMFORT_ACC_MAX,
+        IDMVehicle.COMFORT_ACC_MIN,
+    )
     DISTANCE_WANTED, TIME_WANTED, DELTA = IDMVehicle.DISTANCE_WANTED, IDMVehicle.TIME_WANTED, IDMVehicle.DELTA
     desired_gap = IDMVehicle.desired_gap
 
@@ -74,8 +77,13 @@ class NPCVehicle(_Touching, ControlledVehicle):
             self.target_lane_index = self.lane_index
         steering = self.steering_control(self.target_lane_index) + self.command["steering"]
         accel = self.command["acceleration"] + (self.idm_acceleration() if self.drive == "idm" else 0.0)
-        Vehicle.act(self, {"steering": float(np.clip(steering, -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE)),
-                           "acceleration": accel})
+        Vehicle.act(
+            self,
+            {
+                "steering": float(np.clip(steering, -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE)),
+                "acceleration": accel,
+            },
+        )
 
 
 # ------------------------------------------------------------------------------ observations
@@ -101,11 +109,17 @@ class Kinematics:
     def observe(self) -> np.ndarray:
         ego, road = self.observer, self.env.road
         rows = [ego.to_dict()]
-        close = road.close_objects_to(ego, self.env.PERCEPTION_DISTANCE, count=self.count - 1,
-                                      see_behind=self.see_behind, sort=True, vehicles_only=not self.include_obstacles)
+        close = road.close_objects_to(
+            ego,
+            self.env.PERCEPTION_DISTANCE,
+            count=self.count - 1,
+            see_behind=self.see_behind,
+            sort=True,
+            vehicles_only=not self.include_obstacles,
+        )
         if close:
             origin = ego if not self.absolute else None
-            rows += [v.to_dict(origin, observe_intentions=self.observe_intentions) for v in close[-self.count + 1:]]
+            rows += [v.to_dict(origin, observe_intentions=self.observe_intentions) for v in close[-self.count + 1 :]]
         obs = np.array([[r[f] for f in self.features] for r in rows], dtype=np.float64)
         if self.normalize:
             if not self.features_range:  # highway-env's default ranges, fixed at the first observation

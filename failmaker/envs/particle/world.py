@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 
 from failmaker.envs.base import World, reject_unknown_options
-from failmaker.errors import ConfigError
 from failmaker.envs.drawing import dot_frames
+from failmaker.errors import ConfigError
 
 # Paper §5.1: NPC goals for N = 1 and N = 3 (the first three goals); more NPCs get
 # goals on the circle of radius 0.5 (documented in docs/particle.md).
@@ -55,7 +55,7 @@ class ParticleConfig:
     collision_penalty: float = 10.0  # personal reward lost per step touching an agent or wall
     end_on_player_failure: bool = True
     # NPCs also see the other NPCs' velocities (relative to their own), not only their offsets:
-    # what a crowd needs to avoid each other (docs/naturalness.md, the particle world)
+    # what a crowd needs to avoid each other (experiments/README.md, the particle world)
     npc_sees_velocities: bool = False
     # an NPC's own acceleration never closes in on another agent (a robot's collision avoidance):
     # the part of its thrust toward an agent is braked, within npc_accel, so that it could stop
@@ -63,7 +63,7 @@ class ParticleConfig:
     npc_keep_out: float = 0.0
     # how the keep-out brakes (nothing without it): as if the agent ahead might brake as hard as it
     # can this step (a driver's headway), not trusting its current thrust away, which its own
-    # keep-out or a wall may still take back (results/particle/headway.md)
+    # keep-out or a wall may still take back (experiments/headway/headway.md)
     npc_headway: bool = False
 
     def __post_init__(self) -> None:
@@ -113,9 +113,9 @@ _MULTI_NPC_WORLD: dict[str, Any] = {
     "player_start_y": (-1.3, -1.0),
     "npc_start": 1.4,
     "horizon": 35,
-    # a crowd: NPCs whose own thrust never closes in on another agent (results/particle/keep_out.md)
+    # a crowd: NPCs whose own thrust never closes in on another agent (experiments/keep-out/keep_out.md)
     "npc_keep_out": 0.05,
-    # and brakes as if the agent ahead might brake (since 2026-12-15, results/particle/headway.md)
+    # and brakes as if the agent ahead might brake (since 2026-12-15, experiments/headway/headway.md)
     "npc_headway": True,
 }
 
@@ -134,13 +134,18 @@ class ParticleWorld(World):
     hit_text = {"wall": "hits the wall"}
     default_player = "failmaker.players.particle:GoalSeeker"
     # Paper §5.1: 2 x 64 ReLU MLPs, Table 1's N = 1, 3. Departures, measured on 2 seeds at N = 3
-    # (results/particle/ablation.md): an NPC that failed forfeits its adversarial reward, and the
+    # (experiments/ablation/particle_ablation.md): an NPC that failed forfeits its adversarial reward, and the
     # delivered policy is the best of every 1000 episodes on held-out states; CI re-runs let the
     # kept NPCs act again by their policies (FailMaker N = 3 more natural on all six seeds
-    # measured, results/particle/ci_closed_loop.md)
-    train_defaults = {"episodes": 15000, "hidden": (64, 64), "failed_npc_credit": "forfeit", "select_every": 1000,
-                      "ci_mode": "closed-loop",
-                      "confirm_episodes": 1000}  # the pick of 1000 further episodes (results/particle/confirm_n3.md)
+    # measured, experiments/ci-closed-loop/ci_closed_loop.md)
+    train_defaults = {
+        "episodes": 15000,
+        "hidden": (64, 64),
+        "failed_npc_credit": "forfeit",
+        "select_every": 1000,
+        "ci_mode": "closed-loop",
+        "confirm_episodes": 1000,
+    }  # the pick of 1000 further episodes (experiments/confirm/confirm_n3.md)
     grid_npcs = (1, 3)
     npc_obs_grows = True  # own and player features first, then the other NPCs (npc_obs)
     paper_options = {"npc_keep_out": 0.0, "npc_headway": False}  # the paper's NPCs move freely
@@ -243,8 +248,8 @@ class ParticleWorld(World):
             pairs = [(x, y)] + ([(self.vx[:, 1:], self.vy[:, 1:])] if self.cfg.npc_sees_velocities else [])
             for k, (u, v) in enumerate(pairs):  # offsets, then relative velocities
                 start = 10 + 2 * (n - 1) * k
-                out[:, :, start:start + 2 * (n - 1):2] = rel(u)
-                out[:, :, start + 1:start + 2 * (n - 1):2] = rel(v)
+                out[:, :, start : start + 2 * (n - 1) : 2] = rel(u)
+                out[:, :, start + 1 : start + 2 * (n - 1) : 2] = rel(v)
         return out
 
     def positions(self) -> tuple[np.ndarray, np.ndarray]:
@@ -331,7 +336,7 @@ class ParticleWorld(World):
                 a_n2 = a_n - cut
                 px_, py_ = ax[:, i] - a_n * nx, ay[:, i] - a_n * ny  # sideways part
                 side = np.hypot(px_, py_)
-                room = np.sqrt(np.maximum(amax ** 2 - a_n2 ** 2, 0.0))
+                room = np.sqrt(np.maximum(amax**2 - a_n2**2, 0.0))
                 s = np.where(side > room, room / np.maximum(side, 1e-12), 1.0)
                 ax[:, i] = np.where(cut > 0, a_n2 * nx + px_ * s, ax[:, i])
                 ay[:, i] = np.where(cut > 0, a_n2 * ny + py_ * s, ay[:, i])
@@ -352,8 +357,14 @@ class ParticleWorld(World):
     @classmethod
     def frames(cls, record: dict, size: int = 360) -> list[np.ndarray]:
         cfg = record["world"]["config"]
-        return dot_frames(record, size, cls.hit_text, box=cfg["arena"], radius=cfg["radius"],
-                          goals=[cfg["player_goal"], *cfg["npc_goals"]])
+        return dot_frames(
+            record,
+            size,
+            cls.hit_text,
+            box=cfg["arena"],
+            radius=cfg["radius"],
+            goals=[cfg["player_goal"], *cfg["npc_goals"]],
+        )
 
     def player_npc_distance(self) -> np.ndarray:
         """(B, N) distance player-NPC i: the s_0 - s_i of eq. 4."""

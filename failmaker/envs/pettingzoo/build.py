@@ -3,8 +3,17 @@
 
 from __future__ import annotations
 
-from failmaker.envs.pettingzoo.spec import (CONTRACT_DOC, _action_scaling, _close, _config_class, _construct,
-                                            _failure_kinds, _possible_agents, _short_name, _space)
+from failmaker.envs.pettingzoo.spec import (
+    CONTRACT_DOC,
+    _action_scaling,
+    _close,
+    _config_class,
+    _construct,
+    _failure_kinds,
+    _possible_agents,
+    _short_name,
+    _space,
+)
 from failmaker.envs.pettingzoo.world import PettingZooWorld
 from failmaker.errors import WorldError
 from failmaker.plugins import import_target
@@ -35,9 +44,13 @@ def world_class(target: str) -> type:
     low, _, _ = _action_scaling([_space(probe, "action_space", a, label) for a in ids], ids, label)
     _close(probe)
     attrs = {
-        "env_class": env_cls, "env_target": target, "env_options": options,
-        "name": _short_name(env_cls), "Config": config_cls,
-        "hit_kinds": kinds, "hit_text": dict(getattr(env_cls, "failure_text", {}) or {}),
+        "env_class": env_cls,
+        "env_target": target,
+        "env_options": options,
+        "name": _short_name(env_cls),
+        "Config": config_cls,
+        "hit_kinds": kinds,
+        "hit_text": dict(getattr(env_cls, "failure_text", {}) or {}),
         "action_dim": int(low.shape[1]),
         "train_defaults": dict(getattr(env_cls, "train_defaults", {}) or {}),
         "grid_npcs": tuple(getattr(env_cls, "grid_npcs", (1,))),

@@ -30,8 +30,13 @@ def env_frames(cls: type, record: dict) -> list[np.ndarray] | None:
     for acts in record["actions"]["npcs"]:
         if not env.agents:
             break
-        env.step({a: world._env_action(world.index[a], np.asarray(acts[world.index[a]], dtype=np.float64))
-                  for a in ids if a in env.agents})
+        env.step(
+            {
+                a: world._env_action(world.index[a], np.asarray(acts[world.index[a]], dtype=np.float64))
+                for a in ids
+                if a in env.agents
+            }
+        )
         out.append(_rgb(env.render(), world.label))
     _close(env)
     world.close()

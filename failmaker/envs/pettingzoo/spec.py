@@ -35,14 +35,19 @@ def _config_class(env_cls: type, label: str) -> tuple[type, tuple[str, ...]]:
         if name in _SKIP_PARAMS or name.startswith("_") or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
             continue
         if p.default is p.empty:
-            raise WorldError(f"{label}: constructor parameter {name!r} has no default; FailMaker builds the env "
-                             f"as Class(npcs=N, **world_opts), so every other parameter needs one")
+            raise WorldError(
+                f"{label}: constructor parameter {name!r} has no default; FailMaker builds the env "
+                f"as Class(npcs=N, **world_opts), so every other parameter needs one"
+            )
         if not _jsonable(p.default):
             continue  # not a world option (an object): the env keeps its own default
         options.append(name)
         d = p.default
-        f = dataclasses.field(default_factory=lambda d=d: json.loads(json.dumps(d))) if isinstance(d, (list, dict)) \
+        f = (
+            dataclasses.field(default_factory=lambda d=d: json.loads(json.dumps(d)))
+            if isinstance(d, (list, dict))
             else dataclasses.field(default=d)
+        )
         fields.append((name, Any, f))
     if "horizon" not in params and isinstance(getattr(env_cls, "horizon", None), int):
         fields.append(("horizon", int, dataclasses.field(default=env_cls.horizon)))
@@ -55,8 +60,9 @@ def _config_class(env_cls: type, label: str) -> tuple[type, tuple[str, ...]]:
     def to_dict(self) -> dict[str, Any]:  # RUNTIME options change how the copies run, never what they do
         return {k: v for k, v in WorldConfig.to_dict(self).items() if k not in RUNTIME}
 
-    cfg = dataclasses.make_dataclass(f"{env_cls.__name__}Config", fields, bases=(WorldConfig,),
-                                     namespace={"to_dict": to_dict})
+    cfg = dataclasses.make_dataclass(
+        f"{env_cls.__name__}Config", fields, bases=(WorldConfig,), namespace={"to_dict": to_dict}
+    )
     cfg.__module__ = __name__
     cfg.__doc__ = f"Options of {label}: WorldConfig's and its constructor's (each a --world-opt)."
     try:
@@ -75,8 +81,10 @@ def _failure_kinds(env_cls: type, label: str) -> tuple[str, ...]:
     kinds = tuple(kinds)
     bad = [k for k in kinds if k in ("npc", "player") or "+" in k]
     if bad or len(set(kinds)) != len(kinds) or len(kinds) > 127:
-        raise WorldError(f"{label}: failure_kinds {kinds!r}: names must be unique, at most 127, and not "
-                         f"'npc', 'player' or contain '+' (FailMaker's own failure names)")
+        raise WorldError(
+            f"{label}: failure_kinds {kinds!r}: names must be unique, at most 127, and not "
+            f"'npc', 'player' or contain '+' (FailMaker's own failure names)"
+        )
     return kinds
 
 
@@ -149,14 +157,18 @@ def _action_scaling(act_spaces: list, ids: list, label: str) -> tuple[np.ndarray
     lows, highs = [], []
     for s, a in zip(act_spaces, ids):
         if not isinstance(s, spaces.Box):
-            raise WorldError(f"{label}: action_space({a!r}) is {s}; FailMaker's NPCs act in a Box "
-                             f"(continuous actions, {CONTRACT_DOC})")
+            raise WorldError(
+                f"{label}: action_space({a!r}) is {s}; FailMaker's NPCs act in a Box "
+                f"(continuous actions, {CONTRACT_DOC})"
+            )
         lows.append(np.asarray(s.low, dtype=np.float64).reshape(-1))
         highs.append(np.asarray(s.high, dtype=np.float64).reshape(-1))
     sizes = {x.size for x in lows}
     if len(sizes) != 1 or 0 in sizes:
-        raise WorldError(f"{label}: every NPC's action_space needs the same non-zero size, got "
-                         f"{[x.size for x in lows]} ({CONTRACT_DOC})")
+        raise WorldError(
+            f"{label}: every NPC's action_space needs the same non-zero size, got "
+            f"{[x.size for x in lows]} ({CONTRACT_DOC})"
+        )
     low, high = np.stack(lows), np.stack(highs)
     return low, high, np.isfinite(low) & np.isfinite(high)
 
@@ -168,7 +180,9 @@ def _kind_code(kind: Any, kinds: tuple[str, ...], what: str) -> int:
     try:
         return kinds.index(str(kind)) + 1
     except ValueError:
-        raise WorldError(f"{what} {kind!r}, not one of the env's failure_kinds {list(kinds)} ({CONTRACT_DOC})") from None
+        raise WorldError(
+            f"{what} {kind!r}, not one of the env's failure_kinds {list(kinds)} ({CONTRACT_DOC})"
+        ) from None
 
 
 def _flat_observation(space, o: Any, dim: int, out_dim: int, what: str) -> np.ndarray:
@@ -176,14 +190,17 @@ def _flat_observation(space, o: Any, dim: int, out_dim: int, what: str) -> np.nd
     from gymnasium import spaces
 
     try:
-        flat = (np.asarray(o, dtype=np.float64).reshape(-1) if isinstance(space, spaces.Box)
-                else np.asarray(spaces.flatten(space, o), dtype=np.float64))
+        flat = (
+            np.asarray(o, dtype=np.float64).reshape(-1)
+            if isinstance(space, spaces.Box)
+            else np.asarray(spaces.flatten(space, o), dtype=np.float64)
+        )
     except Exception as exc:
         raise WorldError(f"{what} does not fit its observation_space: {type(exc).__name__}: {exc}") from None
     if flat.size != dim:
         raise WorldError(f"{what} has {flat.size} entries, its observation_space {dim}")
     out = np.zeros(out_dim)
-    out[:flat.size] = flat
+    out[: flat.size] = flat
     return out
 
 

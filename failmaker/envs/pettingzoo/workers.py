@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from typing import Any
 
+from failmaker.config.hardware import start_ray
 from failmaker.errors import WorldError
 from failmaker.plugins import import_target
-from failmaker.config.hardware import start_ray
 
 
 def _run_jobs(envs: dict, make, cmd: str, jobs: list) -> list:
@@ -26,8 +26,7 @@ def _run_jobs(envs: dict, make, cmd: str, jobs: list) -> list:
             if b not in envs:
                 envs[b] = make()
             env = envs[b]
-            res = (env.reset(seed=job[1], options={"npcs_present": list(job[2])}) if cmd == "reset"
-                   else env.step(job[1]))
+            res = env.reset(seed=job[1], options={"npcs_present": list(job[2])}) if cmd == "reset" else env.step(job[1])
             out.append(("ok", res, list(getattr(env, "agents", []))))
         except Exception as exc:
             out.append(("error", f"{type(exc).__name__}: {exc}"))
@@ -76,8 +75,11 @@ def _worker_main() -> None:
         if msg is None:
             return
         cmd, jobs = msg
-        pickle.dump(_run_jobs(envs, make, cmd, jobs) if make is not None else [("error", err)] * len(jobs),
-                    answers, protocol=pickle.HIGHEST_PROTOCOL)
+        pickle.dump(
+            _run_jobs(envs, make, cmd, jobs) if make is not None else [("error", err)] * len(jobs),
+            answers,
+            protocol=pickle.HIGHEST_PROTOCOL,
+        )
         answers.flush()
 
 
@@ -99,15 +101,17 @@ class _Workers:
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
         try:
             for _ in range(workers):
-                proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
-                                        stdout=subprocess.PIPE, env=env)
+                proc = subprocess.Popen(
+                    [sys.executable, "-m", __name__], stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env
+                )
                 self.procs.append(proc)
                 pickle.dump((target, kwargs), proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
                 proc.stdin.flush()
         except Exception as exc:
             self.close()
-            raise WorldError(f"{label}: starting {workers} worker processes failed: "
-                             f"{type(exc).__name__}: {exc}") from None
+            raise WorldError(
+                f"{label}: starting {workers} worker processes failed: {type(exc).__name__}: {exc}"
+            ) from None
 
     def run(self, cmd: str, jobs: list) -> list:
         import pickle
@@ -126,8 +130,10 @@ class _Workers:
         except (EOFError, OSError, pickle.UnpicklingError) as exc:
             codes = [p.poll() for p in self.procs]
             self.close()
-            raise WorldError(f"{self.label}: a worker process died ({type(exc).__name__}: {exc}; exit codes "
-                             f"{codes}); its stderr above says why") from None
+            raise WorldError(
+                f"{self.label}: a worker process died ({type(exc).__name__}: {exc}; exit codes "
+                f"{codes}); its stderr above says why"
+            ) from None
         return _route(jobs, answers, parts)
 
     def close(self) -> None:
@@ -206,11 +212,15 @@ class _RayActors:
         except ray.exceptions.GetTimeoutError:
             have = ray.cluster_resources()
             self.close()
-            raise WorldError(f"{label}: Ray at {address!r} did not start {W} actors in {self.START_TIMEOUT_S} s "
-                             f"(cluster resources: {have})") from None
+            raise WorldError(
+                f"{label}: Ray at {address!r} did not start {W} actors in {self.START_TIMEOUT_S} s "
+                f"(cluster resources: {have})"
+            ) from None
         except Exception as exc:
             self.close()
-            raise WorldError(f"{label}: starting Ray actors at {address!r} failed: {type(exc).__name__}: {exc}") from None
+            raise WorldError(
+                f"{label}: starting Ray actors at {address!r} failed: {type(exc).__name__}: {exc}"
+            ) from None
 
     def run(self, cmd: str, jobs: list) -> list:
         W = len(self.actors)

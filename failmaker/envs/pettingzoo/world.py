@@ -27,20 +27,30 @@ own drawing of a recorded episode in envs/pettingzoo_draw.py.
 
 from __future__ import annotations
 
-import math
 import weakref
 from typing import Any, ClassVar
 
 import numpy as np
 
 from failmaker.envs.base import World, WorldConfig
-from failmaker.envs.pettingzoo.spec import (CONTRACT_DOC, RAY, WORKERS, _action_scaling, _construct, _flat_observation,
-                                            _flatdim, _kind_code, _possible_agents, _scaled_action, _space, _xy)
+from failmaker.envs.pettingzoo.draw import env_frames
+from failmaker.envs.pettingzoo.infos import InfoReader
+from failmaker.envs.pettingzoo.spec import (
+    CONTRACT_DOC,
+    RAY,
+    WORKERS,
+    _action_scaling,
+    _construct,
+    _flat_observation,
+    _flatdim,
+    _kind_code,
+    _possible_agents,
+    _scaled_action,
+    _space,
+)
 from failmaker.envs.pettingzoo.workers import _InProcess, _RayActors, _Workers
 from failmaker.errors import WorldError
-from failmaker.envs.pettingzoo.draw import env_frames
 
-REQUIRED_INFO = ("player_failed", "npc_failed", "player_distance")
 ABSENT_DISTANCE = 1e6  # player_npc_distance of an absent NPC: far away (eq. 4's g is 0)
 SEED_HIGH = 2**31 - 1  # seeds are drawn in [0, SEED_HIGH): exact as floats, valid for every RNG
 
@@ -53,7 +63,7 @@ class EnvPlayer:
         return np.zeros((np.asarray(obs).shape[0], 1))
 
 
-class PettingZooWorld(World):
+class PettingZooWorld(InfoReader, World):
     """B copies of a PettingZoo ParallelEnv; agent 0 the env's own player, 1..N its possible_agents.
     Use `world_class(target)` (or `--world pettingzoo:target`), which fills the class attributes."""
 
@@ -70,21 +80,27 @@ class PettingZooWorld(World):
     def __init__(self, config: Any, batch: int = 1):
         super().__init__(config, batch)
         if self.env_class is None:
-            raise WorldError("PettingZooWorld needs an env class: use --world pettingzoo:module:Class "
-                             "(failmaker.envs.pettingzoo_world.world_class)")
+            raise WorldError(
+                "PettingZooWorld needs an env class: use --world pettingzoo:module:Class "
+                "(failmaker.envs.pettingzoo_world.world_class)"
+            )
         workers = getattr(config, WORKERS, 0)
         if not isinstance(workers, int) or isinstance(workers, bool) or workers < 0:
             raise WorldError(f"{self.label}: {WORKERS} must be an integer >= 0, got {workers!r}")
         self.ray_address = getattr(config, RAY, "") or ""
         if not isinstance(self.ray_address, str):
-            raise WorldError(f"{self.label}: {RAY} must be a Ray address string ('local', 'auto', "
-                             f"'ray://host:10001'), got {self.ray_address!r}")
+            raise WorldError(
+                f"{self.label}: {RAY} must be a Ray address string ('local', 'auto', "
+                f"'ray://host:10001'), got {self.ray_address!r}"
+            )
         # this process's env: the spaces, one probe episode, and the copies when stepped in-process
         env = _construct(self.env_class, self.env_kwargs(), self.label)
         ids = [str(a) for a in _possible_agents(env, self.label)]
         if len(ids) != self.n:
-            raise WorldError(f"{self.label}: built with npcs={self.n} it has {len(ids)} possible_agents "
-                             f"({', '.join(ids) or 'none'}); the contract wants one per NPC ({CONTRACT_DOC})")
+            raise WorldError(
+                f"{self.label}: built with npcs={self.n} it has {len(ids)} possible_agents "
+                f"({', '.join(ids) or 'none'}); the contract wants one per NPC ({CONTRACT_DOC})"
+            )
         self.agent_ids = list(env.possible_agents)
         self.index = {a: i for i, a in enumerate(self.agent_ids)}
         self._obs_spaces = [_space(env, "observation_space", a, self.label) for a in self.agent_ids]
@@ -93,9 +109,11 @@ class PettingZooWorld(World):
         self._act_spaces = [_space(env, "action_space", a, self.label) for a in self.agent_ids]
         self._low, self._high, self._bounded = _action_scaling(self._act_spaces, self.agent_ids, self.label)
         if self._low.shape[1] != type(self).action_dim:
-            raise WorldError(f"{self.label}: NPC actions have {self._low.shape[1]} entries with these options "
-                             f"but {type(self).action_dim} with npcs=1 and the defaults; the action size may "
-                             f"not depend on npcs or the world options ({CONTRACT_DOC})")
+            raise WorldError(
+                f"{self.label}: NPC actions have {self._low.shape[1]} entries with these options "
+                f"but {type(self).action_dim} with npcs=1 and the defaults; the action size may "
+                f"not depend on npcs or the world options ({CONTRACT_DOC})"
+            )
         self.action_dim = self._low.shape[1]
         # one probe episode: does the env report the player's observation (its size)?
         local = _InProcess(self.env_class, self.env_kwargs(), first=env)
@@ -135,15 +153,20 @@ class PettingZooWorld(World):
 
     def _run(self, cmd: str, jobs: list) -> list:
         if (self.workers > 0 or self.ray_address) and isinstance(self._runner, _InProcess) and len(jobs) > 1:
-            self._runner = (_RayActors(self.env_target, self.env_kwargs(), self.workers, self.ray_address, self.label)
-                            if self.ray_address else
-                            _Workers(self.env_target, self.env_kwargs(), self.workers, self.label))
+            self._runner = (
+                _RayActors(self.env_target, self.env_kwargs(), self.workers, self.ray_address, self.label)
+                if self.ray_address
+                else _Workers(self.env_target, self.env_kwargs(), self.workers, self.label)
+            )
             weakref.finalize(self, self._runner.close)
         results = self._runner.run(cmd, jobs)
         for job, r in zip(jobs, results):
             if r[0] == "error":
-                what = (f"reset(seed={job[1]}, options={{'npcs_present': {job[2]}}})" if cmd == "reset"
-                        else f"step() at step {self.t - 1}")
+                what = (
+                    f"reset(seed={job[1]}, options={{'npcs_present': {job[2]}}})"
+                    if cmd == "reset"
+                    else f"step() at step {self.t - 1}"
+                )
                 raise WorldError(f"{self.label}: {what} raised {r[1]}")
         return results
 
@@ -175,11 +198,14 @@ class PettingZooWorld(World):
             raise WorldError(
                 f"{self.label}: reset(options={{'npcs_present': {list(ids)}}}) left env.agents = {agents}; "
                 + (f"the absent NPC(s) {extra} still take part: " if extra else "")
-                + f"the env must start exactly the NPCs in options['npcs_present'] ({CONTRACT_DOC}, reset)")
+                + f"the env must start exactly the NPCs in options['npcs_present'] ({CONTRACT_DOC}, reset)"
+            )
         stray = [a for a in obs if a not in ids]
         if stray:
-            raise WorldError(f"{self.label}: reset() returned observations of absent NPC(s) {stray} "
-                             f"(npcs_present {list(ids)}; {CONTRACT_DOC}, reset)")
+            raise WorldError(
+                f"{self.label}: reset() returned observations of absent NPC(s) {stray} "
+                f"(npcs_present {list(ids)}; {CONTRACT_DOC}, reset)"
+            )
         missing = [a for a in ids if a not in obs]
         if missing:
             raise WorldError(f"{self.label}: reset() returned no observation for present NPC(s) {missing}")
@@ -204,8 +230,7 @@ class PettingZooWorld(World):
         if present is not None:
             self.present = np.array(present, dtype=bool).reshape(B, self.A)
             self.present[:, 0] = True
-        jobs = [(b, int(col[b]), [a for i, a in enumerate(self.agent_ids) if self.present[b, i + 1]])
-                for b in range(B)]
+        jobs = [(b, int(col[b]), [a for i, a in enumerate(self.agent_ids) if self.present[b, i + 1]]) for b in range(B)]
         results = self._run("reset", jobs)
         self._agents = []
         for (b, seed, ids), res in zip(jobs, results):
@@ -227,14 +252,19 @@ class PettingZooWorld(World):
         hit = np.zeros((B, A), dtype=np.int8)
         self.t += 1
         where = f"step() at step {self.t - 1}"
-        jobs = [(b, {x: self._env_action(self.index[x], a[b, self.index[x]]) for x in self._agents[b]})
-                for b in range(B) if not self._done[b]]
+        jobs = [
+            (b, {x: self._env_action(self.index[x], a[b, self.index[x]]) for x in self._agents[b]})
+            for b in range(B)
+            if not self._done[b]
+        ]
         results = self._run("step", jobs) if jobs else []
         for (b, actions), (_, out, agents) in zip(jobs, results):
             live = list(actions)
             if not (isinstance(out, tuple) and len(out) == 5 and all(isinstance(d, dict) for d in out)):
-                raise WorldError(f"{self.label}: step() must return (observations, rewards, terminations, "
-                                 f"truncations, infos), five dicts ({CONTRACT_DOC})")
+                raise WorldError(
+                    f"{self.label}: step() must return (observations, rewards, terminations, "
+                    f"truncations, infos), five dicts ({CONTRACT_DOC})"
+                )
             obs, rewards, _, _, infos = out
             for x in live:
                 i = self.index[x]
@@ -258,76 +288,17 @@ class PettingZooWorld(World):
         self._record()
         return r_hat, touch, hit
 
-    def _absorb_infos(self, b: int, ids: list, infos: dict, where: str):
-        """Read the present NPCs' infos of copy b into the world's arrays; after a step also who
-        failed: (player_failed, contact (N,) bool, the player's failure kind, {NPC: its kind})."""
-        at_step = where != "reset()"
-        contact = np.zeros(self.n, dtype=bool)
-        player_failed, kind, npc_kinds = False, None, {}
-        player_obs = player_pos = None
-        for x in ids:
-            info = infos.get(x)
-            if not isinstance(info, dict):
-                raise WorldError(f"{self.label}: {where} returned no info dict for present NPC {x!r}; "
-                                 f"each holds {', '.join(REQUIRED_INFO)} ({CONTRACT_DOC}, infos)")
-            need = REQUIRED_INFO if at_step else ("player_distance",)
-            lacks = [k for k in need if k not in info]
-            if lacks:
-                raise WorldError(f"{self.label}: {where} infos[{x!r}] lacks {', '.join(repr(k) for k in lacks)}; "
-                                 f"every info of a present NPC holds {', '.join(need)} ({CONTRACT_DOC}, infos)")
-            i = self.index[x]
-            d = float(info["player_distance"])
-            if not math.isfinite(d):
-                raise WorldError(f"{self.label}: {where} infos[{x!r}]['player_distance'] is {d} (not finite)")
-            self._dist[b, i] = d
-            if "position" in info:
-                self._px[b, i + 1], self._py[b, i + 1] = _xy(info["position"], f"{where} infos[{x!r}]['position']",
-                                                             self.label)
-            if "goal_distance" in info:
-                self._gd[b, i] = float(info["goal_distance"])
-            if "idle_reward" in info:
-                self._idle[b, i] = float(info["idle_reward"])
-            if player_obs is None and "player_obs" in info:
-                player_obs = info["player_obs"]
-            if player_pos is None and "player_position" in info:
-                player_pos = info["player_position"]
-            if at_step:
-                if bool(info["player_failed"]):
-                    player_failed = True
-                    if kind is None and info.get("failure_kind") is not None:
-                        kind = info["failure_kind"]
-                contact[i] = bool(info.get("contact", False))
-                if bool(info["npc_failed"]):
-                    npc_kinds[i] = info.get("npc_failure_kind")
-                if "player_action" in info:
-                    pa = np.asarray(info["player_action"], dtype=np.float64).reshape(-1)
-                    if self.last_player_action is None or self.last_player_action.shape != (self.B, pa.size):
-                        self.last_player_action = np.zeros((self.B, pa.size))
-                    self.last_player_action[b] = pa
-        if at_step and contact.any() and not player_failed:
-            who = [self.agent_ids[i] for i in np.nonzero(contact)[0]]
-            raise WorldError(f"{self.label}: {where} reports a contact of {who} with the player but player_failed "
-                             f"is False; a contact is a failure of the player ({CONTRACT_DOC}, infos)")
-        if self.has_player_obs:
-            if player_obs is None and ids:
-                raise WorldError(f"{self.label}: {where} infos carry no 'player_obs' (reset's did: then every "
-                                 f"reset and step info must; {CONTRACT_DOC}, infos)")
-            if player_obs is not None:
-                po = np.asarray(player_obs, dtype=np.float64).reshape(-1)
-                if po.size != self.player_obs_dim:
-                    raise WorldError(f"{self.label}: {where} player_obs has {po.size} entries, "
-                                     f"expected {self.player_obs_dim}")
-                self._obs0[b] = po
-        if player_pos is not None:
-            self._px[b, 0], self._py[b, 0] = _xy(player_pos, f"{where} infos' player_position", self.label)
-        return player_failed, contact, kind, npc_kinds
-
     def _code(self, kind: Any, key: str, where: str) -> int:
         return _kind_code(kind, self.hit_kinds, f"{self.label}: {where} reports {key}")
 
     def _flat_obs(self, i: int, o: Any) -> np.ndarray:
-        return _flat_observation(self._obs_spaces[i], o, self._obs_dims[i], self.npc_obs_dim,
-                                 f"{self.label}: observation of {self.agent_ids[i]!r}")
+        return _flat_observation(
+            self._obs_spaces[i],
+            o,
+            self._obs_dims[i],
+            self.npc_obs_dim,
+            f"{self.label}: observation of {self.agent_ids[i]!r}",
+        )
 
     def _env_action(self, i: int, a: np.ndarray) -> np.ndarray:
         return _scaled_action(self._act_spaces[i], a, self._low[i], self._high[i], self._bounded[i])
