@@ -9,18 +9,18 @@ from pathlib import Path
 from typing import Any, Callable
 
 from failmaker.envs.base import missing_members, option_type_problems, restore_options
+from failmaker.envs.driving.world import DrivingWorld
+from failmaker.envs.particle.world import ParticleWorld
 from failmaker.envs.pettingzoo.build import world_class
 from failmaker.errors import ConfigError, WorldError
 from failmaker.plugins import import_target, is_file_spec, moved
 
-# the registration of each built-in world: its class (imported on first use)
-BUILTIN: dict[str, str] = {
-    "particle": "failmaker.envs.particle.world:ParticleWorld",
-    "driving": "failmaker.envs.driving.world:DrivingWorld",
-}
+# the built-in worlds, by the name they are saved under
+BUILTIN: dict[str, type] = {"particle": ParticleWorld, "driving": DrivingWorld}
 # a PettingZoo ParallelEnv through the adapter: 'pettingzoo:module:Class' or 'pettingzoo:file.py:Class'
 PETTINGZOO = "pettingzoo:"
-# PettingZoo envs shipped with FailMaker: `--world NAME` is short for (and saved as) 'pettingzoo:' + target
+# PettingZoo envs shipped with FailMaker: `--world NAME` is short for (and saved as) 'pettingzoo:' + target,
+# loaded by that name like a user's env (importing highway-env is slow: only a run of these worlds does)
 PETTINGZOO_BUILTIN: dict[str, str] = {
     "highway-intersection": "failmaker.envs.highway.scenes:IntersectionEnv",
     "highway-multilane": "failmaker.envs.highway.scenes:MultilaneEnv",
@@ -97,7 +97,7 @@ def world_spec(world: str) -> WorldSpec:
     if key in _CACHE:
         return _CACHE[key]
     if key in BUILTIN:
-        cls = import_target(BUILTIN[key], "world", WorldError)
+        cls = BUILTIN[key]
     elif key.startswith(PETTINGZOO):
         cls = world_class(key[len(PETTINGZOO) :])
     elif ":" in key:
