@@ -206,3 +206,9 @@ class Chatty(ToyEnv):
     def step(self, actions):
         print("stepping", self.t)
         return super().step(actions)
+
+
+class DrawsBadly(ToyEnv):
+    """Lists rgb_array but has no render(): PettingZoo's base class raises NotImplementedError."""
+
+    metadata = {"name": "pz_toy_v0", "render_modes": ["rgb_array"]}

@@ -130,9 +130,13 @@ def broken(tmp_path_factory):
 
 
 def by_name(results):
-    assert [r.name for r in results] == list(POINTS)
+    """The contract points' results by name (the reports after them, when loads passed, left out)."""
+    from failmaker.evaluation.check_points import REPORTS
+
+    names = [r.name for r in results]
+    assert names in (list(POINTS), [*POINTS, *REPORTS])
     assert all(isinstance(r, CheckResult) and r.detail for r in results)
-    return {r.name: r for r in results}
+    return {r.name: r for r in results if r.name in POINTS}
 
 
 def test_every_point_has_one_check():
@@ -171,8 +175,10 @@ def assert_fails_only(results, point, *words):
 def test_builtin_worlds_pass_every_point(world, npcs, episodes):
     results = check_world(world, npcs, episodes=episodes)
     assert all(r.ok for r in results), format_results(results)
-    text = format_results(results)
-    assert len(text.splitlines()) == len(POINTS) and all(line.startswith("PASS") for line in text.splitlines())
+    text = format_results(results).splitlines()
+    assert len(text) == len(POINTS) + 2 and all(line.startswith("PASS") for line in text[: len(POINTS)])
+    assert text[-2].startswith("INFO  zero action") and "some NPC failed in 0.0 %" in text[-2]  # they stand still
+    assert text[-1].startswith("INFO  drawing")
     res = by_name(results)
     if npcs == 1:
         assert res["presence mask"].detail == "N=1: nothing to check"
@@ -259,3 +265,15 @@ def test_format_results():
     assert text.splitlines() == ["PASS  loads   ok", "FAIL  shapes  npc_obs: shape"]
     skipped = format_results([CheckResult("shapes", False, "skipped: loads failed")])
     assert skipped.startswith("SKIP")
+
+
+def test_check_world_notes_npcs_that_crash_at_the_zero_action():
+    """The paper preset's raw-control driving NPCs drive straight at the zero action: some leave the
+    road or hit a rock before any training, and check-world says so (a note, not a failed point)."""
+    from failmaker.training.setup import preset
+
+    results = check_world("driving", 2, world_opts=preset("paper", "driving")["world_config"], episodes=8)
+    zero = next(r for r in results if r.name == "zero action")
+    assert all(r.ok for r in results) and zero.note, format_results(results)
+    assert "NPCs crash before any training" in zero.detail and "competent zero action" in zero.detail
+    assert format_results(results).splitlines()[-2].startswith("NOTE  zero action")

@@ -361,3 +361,25 @@ def test_resume_after_a_crash_continues_exactly(run, tmp_path):
     assert resumed.curve == full.curve and resumed.updates == full.updates
     for p, q in zip(resumed.agent.critics.parameters(), full.agent.critics.parameters()):
         assert torch.equal(p, q)
+
+
+def test_an_env_that_cannot_draw_still_renders_and_reports(tmp_path):
+    """An env whose metadata lists rgb_array but that has no render() (PettingZoo's base class raises
+    NotImplementedError): its records are drawn as dots with a one-line warning, and check-world says so."""
+    cli = [sys.executable, "-m", "failmaker.cli"]
+    world, out = broken("DrawsBadly"), tmp_path / "run"
+    run = lambda *a: subprocess.run(cli + [*map(str, a)], capture_output=True, text=True, timeout=600)
+    res = run("train", "--world", world, "--npcs", "2", "--episodes", "32", "--out", out, "--quiet")
+    assert res.returncode == 0, res.stderr
+    assert run("evaluate", out, "--episodes", "40").returncode == 0
+    scenario = next(p for p in (out / "scenarios").glob("*.json") if p.name != "index.json")
+    res = run("render", scenario, "--out", tmp_path / "f.gif")
+    assert res.returncode == 0 and (tmp_path / "f.gif").stat().st_size > 0, res.stderr
+    assert "Traceback" not in res.stderr
+    assert [line for line in res.stderr.splitlines() if "render() failed" in line] == [
+        "warning: DrawsBadly: render() failed (NotImplementedError: no message); drawing the record as dots and paths"
+    ]
+    res = run("report", out, "--out", tmp_path / "r.html", "--episodes", "40")
+    assert res.returncode == 0 and (tmp_path / "r.html").is_file() and "Traceback" not in res.stderr, res.stderr
+    res = run("check-world", world, "--npcs", "2")
+    assert res.returncode == 0 and "NOTE  drawing" in res.stdout and "render() failed" in res.stdout

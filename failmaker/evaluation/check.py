@@ -35,6 +35,11 @@ Each contract point is one `CheckResult`, checked in this order:
    NPC absent when N >= 2), replayed open loop with `replay_policy` from the recorded initial
    state and present mask, give identical px, py, heading, touch, hit, active, player_fail_step.
 
+After the points, when "loads" passed, two reports that never fail: "zero action" (player and NPC
+failure % with every NPC at the zero action, where FailMaker's NPCs start; a NOTE where NPCs fail)
+and "drawing" (how records of the world are drawn; a NOTE where an env lists rgb_array rendering
+but cannot draw, so its records are drawn as dots).
+
 A point whose prerequisite failed is not run: ok False, detail "skipped: <point> failed"
 (shapes needs loads; determinism needs shapes; batch independence and exact replay need
 determinism; presence mask needs batch independence). Episodes are compared over the steps
@@ -50,7 +55,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 from failmaker.errors import ConfigError, FailMakerError
-from failmaker.evaluation.check_points import CHECKS, Ctx, Fail
+from failmaker.evaluation.check_points import CHECKS, REPORTS, Ctx, Fail
 
 POINTS = ("loads", "shapes", "determinism", "batch independence", "presence mask", "exact replay")
 REQUIRES = {
@@ -68,6 +73,7 @@ class CheckResult:
     name: str  # the contract point
     ok: bool
     detail: str  # short: what passed, or what failed where ("step 3: touch (agent 0) differs in episode 2")
+    note: bool = False  # a report (never a failure) the user should read
 
 
 def check_world(
@@ -98,13 +104,34 @@ def check_world(
         passed, detail = _run(CHECKS[name], ctx)
         ok[name] = passed
         results.append(CheckResult(name, passed, _short(detail)))
+    if ok["loads"]:
+        for name, report in REPORTS.items():
+            detail, note = _report(report, ctx)
+            results.append(CheckResult(name, True, _short(detail), note=note))
     return results
 
 
+def _report(report: Callable[[Ctx], tuple[str, bool]], ctx: Ctx) -> tuple[str, bool]:
+    """A report's (detail, note); one that raises is a note saying so, never a failed point."""
+    try:
+        return report(ctx)
+    except Fail as f:
+        return f"could not be made: {f}", True
+    except Exception as exc:
+        return f"could not be made: {type(exc).__name__}: {exc}", True
+
+
 def format_results(results: list[CheckResult]) -> str:
-    """One line per point: PASS, FAIL or SKIP (a point it depends on failed), the point, its detail."""
+    """One line per point: PASS, FAIL or SKIP (a point it depends on failed), the point, its detail;
+    then the reports: INFO, or NOTE where there is something to read."""
     width = max((len(r.name) for r in results), default=0)
-    label = lambda r: "PASS" if r.ok else "SKIP" if r.detail.startswith("skipped:") else "FAIL"
+    label = lambda r: (
+        ("NOTE" if r.note else "INFO" if r.name in REPORTS else "PASS")
+        if r.ok
+        else "SKIP"
+        if r.detail.startswith("skipped:")
+        else "FAIL"
+    )
     return "\n".join(f"{label(r)}  {r.name:<{width}}  {r.detail}" for r in results)
 
 

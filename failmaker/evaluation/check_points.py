@@ -9,7 +9,16 @@ from typing import Any, Callable
 
 import numpy as np
 
-from failmaker.envs.base import CONTRACT, check_step, initial_state_problems, missing_members, observation_problems
+from failmaker.envs.base import (
+    CONTRACT,
+    World,
+    check_step,
+    initial_state_problems,
+    missing_members,
+    observation_problems,
+)
+from failmaker.envs.pettingzoo.draw import drawing_status
+from failmaker.envs.pettingzoo.world import PettingZooWorld
 from failmaker.envs.registry import world_spec
 from failmaker.envs.rollout import Episodes, replay_policy, rollout
 from failmaker.errors import FailMakerError
@@ -287,6 +296,44 @@ def _random_actions(ctx: Ctx, rng: np.random.Generator) -> np.ndarray:
 def _rows(init: dict, idx) -> dict:
     return {k: np.asarray(v)[idx] for k, v in init.items()}
 
+
+# -------------------------------------------------------- reports (not contract points: never fail)
+def _report_zero_action(ctx: Ctx) -> tuple[str, bool]:
+    """How competent the world's NPCs are before any training: episodes with every NPC at the zero
+    action, which is where FailMaker's NPCs start (with actor_zero_init, exactly there). A note
+    where NPCs fail: training then starts from NPCs that crash."""
+    w = ctx.world
+    init = _call("sample_initial_states", w.sample_initial_states, ctx.rng(11), ctx.B)
+    zero = np.zeros((ctx.B, ctx.npcs, w.action_dim))
+    ep = _roll(ctx, init, lambda obs, t: zero)
+    player, natural = 100 * ep.player_failed.mean(), 100 * ep.natural_failed.mean()
+    npc = 100 * ep.npc_failed.any(axis=1).mean()
+    detail = (
+        f"every NPC at the zero action, {ctx.B} episodes: player failure {player:.1f} % (natural {natural:.1f} %), "
+        f"some NPC failed in {npc:.1f} %"
+    )
+    if npc > 0:
+        detail += (
+            "; NPCs crash before any training (they start near the zero action): a competent zero action "
+            "helps (docs/worlds.md)"
+        )
+    return detail, npc > 0
+
+
+def _report_drawing(ctx: Ctx) -> tuple[str, bool]:
+    """How `render`, `report` and `catalog` draw this world's records."""
+    cls = ctx.spec.cls
+    if issubclass(cls, PettingZooWorld):
+        draws, detail = drawing_status(cls, ctx.world)
+        return detail, not draws
+    own = cls.frames.__func__ is not World.frames.__func__
+    return ("the world draws its own frames (frames())" if own else "records are drawn as dots and paths"), False
+
+
+REPORTS: dict[str, Callable[[Ctx], tuple[str, bool]]] = {
+    "zero action": _report_zero_action,
+    "drawing": _report_drawing,
+}  # report -> (its line, whether it is a note to read)
 
 CHECKS: dict[str, Callable[[Ctx], str]] = {
     "loads": _check_loads,

@@ -33,7 +33,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from failmaker.envs.base import World, WorldConfig
-from failmaker.envs.pettingzoo.draw import env_frames
+from failmaker.envs.pettingzoo.draw import frames_or_none
 from failmaker.envs.pettingzoo.infos import InfoReader
 from failmaker.envs.pettingzoo.spec import (
     CONTRACT_DOC,
@@ -340,8 +340,8 @@ class PettingZooWorld(InfoReader, World):
     # ---- drawing ----------------------------------------------------------------------------------
     @classmethod
     def frames(cls, record: dict, size: int = 360) -> list[np.ndarray]:
-        """The env's own drawing where it has one (envs/pettingzoo_draw.py), else the default dots and paths."""
-        return env_frames(cls, record) or super().frames(record, size)
+        """The env's own drawing where it has one (draw.py), else (or where it fails) the default dots and paths."""
+        return frames_or_none(cls, record) or super().frames(record, size)
 
     def _info_at(self, x: np.ndarray, y: np.ndarray, now: np.ndarray, k: int) -> np.ndarray:
         """`now` (the current state's values) where no state of this episode has positions (x, y),
