@@ -257,3 +257,19 @@ def test_sweep_cli_with_several_values_per_option(tmp_path):
         timeout=60,
     )
     assert bad.returncode == 2 and "unknown method" in bad.stderr
+
+
+def test_a_grid_on_another_test_seed_reuses_its_training_and_says_which_episodes(tmp_path):
+    out = tmp_path / "grid"
+    kw = dict(workers=1, overrides=TINY, progress=False, test_episodes=20)
+    first = sweep("particle", ["good"], [1], [0], out, **kw)
+    other = sweep("particle", ["good"], [1], [0], tmp_path / "other", runs_dir=out / "runs", test_seed=777, **kw)
+    run = out / "runs" / "particle-good-n1-s0"
+    assert (run / "eval" / "episodes20-seed2019.json").is_file() and (
+        run / "eval" / "episodes20-seed777.json"
+    ).is_file()
+    assert first["meta"]["test_seed"] == 2019 and other["meta"]["test_seed"] == 777
+    cell = lambda t: t["table"]["N=1"]["good"]["per_seed"][0]
+    assert cell(first)["test_seed"] == 2019 and cell(other)["test_seed"] == 777
+    assert other["meta"]["cells_reused"] == 0 and other["meta"]["train_runs"] == 1  # trained once, tested anew
+    assert "test seed 777" in (tmp_path / "other" / "table1.md").read_text()

@@ -208,6 +208,7 @@ def tradeoff(
     workers: int = typer.Option(os.cpu_count() or 1),
     ray: Optional[str] = typer.Option(None, help=_RAY_HELP),
     test_episodes: int = typer.Option(1000),
+    test_seed: int = typer.Option(2019, help="Seed of the test episodes' initial states (2019: the tables' own)."),
     device: str = typer.Option("auto", help="cpu, cuda or auto, for every cell."),
     precision: str = typer.Option("auto", help="fp32, bf16 or auto, for every cell (see train --help)."),
     quiet: bool = typer.Option(False),
@@ -219,7 +220,9 @@ def tradeoff(
     overrides = {"episodes": episodes} if episodes else {}
     overrides.update(_hardware(device, precision))
     make_config(world=world, npcs=npcs, **overrides)
-    run_tradeoff(world, npcs, list(alphas), list(seeds), out, workers, overrides, not quiet, test_episodes, ray)
+    run_tradeoff(
+        world, npcs, list(alphas), list(seeds), out, workers, overrides, not quiet, test_episodes, ray, test_seed
+    )
     typer.echo((out / "tradeoff.md").read_text())
     typer.echo(f"wrote {out / 'tradeoff.png'}")
 
@@ -241,6 +244,7 @@ def _grid(
     world_opt: Optional[List[str]] = None,
     config: Optional[List[str]] = None,
     preset: Optional[str] = None,
+    test_seed: int = 2019,
 ) -> None:
     from failmaker.grid.sweep import sweep  # (torch: a quick --help)
 
@@ -270,6 +274,7 @@ def _grid(
         progress=not quiet,
         test_episodes=test_episodes,
         ray_address=ray,
+        test_seed=test_seed,
     )
     typer.echo((out / "table1.md").read_text())
     typer.echo(
@@ -294,6 +299,7 @@ def reproduce(
     workers: int = typer.Option(os.cpu_count() or 1, help="Parallel training processes."),
     ray: Optional[str] = typer.Option(None, help=_RAY_HELP),
     test_episodes: int = typer.Option(1000),
+    test_seed: int = typer.Option(2019, help="Seed of the test episodes' initial states (2019: the tables' own)."),
     device: str = typer.Option("auto", help="cpu, cuda or auto, for every cell."),
     precision: str = typer.Option("auto", help="fp32, bf16 or auto, for every cell (see train --help)."),
     world_opt: List[str] = typer.Option([], help="World option KEY=JSON for every cell."),
@@ -320,6 +326,7 @@ def reproduce(
         world_opt,
         config,
         preset,
+        test_seed,
     )
 
 
@@ -339,6 +346,7 @@ def sweep(
     workers: int = typer.Option(os.cpu_count() or 1, help="Parallel training processes (or Ray CPUs)."),
     ray: Optional[str] = typer.Option(None, help=_RAY_HELP),
     test_episodes: int = typer.Option(1000),
+    test_seed: int = typer.Option(2019, help="Seed of the test episodes' initial states (2019: the tables' own)."),
     device: str = typer.Option("auto", help="cpu, cuda or auto, for every cell."),
     precision: str = typer.Option("auto", help="fp32, bf16 or auto, for every cell (see train --help)."),
     world_opt: List[str] = typer.Option([], help="World option KEY=JSON for every cell."),
@@ -365,6 +373,7 @@ def sweep(
         world_opt,
         config,
         preset,
+        test_seed,
     )
 
 

@@ -13,7 +13,7 @@ from failmaker.config.options import WARM_N1
 from failmaker.config.presets import WARM_KNOBS
 from failmaker.envs.registry import world_spec
 from failmaker.errors import ConfigError
-from failmaker.evaluation.evaluate import evaluate, saved_evaluation
+from failmaker.evaluation.evaluate import TEST_SEED, evaluate, saved_evaluation
 from failmaker.grid.backends import PoolJobs, RayJobs, SerialJobs
 from failmaker.io import read_json
 from failmaker.training.folders import restart_path, run_name
@@ -40,18 +40,21 @@ def _short(world: str) -> str:
     return world_spec(world).name
 
 
-def run_cell(world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], test_episodes: int) -> dict:
-    """Train (resuming a broken run, skipping a finished one) and evaluate one cell; returns its eval JSON."""
+def run_cell(
+    world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], test_episodes: int, test_seed: int = TEST_SEED
+) -> dict:
+    """Train (resuming a broken run, skipping a finished one) and evaluate one cell on the test
+    episodes of `test_seed`; returns its eval JSON."""
     torch.set_num_threads(1)  # one core per worker
     out = job_folder(world, "cell", cell, 0, runs_dir, overrides)
     cfg = make_config(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
     state = run_state(cfg, out)
     if state == "finished":
-        saved = saved_evaluation(out, test_episodes)
+        saved = saved_evaluation(out, test_episodes, test_seed)
         if saved is not None:
             return {**saved, "reused": True}
     finish_run(cfg, out, progress=False, state=state)
-    return evaluate(out, test_episodes, scenarios=False)
+    return evaluate(out, test_episodes, test_seed, scenarios=False)
 
 
 def prepare_job(world: str, kind: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], k: int) -> dict:
@@ -121,6 +124,7 @@ def run_grid(
     test_episodes: int = TEST_EPISODES,
     progress: bool = True,
     ray_address: str | None = None,
+    test_seed: int = TEST_SEED,
 ) -> dict[Cell, dict]:
     """Run every (method, N, seed) cell on a local process pool, or as Ray tasks when
     `ray_address` is given ("local" starts a Ray instance on this machine). A cell warm-started
@@ -134,7 +138,7 @@ def run_grid(
     def call(j: tuple) -> tuple:
         kind, cell, k = _job_target(j, sources)
         if kind == "cell":
-            return run_cell, (world, cell, root, overrides, test_episodes)
+            return run_cell, (world, cell, root, overrides, test_episodes, test_seed)
         return prepare_job, (world, kind, cell, root, overrides, k)
 
     results: dict[Cell, dict] = {}

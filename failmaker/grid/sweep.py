@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from failmaker.config.methods import METHOD_LABELS, METHODS
+from failmaker.evaluation.evaluate import TEST_SEED
 from failmaker.grid.jobs import TEST_EPISODES, Cell, _short, run_grid, training_compute
 from failmaker.io import read_json, write_bytes, write_json, write_text
 from failmaker.training.restarts import delivered_run
@@ -201,13 +202,16 @@ def sweep(
     progress: bool = True,
     test_episodes: int = TEST_EPISODES,
     ray_address: str | None = None,
+    test_seed: int = TEST_SEED,
 ) -> dict:
     """Train and evaluate a grid, then write out/table1.md, out/table1.json (and figure3.png with N=1).
-    A re-run skips finished cells and resumes broken ones."""
+    A re-run skips finished cells and resumes broken ones. The test episodes are those of `test_seed`."""
     overrides = overrides or {}
     runs_dir = Path(runs_dir) if runs_dir is not None else Path(out) / "runs"
     start = time.perf_counter()
-    results = run_grid(world, methods, npcs, seeds, runs_dir, workers, overrides, test_episodes, progress, ray_address)
+    results = run_grid(
+        world, methods, npcs, seeds, runs_dir, workers, overrides, test_episodes, progress, ray_address, test_seed
+    )
     wall = time.perf_counter() - start
     reused = sum(bool(r.pop("reused", False)) for r in results.values())
     train_s, trained = training_compute(world, methods, npcs, seeds, runs_dir, overrides)
@@ -226,6 +230,7 @@ def sweep(
         "backend": "ray" if ray_address is not None else "process pool",
         "seeds": seeds,
         "test_episodes": test_episodes,
+        "test_seed": test_seed,
         "runs": str(runs_dir.resolve()),
         "train_config": {k: v for k, v in example.items() if k not in ("method", "seed", "npcs")},
     }
@@ -264,7 +269,8 @@ def sweep(
             f"- command: `{meta['command']}`",
             f"- date: {meta['date']}; {timing}; training compute {train_s / 60:.1f} min summed over "
             f"the {trained} runs trained (restarts and warm-start sources included; confirmations not)",
-            f"- seeds: {seeds}; {test_episodes} test episodes per run (deterministic NPC policies, test seed 2019)",
+            f"- seeds: {seeds}; {test_episodes} test episodes per run (deterministic NPC policies, test seed "
+            f"{test_seed})",
             f"- training config (all methods{f', N={npcs[0]}' if len(npcs) > 1 else ''}): "
             f"`{_compact(meta['train_config'])}`",
             *[
@@ -296,6 +302,7 @@ def reproduce(
     progress: bool = True,
     test_episodes: int = TEST_EPISODES,
     ray_address: str | None = None,
+    test_seed: int = TEST_SEED,
 ) -> dict:
     """The paper's Table 1 and Figure 3: a sweep over all seven methods."""
     return sweep(
@@ -310,6 +317,7 @@ def reproduce(
         progress,
         test_episodes,
         ray_address,
+        test_seed,
     )
 
 

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from failmaker.evaluation.evaluate import TEST_SEED
 from failmaker.grid.jobs import TEST_EPISODES, run_grid
 from failmaker.grid.sweep import _ms, _pm
 from failmaker.io import write_bytes, write_json, write_text
@@ -32,6 +33,7 @@ def tradeoff(
     progress: bool = True,
     test_episodes: int = TEST_EPISODES,
     ray_address: str | None = None,
+    test_seed: int = TEST_SEED,
 ) -> dict:
     """Train FailMaker at each alpha (and Good Agent once, for the cost baseline) over `seeds`;
     write out/tradeoff.json, out/tradeoff.md and out/tradeoff.png."""
@@ -39,7 +41,17 @@ def tradeoff(
     out = Path(out)
     start = time.perf_counter()
     good = run_grid(
-        world, ["good"], [npcs], seeds, out / "good", workers, overrides, test_episodes, progress, ray_address
+        world,
+        ["good"],
+        [npcs],
+        seeds,
+        out / "good",
+        workers,
+        overrides,
+        test_episodes,
+        progress,
+        ray_address,
+        test_seed,
     )
     good_ret = float(np.mean([np.mean(r["personal_return"]) for r in good.values()]))
     rows = []
@@ -55,6 +67,7 @@ def tradeoff(
             test_episodes,
             progress,
             ray_address,
+            test_seed,
         )
         rs = [res[c] for c in sorted(res, key=lambda c: c.seed)]
         cost = [good_ret - float(np.mean(r["personal_return"])) for r in rs]
@@ -80,6 +93,7 @@ def tradeoff(
         "npcs": npcs,
         "seeds": seeds,
         "test_episodes": test_episodes,
+        "test_seed": test_seed,
         "good_agent_personal_return": round(good_ret, 3),
         "overrides": overrides,
     }
