@@ -160,3 +160,43 @@ def test_done_flag_follows_the_termination_rule(end):
     failed = sum(r["player_failed"] for r in t.curve)
     assert failed > 0
     assert done.sum() == (failed if end else 0)  # one terminal transition per failed episode, none past it
+
+
+def test_profile_prints_where_the_time_went_and_changes_nothing(tmp_path):
+    import subprocess
+    import sys
+
+    import torch
+
+    from failmaker.training.profile import PARTS
+
+    args = [
+        "--episodes",
+        "64",
+        "--hidden",
+        "16,16",
+        "--batch-size",
+        "32",
+        "--warmup",
+        "32",
+        "--select-every",
+        "32",
+        "--select-episodes",
+        "8",
+        "--confirm-episodes",
+        "8",
+        "--restarts",
+        "1",
+        "--quiet",
+        "--workers",
+        "1",
+    ]
+    base = [sys.executable, "-m", "failmaker.cli", "train", *args]
+    plain = subprocess.run([*base, "--out", str(tmp_path / "a")], capture_output=True, text=True)
+    prof = subprocess.run([*base, "--out", str(tmp_path / "b"), "--profile"], capture_output=True, text=True)
+    assert plain.returncode == 0 and prof.returncode == 0, prof.stderr
+    assert "where the time went" in prof.stdout and "where the time went" not in plain.stdout
+    table = prof.stdout.split("where the time went")[1]
+    assert all(f"  {part} " in table for part in PARTS)
+    a, b = (torch.load(tmp_path / r / "checkpoints" / "final.pt", weights_only=True) for r in "ab")
+    assert all(torch.equal(a["maddpg"]["actors"][k], b["maddpg"]["actors"][k]) for k in a["maddpg"]["actors"])

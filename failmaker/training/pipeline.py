@@ -91,10 +91,11 @@ def deliver(trainer: Trainer) -> dict:
     own, entries = trainer.selected, {}
     if own is not None:  # the best validated policy (latest.pt keeps the last, to resume)
         trainer.agent.load_state_dict(own["maddpg"])
-    if trainer.cfg.selection.restarts > 1:
-        entries.update(deliver_best_restart(trainer))
-    if trainer.cfg.selection.confirm_episodes and trainer.selected is not None:
-        entries.update(deliver_confirmed(trainer, own or trainer.selected))
+    with trainer.profile("delivery"):
+        if trainer.cfg.selection.restarts > 1:
+            entries.update(deliver_best_restart(trainer))
+        if trainer.cfg.selection.confirm_episodes and trainer.selected is not None:
+            entries.update(deliver_confirmed(trainer, own or trainer.selected))
     return entries
 
 

@@ -46,27 +46,28 @@ class RunFolder:
     def save(self, name: str, wall_s: float = 0.0) -> None:
         """Everything needed to continue exactly: networks, optimizers, RNG states, counters,
         the learning curve and the episode history the replay buffers are rebuilt from."""
-        hist = self._history_tensors()
-        save_checkpoint(
-            self.out / "checkpoints" / name,
-            {
-                "maddpg": self.agent.state_dict(),
-                "episode": self.episode,
-                "updates": self.updates,
-                "update_credit": self._update_credit,
-                "wall_time_s": float(wall_s),
-                "rng": json.dumps([g.bit_generator.state for g in (self.rng_env, self.rng_noise, self.rng_sample)]),
-                "curve": json.dumps(self.curve),
-                "history": hist,
-                "validations": json.dumps(self.validations),
-                "candidates": self.candidates,
-                "warm_choice": json.dumps(self.warm_choice),
-                "config": json.dumps(self.cfg.to_dict(), sort_keys=True),
-                **({"selected": self.selected} if self.selected is not None else {}),
-                **({"validated": self.validated} if self.validated is not None else {}),
-            },
-        )
-        write_text(self.out / "curve.csv", curve_csv(self.curve, self.world.n))
+        with self.profile("checkpoints"):
+            hist = self._history_tensors()
+            save_checkpoint(
+                self.out / "checkpoints" / name,
+                {
+                    "maddpg": self.agent.state_dict(),
+                    "episode": self.episode,
+                    "updates": self.updates,
+                    "update_credit": self._update_credit,
+                    "wall_time_s": float(wall_s),
+                    "rng": json.dumps([g.bit_generator.state for g in (self.rng_env, self.rng_noise, self.rng_sample)]),
+                    "curve": json.dumps(self.curve),
+                    "history": hist,
+                    "validations": json.dumps(self.validations),
+                    "candidates": self.candidates,
+                    "warm_choice": json.dumps(self.warm_choice),
+                    "config": json.dumps(self.cfg.to_dict(), sort_keys=True),
+                    **({"selected": self.selected} if self.selected is not None else {}),
+                    **({"validated": self.validated} if self.validated is not None else {}),
+                },
+            )
+            write_text(self.out / "curve.csv", curve_csv(self.curve, self.world.n))
 
     def _history_tensors(self) -> dict[str, torch.Tensor]:
         if not self.history:

@@ -22,6 +22,7 @@ from failmaker.envs.rollout import Episodes, rollout
 from failmaker.errors import ConfigError
 from failmaker.players import load_player
 from failmaker.training.agent import build_agent
+from failmaker.training.profile import Profile
 from failmaker.training.run_folder import CURVE_WINDOW, RunFolder
 from failmaker.training.warm_start import keep_candidate, start_warm
 
@@ -62,6 +63,7 @@ class Trainer(RunFolder):
         self.cfg = cfg
         self.out = Path(out) if out is not None else None
         self.progress = progress
+        self.profile = Profile()  # enabled by `train --profile`
         self.world = make_world(cfg.world, cfg.npcs, cfg.world_config)
         self.player = load_player(cfg.player, cfg.world)
         ss = np.random.SeedSequence(cfg.stream_seed)
@@ -124,9 +126,12 @@ class Trainer(RunFolder):
         T = world.cfg.horizon
         init = world.sample_initial_states(self.rng_env, n_episodes)
         noise = self.exploration_noise(n_episodes, T)
-        ep = rollout(world, self.player, init, lambda obs, t: self.agent.act(obs) + noise[:, t])
-        classes = self.contributors(ep, noise)
-        self.store(ep, classes)
+        with self.profile("rollout"):
+            ep = rollout(world, self.player, init, lambda obs, t: self.agent.act(obs) + noise[:, t])
+        with self.profile("CI re-runs"):
+            classes = self.contributors(ep, noise)
+        with self.profile("rewards and buffer"):
+            self.store(ep, classes)
         self._log(ep, classes)
         self.history.append((init, ep.act, classes))  # enough to rebuild the buffers on resume
         self.episode += n_episodes
@@ -134,7 +139,10 @@ class Trainer(RunFolder):
         while self._update_credit >= 1.0:
             self._update_credit -= 1.0
             if len(self.buffer) >= max(cfg.learner.warmup, 1):
-                self.agent.update(self.sample(), actors=self.updates >= cfg.learner.actor_delay)
+                with self.profile("minibatch"):
+                    batch = self.sample()
+                with self.profile("update"):
+                    self.agent.update(batch, actors=self.updates >= cfg.learner.actor_delay)
                 self.updates += 1
         return ep
 
@@ -269,7 +277,8 @@ class Trainer(RunFolder):
 
     def validate(self) -> float:
         """Score the deterministic policy on the held-out initial states; keep it if best so far."""
-        score = self.validation_score()
+        with self.profile("validation"):
+            score = self.validation_score()
         self.validations.append([self.episode, round(score, 4)])
         keep_candidate(self.candidates, self.episode, round(score, 4), self.agent.actors.state_dict())
         if self.selected is None or score >= self.selected["score"]:  # ties: the later, more trained policy
