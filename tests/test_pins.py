@@ -14,7 +14,7 @@ import pytest
 
 from tests.pins.pinned import PINS, PINS_FILE, ROOT, run_pin
 
-RUNS = Path(__file__).with_name("pins") / "runs"  # folders written by main at pins.json's commit
+RUNS = Path(__file__).with_name("pins") / "saved"  # run folders written by main at pins.json's commit
 # what checkpoints no longer hold: the generator of TD3's target-policy smoothing (target_noise, a
 # retired study option), which the pinned runs never drew from
 GONE = ("/noise_gen",)
