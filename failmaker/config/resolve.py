@@ -8,12 +8,10 @@ from dataclasses import MISSING
 from typing import Any
 
 from failmaker.config.hardware import resolve_device, resolve_precision
-from failmaker.config.options import OPTIONS, WARM_CANDIDATES_KEPT, WARM_N1, TrainConfig, nest, option_field
+from failmaker.config.options import OPTIONS, WARM_N1, TrainConfig, nest, option_field
 from failmaker.config.presets import FALLBACK_TRAIN, PAPER_TRAIN, WARM_KNOBS
 from failmaker.config.retired import check_not_retired
 from failmaker.errors import ConfigError
-
-__all__ = ["resolve", "WARM_CANDIDATES_KEPT"]
 
 
 def resolve(values: dict[str, Any], world_defaults: dict[str, Any], hardware: bool = True) -> TrainConfig:

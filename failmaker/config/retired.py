@@ -2,7 +2,7 @@
 study, its script and its tables, lives in experiments/<study>/. A run folder saved with one of
 them still loads: at its "off" value the option is dropped (the run trained as FailMaker does
 today); at another value it is kept in TrainConfig.retired, so that the run still evaluates,
-replays, regresses and reports, while resuming or retraining it is refused (`refuse_retired`)."""
+replays, regresses and reports, while resuming or retraining it is refused (`check_not_retired`)."""
 
 from __future__ import annotations
 
@@ -56,14 +56,9 @@ def retired_error(names: list[str], what: str) -> ConfigError:
     )
 
 
-def refuse_retired(retired: dict[str, Any], what: str) -> None:
-    """ConfigError naming each retired option and its study: such a run cannot be trained on."""
-    if retired:
-        raise retired_error(sorted(retired), what)
-
-
 def check_not_retired(names, what: str) -> None:
-    """A user's value of a retired option (a flag or --config KEY): ConfigError naming its study."""
+    """ConfigError naming each retired option among `names` (a user's flags or --config keys, or a
+    saved run's TrainConfig.retired) and its study: nothing trains with one."""
     found = sorted(n for n in names if n in RETIRED)
     if found:
         raise retired_error(found, what)

@@ -15,13 +15,13 @@ import torch
 from tqdm import tqdm
 
 from failmaker.config.options import WARM_N1, TrainConfig
-from failmaker.config.retired import refuse_retired
+from failmaker.config.retired import check_not_retired
 from failmaker.errors import ConfigError
 from failmaker.io import write_json
 from failmaker.training.confirm import deliver_confirmed
 from failmaker.training.folders import restart_path
 from failmaker.training.restarts import adoptable, deliver_best_restart, redeliver, restart_config
-from failmaker.training.run_folder import check_same_config
+from failmaker.training.run_folder import check_same_config, config_differences
 from failmaker.training.setup import load_config
 from failmaker.training.trainer import Trainer
 from failmaker.training.warm_start import check_world, source_candidates, source_config, source_path, warm_restarts
@@ -32,10 +32,12 @@ def run_state(cfg: TrainConfig, out: Path) -> str:
     of cfg but for restarts 1, which becomes its restart 0). A run of another config: ConfigError."""
     out = Path(out)
     if (out / "config.json").exists():
-        refuse_retired(load_config(out).retired, f"training into {out}")
-        if adoptable(out, cfg):
+        have = load_config(out)  # (read and compared once: each comparison builds both worlds)
+        check_not_retired(have.retired, f"training into {out}")
+        diff = config_differences(have, cfg)
+        if adoptable(out, have, cfg, diff):
             return "adopt"
-        check_same_config(out, cfg)
+        check_same_config(out, diff)
         return "finished" if (out / "checkpoints" / "final.pt").exists() else "unfinished"
     return "finished" if (out / "checkpoints" / "final.pt").exists() else "new"  # (a final.pt is never overwritten)
 

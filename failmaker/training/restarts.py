@@ -29,7 +29,6 @@ from failmaker.errors import CheckpointError
 from failmaker.io import load_checkpoint, read_json, save_checkpoint, write_json
 from failmaker.training.confirm import SUMMARY_KEYS
 from failmaker.training.folders import restart_path
-from failmaker.training.run_folder import config_differences
 from failmaker.training.setup import load_config
 
 
@@ -54,13 +53,12 @@ BEFORE_RESTARTS = "before-restarts"  # where an adopted run's evaluations of its
 ADOPTABLE = ("confirm_episodes", "restarts")  # what a finished run can take on without training again
 
 
-def adoptable(out: Path, cfg: TrainConfig) -> bool:
-    """Does `out` hold a finished run of cfg but for restarts 1 (where cfg has more) or another
-    confirm_episodes (or an adoption cut short)? Either is a new delivery of what it trained."""
+def adoptable(out: Path, have: TrainConfig, cfg: TrainConfig, diff: list[str]) -> bool:
+    """Does `out` (whose config is `have`, differing from cfg in `diff`: run_folder.config_differences)
+    hold a finished run of cfg but for restarts 1 (where cfg has more) or another confirm_episodes
+    (or an adoption cut short)? Either is a new delivery of what it trained."""
     if not (out / "checkpoints" / "final.pt").is_file() or not (out / "checkpoints" / "latest.pt").is_file():
         return False
-    have = load_config(out)
-    diff = config_differences(have, cfg)
     if not diff or not set(diff) <= set(ADOPTABLE):
         return False
     return "restarts" not in diff or (have.selection.restarts == 1 and cfg.selection.restarts > 1)

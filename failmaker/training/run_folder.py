@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from failmaker.config.options import TrainConfig
-from failmaker.config.retired import refuse_retired
+from failmaker.config.retired import check_not_retired
 from failmaker.envs import make_world
 from failmaker.envs.rollout import replay_policy, rollout
 from failmaker.errors import CheckpointError, ConfigError
@@ -86,7 +86,7 @@ class RunFolder:
         never stopped. A run trained with a retired option cannot go on (ConfigError naming it)."""
         out = Path(out)
         cfg = load_config(out)
-        refuse_retired(cfg.retired, f"resuming {out}")
+        check_not_retired(cfg.retired, f"resuming {out}")
         trainer = cls(cfg, out, progress)
         trainer._resumed = True
         ckpt_path = out / "checkpoints" / "latest.pt"
@@ -178,9 +178,9 @@ def config_differences(have: TrainConfig, want: TrainConfig) -> list[str]:
     return diff + sorted(f"world.{k}" for k in set(wa) | set(wb) if wa.get(k) != wb.get(k))
 
 
-def check_same_config(out: Path, want: TrainConfig) -> None:
-    """A grid re-run reuses or resumes a cell only if it holds the same training config and world."""
-    diff = config_differences(load_config(out), want)
+def check_same_config(out: Path, diff: list[str]) -> None:
+    """A grid re-run reuses or resumes a cell only if it holds the same training config and world:
+    ConfigError unless `diff` (config_differences of the run in `out` and the wanted one) is empty."""
     if diff:
         raise ConfigError(
             f"{out} holds a run of another configuration ({', '.join(diff[:6])}"
