@@ -7,17 +7,17 @@ from __future__ import annotations
 from dataclasses import MISSING
 from typing import Any
 
-from failmaker.config.hardware import resolve_device, resolve_precision
 from failmaker.config.options import OPTIONS, WARM_N1, TrainConfig, nest, option_field
 from failmaker.config.presets import FALLBACK_TRAIN, PAPER_TRAIN, WARM_KNOBS
 from failmaker.config.retired import check_not_retired
 from failmaker.errors import ConfigError
 
 
-def resolve(values: dict[str, Any], world_defaults: dict[str, Any], hardware: bool = True) -> TrainConfig:
+def resolve(values: dict[str, Any], world_defaults: dict[str, Any]) -> TrainConfig:
     """The TrainConfig of the options `values` (flat names, e.g. from the command line; None or
     absent: the default) in a world whose train_defaults are `world_defaults`; values["world"]
-    must be canonical. hardware: resolve device and precision "auto" on this machine."""
+    must be canonical. Device and precision stay as given ("auto" too): which machine the run is on is
+    the caller's to resolve (training/setup.make_config)."""
     check_not_retired(values, "training option")
     unknown = sorted(set(values) - set(OPTIONS) - {"world_config"})
     if unknown:
@@ -59,9 +59,6 @@ def resolve(values: dict[str, Any], world_defaults: dict[str, Any], hardware: bo
     cfg = TrainConfig(**nest(v))  # every choice and number checked against its field (ConfigError)
     _check_combinations(cfg, asked, own_source)
     cfg.learner.hidden = tuple(int(h) for h in cfg.learner.hidden)
-    if hardware:
-        cfg.hardware.device = resolve_device(cfg.hardware.device)
-        cfg.hardware.precision = resolve_precision(cfg.hardware.precision, cfg.hardware.device, cfg.learner.hidden)
     return cfg
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from failmaker.config.hardware import resolve_device, resolve_precision
 from failmaker.config.options import GROUPS, TrainConfig
 from failmaker.config.presets import preset as preset_options, saved_train
 from failmaker.config.resolve import resolve
@@ -19,7 +20,11 @@ def make_config(**values: Any) -> TrainConfig:
     """The resolved TrainConfig of options given by their flat names (the flags' names, e.g.
     select_every=250): paper preset -> the world's train_defaults -> these values."""
     world = canonical(values.get("world") or "particle")  # a user's world file is saved by its absolute path
-    return resolve({**values, "world": world}, world_spec(world).train_defaults)
+    cfg = resolve({**values, "world": world}, world_spec(world).train_defaults)
+    hw = cfg.hardware  # saved resolved: `auto` depends on this machine (and, for precision, the network width)
+    hw.device = resolve_device(hw.device)
+    hw.precision = resolve_precision(hw.precision, hw.device, cfg.learner.hidden)
+    return cfg
 
 
 def preset(name: str, world: str = "particle") -> dict[str, Any]:
