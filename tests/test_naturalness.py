@@ -327,3 +327,23 @@ def test_a_world_paper_train_with_an_unknown_key_is_named(monkeypatch):
     monkeypatch.setitem(registry._CACHE, spec.key, dataclasses.replace(spec, paper_train={"episodez": 10}))
     with pytest.raises(ConfigError, match="paper_train names no training option: episodez"):
         preset("paper", "driving")
+
+
+@pytest.mark.parametrize("world", ["particle", "driving"])
+def test_the_attacker_is_paid_even_when_it_crashes_and_chosen_by_player_failures(world):
+    """The paper's Attacker: a world's forfeit credit (a rule for natural attacks) does not reach it,
+    and its validation score is the player's failure %, crashes included."""
+    from tests.helpers import scripted
+
+    assert make_config(world=world, method="failmaker").algo.failed_npc_credit == "forfeit"
+    attacker = make_config(world=world, method="attacker")
+    assert attacker.algo.failed_npc_credit == "keep"
+    asked = make_config(world=world, method="attacker", failed_npc_credit="forfeit")
+    assert asked.algo.failed_npc_credit == "forfeit"  # a user's explicit rule is kept (and saved)
+    _, _, ep = scripted(2, [(0, -0.6), (0, -0.45), (0.8, 0.8)], [(0, -1), (0, 0)], horizon=8)
+    assert ep.player_failed.all() and ep.npc_failed.tolist() == [[True, False]]  # not a natural failure
+    t = Trainer(make_config(npcs=2, method="attacker", **TINY), None, progress=False)
+    assert t.adversarial_reward(ep, np.array([[1, 1]])).sum(axis=1)[0][0] == 1.0  # paid for the crash
+    assert t.score_episodes(ep) == 100.0  # the player failed in every episode
+    natural = Trainer(make_config(npcs=2, method="failmaker", select_npc_penalty=1.0, **TINY), None, progress=False)
+    assert natural.score_episodes(ep) == -100.0  # not natural, and an NPC failed

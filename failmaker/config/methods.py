@@ -15,6 +15,12 @@ class Method:
     ci: bool  # CI picks contributors (else every NPC is a class-1 contributor)
     psrbp: bool  # D+/D- partition (else one buffer)
 
+    @property
+    def attacks_only(self) -> bool:
+        """The paper's Attacker: r_bar alone, paid for every failure of the player (crashing into it
+        too), so no naturalness rule applies to it: credit 'keep', validation by player failure %."""
+        return self.adversarial and not self.personal
+
 
 METHODS: dict[str, Method] = {
     "good": Method(personal=True, adversarial=False, advra=False, ci=False, psrbp=False),

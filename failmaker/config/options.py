@@ -64,7 +64,7 @@ class Algorithm:
         "pays; 'forfeit_all': a failure episode in which any NPC failed pays no NPC (only natural failures "
         "are rewarded, so no accomplice profits from another NPC's crash; with one NPC it is forfeit and saved so) "
         + _THE_WORLDS.format("keep")
-        + ".",
+        + "; the Attacker: keep, as in the paper.",
         choices=("keep", "forfeit", "forfeit_all"),
     )
 
@@ -132,7 +132,8 @@ class Selection:
         None,
         help="Every this many episodes, play the deterministic policy on select_episodes held-out initial "
         "states (not the test states) and deliver the best as checkpoints/final.pt: natural failure % for "
-        "methods with an adversarial reward, r_hat summed over the played steps for Good Agent; 0: deliver the "
+        "methods with a personal and an adversarial reward, player failure % for the Attacker, r_hat summed over the "
+        "played steps for Good Agent; 0: deliver the "
         "last policy (Algorithm 1) " + _THE_WORLDS.format(0) + ".",
         range=NON_NEGATIVE,
     )

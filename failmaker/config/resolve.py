@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import MISSING
 from typing import Any
 
+from failmaker.config.methods import METHODS
 from failmaker.config.options import OPTIONS, WARM_N1, TrainConfig, nest, option_field
 from failmaker.config.presets import FALLBACK_TRAIN, PAPER_TRAIN, WARM_KNOBS
 from failmaker.config.retired import check_not_retired
@@ -44,6 +45,9 @@ def resolve(values: dict[str, Any], world_defaults: dict[str, Any]) -> TrainConf
         v["restarts"] = 1  # a restart is one run
     if v["warm_start"]:  # a warm-started run: its fine-tuning knobs' defaults
         defaults = {**defaults, **{k: x for k, x in defaults.get("warm", {}).items() if k in WARM_KNOBS}}
+    # the paper's Attacker is paid even when it crashes: a world's credit rule is for natural attacks
+    if METHODS.get(v["method"], METHODS["failmaker"]).attacks_only and v["failed_npc_credit"] is None:
+        v["failed_npc_credit"] = "keep"
     for name, paper in PAPER_TRAIN.items():
         if v[name] is None:
             v[name] = defaults.get(name, paper)

@@ -295,6 +295,8 @@ class Trainer(RunFolder):
 
     def score_episodes(self, ep) -> float:
         """validation_score of played episodes."""
+        if self.cfg.spec.attacks_only:  # the Attacker's own aim: the player's failure, natural or not
+            return float(100.0 * ep.player_failed.mean())
         if self.cfg.spec.adversarial:
             # natural failure %, less a price on validation episodes in which an NPC failed
             npc_failed = ep.npc_failed.any(axis=1).mean()
