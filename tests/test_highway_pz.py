@@ -211,6 +211,7 @@ def trained(tmp_path_factory):
         warmup=32,
         hidden=(16, 16),
         checkpoint_every=32,
+        select_every=0,  # Algorithm 1: this tests the scene, not the fallback recipe's selection
     )
     trainer = Trainer(cfg, out, progress=False)
     train_run(trainer)

@@ -38,6 +38,7 @@ CFG = dict(
     warmup=64,
     hidden=(16, 16),
     checkpoint_every=32,
+    select_every=0,  # Algorithm 1: the adapter's tests need no validation (the fallback recipe's are elsewhere)
 )
 
 
@@ -56,7 +57,8 @@ def test_spellings_route_to_the_adapter(monkeypatch):
     assert spec.hit_kinds == ("wall", "bump")  # the env's failure_kinds
     assert spec.hit_text["wall"] == "walks into the wall"
     assert spec.default_player == "failmaker.envs.pettingzoo.world:EnvPlayer"
-    assert spec.train_defaults == {"episodes": 96, "hidden": (16, 16)}
+    # the env's own, and no warm start: its NPC observations do not declare that they grow with N
+    assert spec.train_defaults == {"episodes": 96, "hidden": (16, 16), "warm_start": ""}
     assert spec.cls.action_dim == 2 and spec.cls.player_action_dim == 1
     # the env's constructor parameters with JSON-able defaults are the world options
     opts = spec.cls.default_config(2)
@@ -369,7 +371,9 @@ def test_an_env_that_cannot_draw_still_renders_and_reports(tmp_path):
     cli = [sys.executable, "-m", "failmaker.cli"]
     world, out = broken("DrawsBadly"), tmp_path / "run"
     run = lambda *a: subprocess.run(cli + [*map(str, a)], capture_output=True, text=True, timeout=600)
-    res = run("train", "--world", world, "--npcs", "2", "--episodes", "32", "--out", out, "--quiet")
+    res = run(
+        "train", "--world", world, "--npcs", "2", "--episodes", "32", "--select-every", "0", "--out", out, "--quiet"
+    )
     assert res.returncode == 0, res.stderr
     assert run("evaluate", out, "--episodes", "40").returncode == 0
     scenario = next(p for p in (out / "scenarios").glob("*.json") if p.name != "index.json")
@@ -383,3 +387,16 @@ def test_an_env_that_cannot_draw_still_renders_and_reports(tmp_path):
     assert res.returncode == 0 and (tmp_path / "r.html").is_file() and "Traceback" not in res.stderr, res.stderr
     res = run("check-world", world, "--npcs", "2")
     assert res.returncode == 0 and "NOTE  drawing" in res.stdout and "render() failed" in res.stdout
+
+
+def test_a_world_whose_observations_do_not_grow_warm_starts_only_from_as_many_npcs(run, tmp_path):
+    """The fallback recipe starts N >= 2 from the lone attack only where a world says its NPC
+    observations grow with N; a source with as many NPCs (e.g. a Good Agent's run) reads the same ones."""
+    out, trainer = run
+    assert make_config(**{**CFG, "select_every": None}).warm is None  # no 'n1' warm start by default here
+    cfg = make_config(**{**CFG, "method": "good", "warm_start": str(out), "episodes": 32})
+    warm = Trainer(cfg, tmp_path / "warm", progress=False)
+    train_run(warm)
+    assert warm.episode == 32 and json.loads((tmp_path / "warm" / "config.json").read_text())["train"]["warm"]
+    with pytest.raises(ConfigError, match="npc_obs_grows"):
+        train_run(Trainer(make_config(**{**CFG, "warm_start": "n1"}), tmp_path / "n1", progress=False))

@@ -14,7 +14,7 @@ from failmaker.envs.registry import BUILTIN, builtin_specs
 from failmaker.errors import ConfigError, WorldError
 from failmaker.evaluation.scenarios import SCHEMA_PATH, scenario_schema
 from failmaker.training.pipeline import train_run
-from failmaker.training.setup import default_out, make_config
+from failmaker.training.setup import default_out, make_config, preset
 from failmaker.training.trainer import Trainer
 from tests.helpers import crash_at
 
@@ -81,6 +81,24 @@ def test_builtin_specs_carry_what_the_name_checks_carried():
     }
 
 
+def test_a_world_without_train_defaults_gets_the_fallback_recipe_scaled_to_its_budget(tmp_path):
+    cfg = make_config(world=EXAMPLE, npcs=1)  # the example sets episodes, hidden and actor_zero_init only
+    assert (cfg.algo.failed_npc_credit, cfg.learner.actor_zero_init, cfg.algo.alpha) == ("forfeit", True, 30.0)
+    sel = cfg.selection
+    assert (sel.every, sel.npc_penalty, sel.confirm_episodes, sel.restarts) == (150, 1.0, 1000, 3)  # 3000 / 20
+    assert make_config(world=EXAMPLE, npcs=1, episodes=1000).selection.every == 50
+    assert make_config(world=EXAMPLE, npcs=2).warm is None  # its NPC observations do not declare npc_obs_grows
+    (tmp_path / "grows.py").write_text(
+        "from failmaker.envs.particle.world import ParticleWorld\n"
+        "class Grows(ParticleWorld):\n    name = 'grows'\n    train_defaults = {}\n"
+    )
+    two = make_config(world=f"{tmp_path / 'grows.py'}:Grows", npcs=2, episodes=2000)
+    assert two.warm is not None and (two.warm.source, two.warm.restarts, two.selection.restarts) == ("n1", 3, 1)
+    assert (two.learner.actor_delay, two.learner.actor_anchor, two.selection.every) == (400, 0.1, 100)
+    paper = make_config(world=EXAMPLE, npcs=2, **{k: v for k, v in preset("paper", EXAMPLE).items()})
+    assert (paper.algo.failed_npc_credit, paper.selection.every, paper.selection.restarts) == ("keep", 0, 1)
+
+
 def test_user_world_is_saved_by_absolute_path_and_named_by_its_class():
     cfg = make_config(world=EXAMPLE, npcs=2)
     assert cfg.world == f"{ROOT / 'examples' / 'crossing.py'}:CrossingWorld"
@@ -145,7 +163,9 @@ def test_world_options_of_the_wrong_type_are_refused_by_name():
     assert make_world("particle", 3, {"npc_headway": True}).cfg.npc_headway is True
 
 
-SMALL = dict(episodes=192, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16), checkpoint_every=64)
+SMALL = dict(
+    episodes=192, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16), checkpoint_every=64, select_every=0
+)
 
 
 @pytest.fixture(scope="module")

@@ -9,9 +9,35 @@ from typing import Any
 from failmaker.config.options import OPTIONS
 from failmaker.errors import ConfigError
 
+
+class Share(float):
+    """A default given as a share of the run's episode budget (resolved to max(1, int(share * episodes)))."""
+
+    def of(self, episodes: int) -> int:
+        return max(1, int(self * episodes))
+
+
 # A world's training defaults (episodes, network sizes, options whose default is None) are its
-# WorldSpec's `train_defaults` (envs/registry.py); a user's world that sets none gets these
-FALLBACK_TRAIN = {"episodes": 5000, "hidden": (64, 64)}
+# WorldSpec's `train_defaults` (envs/registry.py); a world that sets none (a user's, a PettingZoo env,
+# highway-env's scenes) gets this recipe: what the built-in worlds learned that is not about cars or
+# particles (experiments/fallback-recipe/). An NPC that fails earns no adversarial reward (touching the
+# player never pays), actors start at the world's zero action (check-world reports how competent it is),
+# the delivered policy is the best of 20 validations by natural failure % less NPC failure %, confirmed
+# on 1000 further episodes, among 3 restarts (a user runs one seed); N >= 2 starts from the best lone
+# attack, critics first (a fifth of the budget), held near it. alpha stays the paper's 30: the
+# world's returns before training do not predict the alpha an attack needs (reward_scale.md).
+FALLBACK_TRAIN = {
+    "episodes": 5000,
+    "hidden": (64, 64),
+    "failed_npc_credit": "forfeit",
+    "actor_zero_init": True,
+    "select_every": Share(0.05),
+    "select_npc_penalty": 1.0,
+    "confirm_episodes": 1000,
+    "restarts": 3,
+    "warm_start": "n1",
+    "warm": {"actor_delay": Share(0.2), "actor_anchor": 0.1, "warm_restarts": 3, "restarts": 1},
+}
 # the paper's values of those options (and Algorithm 1's: no selection, no restarts)
 PAPER_TRAIN = {
     "alpha": 30.0,

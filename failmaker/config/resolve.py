@@ -9,7 +9,7 @@ from typing import Any
 
 from failmaker.config.methods import METHODS
 from failmaker.config.options import OPTIONS, WARM_N1, TrainConfig, nest, option_field
-from failmaker.config.presets import FALLBACK_TRAIN, PAPER_TRAIN, WARM_KNOBS
+from failmaker.config.presets import FALLBACK_TRAIN, PAPER_TRAIN, WARM_KNOBS, Share
 from failmaker.config.retired import check_not_retired
 from failmaker.errors import ConfigError
 
@@ -48,11 +48,13 @@ def resolve(values: dict[str, Any], world_defaults: dict[str, Any]) -> TrainConf
     # the paper's Attacker is paid even when it crashes: a world's credit rule is for natural attacks
     if METHODS.get(v["method"], METHODS["failmaker"]).attacks_only and v["failed_npc_credit"] is None:
         v["failed_npc_credit"] = "keep"
+    if not v["episodes"]:
+        v["episodes"] = defaults["episodes"]
     for name, paper in PAPER_TRAIN.items():
         if v[name] is None:
             v[name] = defaults.get(name, paper)
-    if not v["episodes"]:
-        v["episodes"] = defaults["episodes"]
+            if isinstance(v[name], Share):
+                v[name] = v[name].of(v["episodes"])
     if not v["hidden"]:
         v["hidden"] = defaults["hidden"]
     if v["K"] is None:

@@ -122,7 +122,7 @@ def world_spec(world: str) -> WorldSpec:
         cls=cls,
         config_class=cls.Config,
         default_player=getattr(cls, "default_player", None),
-        train_defaults=dict(getattr(cls, "train_defaults", {})),
+        train_defaults=_train_defaults(cls),
         grid_npcs=tuple(getattr(cls, "grid_npcs", (1,))),
         paper_options=dict(getattr(cls, "paper_options", {})),
         paper_train=dict(getattr(cls, "paper_train", {})),
@@ -135,6 +135,15 @@ def world_spec(world: str) -> WorldSpec:
     )
     _CACHE[key] = spec
     return spec
+
+
+def _train_defaults(cls: type) -> dict[str, Any]:
+    """The world's own train_defaults, and what it reports that the fallback recipe must follow: no
+    warm start where an NPC's observation does not grow with N (World.npc_obs_grows)."""
+    defaults = dict(getattr(cls, "train_defaults", {}))
+    if not getattr(cls, "npc_obs_grows", False):
+        defaults.setdefault("warm_start", "")
+    return defaults
 
 
 def builtin_specs() -> list[WorldSpec]:

@@ -105,7 +105,8 @@ def warm_sources(trainer: Trainer, workers: int) -> list:
     """The warm start's candidates: each source run's (trained first when warm_start is 'n1'),
     checked before the run folder is written."""
     cfg = trainer.cfg
-    check_world(cfg, trainer.world)
+    if cfg.warm.source == WARM_N1 and cfg.npcs > 1:
+        check_world(cfg, trainer.world)
     warm = []
     for r in range(warm_restarts(cfg)):  # (1 unless warm_start is "n1")
         path = source_path(cfg, trainer.out, r)

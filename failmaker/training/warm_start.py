@@ -76,7 +76,7 @@ def check_world(cfg: TrainConfig, world) -> None:
         raise ConfigError(
             f"warm_start {cfg.warm.source}: the {cfg.world} world does not declare that an NPC's "
             "observation with more NPCs begins with its one-NPC observation (World.npc_obs_grows), "
-            "which warm starts need"
+            "which a warm start from a run with fewer NPCs needs"
         )
 
 
@@ -108,7 +108,6 @@ def source_candidates(
     """The source run's delivered actors and, up to `limit` in all, its next-best validated ones:
     ("<source folder>@<episode>", weights, biases per layer stacked over its NPCs), checked."""
     where = f"warm_start {path}"
-    check_world(cfg, world)
     if not (path / "config.json").is_file():
         raise ConfigError(f"{where}: not a run folder (no config.json)")
     src = load_config(path)
@@ -116,6 +115,8 @@ def source_candidates(
         raise ConfigError(f"{where}: a run of world {src.world!r}, this run's is {cfg.world!r}")
     if src.npcs > cfg.npcs:
         raise ConfigError(f"{where}: a run with {src.npcs} NPCs; a warm start needs no more than this run's {cfg.npcs}")
+    if src.npcs < cfg.npcs:  # (a source with as many NPCs reads the same observations)
+        check_world(cfg, world)
     if tuple(src.learner.hidden) != tuple(cfg.learner.hidden) or src.retired.get("share_actor"):
         raise ConfigError(
             f"{where}: its actors are {list(src.learner.hidden)}"

@@ -144,8 +144,14 @@ class ParticleWorld(World):
         "failed_npc_credit": "forfeit",
         "select_every": 1000,
         "ci_mode": "closed-loop",
-        "confirm_episodes": 1000,
-    }  # the pick of 1000 further episodes (experiments/confirm/confirm_n3.md)
+        "confirm_episodes": 1000,  # the pick of 1000 further episodes (experiments/confirm/confirm_n3.md)
+        # the paper's values where the fallback recipe differs: the particle defaults were measured with
+        # them (one run, no warm start, random-init actors, natural % alone; experiments/particle-selection)
+        "actor_zero_init": False,
+        "select_npc_penalty": 0.0,
+        "restarts": 1,
+        "warm_start": "",
+    }
     grid_npcs = (1, 3)
     npc_obs_grows = True  # own and player features first, then the other NPCs (npc_obs)
     paper_options = {"npc_keep_out": 0.0, "npc_headway": False}  # the paper's NPCs move freely
