@@ -1,7 +1,9 @@
 """The pinned runs (issue 52): short runs of every kind the product trains, whose evaluation
 numbers and checkpoint tensors were recorded by main before the package was re-laid out
 (tools/make_pins.py wrote tests/pins/pins.json). tests/test_pins.py trains them again and
-asserts the same numbers and the same tensors, bit for bit."""
+asserts the same numbers and the same tensors, bit for bit. Re-made on 2026-12-25 at 1087274, where
+issue 53's fallback recipe changed the defaults of worlds without train_defaults (crossing-n2, pz-toy-n2
+changed; the particle and driving pins came out identical but for the retired noise_gen)."""
 
 from __future__ import annotations
 
