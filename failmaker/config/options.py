@@ -133,8 +133,7 @@ class Selection:
         help="Every this many episodes, play the deterministic policy on select_episodes held-out initial "
         "states (not the test states) and deliver the best as checkpoints/final.pt: natural failure % for "
         "methods with a personal and an adversarial reward, player failure % for the Attacker, r_hat summed over the "
-        "played steps for Good Agent; 0: deliver the "
-        "last policy (Algorithm 1) " + _THE_WORLDS.format(0) + ".",
+        "played steps for Good Agent; 0: deliver the last policy (Algorithm 1) " + _THE_WORLDS.format(0) + ".",
         range=NON_NEGATIVE,
     )
     episodes: int = knob(200, help="Held-out initial states of each select_every validation.", range=NON_NEGATIVE)
