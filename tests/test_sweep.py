@@ -273,3 +273,31 @@ def test_a_grid_on_another_test_seed_reuses_its_training_and_says_which_episodes
     assert cell(first)["test_seed"] == 2019 and cell(other)["test_seed"] == 777
     assert other["meta"]["cells_reused"] == 0 and other["meta"]["train_runs"] == 1  # trained once, tested anew
     assert "test seed 777" in (tmp_path / "other" / "table1.md").read_text()
+
+
+def test_a_table_says_which_warm_started_cells_deliver_the_lone_attack_unchanged(tmp_path):
+    from failmaker.grid.jobs import delivered_policy
+    from failmaker.grid.sweep import _delivered_lines
+
+    runs = {
+        "copy": {"confirmed": "src-s0@5000 (warm start)", "warm_started_from": "src-s0@5000"},
+        "own": {"confirmed": "own@3000", "warm_started_from": "src-s1@4750"},
+        "cold": {"selected_episode": 2500},
+    }
+    for name, summary in runs.items():
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "train_summary.json").write_text(json.dumps(summary))
+    d = {name: delivered_policy(tmp_path / name) for name in runs}
+    assert d["copy"]["warm_copy"] and not d["own"]["warm_copy"]
+    assert d["cold"] == {"policy": "cold@2500", "warm_started_from": None, "warm_copy": False}
+    assert delivered_policy(tmp_path / "missing") is None  # an unfinished run says nothing
+    entry = lambda *ds: {"per_seed": [{"seed": s, "delivered": x} for s, x in enumerate(ds)]}
+    table = {"N=1": {"failmaker": entry(d["cold"])}, "N=2": {"failmaker": entry(d["copy"], d["own"], d["cold"])}}
+    lines = _delivered_lines(table, ["failmaker"], [1, 2])  # the section markdown() ends a table with
+    assert "## Warm-started cells: what each delivered" in lines
+    rows = [line for line in lines if line.startswith("| FailMaker")]
+    assert rows == [
+        "| FailMaker-AdvRL | 2 | 0 | src-s0@5000 | src-s0@5000 (warm start) | yes |",
+        "| FailMaker-AdvRL | 2 | 1 | src-s1@4750 | own@3000 | no |",
+    ]  # the cold cell and N = 1 are not warm-started
+    assert _delivered_lines({"N=2": {"failmaker": entry(d["cold"])}}, ["failmaker"], [2]) == []

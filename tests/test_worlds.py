@@ -16,6 +16,7 @@ from failmaker.evaluation.scenarios import SCHEMA_PATH, scenario_schema
 from failmaker.training.pipeline import train_run
 from failmaker.training.setup import default_out, make_config, preset
 from failmaker.training.trainer import Trainer
+from failmaker.training.warm_start import source_config
 from tests.helpers import crash_at
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -95,6 +96,9 @@ def test_a_world_without_train_defaults_gets_the_fallback_recipe_scaled_to_its_b
     two = make_config(world=f"{tmp_path / 'grows.py'}:Grows", npcs=2, episodes=2000)
     assert two.warm is not None and (two.warm.source, two.warm.restarts, two.selection.restarts) == ("n1", 3, 1)
     assert (two.learner.actor_delay, two.learner.actor_anchor, two.selection.every) == (400, 0.1, 100)
+    # its source is the grid's N = 1 cell: the warm knobs back at their cold defaults (a grid checks this)
+    one = make_config(world=f"{tmp_path / 'grows.py'}:Grows", npcs=1, episodes=2000)
+    assert source_config(two).digest() == one.digest() and one.learner.actor_delay == 0
     paper = make_config(world=EXAMPLE, npcs=2, **{k: v for k, v in preset("paper", EXAMPLE).items()})
     assert (paper.algo.failed_npc_credit, paper.selection.every, paper.selection.restarts) == ("keep", 0, 1)
 

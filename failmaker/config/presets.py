@@ -57,6 +57,14 @@ PAPER_TRAIN = {
 # plain defaults); warm_start "n1" trains its source with them at the cold defaults
 WARM_KNOBS = ("actor_delay", "actor_anchor", "warm_restarts", "restarts")
 
+
+def warm_defaults(world_defaults: dict[str, Any], episodes: int) -> dict[str, Any]:
+    """The warm-started run's knob defaults of a world whose train_defaults are `world_defaults` (the
+    fallback recipe's where it sets none), shares of the budget resolved for `episodes`."""
+    warm = {**FALLBACK_TRAIN, **world_defaults}.get("warm", {})
+    return {k: (x.of(episodes) if isinstance(x, Share) else x) for k, x in warm.items() if k in WARM_KNOBS}
+
+
 # Named configurations (`--preset`). "paper": every option at the value the paper gives or
 # Algorithm 1 implies, and the worlds' options at the paper's reading (raw NPC actions, one
 # reference path; each world's paper_options, and its paper_train: the budget its paper-preset

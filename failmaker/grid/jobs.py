@@ -52,9 +52,27 @@ def run_cell(
     if state == "finished":
         saved = saved_evaluation(out, test_episodes, test_seed)
         if saved is not None:
-            return {**saved, "reused": True}
+            return {**saved, "reused": True, "delivered": delivered_policy(out)}
     finish_run(cfg, out, progress=False, state=state)
-    return evaluate(out, test_episodes, test_seed, scenarios=False)
+    return {**evaluate(out, test_episodes, test_seed, scenarios=False), "delivered": delivered_policy(out)}
+
+
+def delivered_policy(out: Path) -> dict | None:
+    """Which policy a finished run delivered (its train_summary.json): its label ("<folder>@<episode>", a
+    restart's, or a warm start's source policy "... (warm start)"), and whether that is the policy the run was
+    warm-started from, unchanged (the run's own training lost to it)."""
+    path = Path(out) / "train_summary.json"
+    if not path.is_file():
+        return None
+    s = read_json(path, "train summary")
+    label = s.get("confirmed") or (f"{Path(out).name}@{s['selected_episode']}" if "selected_episode" in s else None)
+    if label is None:
+        return None
+    return {
+        "policy": str(label),
+        "warm_started_from": s.get("warm_started_from"),
+        "warm_copy": str(label).endswith("(warm start)"),
+    }
 
 
 def prepare_job(world: str, kind: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], k: int) -> dict:

@@ -152,7 +152,32 @@ def markdown(table: dict, methods: list[str], npcs: list[int], header: str) -> s
             "",
             *_md_table(cols, rows),
         ]
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + _delivered_lines(table, methods, npcs)) + "\n"
+
+
+def _delivered_lines(table: dict, methods: list[str], npcs: list[int]) -> list[str]:
+    """Per warm-started N >= 2 cell: the policy it delivered, and whether that is the lone attack it started
+    from, unchanged (its own training lost to it)."""
+    rows = []
+    for n in npcs:
+        for m in methods:
+            for e in table.get(f"N={n}", {}).get(m, {}).get("per_seed", []):
+                d = e.get("delivered") or {}
+                if n >= 2 and d.get("warm_started_from"):
+                    copy = "yes" if d["warm_copy"] else "no"
+                    rows.append([METHOD_LABELS[m], str(n), str(e["seed"]), d["warm_started_from"], d["policy"], copy])
+    if not rows:
+        return []
+    cols = ["Method", "N", "seed", "started from", "delivered", "the start, unchanged"]
+    return [
+        "",
+        "## Warm-started cells: what each delivered",
+        "",
+        "A cell whose delivered policy is the policy it started from (the lone attack) gained nothing from its own "
+        "training: its N NPCs deliver the one-NPC attack copied.",
+        "",
+        *_md_table(cols, rows),
+    ]
 
 
 def figure3(runs_dir: Path, world: str, methods: list[str], seeds: list[int], npcs: int = 1) -> bytes:

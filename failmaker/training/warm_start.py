@@ -21,7 +21,7 @@ from pathlib import Path
 import torch
 
 from failmaker.config.options import WARM_CANDIDATES_KEPT, WARM_N1, TrainConfig
-from failmaker.config.presets import WARM_KNOBS
+from failmaker.config.presets import WARM_KNOBS, warm_defaults
 from failmaker.envs import make_world
 from failmaker.envs.registry import world_spec
 from failmaker.errors import CheckpointError, ConfigError
@@ -33,7 +33,7 @@ from failmaker.training.setup import load_config, make_config
 def source_config(cfg: TrainConfig, restart: int = 0) -> TrainConfig:
     """The configuration of warm_start "n1"'s source (or of its restart r): this one with one NPC,
     no warm start, and the fine-tuning knobs at their cold defaults where they hold the warm ones."""
-    warm = world_spec(cfg.world).train_defaults.get("warm", {})
+    warm = warm_defaults(world_spec(cfg.world).train_defaults, cfg.budget.episodes)
     d = {
         **cfg.flat(),
         "npcs": 1,

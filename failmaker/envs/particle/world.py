@@ -151,6 +151,7 @@ class ParticleWorld(World):
         "select_npc_penalty": 0.0,
         "restarts": 1,
         "warm_start": "",
+        "warm": {},  # an asked-for warm start keeps the cold knobs, as before the recipe
     }
     grid_npcs = (1, 3)
     npc_obs_grows = True  # own and player features first, then the other NPCs (npc_obs)
