@@ -21,7 +21,15 @@ def driving_run(tmp_path_factory):
     # (0 of 200 episodes); this test needs failures to record and replay, so its NPCs drive without them
     unguarded = {"npc_merge_brake": 0.0, "npc_cut_in_brake": 0.0}
     train(
-        make_config(method="attacker", npcs=2, warm_start="", restarts=1, world_config=unguarded, **TINY),
+        make_config(
+            method="attacker",
+            npcs=2,
+            warm_start="",
+            restarts=1,
+            failed_npc_credit="forfeit",  # (the run this test was written on; the Attacker's own default is keep)
+            world_config=unguarded,
+            **TINY,
+        ),
         out,
         progress=False,
     )  # one cold run

@@ -319,5 +319,6 @@ def test_a_grid_adopts_a_one_run_cell_and_tests_what_it_delivers(tmp_path, monke
     run = tmp_path / "particle-failmaker-n1-s3"
     assert not again.get("reused") and load_config(run).selection.restarts == 2
     assert json.loads((run / "train_summary.json").read_text())["selected_restart"] == 1
+    assert first.pop("delivered")["policy"].startswith("particle-failmaker-n1-s3@")  # (the grid's, not saved)
     assert json.loads((run / "before-restarts" / "eval" / "episodes8-seed2019.json").read_text()) == first
     assert same(actors(run), actors(tmp_path / "particle-failmaker-n1-s3-r1"))
