@@ -9,7 +9,7 @@ from typing import Any
 
 from failmaker.config.methods import METHODS
 from failmaker.config.options import OPTIONS, WARM_N1, TrainConfig, nest, option_field
-from failmaker.config.presets import FALLBACK_TRAIN, PAPER_TRAIN, WARM_KNOBS, Share
+from failmaker.config.presets import FALLBACK_TRAIN, PAPER_TRAIN, Share, warm_defaults
 from failmaker.config.retired import check_not_retired
 from failmaker.errors import ConfigError
 
@@ -43,13 +43,14 @@ def resolve(values: dict[str, Any], world_defaults: dict[str, Any]) -> TrainConf
         )
     if v["restart"] and v["restarts"] is None:
         v["restarts"] = 1  # a restart is one run
-    if v["warm_start"]:  # a warm-started run: its fine-tuning knobs' defaults
-        defaults = {**defaults, **{k: x for k, x in defaults.get("warm", {}).items() if k in WARM_KNOBS}}
-    # the paper's Attacker is paid even when it crashes: a world's credit rule is for natural attacks
-    if METHODS.get(v["method"], METHODS["failmaker"]).attacks_only and v["failed_npc_credit"] is None:
-        v["failed_npc_credit"] = "keep"
     if not v["episodes"]:
         v["episodes"] = defaults["episodes"]
+    if v["warm_start"]:  # a warm-started run: its fine-tuning knobs' defaults
+        defaults = {**defaults, **warm_defaults(world_defaults, v["episodes"])}
+    # the paper's Attacker is paid even when it crashes: a world's credit rule is for natural attacks
+    method = METHODS.get(v["method"])  # (an unknown one is refused by TrainConfig below)
+    if method is not None and method.attacks_only and v["failed_npc_credit"] is None:
+        v["failed_npc_credit"] = "keep"
     for name, paper in PAPER_TRAIN.items():
         if v[name] is None:
             v[name] = defaults.get(name, paper)

@@ -159,11 +159,11 @@ def _delivered_lines(table: dict, methods: list[str], npcs: list[int]) -> list[s
     """Per warm-started N >= 2 cell: the policy it delivered, and whether that is the lone attack it started
     from, unchanged (its own training lost to it)."""
     rows = []
-    for n in npcs:
+    for n in (n for n in npcs if n >= 2):
         for m in methods:
             for e in table.get(f"N={n}", {}).get(m, {}).get("per_seed", []):
                 d = e.get("delivered") or {}
-                if n >= 2 and d.get("warm_started_from"):
+                if d.get("warm_started_from"):
                     copy = "yes" if d["warm_copy"] else "no"
                     rows.append([METHOD_LABELS[m], str(n), str(e["seed"]), d["warm_started_from"], d["policy"], copy])
     if not rows:
