@@ -162,3 +162,49 @@ def test_twin_critics_target_takes_the_smaller_of_the_two_target_critics():
         y_lo = agent.td_target(t)
     assert torch.all(y_lo < y_hi - 50 * notdone + 1e-9)
     assert agent.q_values(t).shape == (2, N, S)
+
+
+def _safety_agent(mu=1.0, seed=0):
+    return MADDPG(N, OBS, X, ACT, MADDPGConfig(hidden=(32, 32), safety=mu), seed=seed, dtype=torch.float64)
+
+
+def _risky_batch(rng):
+    """NPC i fails in the step exactly when its own action's first entry is positive; every step costs 1."""
+    b = random_batch(rng)
+    own = b["a"][np.arange(N), :, np.arange(N) + 1, 0]  # (N, S): NPC i's own action in its batch
+    fail = np.zeros((N, S, N))
+    fail[np.arange(N), :, np.arange(N)] = own > 0
+    b.update(fail=fail, r=-np.ones((N, S, N)), done=np.zeros((N, S)))
+    return b
+
+
+def test_the_safety_critic_learns_which_actions_make_its_npc_fail_and_the_actor_avoids_them():
+    rng = np.random.default_rng(0)
+    agent = _safety_agent()
+    obs = rng.normal(size=(256, N, OBS))
+    before = agent.act(obs)[..., 0].mean()
+    for _ in range(300):
+        agent.update(_risky_batch(rng))
+    t = agent._tensors(_risky_batch(rng))
+    inp = torch.cat([t["x"], t["a"].reshape(N, S, -1)], dim=2)
+    with torch.no_grad():
+        risk = torch.sigmoid(agent.safety(inp).squeeze(2)).numpy()
+    own = t["a"][np.arange(N), :, np.arange(N) + 1, 0].numpy()
+    assert (risk[own > 0].mean() - risk[own < 0].mean()) > 0.3  # failing actions are predicted to fail
+    after = agent.act(obs)[..., 0].mean()
+    assert after < before - 0.3  # and the actors moved away from them
+
+
+def test_a_run_without_safety_has_no_safety_critic_and_one_with_it_saves_and_loads_it():
+    rng = np.random.default_rng(0)
+    plain = MADDPG(N, OBS, X, ACT, MADDPGConfig(hidden=(32, 32)), seed=0, dtype=torch.float64)
+    assert plain.safety is None and "safety" not in plain.state_dict()
+    agent = _safety_agent(mu=2.0)
+    for _ in range(5):
+        agent.update(_risky_batch(rng))
+    copy = _safety_agent(mu=2.0, seed=1)
+    copy.load_state_dict(agent.state_dict())
+    x = torch.randn(N, 9, X + ACT * (N + 1), dtype=torch.float64)
+    with torch.no_grad():
+        torch.testing.assert_close(copy.safety(x), agent.safety(x), rtol=0, atol=0)
+        torch.testing.assert_close(copy.target_safety(x), agent.target_safety(x), rtol=0, atol=0)

@@ -9,12 +9,30 @@ from __future__ import annotations
 
 import contextlib
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
+from failmaker.config.knobs import knob
 from failmaker.errors import ConfigError
 
 DEVICES = ("cpu", "cuda", "auto")
 PRECISIONS = ("fp32", "bf16", "auto")
+
+
+@dataclass
+class Hardware:
+    """Where the networks run; both are saved resolved in config.json."""
+
+    device: str = knob(
+        "auto",
+        help="Where the networks run: cpu, cuda or auto (a GPU when torch sees one); saved resolved in config.json.",
+    )
+    precision: str = knob(
+        "auto",
+        help="fp32, bf16 (mixed: bf16 matmuls, float32 weights, optimizer and TD "
+        "targets) or auto (bf16 where the CPU has AMX / AVX-512-bf16 units or the GPU supports "
+        "bf16, and the networks are >= 128 wide; else fp32); saved resolved in config.json.",
+    )
 
 
 def cpu_bf16_features() -> list[str]:

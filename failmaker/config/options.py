@@ -11,6 +11,7 @@ import json
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
+from failmaker.config.hardware import Hardware
 from failmaker.config.knobs import AT_LEAST_1, NON_NEGATIVE, POSITIVE, UNIT, check_number, field_type, knob
 from failmaker.config.methods import METHODS, Method
 from failmaker.config.retired import split_retired
@@ -115,6 +116,14 @@ class Learner:
         "clearly get learned " + _THE_WORLDS.format(0) + ".",
         range=NON_NEGATIVE,
     )
+    safety: float | None = knob(
+        None,
+        help="mu of a learned per-NPC safety critic C_i(x, a), the discounted probability that NPC i fails "
+        "(touches an agent or hits the world) from here on, learned from the NPC-failure signal of the "
+        "replay buffer; the actor pays mu |Q| C_i(x, mu_i(o_i)), which shrinks actions predicted to make "
+        "its NPC fail (0: none) " + _THE_WORLDS.format(0) + ".",
+        range=NON_NEGATIVE,
+    )
     actor_delay: int | None = knob(
         None,
         help="Network updates that train the critics only before the actors start learning "
@@ -188,22 +197,6 @@ class WarmStart:
         "work for several NPCs (1: the source alone; default: the world's; driving: 3 with a warm start, else "
         "1; paper: 1).",
         range=AT_LEAST_1,
-    )
-
-
-@dataclass
-class Hardware:
-    """Where the networks run; both are saved resolved in config.json."""
-
-    device: str = knob(
-        "auto",
-        help="Where the networks run: cpu, cuda or auto (a GPU when torch sees one); saved resolved in config.json.",
-    )
-    precision: str = knob(
-        "auto",
-        help="fp32, bf16 (mixed: bf16 matmuls, float32 weights, optimizer and TD "
-        "targets) or auto (bf16 where the CPU has AMX / AVX-512-bf16 units or the GPU supports "
-        "bf16, and the networks are >= 128 wide; else fp32); saved resolved in config.json.",
     )
 
 

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from failmaker.algo.credit import identify_contributors
 from failmaker.config.hardware import resolve_device, resolve_precision
 from failmaker.config.options import TrainConfig
 from failmaker.envs import make_world
@@ -97,9 +98,11 @@ def evaluate(
     scenarios: bool = True,
     device: str | None = None,
     precision: str | None = None,
+    contributors: bool = False,
 ) -> dict[str, Any]:
     """Test a run; with `save`, write eval/…json and (with `scenarios`) one scenario record per
-    failed test episode under RUN/scenarios/. Another player or precision than the run's, or an
+    failed test episode under RUN/scenarios/; with `contributors` and N >= 2, what CI says of the
+    failures (contributor_shares). Another player or precision than the run's, or an
     unfinished run (its latest.pt), is printed, never saved as the run's own evaluation."""
     run = Run.load(path, player=player, device=device, precision=precision)
     ep = run_test_episodes(run, episodes, seed)
@@ -116,12 +119,41 @@ def evaluate(
         "precision": run.agent.precision,
         **metrics(ep, run.world.cfg.horizon),
     }
+    if contributors and run.cfg.npcs >= 2:
+        out["contributors"] = contributor_shares(run, ep)
     own = player is None and run.agent.precision == run.cfg.hardware.precision and run.finished
     if save and own:  # one file per (episodes, test seed): a re-run rewrites the same numbers
         write_json(eval_path(path, episodes, seed), out)
         if scenarios:
             records = build_records(run, ep, np.arange(episodes), seed)
             out["scenarios"] = str(write_scenarios(Path(path) / "scenarios", records, episodes, seed))
+    return out
+
+
+def contributor_shares(run: Run, ep: Episodes) -> dict[str, Any]:
+    """CI (K = the run's) on every failed test episode, the deterministic policy re-run with NPC subsets:
+    the % of failures, and of natural failures, that no single NPC reproduces alone (every contributor
+    class 2 or above: the failure needs several NPCs)."""
+    failed = np.nonzero(ep.player_failed)[0]
+    out: dict[str, Any] = {"K": run.cfg.algo.K, "failures": int(failed.size), "natural_failures": 0}
+    out["needs_several_pct"] = out["natural_needs_several_pct"] = 0.0
+    if failed.size == 0:
+        return out
+    f_ep = ep.select(failed)
+    classes = identify_contributors(
+        run.world,
+        run.player,
+        f_ep,
+        run.cfg.algo.K,
+        run.cfg.algo.ci_mode,
+        actor=run.agent.act,
+        noise=np.zeros(f_ep.act.shape),
+    )
+    several = ~(classes == 1).any(axis=1)
+    natural = f_ep.natural_failed
+    out["natural_failures"] = int(natural.sum())
+    out["needs_several_pct"] = round(100.0 * float(several.mean()), 2)
+    out["natural_needs_several_pct"] = round(100.0 * float(several[natural].mean()), 2) if natural.any() else 0.0
     return out
 
 

@@ -51,10 +51,12 @@ def run_cell(
     state = run_state(cfg, out)
     if state == "finished":
         saved = saved_evaluation(out, test_episodes, test_seed)
-        if saved is not None:
+        if saved is not None and ("contributors" in saved or cell.npcs == 1):
             return {**saved, "reused": True, "delivered": delivered_policy(out)}
-    finish_run(cfg, out, progress=False, state=state)
-    return {**evaluate(out, test_episodes, test_seed, scenarios=False), "delivered": delivered_policy(out)}
+    else:
+        finish_run(cfg, out, progress=False, state=state)
+    m = evaluate(out, test_episodes, test_seed, scenarios=False, contributors=True)
+    return {**m, "delivered": delivered_policy(out)}
 
 
 def delivered_policy(out: Path) -> dict | None:

@@ -152,7 +152,7 @@ def markdown(table: dict, methods: list[str], npcs: list[int], header: str) -> s
             "",
             *_md_table(cols, rows),
         ]
-    return "\n".join(lines + _delivered_lines(table, methods, npcs)) + "\n"
+    return "\n".join(lines + _delivered_lines(table, methods, npcs) + _contributor_lines(table, methods, npcs)) + "\n"
 
 
 def _delivered_lines(table: dict, methods: list[str], npcs: list[int]) -> list[str]:
@@ -175,6 +175,47 @@ def _delivered_lines(table: dict, methods: list[str], npcs: list[int]) -> list[s
         "",
         "A cell whose delivered policy is the policy it started from (the lone attack) gained nothing from its own "
         "training: its N NPCs deliver the one-NPC attack copied.",
+        "",
+        *_md_table(cols, rows),
+    ]
+
+
+def _contributor_lines(table: dict, methods: list[str], npcs: list[int]) -> list[str]:
+    """Per N >= 2 cell: what CI says of its test failures (evaluate.contributor_shares)."""
+    rows = []
+    for n in (n for n in npcs if n >= 2):
+        for m in methods:
+            for e in table.get(f"N={n}", {}).get(m, {}).get("per_seed", []):
+                c = e.get("contributors")
+                if c:
+                    rows.append(
+                        [
+                            METHOD_LABELS[m],
+                            str(n),
+                            str(e["seed"]),
+                            str(c["failures"]),
+                            f"{c['needs_several_pct']:.1f}",
+                            str(c["natural_failures"]),
+                            f"{c['natural_needs_several_pct']:.1f}",
+                        ]
+                    )
+    if not rows:
+        return []
+    cols = [
+        "Method",
+        "N",
+        "seed",
+        "failures",
+        "% needing several NPCs",
+        "natural failures",
+        "% of those needing several",
+    ]
+    return [
+        "",
+        "## Failures that need several NPCs (CI)",
+        "",
+        "CI re-runs each failed test episode with every single NPC alone (and the pairs, K = 2): a failure that no "
+        "single NPC reproduces has contributors of class 2 and above only; it needs the NPCs together.",
         "",
         *_md_table(cols, rows),
     ]
