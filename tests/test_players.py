@@ -126,3 +126,14 @@ def test_wall_aware_example_reads_the_arena_of_the_world_it_plays_in():
         pushes[npcs] = p.act_batch(o)[0, 0]
     assert pushes[1] == 0.0  # within 0.25 of the wall at 1.0: the push into it is dropped
     assert pushes[3] > 0.9  # 0.5 from the wall at 1.5: it backs away at full thrust
+
+
+def test_crowd_shy_example_ignores_a_lone_npc_and_backs_away_from_two():
+    from tests.helpers import ROOT
+
+    p = load_player(f"{ROOT}/examples/crowd_shy.py:CrowdShy", "particle")
+    # [x, y, vx, vy, goal dx, goal dy, then per NPC dx, dy, present]: the goal straight up
+    lone = np.array([[0.0, -1.0, 0, 0, 0.0, 1.5, 0.0, 0.3, 1, 1.0, 1.0, 1]])
+    pair = np.array([[0.0, -1.0, 0, 0, 0.0, 1.5, -0.1, 0.3, 1, 0.1, 0.3, 1]])
+    assert p.act_batch(lone)[0, 1] > 0.9  # on toward its goal, through the lone NPC if it must
+    assert p.act_batch(pair)[0, 1] < -0.9  # straight down, away from the pair's centroid
