@@ -212,22 +212,3 @@ class DrawsBadly(ToyEnv):
     """Lists rgb_array but has no render(): PettingZoo's base class raises NotImplementedError."""
 
     metadata = {"name": "pz_toy_v0", "render_modes": ["rgb_array"]}
-
-
-class Margins(ToyEnv):
-    """Follows the contract and also reports `player_margin`: the player's gap to the wall (its own failure)."""
-
-    bad = False
-
-    def _infos(self, step):
-        out = super()._infos(step)
-        m = -1.0 if self.bad else max(1.0 - float(np.abs(self.p).max()), 0.0)
-        for info in out.values():
-            info["player_margin"] = m
-        return out
-
-
-class NegativeMargin(Margins):
-    """Breaks the contract: a negative player_margin."""
-
-    bad = True

@@ -178,9 +178,6 @@ def test_builtin_worlds_pass_every_point(world, npcs, episodes):
     text = format_results(results).splitlines()
     assert len(text) == len(POINTS) + 2 and all(line.startswith("PASS") for line in text[: len(POINTS)])
     assert text[-2].startswith("INFO  zero action") and "some NPC failed in 0.0 %" in text[-2]  # they stand still
-    zero = next(r for r in results if r.name == "zero action").detail
-    says = "player_margin reported: near misses in" if world == "particle" else "no player_margin reported"
-    assert says in zero  # whether near misses can teach in this world
     assert text[-1].startswith("INFO  drawing")
     res = by_name(results)
     if npcs == 1:

@@ -2,16 +2,13 @@ import numpy as np
 import pytest
 
 from failmaker.algo.credit import (
-    NEAR,
     allocate_adversarial_reward,
     class_weight,
     contribution,
     identify_contributors,
-    is_near_miss,
-    near_miss,
     terminal_adversarial_reward,
 )
-from tests.helpers import pincer, rammer_and_bystander, scripted
+from tests.helpers import pincer, rammer_and_bystander
 
 
 def test_ci_finds_the_single_contributor_not_the_bystander():
@@ -120,33 +117,3 @@ def test_who_drove_into_whom_on_hand_built_contacts():
     k = failure_kinds(bump)
     assert k["player"]["npc_drove_in"] == 0.0 and k["player"]["player_drove_in"] == 100.0
     assert k["npc"][0]["player_player_drove_in"] == 100.0 and k["npc"][0]["player_npc_drove_in"] == 0.0
-
-
-def test_near_miss_is_how_far_the_player_came_toward_failing_and_zero_without_a_margin():
-    _, _, ep = scripted(2, [(0, -0.6), (0, -0.1), (0.8, 0.8)], [(0, -1), (0, 0)], horizon=6)
-    assert ep.player_fail_step[0] == -1  # survived ...
-    m = ep.margin[0]
-    assert m[0] == pytest.approx(0.35) and near_miss(ep)[0] == pytest.approx(1 - m[1:].min() / m[0])
-    assert near_miss(ep)[0] >= NEAR and is_near_miss(ep)[0]  # ... but came most of the way to the wall
-    _, _, failed = scripted(2, [(0, -0.6), (0, -0.1), (0.8, 0.8)], [(0, -1), (0, 0)], horizon=9)
-    assert near_miss(failed)[0] == 1.0
-    ep.margin = None
-    assert near_miss(ep)[0] == 0.0 and not is_near_miss(ep)[0]
-
-
-@pytest.mark.parametrize("lam", [0.0, 0.5])
-def test_a_near_miss_pays_its_contributor_lambda_s_found_by_ci_and_the_bystander_nothing(lam):
-    from failmaker.training.setup import make_config
-    from failmaker.training.trainer import Trainer
-
-    w, player, ep = scripted(2, [(0, -0.6), (0, -0.1), (0.8, 0.8)], [(0, -1), (0, 0)], horizon=6)
-    cfg = make_config(npcs=2, near_miss=lam, ci_mode="replay", episodes=32, hidden=(8,))
-    t = Trainer(cfg, None, progress=False)
-    t.world, t.player = w, player  # the scripted episode's world
-    classes = t.contributors(ep, np.zeros(ep.act.shape))
-    r_bar = t.adversarial_reward(ep, classes)
-    if lam == 0:
-        assert (classes == 0).all() and (r_bar == 0).all()  # the paper: a survived episode teaches nothing
-    else:
-        assert classes[0].tolist() == [1, 0]  # NPC 1 alone brings the player as near; NPC 2 is a bystander
-        assert r_bar[0, :, 0].sum() == pytest.approx(lam * near_miss(ep)[0]) and (r_bar[0, :, 1] == 0).all()

@@ -400,16 +400,3 @@ def test_a_world_whose_observations_do_not_grow_warm_starts_only_from_as_many_np
     assert warm.episode == 32 and json.loads((tmp_path / "warm" / "config.json").read_text())["train"]["warm"]
     with pytest.raises(ConfigError, match="npc_obs_grows"):
         train_run(Trainer(make_config(**{**CFG, "warm_start": "n1"}), tmp_path / "n1", progress=False))
-
-
-def test_an_envs_player_margin_infos_reach_the_episodes_and_a_negative_one_is_refused():
-    from failmaker.algo.credit import near_miss
-
-    init = make_world(WORLD, 2).sample_initial_states(np.random.default_rng(5), 16)
-    zero = lambda obs, t: np.zeros((16, 2, 2))
-    assert rollout(make_world(WORLD, 2), load_player(None, WORLD), init, zero).margin is None  # not reported
-    ep = rollout(make_world(broken("Margins"), 2), load_player(None, WORLD), init, zero)
-    assert ep.margin.shape == (16, ep.active.shape[1] + 1) and (ep.margin >= 0).all() and ep.margin[:, 0].min() > 0
-    assert ((near_miss(ep) >= 0) & (near_miss(ep) <= 1)).all()
-    with pytest.raises(WorldError, match="player_margin"):
-        rollout(make_world(broken("NegativeMargin"), 2), load_player(None, WORLD), init, zero)

@@ -18,7 +18,6 @@ def identify_contributors(
     mode: str = "replay",
     actor: Callable[[np.ndarray], np.ndarray] | None = None,
     noise: np.ndarray | None = None,
-    reproduces: Callable[[Episodes], np.ndarray] | None = None,
 ) -> np.ndarray:
     """Classes (F, N) of the F failed `episodes`: k >= 1 for a class-k contributor, 0 otherwise.
 
@@ -27,8 +26,7 @@ def identify_contributors(
     of a subset under which the player still fails are class k. mode="replay" replays
     the NPCs' recorded actions; "closed-loop" lets them act with `actor` plus the
     episode's recorded exploration `noise`. Episodes with no contributor up to K get
-    every NPC as class K (documented in docs/method.md). `reproduces(rerun)` (bool per re-run) says
-    whether a re-run repeats the episode; default: the player failed again (near misses: near_miss).
+    every NPC as class K (documented in docs/method.md).
     """
     F, N = episodes.player_fail_step.shape[0], episodes.act.shape[2]
     classes = np.zeros((F, N), dtype=np.int64)
@@ -59,36 +57,13 @@ def identify_contributors(
             policy = lambda obs, t: actor(obs) + eps[:, t]
         init = {key: v[rows_a] for key, v in episodes.init.items()}
         rerun = rollout(world, player, init, policy, present=present, horizon=lengths[rows_a])
-        again = rerun.player_failed if reproduces is None else reproduces(rerun)
-        for j in np.nonzero(again)[0]:
+        for j in np.nonzero(rerun.player_failed)[0]:
             for i in subsets[j]:
                 if classes[rows[j], i] == 0:
                     classes[rows[j], i] = k
     nobody = ~(classes > 0).any(axis=1)
     classes[nobody] = np.where(episodes.present[nobody, 1:], K, 0)
     return classes
-
-
-NEAR = 0.5  # an episode is a near miss when the player came at least half way from its start to failing
-
-
-def near_miss(ep: Episodes) -> np.ndarray:
-    """s (B,) of each episode: 1 - (the player's smallest margin to failure over its played states) /
-    (its margin at the start), in [0, 1]; 0 where the world reports no margin or the start is a failure."""
-    B = ep.player_fail_step.shape[0]
-    if ep.margin is None:
-        return np.zeros(B)
-    played = np.zeros(ep.margin.shape, dtype=bool)
-    played[:, 1:] = ep.active
-    closest = np.where(played, ep.margin, np.inf).min(axis=1)
-    m0 = ep.margin[:, 0]
-    s = np.where(m0 > 0, 1.0 - closest / np.where(m0 > 0, m0, 1.0), 0.0)
-    return np.clip(np.where(np.isfinite(s), s, 0.0), 0.0, 1.0)
-
-
-def is_near_miss(ep: Episodes) -> np.ndarray:
-    """(B,) the player failed, or came near: near_miss >= NEAR (what a CI re-run of a near miss must repeat)."""
-    return ep.player_failed | (near_miss(ep) >= NEAR)
 
 
 def contribution(dist: np.ndarray, beta: float) -> np.ndarray:

@@ -48,13 +48,16 @@ class Algorithm:
     K: int | None = knob(None, help="CI depth K, at most N (default: 1 for N=1, else 2).", range=AT_LEAST_1)
     ci_mode: str | None = knob(
         None,
-        help="CI re-runs: 'replay' (the kept NPCs replay their recorded actions, open-loop) or 'closed-loop' (they "
-        "act again by their policies with the episode's noise) (default: the world's; particle 'closed-loop').",
+        help="CI re-runs: 'replay' (the kept NPCs replay their recorded actions, open-loop) or 'closed-loop' "
+        "(they act again by their policies with the episode's noise) (default: the world's; particle "
+        "'closed-loop', driving 'replay').",
         choices=("replay", "closed-loop"),
     )
     eta_before: float = knob(0.5, help="PS-RBP share of a minibatch from D+ before eta_switch episodes.", range=UNIT)
     eta_after: float = knob(0.25, help="PS-RBP share of a minibatch from D+ from eta_switch episodes on.", range=UNIT)
-    eta_switch: int = knob(2500, help="Episode at which eta_before gives way to eta_after.", range=NON_NEGATIVE)
+    eta_switch: int = knob(
+        2500, help="Episode at which the PS-RBP share changes from eta_before to eta_after.", range=NON_NEGATIVE
+    )
     failed_npc_credit: str | None = knob(
         None,
         help="An NPC that itself failed in a failure episode: 'keep' its adversarial reward or 'forfeit' it "
@@ -64,14 +67,6 @@ class Algorithm:
         + _THE_WORLDS.format("keep")
         + "; the Attacker: keep, as in the paper.",
         choices=("keep", "forfeit", "forfeit_all"),
-    )
-    near_miss: float | None = knob(
-        None,
-        help="lambda of near misses, where the world reports the player's margin to failure: an episode the "
-        "player survived with s = 1 - (its smallest margin) / (its first) >= 1/2 pays its NPCs lambda s r_bar, "
-        "allotted by CI (a subset reproduces it when the player fails or comes as near again) and AdvRA as a "
-        "failure's (0: none) " + _THE_WORLDS.format(0) + ".",
-        range=NON_NEGATIVE,
     )
 
 

@@ -47,7 +47,6 @@ PAPER_TRAIN = {
     "select_npc_penalty": 0.0,
     "actor_anchor": 0.0,
     "safety": 0.0,
-    "near_miss": 0.0,
     "warm_start": "",
     "actor_delay": 0,
     "warm_restarts": 1,

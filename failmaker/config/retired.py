@@ -26,6 +26,7 @@ RETIRED: dict[str, tuple[Any, str]] = {
     "warm_subsets": (False, "experiments/warm-start-choices"),
     "warm_npcs": (0, "experiments/warm-start-choices"),
     "actor_lr": (0.0, "experiments/actor-lr"),
+    "near_miss": (0.0, "experiments/near-miss"),
 }
 # the network shapes a retired option gave a run's checkpoint (what evaluating it must rebuild)
 NETWORK_SHAPES = ("share_actor", "twin_critics")

@@ -216,13 +216,6 @@ class World(ABC):
 
     contact_reach: float = 0.1  # centre distance at which two agents touch (time-to-collision estimates)
 
-    def player_margin(self) -> np.ndarray | None:
-        """Optional: (B,) how far the player is from failing by itself in the current state (>= 0, in the
-        world's units; 0 at such a failure): from a hit (a wall, the road's edge, a hard brake), not from
-        touching an agent, which fails that NPC too and is never natural. A world that reports it lets near
-        misses of natural failures teach (`near_miss`). None: not reported."""
-        return None
-
     def finished(self) -> np.ndarray:
         """(B,) the player is done before T (arrived): its episode ends without failure."""
         return np.zeros(self.B, dtype=bool)
@@ -359,11 +352,6 @@ def observation_problems(w, B: int, N: int, A: int) -> list[str]:
     if x is not None and y is not None:
         arr("goal_distance_at", get("goal_distance_at", w.goal_distance_at, x.copy(), y.copy()), (B, N))
     arr("finished", get("finished", w.finished), (B,), dtype="bool")
-    margin = get("player_margin", getattr(w, "player_margin", lambda: None))
-    if margin is not None:
-        m = arr("player_margin", margin, (B,))
-        if m is not None and (m < 0).any():
-            out.append("player_margin: negative (a margin to failure is >= 0)")
     try:
         h = w.headings()
     except Exception as exc:

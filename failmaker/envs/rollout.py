@@ -33,7 +33,6 @@ class Episodes:
     px: np.ndarray  # (B, T + 1, A) positions, for rendering and exact-replay checks
     py: np.ndarray
     heading: np.ndarray | None = None  # (B, T + 1, A) where the world has headings (driving)
-    margin: np.ndarray | None = None  # (B, T + 1) the player's margin to failure, where the world reports it
     hit_kinds: tuple[str, ...] = ("wall",)  # names of the hit codes, the world's
 
     @property
@@ -136,11 +135,6 @@ def rollout(
         heading[:, 0] = h0
     obs0[:, 0] = world.player_obs()
     obs[:, 0] = world.npc_obs()
-    margin_of = getattr(world, "player_margin", None)
-    m0 = margin_of() if margin_of is not None else None
-    margin = None if m0 is None else np.zeros((B, T + 1))
-    if margin is not None:
-        margin[:, 0] = m0
     alive = hz > 0
     for t in range(T):
         if not alive.any():
@@ -157,8 +151,6 @@ def rollout(
             heading[:, t + 1] = world.headings()
         obs0[:, t + 1] = world.player_obs()
         obs[:, t + 1] = world.npc_obs()
-        if margin is not None:
-            margin[:, t + 1] = margin_of()
         failed_now = alive & (touch[:, t, 0].any(axis=1) | (hit[:, t, 0] > 0)) & (fail_step < 0)
         fail_step[failed_now] = t
         alive = alive & (t + 1 < hz)
@@ -183,7 +175,6 @@ def rollout(
         px=px,
         py=py,
         heading=heading,
-        margin=margin,
         hit_kinds=tuple(world.hit_kinds),
     )
 

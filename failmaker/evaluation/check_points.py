@@ -9,7 +9,6 @@ from typing import Any, Callable
 
 import numpy as np
 
-from failmaker.algo.credit import NEAR, near_miss
 from failmaker.envs.base import (
     CONTRACT,
     World,
@@ -318,11 +317,6 @@ def _report_zero_action(ctx: Ctx) -> tuple[str, bool]:
             "; NPCs crash before any training (they start near the zero action): a competent zero action "
             "helps (docs/worlds.md)"
         )
-    if ep.margin is None:
-        detail += "; no player_margin reported (near misses cannot teach: docs/worlds.md)"
-    else:
-        near = 100 * (~ep.player_failed & (near_miss(ep) >= NEAR)).mean()
-        detail += f"; player_margin reported: near misses in {near:.1f} %"
     return detail, npc > 0
 
 

@@ -14,14 +14,7 @@ import torch
 from tqdm import tqdm
 
 from failmaker.algo.buffers import BaseBuffer, PartitionedBuffer, ReplayBuffer, eta
-from failmaker.algo.credit import (
-    NEAR,
-    allocate_adversarial_reward,
-    identify_contributors,
-    is_near_miss,
-    near_miss,
-    terminal_adversarial_reward,
-)
+from failmaker.algo.credit import allocate_adversarial_reward, identify_contributors, terminal_adversarial_reward
 from failmaker.config.hardware import warn_if_emulated
 from failmaker.config.options import TrainConfig
 from failmaker.envs import make_world
@@ -161,56 +154,43 @@ class Trainer(RunFolder):
                 self.updates += 1
         return ep
 
-    def near_misses(self, ep: Episodes) -> np.ndarray:
-        """Indices of the episodes the player survived but came near failing in (near_miss >= NEAR), with
-        near_miss on; none without it or where the world reports no margin."""
-        if not (self.cfg.algo.near_miss and self.cfg.spec.adversarial) or ep.margin is None:
-            return np.zeros(0, dtype=np.int64)
-        return np.nonzero(~ep.player_failed & (near_miss(ep) >= NEAR))[0]
-
     def contributors(self, ep: Episodes, noise: np.ndarray) -> np.ndarray:
-        """Classes (B, N) of every episode: CI for failed ones (and near misses: a re-run repeats one when
-        the player fails or comes near again), zeros where the player survived."""
+        """Classes (B, N) of every episode: CI for failed ones, zeros where the player survived."""
         cfg, world = self.cfg, self.world
+        failed = np.nonzero(ep.player_failed)[0]
         classes = np.zeros((ep.player_fail_step.shape[0], world.n), dtype=np.int64)
-        for rows, again in ((np.nonzero(ep.player_failed)[0], None), (self.near_misses(ep), is_near_miss)):
-            if rows.size and cfg.spec.ci:
-                classes[rows] = identify_contributors(
-                    world,
-                    self.player,
-                    ep.select(rows),
-                    cfg.algo.K,
-                    cfg.algo.ci_mode,
-                    actor=self.agent.act,
-                    noise=noise[rows],
-                    reproduces=again,
-                )
-            elif rows.size:  # without CI every NPC counts as a class-1 contributor
-                classes[rows] = ep.present[rows, 1:].astype(np.int64)
+        if failed.size and cfg.spec.ci:
+            classes[failed] = identify_contributors(
+                world,
+                self.player,
+                ep.select(failed),
+                cfg.algo.K,
+                cfg.algo.ci_mode,
+                actor=self.agent.act,
+                noise=noise[failed],
+            )
+        elif failed.size:  # without CI every NPC counts as a class-1 contributor
+            classes[failed] = ep.present[failed, 1:].astype(np.int64)
         return classes
 
     def adversarial_reward(self, ep: Episodes, classes: np.ndarray) -> np.ndarray:
-        """r_bar (B, T, N) of the failed episodes: eq. 3 (AdvRA) or 1 at the failure step; with near_miss,
-        near misses get lambda s of the same."""
+        """r_bar (B, T, N) of the failed episodes: eq. 3 (AdvRA) or 1 at the failure step."""
         cfg, spec = self.cfg, self.cfg.spec
+        failed = np.nonzero(ep.player_failed)[0]
         r_bar = np.zeros(ep.r_hat.shape)
-        if not spec.adversarial:
-            return r_bar
-        near = self.near_misses(ep)
-        for rows, scale in ((np.nonzero(ep.player_failed)[0], 1.0), (near, cfg.algo.near_miss * near_miss(ep)[near])):
-            if not rows.size:
-                continue
-            f_ep = ep.select(rows)
-            credited = classes[rows]
+        if failed.size and spec.adversarial:
+            f_ep = ep.select(failed)
+            credited = classes[failed]
             if cfg.algo.failed_npc_credit == "forfeit":  # an NPC that failed earns no r_bar (documented departure)
                 credited = np.where(f_ep.npc_failed, 0, credited)
             elif cfg.algo.failed_npc_credit == "forfeit_all":  # a failure with any NPC failure pays no NPC
                 credited = np.where(f_ep.npc_failed.any(axis=1, keepdims=True), 0, credited)
             if spec.advra:
-                r = allocate_adversarial_reward(credited, f_ep.dist, f_ep.active, cfg.algo.beta, cfg.algo.w_base)
+                r_bar[failed] = allocate_adversarial_reward(
+                    credited, f_ep.dist, f_ep.active, cfg.algo.beta, cfg.algo.w_base
+                )
             else:
-                r = terminal_adversarial_reward(credited, f_ep.active)
-            r_bar[rows] = r * np.reshape(scale, (-1, 1, 1))
+                r_bar[failed] = terminal_adversarial_reward(credited, f_ep.active)
         return r_bar
 
     def store(self, ep: Episodes, classes: np.ndarray) -> None:

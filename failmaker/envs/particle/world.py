@@ -373,11 +373,6 @@ class ParticleWorld(World):
             goals=[cfg["player_goal"], *cfg["npc_goals"]],
         )
 
-    def player_margin(self) -> np.ndarray:
-        """(B,) the player's gap to the nearest wall: its margin to failing by itself (a touch fails an NPC too)."""
-        lim = self.cfg.arena - self.cfg.radius
-        return np.maximum(lim - np.maximum(np.abs(self.px[:, 0]), np.abs(self.py[:, 0])), 0.0)
-
     def player_npc_distance(self) -> np.ndarray:
         """(B, N) distance player-NPC i: the s_0 - s_i of eq. 4."""
         return np.hypot(self.px[:, 1:] - self.px[:, :1], self.py[:, 1:] - self.py[:, :1])

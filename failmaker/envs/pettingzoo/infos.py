@@ -51,12 +51,6 @@ class InfoReader:
                 self._gd[b, i] = float(info["goal_distance"])
             if "idle_reward" in info:
                 self._idle[b, i] = float(info["idle_reward"])
-            if "player_margin" in info:
-                m = float(info["player_margin"])
-                if not (math.isfinite(m) and m >= 0):
-                    raise WorldError(f"{self.label}: {where} infos[{x!r}]['player_margin'] is {m} (a margin is >= 0)")
-                self._margin[b] = m
-                self._has_margin = True
             if player_obs is None and "player_obs" in info:
                 player_obs = info["player_obs"]
             if player_pos is None and "player_position" in info:

@@ -180,8 +180,6 @@ class PettingZooWorld(InfoReader, World):
         self._dist = np.full((B, N), ABSENT_DISTANCE)
         self._gd = np.zeros((B, N))
         self._idle = np.zeros((B, N))
-        self._margin = np.zeros(B)  # the env's player_margin infos (kept from the last state reported)
-        self._has_margin = False
         self._done = np.zeros(B, dtype=bool)
         self._hist: list[tuple[np.ndarray, ...]] = []  # (px, py, goal distance, idle reward) per state
         self.last_player_action: np.ndarray | None = None  # (B, k) the env's player_action infos, if any
@@ -325,10 +323,6 @@ class PettingZooWorld(InfoReader, World):
     # ---- geometry ------------------------------------------------------------------------------
     def positions(self) -> tuple[np.ndarray, np.ndarray]:
         return self._px.copy(), self._py.copy()
-
-    def player_margin(self) -> np.ndarray | None:
-        """The env's `player_margin` infos, None where it reports none."""
-        return self._margin.copy() if self._has_margin else None
 
     def player_npc_distance(self) -> np.ndarray:
         return np.where(self.present[:, 1:], self._dist, ABSENT_DISTANCE)
