@@ -39,15 +39,14 @@ class BaseBuffer(ABC):
 
 
 class ReplayBuffer(BaseBuffer):
-    """Ring buffer of transitions (x, a_0:N, r_1:N, x', o_1:N, o'_1:N, mu_0(o'_0), done), and with
-    `npc_fail` each NPC's failure in the step (fail_1:N, what a safety critic learns from).
+    """Ring buffer of transitions (x, a_0:N, r_1:N, x', o_1:N, o'_1:N, mu_0(o'_0), done).
 
     The player's next action mu_0(o'_0) is deterministic, so it is computed once
     when the transition is stored rather than at every update. All fields of a row lie side
     by side in one float32 matrix, so a minibatch is one gather, not one per field.
     """
 
-    def __init__(self, capacity: int, x_dim: int, n: int, obs_dim: int, act_dim: int = 2, npc_fail: bool = False):
+    def __init__(self, capacity: int, x_dim: int, n: int, obs_dim: int, act_dim: int = 2):
         self.capacity = int(capacity)
         self.shapes = {
             "x": (x_dim,),
@@ -58,7 +57,6 @@ class ReplayBuffer(BaseBuffer):
             "obs_next": (n, obs_dim),
             "a0_next": (act_dim,),
             "done": (),
-            **({"fail": (n,)} if npc_fail else {}),
         }
         self.cols: dict[str, slice] = {}
         w = 0
@@ -86,7 +84,7 @@ class ReplayBuffer(BaseBuffer):
             batch = {k: v[-self.capacity :] for k, v in batch.items()}
             m = self.capacity
         idx = (self.pos + np.arange(m)) % self.capacity
-        for k in self.shapes:
+        for k in FIELDS:
             self.data[k][idx] = batch[k]
         self.pos = (self.pos + m) % self.capacity
         self.size = min(self.size + m, self.capacity)

@@ -80,7 +80,6 @@ class MADDPGConfig:
     action_reg: float = 1e-3  # openai/maddpg's penalty on the actor's pre-activation output
     actor_zero_last: bool = False  # actors start at the zero action (an anchor for residual control)
     actor_anchor: float = 0.0  # lambda of the penalty lambda |Q| a^2 that pulls actions toward zero
-    safety: float = 0.0  # mu of the penalty mu |Q| C_i(x, a) of a learned safety critic (0: none)
     # the network shapes of runs trained with two retired study options (config/retired.py): only
     # evaluating such a saved run builds them; training does not
     share_actor: bool = False  # one actor for every NPC (egocentric observations); critics stay per NPC
@@ -116,24 +115,14 @@ class MADDPG:
         self.critics = StackedMLP(n * self.n_q, x_dim + act_dim * (n + 1), cfg.hidden, 1, None, gen, dtype).to(
             self.device
         )
-        # C_i(x, a_0:N): logit of the discounted probability that NPC i fails from here on (drawn after
-        # the critics, so runs without it draw the same weights as before it existed)
-        self.safety = (
-            StackedMLP(n, x_dim + act_dim * (n + 1), cfg.hidden, 1, None, gen, dtype).to(self.device)
-            if cfg.safety > 0
-            else None
-        )
         self.target_actors = copy.deepcopy(self.actors)
         self.target_critics = copy.deepcopy(self.critics)
-        self.target_safety = copy.deepcopy(self.safety)
-        targets = [self.target_actors, self.target_critics] + ([self.target_safety] if self.safety else [])
-        for p in (p for net in targets for p in net.parameters()):
+        for p in list(self.target_actors.parameters()) + list(self.target_critics.parameters()):
             p.requires_grad_(False)
         # fused Adam: one kernel over all parameters (torch's CPU default is a per-tensor loop)
         fused = dtype in (torch.float32, torch.float64)
         self.actor_opt = torch.optim.Adam(self.actors.parameters(), lr=cfg.lr, fused=fused)
         self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=cfg.lr, fused=fused)
-        self.safety_opt = torch.optim.Adam(self.safety.parameters(), lr=cfg.lr, fused=fused) if self.safety else None
         # own_slot[i, 0, j, 0] = 1 where j is NPC i's slot in the joint action (player = slot 0)
         own = torch.zeros(n, 1, n + 1, 1, dtype=dtype)
         own[torch.arange(n), 0, torch.arange(n) + 1, 0] = 1.0
@@ -170,38 +159,15 @@ class MADDPG:
         }
 
     @torch.no_grad()
-    def next_input(self, t: dict[str, torch.Tensor]) -> torch.Tensor:
-        """(x', mu_0(o'_0), mu'_1(o'_1)..mu'_N(o'_N)) with the target actors, each NPC's batch; (N, S, in)."""
+    def td_target(self, t: dict[str, torch.Tensor]) -> torch.Tensor:
+        """y = r_i + gamma Q'_i(x', mu_0(o'_0), mu'_1(o'_1)..mu'_N(o'_N)) with the target actors; (N, S)."""
         n, S = self.n, t["r"].shape[1]
         o_next = t["obs_next"].permute(2, 0, 1, 3).reshape(n, n * S, self.obs_dim)  # (actor l, batch i * S, D)
         a_next = self._policy(self.target_actors, o_next).reshape(n, n, S, self.act_dim).permute(1, 2, 0, 3)
         joint_next = torch.cat([t["a0_next"].unsqueeze(2), a_next], dim=2).reshape(n, S, -1)
-        return torch.cat([t["x_next"], joint_next], dim=2)
-
-    @torch.no_grad()
-    def td_target(self, t: dict[str, torch.Tensor], nxt: torch.Tensor | None = None) -> torch.Tensor:
-        """y = r_i + gamma Q'_i(x', mu_0(o'_0), mu'_1(o'_1)..mu'_N(o'_N)) with the target actors; (N, S)."""
-        nxt = self.next_input(t) if nxt is None else nxt
-        q_next = self._critic(self.target_critics, nxt).min(dim=0).values
+        q_next = self._critic(self.target_critics, torch.cat([t["x_next"], joint_next], dim=2)).min(dim=0).values
         idx = self._idx
         return t["r"][idx, :, idx] + self.cfg.gamma * (1.0 - t["done"]) * q_next
-
-    def update_safety(self, t: dict[str, torch.Tensor], nxt: torch.Tensor) -> float:
-        """Fit C_i(x, a) to c = f_i + gamma (1 - f_i) (1 - done) C'_i(x', a') (f_i: NPC i failed in the
-        step), a discounted failure probability: binary cross-entropy on its logit."""
-        n, S, idx = self.n, t["r"].shape[1], self._idx
-        f = t["fail"][idx, :, idx]  # (N, S)
-        with self._autocast():
-            with torch.no_grad():
-                c_next = torch.sigmoid(self.target_safety(nxt).squeeze(2).float())
-            logit = self.safety(torch.cat([t["x"], t["a"].reshape(n, S, -1)], dim=2)).squeeze(2).float()
-        y = f + self.cfg.gamma * (1.0 - f) * (1.0 - t["done"]) * c_next
-        loss = nn.functional.binary_cross_entropy_with_logits(logit, y, reduction="none").mean(dim=1).sum()
-        self.safety_opt.zero_grad()
-        loss.backward()
-        clip_grad_norm_per_agent(list(self.safety.parameters()), self.cfg.grad_clip)
-        self.safety_opt.step()
-        return loss.item() / n
 
     def _critic(self, net: StackedMLP, inp: torch.Tensor) -> torch.Tensor:
         """Critic values of inputs (N, S, in) -> (n_q, N, S): every NPC's critic, twice with twin critics."""
@@ -224,21 +190,16 @@ class MADDPG:
         idx = self._idx
         # --- critic: minimise (Q_i(x, a_0:N) - y)^2
         with self._autocast():
-            nxt = self.next_input(t)
-            y = self.td_target(t, nxt)
+            y = self.td_target(t)
             q = self.q_values(t)
         critic_loss = (q - y).pow(2).mean(dim=2).sum()
         self.critic_opt.zero_grad()
         critic_loss.backward()
         clip_grad_norm_per_agent(list(self.critics.parameters()), cfg.grad_clip)
         self.critic_opt.step()
-        if self.safety is not None:
-            self.update_safety(t, nxt)
-        critics = [(self.critics, self.target_critics)] + ([(self.safety, self.target_safety)] if self.safety else [])
         if not actors:
             with torch.no_grad():
-                for net, tgt in critics:
-                    torch._foreach_lerp_(list(tgt.parameters()), list(net.parameters()), cfg.tau)
+                torch._foreach_lerp_(list(self.target_critics.parameters()), list(self.critics.parameters()), cfg.tau)
             return {"critic_loss": critic_loss.item() / n, "actor_loss": 0.0}
         # --- actor: ascend Q_i(x, a_0, .., a_i = mu_i(o_i), ..) with the others' actions from D
         o_own = t["obs"][idx, :, idx]  # (N, S, D): NPC i's own observation in its batch
@@ -247,12 +208,7 @@ class MADDPG:
             logits = self._policy(self.actors, o_own, logits=True)
             new = torch.tanh(logits)
             mixed = t["a"] * (1 - self.own_slot) + new.unsqueeze(2) * self.own_slot
-            inp = torch.cat([t["x"], mixed.reshape(n, S, -1)], dim=2)
-            q_pi = self._critic(self.critics, inp)[0]  # TD3: Q1
-            if self.safety is not None:
-                self.safety.requires_grad_(False)
-                risk = torch.sigmoid(self.safety(inp).squeeze(2).float())  # (N, S)
-                self.safety.requires_grad_(True)
+            q_pi = self._critic(self.critics, torch.cat([t["x"], mixed.reshape(n, S, -1)], dim=2))[0]  # TD3: Q1
         self.critics.requires_grad_(True)
         # openai/maddpg's penalty on the pre-activation: keeps tanh out of saturation, where the
         # actor's gradient vanishes and an NPC can stay pinned against a wall for good
@@ -265,16 +221,13 @@ class MADDPG:
                     start = self._policy(self.anchor_actors, o_own).float()
                 off = off - start
             actor_loss = actor_loss + cfg.actor_anchor * (scale * off.pow(2).mean(dim=(1, 2))).sum()
-        if self.safety is not None:  # a failure predicted with probability p costs p |Q| (times mu)
-            scale = q_pi.detach().abs().mean(dim=1, keepdim=True)  # (N, 1)
-            actor_loss = actor_loss + cfg.safety * (scale * risk).mean(dim=1).sum()
         self.actor_opt.zero_grad()
         actor_loss.backward()
         clip_grad_norm_per_agent(list(self.actors.parameters()), cfg.grad_clip)
         self.actor_opt.step()
         # --- soft update theta' <- tau theta + (1 - tau) theta', all agents after all updates
         with torch.no_grad():
-            for net, tgt in [(self.actors, self.target_actors)] + critics:
+            for net, tgt in ((self.actors, self.target_actors), (self.critics, self.target_critics)):
                 torch._foreach_lerp_(list(tgt.parameters()), list(net.parameters()), cfg.tau)
         return {"critic_loss": critic_loss.item() / n, "actor_loss": actor_loss.item() / n}
 
@@ -310,15 +263,6 @@ class MADDPG:
             "actor_opt": self.actor_opt.state_dict(),
             "critic_opt": self.critic_opt.state_dict(),
             **({"anchor_actors": self.anchor_actors.state_dict()} if self.anchor_actors is not None else {}),
-            **(
-                {
-                    "safety": self.safety.state_dict(),
-                    "target_safety": self.target_safety.state_dict(),
-                    "safety_opt": self.safety_opt.state_dict(),
-                }
-                if self.safety is not None
-                else {}
-            ),
         }
 
     def load_state_dict(self, sd: dict) -> None:
@@ -328,10 +272,6 @@ class MADDPG:
         self.target_critics.load_state_dict(sd["target_critics"])
         self.actor_opt.load_state_dict(sd["actor_opt"])
         self.critic_opt.load_state_dict(sd["critic_opt"])
-        if self.safety is not None and "safety" in sd:
-            self.safety.load_state_dict(sd["safety"])
-            self.target_safety.load_state_dict(sd["target_safety"])
-            self.safety_opt.load_state_dict(sd["safety_opt"])
         if "anchor_actors" in sd:
             self.anchor_actors = copy.deepcopy(self.target_actors)
             self.anchor_actors.load_state_dict(sd["anchor_actors"])

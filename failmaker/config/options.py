@@ -116,14 +116,6 @@ class Learner:
         "clearly get learned " + _THE_WORLDS.format(0) + ".",
         range=NON_NEGATIVE,
     )
-    safety: float | None = knob(
-        None,
-        help="mu of a learned per-NPC safety critic C_i(x, a), the discounted probability that NPC i fails "
-        "(touches an agent or hits the world) from here on, learned from the NPC-failure signal of the "
-        "replay buffer; the actor pays mu |Q| C_i(x, mu_i(o_i)), which shrinks actions predicted to make "
-        "its NPC fail (0: none) " + _THE_WORLDS.format(0) + ".",
-        range=NON_NEGATIVE,
-    )
     actor_delay: int | None = knob(
         None,
         help="Network updates that train the critics only before the actors start learning "

@@ -46,7 +46,6 @@ PAPER_TRAIN = {
     "select_every": 0,
     "select_npc_penalty": 0.0,
     "actor_anchor": 0.0,
-    "safety": 0.0,
     "warm_start": "",
     "actor_delay": 0,
     "warm_restarts": 1,

@@ -27,6 +27,7 @@ RETIRED: dict[str, tuple[Any, str]] = {
     "warm_npcs": (0, "experiments/warm-start-choices"),
     "actor_lr": (0.0, "experiments/actor-lr"),
     "near_miss": (0.0, "experiments/near-miss"),
+    "safety": (0.0, "experiments/safety-critic"),
 }
 # the network shapes a retired option gave a run's checkpoint (what evaluating it must rebuild)
 NETWORK_SHAPES = ("share_actor", "twin_critics")

@@ -20,7 +20,6 @@ def build_agent(cfg: TrainConfig, world, device: str | None = None, precision: s
         grad_clip=ln.grad_clip,
         actor_zero_last=ln.actor_zero_init,
         actor_anchor=ln.actor_anchor,
-        safety=ln.safety or 0.0,
         **shapes,
     )
     return MADDPG(

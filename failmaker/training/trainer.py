@@ -34,9 +34,7 @@ def _as_npc_action(world, a0: np.ndarray) -> np.ndarray:
     return a0 if pad == 0 else np.concatenate([a0, np.zeros(a0.shape[:-1] + (pad,))], axis=-1)
 
 
-def transitions(
-    world, player, ep: Episodes, reward: np.ndarray, npc_fail: bool = False
-) -> tuple[dict[str, np.ndarray], np.ndarray]:
+def transitions(world, player, ep: Episodes, reward: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Flatten the played steps of `ep` into buffer rows; also returns each row's episode index."""
     b, t = np.nonzero(ep.active)
     x = world.joint_state(ep.obs0[b, t], ep.obs[b, t])
@@ -53,8 +51,6 @@ def transitions(
         # the player's failure is a real end only when it ends the episode (Algorithm 1: terminal)
         "done": (ep.terminated[b, t] & world.end_on_player_failure).astype(np.float32),
     }
-    if npc_fail:  # NPC i touched an agent or hit the world in this step (a safety critic's label)
-        rows["fail"] = (ep.contact[b, t, 1:] | ep.wall[b, t, 1:]).astype(np.float32)
     return rows, b
 
 
@@ -88,18 +84,14 @@ class Trainer(RunFolder):
         T = self.world.cfg.horizon
         cap = min(cfg.learner.buffer_size, cfg.budget.episodes * T)  # no point allocating more than M T rows
         dims = (self.world.state_dim, self.world.n, self.world.npc_obs_dim, self.world.action_dim)
-        kw = {"npc_fail": True} if cfg.learner.safety else {}  # the safety critic's labels
         # the one place that knows which buffer the method uses; the rest calls BaseBuffer
         a = cfg.algo
         self.buffer: BaseBuffer = (
             PartitionedBuffer(
-                cap,
-                *dims,
-                share_plus=partial(eta, before=a.eta_before, after=a.eta_after, switch=a.eta_switch),
-                **kw,
+                cap, *dims, share_plus=partial(eta, before=a.eta_before, after=a.eta_after, switch=a.eta_switch)
             )
             if cfg.spec.psrbp
-            else ReplayBuffer(cap, *dims, **kw)
+            else ReplayBuffer(cap, *dims)
         )
         self.episode = 0
         self.updates = 0
@@ -199,7 +191,7 @@ class Trainer(RunFolder):
         cfg, spec = self.cfg, self.cfg.spec
         r_bar = self.adversarial_reward(ep, classes)
         reward = (ep.r_hat if spec.personal else 0.0) + cfg.algo.alpha * r_bar  # eq. 1
-        rows, owner = transitions(self.world, self.player, ep, reward, npc_fail=bool(cfg.learner.safety))
+        rows, owner = transitions(self.world, self.player, ep, reward)
         self.buffer.add(rows, failed=ep.player_failed[owner])
 
     def sample(self) -> dict[str, np.ndarray]:

@@ -1,4 +1,4 @@
-"""The learned safety critic's labels in the replay buffer, and what CI says of a run's test failures."""
+"""What CI says of a run's test failures: how many need several NPCs (the grid tables report it)."""
 
 from __future__ import annotations
 
@@ -7,35 +7,9 @@ import numpy as np
 from failmaker.evaluation.evaluate import evaluate
 from failmaker.grid.sweep import _contributor_lines
 from failmaker.training.pipeline import train
-from failmaker.training.setup import make_config, preset
-from failmaker.training.trainer import Trainer
+from failmaker.training.setup import make_config
 
 TINY = dict(episodes=96, parallel_episodes=32, batch_size=64, warmup=64, hidden=(16, 16))
-
-
-def test_the_buffer_holds_each_npcs_failure_per_step_only_when_the_safety_critic_learns_from_it():
-    cfg = make_config(method="failmaker", npcs=2, safety=1.0, **TINY)
-    t = Trainer(cfg, None, progress=False)
-    ep = t.run_round(32)
-    fail = (
-        t.buffer.plus.data["fail"][: len(t.buffer.plus)].sum()
-        + t.buffer.minus.data["fail"][: len(t.buffer.minus)].sum()
-    )
-    played = (ep.contact[:, :, 1:] | ep.wall[:, :, 1:]) & ep.active[:, :, None]
-    assert fail == played.sum() > 0  # one label per NPC and played step
-    assert t.agent.safety is not None and t.updates > 0
-    plain = Trainer(make_config(method="failmaker", npcs=2, **TINY), None, progress=False)
-    assert "fail" not in plain.buffer.plus.shapes and plain.agent.safety is None  # the paper's run: unchanged
-
-
-def test_a_saved_run_with_a_safety_critic_evaluates_and_the_config_names_it(tmp_path):
-    out = tmp_path / "run"
-    train(make_config(method="good", safety=2.0, **TINY), out, progress=False)
-    m = evaluate(out, 20, save=False)
-    assert m["episodes"] == 20
-    assert '"safety": 2.0' in (out / "config.json").read_text()
-    assert make_config(**preset("paper", "particle")).learner.safety == 0.0
-    assert make_config().learner.safety == 0.0  # the particle world: off
 
 
 def test_contributor_shares_say_how_many_failures_no_single_npc_reproduces(tmp_path):
