@@ -11,6 +11,8 @@ from typer.testing import CliRunner
 
 from failmaker.cli import commands as cli
 from failmaker.config.options import GROUPS, OPTIONS, TrainConfig, knob_type, option_field
+from failmaker.config.retired import check_not_retired
+from failmaker.errors import ConfigError
 from failmaker.training import pipeline
 from failmaker.training.setup import make_config
 from failmaker.training.trainer import Trainer
@@ -269,3 +271,13 @@ def test_every_command_reports_a_users_error_with_exit_2(monkeypatch, tmp_path):
     assert res.exit_code == 2, res.output
     assert "error: the player plug-in answered NaN" in res.output
     assert "Traceback" not in res.output and isinstance(res.exception, SystemExit)
+
+
+def test_a_grouped_config_saved_with_an_option_retired_since_still_loads_and_names_it():
+    saved = make_config().to_dict()
+    saved["learner"]["safety"] = 2.0  # a study option of 2026-12-25, retired the same day
+    saved["algo"]["near_miss"] = 0.0  # at its off value: the run trained as FailMaker does today
+    cfg = TrainConfig.from_dict(saved)
+    assert cfg.retired == {"safety": 2.0} and cfg.learner == make_config().learner
+    with pytest.raises(ConfigError, match="experiments/safety-critic"):
+        check_not_retired(cfg.retired, "resuming")

@@ -317,6 +317,13 @@ class TrainConfig:
             raise ConfigError(f"bad config: expected a mapping, got {type(d).__name__}")
         if not any(isinstance(d.get(g), dict) for g in GROUPS):
             d = nest(*split_retired(d))
+        else:  # a grouped config saved with an option retired since: out of its group, as for the flat form
+            d = dict(d)
+            for g in GROUPS:
+                if isinstance(d.get(g), dict):
+                    d[g], gone = split_retired(d[g])
+                    if gone:
+                        d["retired"] = {**d.get("retired", {}), **gone}
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
