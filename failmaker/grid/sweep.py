@@ -155,17 +155,23 @@ def markdown(table: dict, methods: list[str], npcs: list[int], header: str) -> s
     return "\n".join(lines + _delivered_lines(table, methods, npcs) + _contributor_lines(table, methods, npcs)) + "\n"
 
 
+def _several_npc_cells(table: dict, methods: list[str], npcs: list[int]):
+    """(method, N, per-seed entry) of every N >= 2 cell of the table, in the table's order."""
+    for n in (n for n in npcs if n >= 2):
+        for m in methods:
+            for e in table.get(f"N={n}", {}).get(m, {}).get("per_seed", []):
+                yield m, n, e
+
+
 def _delivered_lines(table: dict, methods: list[str], npcs: list[int]) -> list[str]:
     """Per warm-started N >= 2 cell: the policy it delivered, and whether that is the lone attack it started
     from, unchanged (its own training lost to it)."""
     rows = []
-    for n in (n for n in npcs if n >= 2):
-        for m in methods:
-            for e in table.get(f"N={n}", {}).get(m, {}).get("per_seed", []):
-                d = e.get("delivered") or {}
-                if d.get("warm_started_from"):
-                    copy = "yes" if d["warm_copy"] else "no"
-                    rows.append([METHOD_LABELS[m], str(n), str(e["seed"]), d["warm_started_from"], d["policy"], copy])
+    for m, n, e in _several_npc_cells(table, methods, npcs):
+        d = e.get("delivered") or {}
+        if d.get("warm_started_from"):
+            copy = "yes" if d["warm_copy"] else "no"
+            rows.append([METHOD_LABELS[m], str(n), str(e["seed"]), d["warm_started_from"], d["policy"], copy])
     if not rows:
         return []
     cols = ["Method", "N", "seed", "started from", "delivered", "the start, unchanged"]
@@ -183,22 +189,20 @@ def _delivered_lines(table: dict, methods: list[str], npcs: list[int]) -> list[s
 def _contributor_lines(table: dict, methods: list[str], npcs: list[int]) -> list[str]:
     """Per N >= 2 cell: what CI says of its test failures (evaluate.contributor_shares)."""
     rows = []
-    for n in (n for n in npcs if n >= 2):
-        for m in methods:
-            for e in table.get(f"N={n}", {}).get(m, {}).get("per_seed", []):
-                c = e.get("contributors")
-                if c:
-                    rows.append(
-                        [
-                            METHOD_LABELS[m],
-                            str(n),
-                            str(e["seed"]),
-                            str(c["failures"]),
-                            f"{c['needs_several_pct']:.1f}",
-                            str(c["natural_failures"]),
-                            f"{c['natural_needs_several_pct']:.1f}",
-                        ]
-                    )
+    for m, n, e in _several_npc_cells(table, methods, npcs):
+        c = e.get("contributors")
+        if c:
+            rows.append(
+                [
+                    METHOD_LABELS[m],
+                    str(n),
+                    str(e["seed"]),
+                    str(c["failures"]),
+                    f"{c['needs_several_pct']:.1f}",
+                    str(c["natural_failures"]),
+                    f"{c['natural_needs_several_pct']:.1f}",
+                ]
+            )
     if not rows:
         return []
     cols = [
@@ -214,8 +218,9 @@ def _contributor_lines(table: dict, methods: list[str], npcs: list[int]) -> list
         "",
         "## Failures that need several NPCs (CI)",
         "",
-        "CI re-runs each failed test episode with every single NPC alone (and the pairs, K = 2): a failure that no "
-        "single NPC reproduces has contributors of class 2 and above only; it needs the NPCs together.",
+        "CI re-runs each failed test episode with every single NPC alone, then with larger subsets up to the run's "
+        "K: a failure that no single NPC reproduces has contributors of class 2 and above only; it needs the NPCs "
+        "together.",
         "",
         *_md_table(cols, rows),
     ]
