@@ -87,8 +87,8 @@ class MADDPGConfig:
 
 
 class MADDPG:
-    """N deterministic actors mu_i(o_i) and critics Q_i(x, a_0, a_1..a_N); with share_actor one
-    mu(o_i) for all (its gradient: the sum of every NPC's dQ_i/da_i)."""
+    """N deterministic actors mu_i(o_i) and critics Q_i(x, a_0, a_1..a_N); with share_actor (a
+    retired option's saved runs, evaluation only) one mu(o_i) for all."""
 
     def __init__(
         self,
@@ -127,7 +127,6 @@ class MADDPG:
         own = torch.zeros(n, 1, n + 1, 1, dtype=dtype)
         own[torch.arange(n), 0, torch.arange(n) + 1, 0] = 1.0
         self.own_slot = own.to(self.device)
-        self._idx = torch.arange(n, device=self.device)
         self.anchor_actors: StackedMLP | None = None  # a warm start's actors: what actor_anchor pulls toward
 
     def _autocast(self):
@@ -158,78 +157,18 @@ class MADDPG:
             for k, v in batch.items()
         }
 
-    @torch.no_grad()
     def td_target(self, t: dict[str, torch.Tensor]) -> torch.Tensor:
         """y = r_i + gamma Q'_i(x', mu_0(o'_0), mu'_1(o'_1)..mu'_N(o'_N)) with the target actors; (N, S)."""
-        n, S = self.n, t["r"].shape[1]
-        o_next = t["obs_next"].permute(2, 0, 1, 3).reshape(n, n * S, self.obs_dim)  # (actor l, batch i * S, D)
-        a_next = self._policy(self.target_actors, o_next).reshape(n, n, S, self.act_dim).permute(1, 2, 0, 3)
-        joint_next = torch.cat([t["a0_next"].unsqueeze(2), a_next], dim=2).reshape(n, S, -1)
-        q_next = self._critic(self.target_critics, torch.cat([t["x_next"], joint_next], dim=2)).min(dim=0).values
-        idx = self._idx
-        return t["r"][idx, :, idx] + self.cfg.gamma * (1.0 - t["done"]) * q_next
-
-    def _critic(self, net: StackedMLP, inp: torch.Tensor) -> torch.Tensor:
-        """Critic values of inputs (N, S, in) -> (n_q, N, S): every NPC's critic, twice with twin critics."""
-        n, S = inp.shape[0], inp.shape[1]
-        if self.n_q > 1:
-            inp = inp.repeat(self.n_q, 1, 1)
-        return net(inp).reshape(self.n_q, n, S)
+        return RunStack([self]).td_target(t)
 
     def q_values(self, t: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Q_i(x, a_0, a_1..a_N) of each NPC's own minibatch; (n_q, N, S)."""
-        n, S = self.n, t["r"].shape[1]
-        return self._critic(self.critics, torch.cat([t["x"], t["a"].reshape(n, S, -1)], dim=2))
+        """Q_i(x, a_0, a_1..a_N) of each NPC's own minibatch; (1, N, S)."""
+        return RunStack([self]).q_values(t)
 
-    def update(self, batch: dict[str, np.ndarray], actors: bool = True) -> dict[str, float]:
+    def update(self, batch: dict[str, np.ndarray], actors: bool = True) -> None:
         """One MADDPG step. `batch` holds one minibatch per NPC: arrays shaped (N, S, ...);
         actors=False: the critics only (actor_delay)."""
-        t = self._tensors(batch)
-        n, cfg = self.n, self.cfg
-        S = t["r"].shape[1]
-        idx = self._idx
-        # --- critic: minimise (Q_i(x, a_0:N) - y)^2
-        with self._autocast():
-            y = self.td_target(t)
-            q = self.q_values(t)
-        critic_loss = (q - y).pow(2).mean(dim=2).sum()
-        self.critic_opt.zero_grad()
-        critic_loss.backward()
-        clip_grad_norm_per_agent(list(self.critics.parameters()), cfg.grad_clip)
-        self.critic_opt.step()
-        if not actors:
-            with torch.no_grad():
-                torch._foreach_lerp_(list(self.target_critics.parameters()), list(self.critics.parameters()), cfg.tau)
-            return {"critic_loss": critic_loss.item() / n, "actor_loss": 0.0}
-        # --- actor: ascend Q_i(x, a_0, .., a_i = mu_i(o_i), ..) with the others' actions from D
-        o_own = t["obs"][idx, :, idx]  # (N, S, D): NPC i's own observation in its batch
-        self.critics.requires_grad_(False)  # the actor step needs dQ/da only, not critic weight grads
-        with self._autocast():
-            logits = self._policy(self.actors, o_own, logits=True)
-            new = torch.tanh(logits)
-            mixed = t["a"] * (1 - self.own_slot) + new.unsqueeze(2) * self.own_slot
-            q_pi = self._critic(self.critics, torch.cat([t["x"], mixed.reshape(n, S, -1)], dim=2))[0]  # TD3: Q1
-        self.critics.requires_grad_(True)
-        # openai/maddpg's penalty on the pre-activation: keeps tanh out of saturation, where the
-        # actor's gradient vanishes and an NPC can stay pinned against a wall for good
-        actor_loss = -q_pi.mean(dim=1).sum() + cfg.action_reg * logits.pow(2).mean(dim=(1, 2)).sum()
-        if cfg.actor_anchor > 0:  # TD3+BC-style: scaled by |Q| so lambda does not depend on the reward's scale
-            scale = q_pi.detach().abs().mean(dim=1)  # (N,)
-            off = new.float()  # the zero action (the base driver), or a warm start's policy
-            if self.anchor_actors is not None:
-                with torch.no_grad(), self._autocast():
-                    start = self._policy(self.anchor_actors, o_own).float()
-                off = off - start
-            actor_loss = actor_loss + cfg.actor_anchor * (scale * off.pow(2).mean(dim=(1, 2))).sum()
-        self.actor_opt.zero_grad()
-        actor_loss.backward()
-        clip_grad_norm_per_agent(list(self.actors.parameters()), cfg.grad_clip)
-        self.actor_opt.step()
-        # --- soft update theta' <- tau theta + (1 - tau) theta', all agents after all updates
-        with torch.no_grad():
-            for net, tgt in ((self.actors, self.target_actors), (self.critics, self.target_critics)):
-                torch._foreach_lerp_(list(tgt.parameters()), list(net.parameters()), cfg.tau)
-        return {"critic_loss": critic_loss.item() / n, "actor_loss": actor_loss.item() / n}
+        update_runs([self], [batch], [actors])
 
     def warm_start_actors(self, weights: list[torch.Tensor], biases: list[torch.Tensor]) -> None:
         """Actors and target actors from another run's (layers stacked over its n_src NPCs): NPC j
@@ -275,3 +214,175 @@ class MADDPG:
         if "anchor_actors" in sd:
             self.anchor_actors = copy.deepcopy(self.target_actors)
             self.anchor_actors.load_state_dict(sd["anchor_actors"])
+
+
+def _cat(parts: list[torch.Tensor]) -> torch.Tensor:
+    return parts[0] if len(parts) == 1 else torch.cat(parts)
+
+
+class RunStack:
+    """R independent runs of N NPCs as one stack of R N agents (run r's NPC i at row r N + i): each
+    network's layers are concatenated along the agent axis for the pass, so one baddbmm per layer
+    serves every run, and autograd hands each run's parameters their own gradient. A run alone is a
+    stack of one (its own tensors, nothing concatenated)."""
+
+    def __init__(self, agents: list[MADDPG]):
+        a0 = agents[0]
+        for a in agents:
+            if a.cfg.share_actor or a.n_q > 1:  # (retired study options: such runs evaluate, never train)
+                raise ValueError("a shared actor or twin critics (retired options) cannot be trained")
+            if (a.n, a.obs_dim, a.x_dim, a.act_dim, a.dtype, a.device, a.precision, a.cfg) != (
+                a0.n,
+                a0.obs_dim,
+                a0.x_dim,
+                a0.act_dim,
+                a0.dtype,
+                a0.device,
+                a0.precision,
+                a0.cfg,
+            ):
+                raise ValueError("runs stacked together must have the same networks, device and precision")
+        self.agents, self.R, self.n, self.cfg = agents, len(agents), a0.n, a0.cfg
+        self.rows = torch.arange(self.R * self.n, device=a0.device)
+        self.cols = self.rows % self.n  # row r N + i: NPC i of its run
+        self.own_slot = a0.own_slot.repeat(self.R, 1, 1, 1) if self.R > 1 else a0.own_slot
+        self.autocast = a0._autocast
+
+    def forward(self, net: str, x: torch.Tensor, logits: bool = False) -> torch.Tensor:
+        """Every run's network `net` ("actors", "target_critics", ...) on x (R N, M, in)."""
+        nets = [getattr(a, net) for a in self.agents]
+        last = len(nets[0].weights) - 1
+        for k in range(last + 1):
+            x = torch.baddbmm(_cat([m.biases[k] for m in nets]), x, _cat([m.weights[k] for m in nets]))
+            if k < last:
+                x = torch.relu_(x)
+        x = x.to(nets[0].weights[0].dtype)  # (see StackedMLP.logits)
+        return x if logits or nets[0].out_act != "tanh" else torch.tanh(x)
+
+    @torch.no_grad()
+    def td_target(self, t: dict[str, torch.Tensor]) -> torch.Tensor:
+        """y = r_i + gamma Q'_i(x', mu_0(o'_0), mu'_1(o'_1)..mu'_N(o'_N)) with the target actors; (R N, S)."""
+        R, n, S = self.R, self.n, t["r"].shape[1]
+        D, A = t["obs_next"].shape[-1], self.agents[0].act_dim
+        # (run, actor l, batch i * S, D): each run's actor l acts on every one of its NPCs' batches
+        o_next = t["obs_next"].reshape(R, n, S, n, D).permute(0, 3, 1, 2, 4).reshape(R * n, n * S, D)
+        a_next = self.forward("target_actors", o_next).reshape(R, n, n, S, A).permute(0, 2, 3, 1, 4)
+        joint_next = torch.cat([t["a0_next"].unsqueeze(2), a_next.reshape(R * n, S, n, A)], dim=2).reshape(R * n, S, -1)
+        q_next = self.forward("target_critics", torch.cat([t["x_next"], joint_next], dim=2)).reshape(R * n, S)
+        return t["r"][self.rows, :, self.cols] + self.cfg.gamma * (1.0 - t["done"]) * q_next
+
+    def q_values(self, t: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Q_i(x, a_0, a_1..a_N) of each NPC's own minibatch; (1, R N, S)."""
+        S = t["r"].shape[1]
+        return self.forward("critics", torch.cat([t["x"], t["a"].reshape(self.R * self.n, S, -1)], dim=2)).reshape(
+            1, self.R * self.n, S
+        )
+
+    def actor_loss(self, t: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Each actor ascends Q_i(x, a_0, .., a_i = mu_i(o_i), ..), the others' actions from D."""
+        cfg, RN, S = self.cfg, self.R * self.n, t["r"].shape[1]
+        o_own = t["obs"][self.rows, :, self.cols]  # (R N, S, D): NPC i's own observation in its batch
+        for a in self.agents:  # the actor step needs dQ/da only, not critic weight grads
+            a.critics.requires_grad_(False)
+        with self.autocast():
+            logits = self.forward("actors", o_own, logits=True)
+            new = torch.tanh(logits)
+            mixed = t["a"] * (1 - self.own_slot) + new.unsqueeze(2) * self.own_slot
+            q_pi = self.forward("critics", torch.cat([t["x"], mixed.reshape(RN, S, -1)], dim=2)).reshape(RN, S)
+        for a in self.agents:
+            a.critics.requires_grad_(True)
+        # openai/maddpg's penalty on the pre-activation: keeps tanh out of saturation, where the
+        # actor's gradient vanishes and an NPC can stay pinned against a wall for good
+        loss = -q_pi.mean(dim=1).sum() + cfg.action_reg * logits.pow(2).mean(dim=(1, 2)).sum()
+        if cfg.actor_anchor > 0:  # TD3+BC-style: scaled by |Q| so lambda does not depend on the reward's scale
+            scale = q_pi.detach().abs().mean(dim=1)  # (R N,)
+            off = new.float()  # the zero action (the base driver), or a warm start's policy
+            if any(a.anchor_actors is not None for a in self.agents):
+                off = off - self._anchor_actions(o_own)
+            loss = loss + cfg.actor_anchor * (scale * off.pow(2).mean(dim=(1, 2))).sum()
+        return loss
+
+    @torch.no_grad()
+    def _anchor_actions(self, o_own: torch.Tensor) -> torch.Tensor:
+        """What actor_anchor pulls toward: each run's warm start's actions (zero for a run without one)."""
+        with self.autocast():
+            if all(a.anchor_actors is not None for a in self.agents):
+                return self.forward("anchor_actors", o_own).float()
+            n, parts = self.n, []
+            for r, a in enumerate(self.agents):
+                o = o_own[r * n : (r + 1) * n]
+                parts.append(
+                    a.anchor_actors(o).float()
+                    if a.anchor_actors is not None
+                    else torch.zeros_like(o[..., : a.act_dim]).float()
+                )
+            return torch.cat(parts)
+
+
+def update_runs(agents: list[MADDPG], batches: list[dict[str, np.ndarray]], actors: list[bool]) -> None:
+    """One MADDPG step of each of R runs in the same batched matmuls; batches[r]: run r's minibatch
+    per NPC, arrays (N, S, ...); actors[r] False: run r's critics only (actor_delay). Each run's
+    networks, optimizers and targets move exactly as they would alone (its own gradient, clip and
+    Adam step)."""
+    stack = RunStack(agents)
+    R, n, cfg = stack.R, stack.n, stack.cfg
+    ts = [a._tensors(b) for a, b in zip(agents, batches)]
+    t = ts[0] if R == 1 else {k: torch.cat([x[k] for x in ts]) for k in ts[0]}
+    # --- critic: minimise (Q_i(x, a_0:N) - y)^2
+    with stack.autocast():
+        y = stack.td_target(t)
+        q = stack.q_values(t)
+    critic_loss = (q - y).pow(2).mean(dim=2).sum()
+    for a in agents:
+        a.critic_opt.zero_grad()
+    critic_loss.backward()
+    for a in agents:
+        clip_grad_norm_per_agent(list(a.critics.parameters()), cfg.grad_clip)
+        a.critic_opt.step()
+    moving = [r for r in range(R) if actors[r]]
+    if moving:
+        sub = stack if len(moving) == R else RunStack([agents[r] for r in moving])
+        if len(moving) < R:
+            keep = torch.cat([stack.rows[r * n : (r + 1) * n] for r in moving])
+            t = {k: v[keep] for k, v in t.items()}
+        actor_loss = sub.actor_loss(t)
+        for r in moving:
+            agents[r].actor_opt.zero_grad()
+        actor_loss.backward()
+        for r in moving:
+            clip_grad_norm_per_agent(list(agents[r].actors.parameters()), cfg.grad_clip)
+            agents[r].actor_opt.step()
+    # --- soft update theta' <- tau theta + (1 - tau) theta', all agents after all updates
+    targets, nets = [], []
+    for r, a in enumerate(agents):
+        pairs = (
+            ((a.actors, a.target_actors), (a.critics, a.target_critics))
+            if actors[r]
+            else ((a.critics, a.target_critics),)
+        )
+        for net, tgt in pairs:
+            targets += list(tgt.parameters())
+            nets += list(net.parameters())
+    with torch.no_grad():
+        torch._foreach_lerp_(targets, nets, cfg.tau)
+
+
+@torch.no_grad()
+def act_runs(agents: list[MADDPG], obs: np.ndarray, counts: list[int] | None = None) -> np.ndarray:
+    """Deterministic actions of R runs at once: obs (M, N, D) holds run r's counts[r] rows after run
+    r - 1's (None: M / R each) -> (M, N, act_dim). Runs with fewer rows are padded for the pass."""
+    if len(agents) == 1:
+        return agents[0].act(obs)
+    stack, a0 = RunStack(agents), agents[0]
+    R, n, M = stack.R, stack.n, obs.shape[0]
+    counts = [M // R] * R if counts is None else list(counts)
+    width = max(counts)
+    o = np.zeros((R, width, n, obs.shape[2]))
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    for r in range(R):
+        o[r, : counts[r]] = obs[starts[r] : starts[r + 1]]
+    x = torch.as_tensor(o, dtype=a0.dtype).permute(0, 2, 1, 3).reshape(R * n, width, -1).to(a0.device)
+    with stack.autocast():
+        a = stack.forward("actors", x)
+    a = a.reshape(R, n, width, -1).permute(0, 2, 1, 3).cpu().numpy().astype(np.float64)
+    return np.concatenate([a[r, : counts[r]] for r in range(R)])
