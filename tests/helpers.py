@@ -58,15 +58,15 @@ def pincer(extra_bystander=False):
 
 def crash_at(trainer, episode):
     """Make train_run(trainer) die (a KeyboardInterrupt stands in for the process dying mid-run)
-    at the first round that starts after `episode` episodes."""
-    real = trainer.run_round
+    at the first round that starts after `episode` episodes (before it stores anything)."""
+    real = trainer.store
 
-    def crash(n):
+    def crash(ep, classes):
         if trainer.episode >= episode:
             raise KeyboardInterrupt
-        return real(n)
+        return real(ep, classes)
 
-    trainer.run_round = crash
+    trainer.store = crash
 
 
 def crashed_run(cfg, out, episode):

@@ -50,7 +50,7 @@ def _pad_cat(a, b):
 
 def test_closed_loop_ci_uses_policy_and_falls_back_to_class_K():
     world, player, ep = rammer_and_bystander()
-    idle = lambda obs: np.zeros(obs.shape[:2] + (2,))
+    idle = lambda obs, rows: np.zeros(obs.shape[:2] + (2,))
     noise = np.zeros(ep.act.shape)
     # idle NPCs cannot foil the player: nobody is found, so every NPC becomes class K
     assert identify_contributors(world, player, ep, K=2, mode="closed-loop", actor=idle, noise=noise).tolist() == [

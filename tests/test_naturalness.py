@@ -278,7 +278,7 @@ def test_checkpoint_selection_delivers_the_best_validated_policy_and_leaves_trai
     )
     scores = []
     real = sel.validate
-    sel.validate = lambda: scores.append((sel.episode, real())) or scores[-1][1]
+    sel.validate = lambda score=None: scores.append((sel.episode, real(score))) or scores[-1][1]
     summary = train_run(sel)
     assert [e for e, _ in scores] == [32, 64, 96, 128]
     assert plain.curve == sel.curve  # validation draws nothing from the training streams

@@ -73,7 +73,7 @@ def test_a_run_with_restarts_delivers_the_best_of_them_on_the_shared_validation_
 def test_the_delivered_policy_is_the_best_scoring_restart_s(tmp_path, monkeypatch):
     # a score that tells the policies apart (the tiny runs' validation often ties)
     monkeypatch.setattr(
-        Trainer, "validation_score", lambda self: float(sum(p.detach().sum() for p in self.agent.actors.parameters()))
+        Trainer, "score_episodes", lambda self, ep: float(sum(p.detach().sum() for p in self.agent.actors.parameters()))
     )
     out = tmp_path / "run"
     summary = train_run(
@@ -147,8 +147,8 @@ def test_a_source_with_restarts_offers_its_own_policy_where_warm_restarts_reads_
 
     monkeypatch.setattr(
         Trainer,
-        "validation_score",  # as above: seed 3, a restart wins
-        lambda self: float(sum(p.detach().sum() for p in self.agent.actors.parameters())),
+        "score_episodes",  # as above: seed 3, a restart wins
+        lambda self, ep: float(sum(p.detach().sum() for p in self.agent.actors.parameters())),
     )
     src = tmp_path / "src"
     summary = train_run(
@@ -281,7 +281,7 @@ def test_a_finished_one_run_folder_is_adopted_as_restart_0_as_if_trained_with_re
     from failmaker.training.pipeline import finish_run
 
     monkeypatch.setattr(
-        Trainer, "validation_score", lambda self: float(sum(p.detach().sum() for p in self.agent.actors.parameters()))
+        Trainer, "score_episodes", lambda self, ep: float(sum(p.detach().sum() for p in self.agent.actors.parameters()))
     )
     want = make_config(method="failmaker", seed=seed, restarts=3, **TINY)
     direct = train_run(Trainer(want, tmp_path / "a" / "run", progress=False))
@@ -311,8 +311,8 @@ def test_a_grid_adopts_a_one_run_cell_and_tests_what_it_delivers(tmp_path, monke
 
     monkeypatch.setattr(
         Trainer,
-        "validation_score",  # seed 3: a restart wins
-        lambda self: float(sum(p.detach().sum() for p in self.agent.actors.parameters())),
+        "score_episodes",  # seed 3: a restart wins
+        lambda self, ep: float(sum(p.detach().sum() for p in self.agent.actors.parameters())),
     )
     first = run_cell("particle", Cell("failmaker", 1, 3), str(tmp_path), {**TINY, "restarts": 1}, 8)
     again = run_cell("particle", Cell("failmaker", 1, 3), str(tmp_path), {**TINY, "restarts": 2}, 8)

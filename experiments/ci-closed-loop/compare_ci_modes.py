@@ -40,9 +40,9 @@ if __name__ == "__main__":
         ep = run_test_episodes(run, args.episodes)
         failed = ep.select(np.nonzero(ep.player_failed)[0])
         K = run.cfg.algo.K
-        kw = dict(noise=np.zeros(failed.act.shape))
-        a = identify_contributors(run.world, run.player, failed, K, "replay", actor=run.agent.act, **kw)
-        b = identify_contributors(run.world, run.player, failed, K, "closed-loop", actor=run.agent.act, **kw)
+        kw = dict(noise=np.zeros(failed.act.shape), actor=lambda obs, _: run.agent.act(obs))
+        a = identify_contributors(run.world, run.player, failed, K, "replay", **kw)
+        b = identify_contributors(run.world, run.player, failed, K, "closed-loop", **kw)
         differ = (a != b).any(axis=1)
         fmt = lambda c: ", ".join(f"{k}: {v}" for k, v in sorted(Counter(map(tuple, c.tolist())).items()))
         pct = 100 * differ.mean() if len(differ) else 0.0

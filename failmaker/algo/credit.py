@@ -16,7 +16,7 @@ def identify_contributors(
     episodes: Episodes,
     K: int,
     mode: str = "replay",
-    actor: Callable[[np.ndarray], np.ndarray] | None = None,
+    actor: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
     noise: np.ndarray | None = None,
 ) -> np.ndarray:
     """Classes (F, N) of the F failed `episodes`: k >= 1 for a class-k contributor, 0 otherwise.
@@ -24,9 +24,9 @@ def identify_contributors(
     Level k re-runs every failed episode from its initial state with the player and each
     k-subset of the NPCs not yet classified (one batched rollout per level); the members
     of a subset under which the player still fails are class k. mode="replay" replays
-    the NPCs' recorded actions; "closed-loop" lets them act with `actor` plus the
-    episode's recorded exploration `noise`. Episodes with no contributor up to K get
-    every NPC as class K (documented in docs/method.md).
+    the NPCs' recorded actions; "closed-loop" lets them act with `actor(obs, rows)` (rows: which
+    of the F episodes each observation's re-run copies) plus the episode's recorded exploration
+    `noise`. Episodes with no contributor up to K get every NPC as class K (docs/method.md).
     """
     F, N = episodes.player_fail_step.shape[0], episodes.act.shape[2]
     classes = np.zeros((F, N), dtype=np.int64)
@@ -54,7 +54,7 @@ def identify_contributors(
             policy = lambda obs, t: recorded[:, t]
         else:
             eps = noise[rows_a]
-            policy = lambda obs, t: actor(obs) + eps[:, t]
+            policy = lambda obs, t: actor(obs, rows_a) + eps[:, t]
         init = {key: v[rows_a] for key, v in episodes.init.items()}
         rerun = rollout(world, player, init, policy, present=present, horizon=lengths[rows_a])
         for j in np.nonzero(rerun.player_failed)[0]:

@@ -253,7 +253,13 @@ class RunStack:
         nets = [getattr(a, net) for a in self.agents]
         last = len(nets[0].weights) - 1
         for k in range(last + 1):
-            x = torch.baddbmm(_cat([m.biases[k] for m in nets]), x, _cat([m.weights[k] for m in nets]))
+            ws, bs = [m.weights[k] for m in nets], [m.biases[k] for m in nets]
+            if self.n == 1 and ws[0].shape[-1] == 1 and self.R > 1:
+                # a one-agent matrix-vector product takes another kernel than a batch of them (its
+                # rounding differs): the critics' heads of one-NPC runs are run by run, as alone
+                x = torch.cat([torch.baddbmm(b, xr, w) for b, xr, w in zip(bs, x.split(1), ws)])
+            else:
+                x = torch.baddbmm(_cat(bs), x, _cat(ws))
             if k < last:
                 x = torch.relu_(x)
         x = x.to(nets[0].weights[0].dtype)  # (see StackedMLP.logits)

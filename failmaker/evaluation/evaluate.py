@@ -146,7 +146,7 @@ def contributor_shares(run: Run, ep: Episodes) -> dict[str, Any]:
         f_ep,
         run.cfg.algo.K,
         run.cfg.algo.ci_mode,
-        actor=run.agent.act,
+        actor=lambda obs, _: run.agent.act(obs),
         noise=np.zeros(f_ep.act.shape),
     )
     several = ~(classes == 1).any(axis=1)

@@ -106,7 +106,13 @@ def build_records(
     if failed.size:
         f_ep = sel.select(failed)
         classes[failed] = identify_contributors(
-            world, run.player, f_ep, cfg.algo.K, cfg.algo.ci_mode, actor=run.agent.act, noise=np.zeros(f_ep.act.shape)
+            world,
+            run.player,
+            f_ep,
+            cfg.algo.K,
+            cfg.algo.ci_mode,
+            actor=lambda obs, _: run.agent.act(obs),
+            noise=np.zeros(f_ep.act.shape),
         )
     stars = biggest_contributor(classes, contribution(sel.dist, cfg.algo.beta) * sel.active[:, :, None])
     ret = personal_return(sel, world.cfg.horizon)

@@ -5,16 +5,14 @@ and its warm start are chosen by training/pipeline.py."""
 from __future__ import annotations
 
 import copy
-import time
 from functools import partial
 from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from failmaker.algo.buffers import BaseBuffer, PartitionedBuffer, ReplayBuffer, eta
-from failmaker.algo.credit import allocate_adversarial_reward, identify_contributors, terminal_adversarial_reward
+from failmaker.algo.credit import allocate_adversarial_reward, terminal_adversarial_reward
 from failmaker.config.hardware import warn_if_emulated
 from failmaker.config.options import TrainConfig
 from failmaker.envs import make_world
@@ -22,9 +20,10 @@ from failmaker.envs.rollout import Episodes, rollout
 from failmaker.errors import ConfigError
 from failmaker.players import load_player
 from failmaker.training.agent import build_agent
+from failmaker.training.batch import play_round, train_batch
 from failmaker.training.profile import Profile
 from failmaker.training.run_folder import CURVE_WINDOW, RunFolder
-from failmaker.training.warm_start import keep_candidate, start_warm
+from failmaker.training.warm_start import keep_candidate
 
 
 def _as_npc_action(world, a0: np.ndarray) -> np.ndarray:
@@ -121,49 +120,8 @@ class Trainer(RunFolder):
         return noise * self.noise_scale
 
     def run_round(self, n_episodes: int) -> Episodes:
-        """Lines 2-21 of Algorithm 1 for n_episodes episodes simulated at once."""
-        cfg, world = self.cfg, self.world
-        T = world.cfg.horizon
-        init = world.sample_initial_states(self.rng_env, n_episodes)
-        noise = self.exploration_noise(n_episodes, T)
-        with self.profile("rollout"):
-            ep = rollout(world, self.player, init, lambda obs, t: self.agent.act(obs) + noise[:, t])
-        with self.profile("CI re-runs"):
-            classes = self.contributors(ep, noise)
-        with self.profile("rewards and buffer"):
-            self.store(ep, classes)
-        self._log(ep, classes)
-        self.history.append((init, ep.act, classes))  # enough to rebuild the buffers on resume
-        self.episode += n_episodes
-        self._update_credit += n_episodes * cfg.budget.updates_per_episode
-        while self._update_credit >= 1.0:
-            self._update_credit -= 1.0
-            if len(self.buffer) >= max(cfg.learner.warmup, 1):
-                with self.profile("minibatch"):
-                    batch = self.sample()
-                with self.profile("update"):
-                    self.agent.update(batch, actors=self.updates >= cfg.learner.actor_delay)
-                self.updates += 1
-        return ep
-
-    def contributors(self, ep: Episodes, noise: np.ndarray) -> np.ndarray:
-        """Classes (B, N) of every episode: CI for failed ones, zeros where the player survived."""
-        cfg, world = self.cfg, self.world
-        failed = np.nonzero(ep.player_failed)[0]
-        classes = np.zeros((ep.player_fail_step.shape[0], world.n), dtype=np.int64)
-        if failed.size and cfg.spec.ci:
-            classes[failed] = identify_contributors(
-                world,
-                self.player,
-                ep.select(failed),
-                cfg.algo.K,
-                cfg.algo.ci_mode,
-                actor=self.agent.act,
-                noise=noise[failed],
-            )
-        elif failed.size:  # without CI every NPC counts as a class-1 contributor
-            classes[failed] = ep.present[failed, 1:].astype(np.int64)
-        return classes
+        """Lines 2-21 of Algorithm 1 for n_episodes episodes simulated at once (a batch of one run)."""
+        return play_round([self], n_episodes)[0]
 
     def adversarial_reward(self, ep: Episodes, classes: np.ndarray) -> np.ndarray:
         """r_bar (B, T, N) of the failed episodes: eq. 3 (AdvRA) or 1 at the failure step."""
@@ -224,38 +182,11 @@ class Trainer(RunFolder):
     def train(self, warm: list | None = None) -> dict:
         """Train the run's M episodes (going on from where a resumed run stopped); `warm`: the
         warm-start candidates to start from (warm_start.start_warm). Returns the summary's entries
-        of the training itself; checkpoints/latest.pt holds it all."""
-        cfg = self.cfg
-        if self.out is not None and self.episode == 0 and not self._resumed:
-            self._prepare_out()
-        start = time.perf_counter() - self._wall_before
-        bar = tqdm(
-            total=cfg.budget.episodes,
-            initial=self.episode,
-            disable=not self.progress,
-            unit="ep",
-            dynamic_ncols=True,
-            desc=f"{cfg.method} n{cfg.npcs} s{cfg.seed}",
-        )
-        every = cfg.budget.checkpoint_every
-        next_ckpt = (self.episode // every + 1) * every
-        if warm is not None:  # (a resumed run that had a checkpoint holds its actors already)
-            start_warm(self, warm)
-            if cfg.selection.every:
-                self.validate()  # the started policy competes for delivery too
-        while self.episode < cfg.budget.episodes:
-            n = min(cfg.budget.parallel_episodes, cfg.budget.episodes - self.episode)
-            self.run_round(n)
-            p, q = self.recent_rates()
-            bar.update(n)
-            bar.set_postfix_str(f"player fail {p:5.1f}% | NPC fail {q:5.1f}% (last {CURVE_WINDOW})")
-            if cfg.selection.every and self.episode % cfg.selection.every < n:
-                self.validate()
-            if self.out is not None and self.episode >= next_ckpt:
-                self.save("latest.pt", time.perf_counter() - start)
-                next_ckpt += every
-        bar.close()
-        self.wall = time.perf_counter() - start
+        of the training itself; checkpoints/latest.pt holds it all. (A batch of one run: batch.py.)"""
+        return train_batch([self], [warm])[0]
+
+    def summary(self) -> dict:
+        """The summary's entries of the training itself."""
         p, q = self.recent_rates()
         summary = {
             "episodes": self.episode,
@@ -271,14 +202,14 @@ class Trainer(RunFolder):
         if self.warm_choice:
             summary["warm_candidates"] = self.warm_choice  # ["<source>@<episode>", score here], delivered first
             summary["warm_started_from"] = max(self.warm_choice, key=lambda c: c[1])[0]  # ties: the earlier listed
-        if self.out is not None:
-            self.save("latest.pt", self.wall)
         return summary
 
-    def validate(self) -> float:
-        """Score the deterministic policy on the held-out initial states; keep it if best so far."""
-        with self.profile("validation"):
-            score = self.validation_score()
+    def validate(self, score: float | None = None) -> float:
+        """Score the deterministic policy on the held-out initial states (or take `score`, its score
+        played in a batch); keep it if best so far."""
+        if score is None:
+            with self.profile("validation"):
+                score = self.validation_score()
         self.validations.append([self.episode, round(score, 4)])
         keep_candidate(self.candidates, self.episode, round(score, 4), self.agent.actors.state_dict())
         if self.selected is None or score >= self.selected["score"]:  # ties: the later, more trained policy

@@ -1,0 +1,106 @@
+"""Runs trained as one batch (training/batch.py) equal the same runs trained alone (issue 54)."""
+
+from functools import partial
+
+import pytest
+import torch
+
+import failmaker.training.agent as agent_mod
+from failmaker.errors import ConfigError
+from failmaker.training.batch import train_batch
+from failmaker.training.restarts import restart_config
+from failmaker.training.setup import make_config
+from failmaker.training.trainer import Trainer
+
+TINY = dict(
+    episodes=96,
+    parallel_episodes=32,
+    batch_size=64,
+    warmup=64,
+    hidden=(16, 16),
+    checkpoint_every=32,
+    select_every=32,
+    select_episodes=16,
+)
+
+
+def state(t):
+    """What a run learned and logged: its networks (float64), curve, validations and buffer size."""
+    nets = {
+        f"{name}.{k}": v.double()
+        for name in ("actors", "critics", "target_actors", "target_critics")
+        for k, v in getattr(t.agent, name).state_dict().items()
+    }
+    return nets, t.curve, t.validations, len(t.buffer), t.updates
+
+
+def assert_same(a, b, atol):
+    (na, *rest_a), (nb, *rest_b) = a, b
+    assert rest_a == rest_b  # the same episodes, failures, contributor classes and validation scores
+    for k in na:
+        torch.testing.assert_close(na[k], nb[k], rtol=0, atol=atol, msg=k)
+
+
+@pytest.fixture
+def float64(monkeypatch):
+    monkeypatch.setattr(agent_mod, "MADDPG", partial(agent_mod.MADDPG, dtype=torch.float64))
+
+
+@pytest.mark.parametrize(
+    "world, npcs, over",
+    [
+        ("particle", 2, {}),  # CI closed-loop (the particle default), PS-RBP, AdvRA
+        ("driving", 1, {"actor_anchor": 0.1, "actor_delay": 64}),  # replay CI, the anchor, critics first
+    ],
+)
+def test_three_restarts_in_one_batch_equal_each_trained_alone_float64(float64, world, npcs, over):
+    cfg = make_config(world=world, npcs=npcs, method="failmaker", seed=4, **TINY, **over)
+    configs = [restart_config(cfg, k) for k in range(3)]
+    alone = []
+    for c in configs:
+        t = Trainer(c, None, progress=False)
+        train_batch([t])
+        alone.append(state(t))
+    together = [Trainer(c, None, progress=False) for c in configs]
+    train_batch(together)
+    for a, t in zip(alone, together):
+        assert_same(a, state(t), atol=1e-12)
+    first, second = alone[0][0]["critics.weights.0"], alone[1][0]["critics.weights.0"]
+    assert (first - second).abs().max() > 1e-3  # the restarts are different runs (their own streams)
+
+
+def test_a_batch_of_two_npc_seeds_at_fp32_is_bitwise_each_run_alone():
+    """(One-NPC runs match to rounding only: torch's CPU bmm takes another kernel for a batch of one
+    matrix, a one-NPC run alone, than for several, and rounds some products differently.)"""
+    configs = [make_config(npcs=2, method="p-adv-psrbp", seed=s, **TINY) for s in (0, 1)]
+    alone = []
+    for c in configs:
+        t = Trainer(c, None, progress=False)
+        t.train()
+        alone.append(state(t))
+    together = [Trainer(c, None, progress=False) for c in configs]
+    train_batch(together)
+    for a, t in zip(alone, together):
+        assert_same(a, state(t), atol=0)
+
+
+def test_a_batch_is_deterministic_and_delivers_each_runs_best_validated_policy(tmp_path):
+    cfg = make_config(npcs=1, method="failmaker", seed=2, **TINY)
+    runs = []
+    for rep in ("a", "b"):
+        ts = [Trainer(restart_config(cfg, k), tmp_path / rep / f"r{k}", progress=False) for k in range(3)]
+        summaries = train_batch(ts)
+        runs.append((ts, summaries))
+    (ta, sa), (tb, sb) = runs
+    assert [s["selected_score"] for s in sa] == [s["selected_score"] for s in sb]
+    for x, y in zip(ta, tb):
+        assert_same(state(x), state(y), atol=0)
+        assert x.selected["score"] == max(s for _, s in x.validations)
+        assert (x.out / "checkpoints" / "latest.pt").is_file()
+
+
+def test_runs_of_other_options_do_not_batch():
+    a = Trainer(make_config(npcs=1, method="failmaker", seed=0, **TINY), None, progress=False)
+    b = Trainer(make_config(npcs=1, method="failmaker", seed=0, **{**TINY, "lr": 0.02}), None, progress=False)
+    with pytest.raises(ConfigError, match="cannot train as one batch"):
+        train_batch([a, b])
