@@ -25,13 +25,15 @@ TINY = dict(
 
 
 def state(t):
-    """What a run learned and logged: its networks (float64), curve, validations and buffer size."""
+    """What a run learned and logged: its networks (float64), curve, validations, buffer size,
+    update count and the actions it saves."""
     nets = {
         f"{name}.{k}": v.double()
         for name in ("actors", "critics", "target_actors", "target_critics")
         for k, v in getattr(t.agent, name).state_dict().items()
     }
-    return nets, t.curve, t.validations, len(t.buffer), t.updates
+    acts = [h[1].tolist() for h in t.history]  # the NPC actions a resume replays
+    return nets, t.curve, t.validations, len(t.buffer), t.updates, acts
 
 
 def assert_same(a, b, atol):
@@ -69,10 +71,9 @@ def test_three_restarts_in_one_batch_equal_each_trained_alone_float64(float64, w
     assert (first - second).abs().max() > 1e-3  # the restarts are different runs (their own streams)
 
 
-def test_a_batch_of_two_npc_seeds_at_fp32_is_bitwise_each_run_alone():
-    """(One-NPC runs match to rounding only: torch's CPU bmm takes another kernel for a batch of one
-    matrix, a one-NPC run alone, than for several, and rounds some products differently.)"""
-    configs = [make_config(npcs=2, method="p-adv-psrbp", seed=s, **TINY) for s in (0, 1)]
+@pytest.mark.parametrize("npcs", [1, 2])
+def test_a_batch_of_seeds_at_fp32_is_bitwise_each_run_alone(npcs):
+    configs = [make_config(npcs=npcs, method="p-adv-psrbp", seed=s, **TINY) for s in (0, 1)]
     alone = []
     for c in configs:
         t = Trainer(c, None, progress=False)

@@ -16,6 +16,7 @@ EXPECT = {  # a line each figure prints
     "scripted_good_agents.py": ["N>=2 world"],
     "scripted_herder.py": ["scripted herders (gap 0.15)", "natural"],
     "bench_grid.py": ["one at a time with", "beside it (--workers"],
+    "bench_batch.py": ["restarts in one batch", "training seconds per episode", "CI seconds per failed episode"],
     "pettingzoo_adapter.py": ["env steps/s", "CI / rollout"],
 }
 

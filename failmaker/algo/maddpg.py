@@ -254,9 +254,11 @@ class RunStack:
         last = len(nets[0].weights) - 1
         for k in range(last + 1):
             ws, bs = [m.weights[k] for m in nets], [m.biases[k] for m in nets]
-            if self.n == 1 and ws[0].shape[-1] == 1 and self.R > 1:
-                # a one-agent matrix-vector product takes another kernel than a batch of them (its
-                # rounding differs): the critics' heads of one-NPC runs are run by run, as alone
+            if self.n == 1 and self.R > 1:
+                # torch's CPU bmm takes other kernels for a batch of one matrix (a one-NPC run alone)
+                # than for several, and some round differently (the one-wide critic head, some
+                # backward products): one-NPC runs keep their own products, so each is bitwise itself
+                # (at batch 1024 the products are compute-bound here: stacking them gained nothing)
                 x = torch.cat([torch.baddbmm(b, xr, w) for b, xr, w in zip(bs, x.split(1), ws)])
             else:
                 x = torch.baddbmm(_cat(bs), x, _cat(ws))

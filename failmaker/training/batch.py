@@ -24,22 +24,31 @@ from failmaker.training.warm_start import start_warm
 
 def check_batch(trainers: list) -> None:
     """Runs train together only where one world and one player serve them all and every round and
-    update falls on the same episode: the same configuration but for the seed and restart, at the
+    update falls on the same episode: the same configuration but for the seed and restarts, at the
     same episode."""
-    base = trainers[0].cfg.to_dict()
+    free = ("seed", "restart", "restarts")  # (restarts: what a run delivers, not how it trains)
+    options = lambda t: {k: v for k, v in t.cfg.flat().items() if k not in free}
+    base = options(trainers[0])
     for t in trainers[1:]:
-        d = t.cfg.to_dict()
-        for k in ("seed", "restart"):
-            d[k] = base[k]
-        if d != base or t.episode != trainers[0].episode:
+        if options(t) != base or t.episode != trainers[0].episode:
             raise ConfigError(
                 f"runs {trainers[0].out} and {t.out} cannot train as one batch: other options or another episode"
             )
 
 
 def _split(ep: Episodes, R: int) -> list[Episodes]:
+    """Each run's episodes of a batch's rollout, as its own rollout would have left them: the steps
+    after its last episode ended, which the batch played on for the other runs, are zeros again."""
     n = ep.player_fail_step.shape[0] // R
-    return [ep.select(np.arange(r * n, (r + 1) * n)) for r in range(R)]
+    parts = [ep.select(np.arange(r * n, (r + 1) * n)) for r in range(R)]
+    for part in parts:
+        last = int(part.length.max())
+        for f in ("act0", "act", "r_hat", "dist", "touch", "hit"):
+            getattr(part, f)[:, last:] = 0
+        for f in ("obs0", "obs", "px", "py", "heading"):
+            if getattr(part, f) is not None:
+                getattr(part, f)[:, last + 1 :] = 0
+    return parts
 
 
 def _cat_init(inits: list[dict]) -> dict:
@@ -132,6 +141,8 @@ def train_batch(trainers: list, warms: list | None = None) -> list[dict]:
     batch's."""
     check_batch(trainers)
     t0, cfg = trainers[0], trainers[0].cfg
+    for t in trainers[1:]:  # one world and one player serve the batch (a player is bound to its world)
+        t.world, t.player = t0.world, t0.player
     warms = warms or [None] * len(trainers)
     for t in trainers:
         if t.out is not None and t.episode == 0 and not t._resumed:

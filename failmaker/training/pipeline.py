@@ -18,6 +18,7 @@ from failmaker.config.options import WARM_N1, TrainConfig
 from failmaker.config.retired import check_not_retired
 from failmaker.errors import ConfigError
 from failmaker.io import write_json
+from failmaker.training.batch import train_batch
 from failmaker.training.confirm import deliver_confirmed
 from failmaker.training.folders import restart_path
 from failmaker.training.restarts import adoptable, deliver_best_restart, redeliver, restart_config
@@ -66,24 +67,56 @@ def train(cfg: TrainConfig, out: Path | None = None, progress: bool = True, work
 
 
 def train_run(trainer: Trainer, workers: int = 1) -> dict:
-    """Everything a run of trainer.cfg needs: its restarts (trained first, or beside it with
-    workers >= 2), its warm-start sources, its own episodes, then the delivery; writes final.pt and
-    train_summary.json. Returns the summary."""
-    cfg, out, progress = trainer.cfg, trainer.out, trainer.progress
-    pool = train_restarts(cfg, out, progress, workers) if cfg.selection.restarts > 1 else None
+    """Everything a run of trainer.cfg needs: its warm-start sources, its restarts (trained in one
+    batch with it where they are at its episode, training/batch.py; else first, or beside it with
+    workers >= 2), its own episodes, then the delivery; writes final.pt and train_summary.json.
+    Returns the summary."""
+    cfg, out = trainer.cfg, trainer.out
+    warm = warm_sources(trainer, workers) if cfg.warm is not None and trainer.episode == 0 else None
+    mates = packed_restarts(trainer) if cfg.selection.restarts > 1 else []
+    packed = [m.cfg.restart for m in mates]
+    pool = train_restarts(cfg, out, trainer.progress, workers, packed) if cfg.selection.restarts > 1 else None
     try:
-        warm = warm_sources(trainer, workers) if cfg.warm is not None and trainer.episode == 0 else None
-        summary = trainer.train(warm)
-        finish_restarts(pool, progress)
+        warms = [warm] + [warm_sources(m, workers) if warm is not None and m.episode == 0 else None for m in mates]
+        summary, *theirs = train_batch([trainer, *mates], warms)
+        for mate, entries in zip(mates, theirs):  # each restart is a plain run: delivered and saved as one
+            finish_trained(mate, entries)
+        finish_restarts(pool, trainer.progress)
         pool = None
     finally:
         if pool is not None:
             pool.shutdown(wait=False, cancel_futures=True)  # (after an error; a running restart finishes)
+    return finish_trained(trainer, summary)
+
+
+def finish_trained(trainer: Trainer, summary: dict) -> dict:
+    """A trained run's delivery, final.pt and train_summary.json; returns the summary."""
     summary.update(deliver(trainer))
-    if out is not None:
+    if trainer.out is not None:
         trainer.save("final.pt", trainer.wall)
-        write_json(out / "train_summary.json", summary)
+        write_json(trainer.out / "train_summary.json", summary)
     return summary
+
+
+def packed_restarts(trainer: Trainer) -> list[Trainer]:
+    """Trainers of the run's restarts that train in one batch with it: those new, or killed at the
+    run's own episode (a batch resumed); the others train_restarts finishes apart."""
+    cfg, out = trainer.cfg, trainer.out
+    if out is None:
+        return []  # (train_restarts says why restarts need a run folder)
+    mates = []
+    for k in range(1, cfg.selection.restarts):
+        rc, path = restart_config(cfg, k), restart_path(out, k)
+        state = run_state(rc, path)
+        if state == "new" and trainer.episode == 0 and not trainer._resumed:
+            mates.append(Trainer(rc, path, trainer.progress))
+        elif state == "unfinished":
+            mate = Trainer.resume(path, trainer.progress)
+            if mate.episode == trainer.episode:
+                mates.append(mate)
+    for m in mates:
+        m.progress = False  # one bar: the batch's
+    return mates
 
 
 def deliver(trainer: Trainer) -> dict:
@@ -122,8 +155,9 @@ def warm_sources(trainer: Trainer, workers: int) -> list:
     return warm
 
 
-def train_restarts(cfg: TrainConfig, out: Path | None, progress: bool = True, workers: int = 1):
-    """Make restarts 1 .. R-1 of cfg finished runs next to `out` (trained, resumed or reused).
+def train_restarts(cfg: TrainConfig, out: Path | None, progress: bool = True, workers: int = 1, packed=()):
+    """Make restarts 1 .. R-1 of cfg but those in `packed` (trained in a batch with the run) finished
+    runs next to `out` (trained, resumed or reused).
     With workers >= 2 they train in up to workers - 1 background processes while the caller trains
     restart 0 (the same runs: each has its own streams and folder); returns that pool, for
     `finish_restarts`, or None when they were trained here, one after another."""
@@ -134,7 +168,7 @@ def train_restarts(cfg: TrainConfig, out: Path | None, progress: bool = True, wo
         )
     todo = []
     for k in range(1, cfg.selection.restarts):  # (a restart of another config: refused now, not after this run)
-        if run_state(restart_config(cfg, k), restart_path(out, k)) != "finished":
+        if run_state(restart_config(cfg, k), restart_path(out, k)) != "finished" and k not in packed:
             todo.append(k)
     if workers >= 2 and todo and not multiprocessing.current_process().daemon:  # (a daemon may not have children)
         _say(
