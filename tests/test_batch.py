@@ -105,3 +105,24 @@ def test_runs_of_other_options_do_not_batch():
     b = Trainer(make_config(npcs=1, method="failmaker", seed=0, **{**TINY, "lr": 0.02}), None, progress=False)
     with pytest.raises(ConfigError, match="cannot train as one batch"):
         train_batch([a, b])
+
+
+@pytest.mark.parametrize("npcs", [1, 2])
+def test_the_confirmation_plays_several_policies_at_once_each_as_alone(monkeypatch, npcs):
+    import failmaker.training.confirm as confirm
+    from failmaker.envs.rollout import rollout
+
+    cfg = make_config(npcs=npcs, method="failmaker", seed=1, confirm_episodes=40, **TINY)
+    t = Trainer(cfg, None, progress=False)
+    t.train()
+    policies = [c["actors"] for c in t.candidates]
+    assert len(policies) >= 3
+    init = confirm.confirm_initial_states(t.world, cfg)
+    monkeypatch.setattr(confirm, "CONFIRM_BATCH", 80)  # two policies a rollout: chunks, and a last one alone
+    together = confirm.play_policies(t, init, policies)
+    alone = []
+    for actors in policies:
+        t.agent.actors.load_state_dict(actors)
+        ep = rollout(t.world, t.player, init, lambda obs, s: t.agent.act(obs))
+        alone.append(round(t.score_episodes(ep), 4))
+    assert together == alone

@@ -179,6 +179,22 @@ def rollout(
     )
 
 
+def split_runs(ep: Episodes, R: int) -> list[Episodes]:
+    """The R equal parts of a rollout that played several runs' (or policies') episodes at once, each
+    as its own rollout would have left it: the steps after its last episode ended, which the batch
+    played on for the others, are zeros again."""
+    n = ep.player_fail_step.shape[0] // R
+    parts = [ep.select(np.arange(r * n, (r + 1) * n)) for r in range(R)]
+    for part in parts:
+        last = int(part.length.max())
+        for f in ("act0", "act", "r_hat", "dist", "touch", "hit"):
+            getattr(part, f)[:, last:] = 0
+        for f in ("obs0", "obs", "px", "py", "heading"):
+            if getattr(part, f) is not None:
+                getattr(part, f)[:, last + 1 :] = 0
+    return parts
+
+
 def npc_moved_in(px: np.ndarray, py: np.ndarray, rows: np.ndarray, t: np.ndarray, i: np.ndarray) -> np.ndarray:
     """Who closed the gap in a player-NPC contact: True where NPC i (agent index, >= 1) moved
     toward the player during step t more than the player moved toward it ("the NPC drove into

@@ -16,7 +16,7 @@ from tqdm import tqdm
 
 from failmaker.algo.credit import identify_contributors
 from failmaker.algo.maddpg import act_runs, update_runs
-from failmaker.envs.rollout import Episodes, rollout
+from failmaker.envs.rollout import Episodes, rollout, split_runs
 from failmaker.errors import ConfigError
 from failmaker.training.run_folder import CURVE_WINDOW
 from failmaker.training.warm_start import start_warm
@@ -34,21 +34,6 @@ def check_batch(trainers: list) -> None:
             raise ConfigError(
                 f"runs {trainers[0].out} and {t.out} cannot train as one batch: other options or another episode"
             )
-
-
-def _split(ep: Episodes, R: int) -> list[Episodes]:
-    """Each run's episodes of a batch's rollout, as its own rollout would have left them: the steps
-    after its last episode ended, which the batch played on for the other runs, are zeros again."""
-    n = ep.player_fail_step.shape[0] // R
-    parts = [ep.select(np.arange(r * n, (r + 1) * n)) for r in range(R)]
-    for part in parts:
-        last = int(part.length.max())
-        for f in ("act0", "act", "r_hat", "dist", "touch", "hit"):
-            getattr(part, f)[:, last:] = 0
-        for f in ("obs0", "obs", "px", "py", "heading"):
-            if getattr(part, f) is not None:
-                getattr(part, f)[:, last + 1 :] = 0
-    return parts
 
 
 def _cat_init(inits: list[dict]) -> dict:
@@ -69,7 +54,7 @@ def play_round(trainers: list, n: int) -> list[Episodes]:
         ep = rollout(world, player, _cat_init(inits), lambda obs, s: act_runs(agents, obs) + noise[:, s])
     with profile("CI re-runs"):
         classes = contributors(trainers, ep, noise)
-    parts = [ep] if R == 1 else _split(ep, R)
+    parts = [ep] if R == 1 else split_runs(ep, R)
     for r, t in enumerate(trainers):
         cls = classes[r * n : (r + 1) * n]
         with profile("rewards and buffer"):
@@ -129,7 +114,7 @@ def validate_runs(trainers: list) -> None:
         init = _cat_init([t._val_init for t in trainers])
         agents = [t.agent for t in trainers]
         ep = rollout(t0.world, t0.player, init, lambda obs, s: act_runs(agents, obs))
-        scores = [t.score_episodes(part) for t, part in zip(trainers, [ep] if R == 1 else _split(ep, R))]
+        scores = [t.score_episodes(part) for t, part in zip(trainers, [ep] if R == 1 else split_runs(ep, R))]
     for t, score in zip(trainers, scores):
         t.validate(score)
 

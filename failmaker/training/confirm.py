@@ -29,8 +29,9 @@ from typing import NamedTuple
 import numpy as np
 from tqdm import tqdm
 
+from failmaker.algo.maddpg import act_runs
 from failmaker.config.options import WARM_CANDIDATES_KEPT
-from failmaker.envs.rollout import rollout
+from failmaker.envs.rollout import rollout, split_runs
 from failmaker.errors import CheckpointError, ConfigError
 from failmaker.io import load_checkpoint
 from failmaker.training.agent import build_agent
@@ -135,19 +136,12 @@ def deliver_confirmed(trainer, own: dict) -> dict:
         desc=f"confirm on {cfg.selection.confirm_episodes} ep",
     )
 
-    def play() -> float:
-        score = round(
-            trainer.score_episodes(rollout(trainer.world, trainer.player, init, lambda obs, t: agent.act(obs))), 4
-        )
-        bar.update(1)
-        return score
-
+    policies = [picked["maddpg"]["actors"], *(c.actors for c in others)]
+    played = play_policies(trainer, init, policies, bar.update)
     agent.load_state_dict(picked["maddpg"])
-    best_score, best = play(), None  # None: the validation pick
+    best_score, best = played[0], None  # None: the validation pick
     scores = [[pick_label, picked["score"], best_score]]
-    for c in others:
-        agent.actors.load_state_dict(c.actors)
-        score = play()
+    for c, score in zip(others, played[1:]):
         scores.append([c.label, c.score, score])
         if score > best_score:
             best_score, best = score, c
@@ -179,6 +173,28 @@ def deliver_confirmed(trainer, own: dict) -> dict:
         "confirm_score": best_score,
     }
     return {**entries, "selected_episode": best.episode, "selected_score": val, "selected_restart": best.restart}
+
+
+CONFIRM_BATCH = 4096  # episodes a confirmation rollout plays at once (candidates x confirm_episodes)
+
+
+def play_policies(trainer, init: dict[str, np.ndarray], policies: list[dict], done=lambda n: None) -> list[float]:
+    """Each policy's (actors state dict) score on the episodes `init`, several policies in one
+    rollout (training/batch.py's stacked actors; each scores what it scores alone)."""
+    per = max(1, CONFIRM_BATCH // max(1, next(iter(init.values())).shape[0]))
+    scores = []
+    for lo in range(0, len(policies), per):
+        chunk = policies[lo : lo + per]
+        agents = []
+        for actors in chunk:
+            a = copy.deepcopy(trainer.agent)
+            a.actors.load_state_dict(actors)
+            agents.append(a)
+        both = {k: np.concatenate([v] * len(chunk)) for k, v in init.items()}
+        ep = rollout(trainer.world, trainer.player, both, lambda obs, t: act_runs(agents, obs))
+        scores += [round(trainer.score_episodes(part), 4) for part in split_runs(ep, len(chunk))]
+        done(len(chunk))
+    return scores
 
 
 def _folder(trainer, k: int) -> str:
