@@ -17,9 +17,11 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import multiprocessing as mp
 import os
 import platform
 import time
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import torch
@@ -33,17 +35,50 @@ from failmaker.training.restarts import restart_config
 from failmaker.training.setup import make_config
 from failmaker.training.trainer import Trainer
 
+PRECISION = "fp32"  # of the runs timed (--precision)
+
 
 def batch_wall(world: str, npcs: int, restarts: int, episodes: int, profile: bool = False, **over) -> tuple:
     """Seconds to train `restarts` restarts of the default run as one batch; (seconds, profile)."""
     cfg = make_config(
-        world=world, npcs=npcs, method="failmaker", seed=0, episodes=episodes, warm_start="", precision="fp32", **over
+        world=world,
+        npcs=npcs,
+        method="failmaker",
+        seed=0,
+        episodes=episodes,
+        warm_start="",
+        **{"precision": PRECISION, **over},
     )
     trainers = [Trainer(restart_config(cfg, k), None, progress=False) for k in range(restarts)]
     trainers[0].profile = Profile(enabled=profile)
     start = time.perf_counter()
     train_batch(trainers)
     return time.perf_counter() - start, trainers[0].profile
+
+
+def _alone(world: str, k: int, episodes: int, over: dict) -> None:
+    torch.set_num_threads(1)
+    cfg = make_config(
+        world=world,
+        npcs=1,
+        method="failmaker",
+        seed=0,
+        episodes=episodes,
+        warm_start="",
+        **{"precision": PRECISION, **over},
+    )
+    train_batch([Trainer(restart_config(cfg, k), None, progress=False)])
+
+
+def processes_wall(world: str, restarts: int, episodes: int, **over) -> float:
+    """The same restarts as separate processes, as many at once as there are cores, one thread each
+    (a run's restarts with --workers = cores before batches)."""
+    ctx = mp.get_context("spawn")
+    start = time.perf_counter()
+    with ProcessPoolExecutor(min(restarts, os.cpu_count() or 1), mp_context=ctx) as pool:
+        over = {"precision": PRECISION, **over}  # (a spawned process reads the module's default)
+        list(pool.map(_alone, [world] * restarts, range(restarts), [episodes] * restarts, [over] * restarts))
+    return time.perf_counter() - start
 
 
 def ratio_line(world: str, restarts: int, episodes: int, bar: float | None, **over) -> None:
@@ -53,6 +88,12 @@ def ratio_line(world: str, restarts: int, episodes: int, bar: float | None, **ov
     print(
         f"{world} N=1, {episodes} episodes: 1 restart {one:7.1f} s | {restarts} restarts in one batch "
         f"{many:7.1f} s | ratio {many / one:.2f}x{verdict}"
+    )
+    apart = processes_wall(world, restarts, episodes, **over)
+    print(
+        f"  the same {restarts} restarts as separate processes ({min(restarts, os.cpu_count() or 1)} at once, "
+        f"1 thread each): {apart:7.1f} s | ratio to one restart {apart / one:.2f}x | batch / processes "
+        f"{many / apart:.2f}x"
     )
     print(f"  {'part':<20} {'1 restart':>10} {f'{restarts} in a batch':>14} {'ratio':>7}")
     for part in PARTS:
@@ -88,11 +129,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="tiny sizes (the test suite)")
     ap.add_argument("--bars-only", action="store_true")
+    ap.add_argument("--precision", default="fp32", help="of the bars' runs (the issue's bars: fp32)")
+    ap.add_argument("--driving-only", action="store_true", help="only the driving bar")
     args = ap.parse_args()
+    global PRECISION
+    PRECISION = args.precision
     q = args.quick
     print(
         f"# {dt.datetime.now().isoformat(timespec='seconds')}  {platform.machine()}, {os.cpu_count()} cores, "
-        f"torch {torch.__version__}, {torch.get_num_threads()} thread(s); {describe()}; fp32"
+        f"torch {torch.__version__}, {torch.get_num_threads()} thread(s); {describe()}; --precision {PRECISION}"
     )
     tiny = dict(hidden=(16, 16), batch_size=64, warmup=64, select_every=64, select_episodes=16) if q else {}
     if q:  # (the bars' sizes with tiny networks: the lines, not the figures)
@@ -100,8 +145,9 @@ def main() -> None:
         ratio_line("particle", 8, 64, None, **tiny)
     else:
         ratio_line("driving", 3, 1000, 1.6)
-        ratio_line("particle", 8, 2000, 2.5)
-    if args.bars_only:
+        if not args.driving_only:
+            ratio_line("particle", 8, 2000, 2.5)
+    if args.bars_only or args.driving_only:
         return
     episodes = 64 if q else 256
     print(f"\ntraining seconds per episode, particle world, {episodes} episodes a run (defaults; R runs in one batch)")

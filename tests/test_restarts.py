@@ -90,16 +90,17 @@ def test_the_delivered_policy_is_the_best_scoring_restart_s(tmp_path, monkeypatc
 
 
 def test_a_grid_trains_restarts_as_their_own_jobs_and_a_source_s_restarts_once():
+    """(2 workers on a CPU: restarts are jobs of their own, in processes.)"""
     over = {**TINY, "warm_start": "n1", "warm_restarts": 3, "restarts": 2}
     c2, s1 = Cell("failmaker", 2, 0), Cell("failmaker", 1, 0)
-    cells, jobs, deps, sources = job_graph("particle", ["failmaker"], [2], [0], over)
+    cells, jobs, deps, sources = job_graph("particle", ["failmaker"], [2], [0], over, workers=2)
     assert set(jobs) == {("source", s1, 0), ("source", s1, 1), ("source", s1, 2), ("restart", c2, 1), ("cell", c2)}
     assert deps[("source", s1, 0)] == [("source", s1, 1)]  # the source delivers the best of its 2 restarts
     assert deps[("restart", c2, 1)] == [("source", s1, 0), ("source", s1, 1), ("source", s1, 2)]
     assert deps[("cell", c2)] == [*deps[("restart", c2, 1)], ("restart", c2, 1)]
     assert all(d in jobs for ds in deps.values() for d in ds)
     # with the N = 1 cell in the grid its restart 1 is the source's restart 1: one job, not two
-    cells, jobs, deps, sources = job_graph("particle", ["failmaker"], [1, 2], [0], over)
+    cells, jobs, deps, sources = job_graph("particle", ["failmaker"], [1, 2], [0], over, workers=2)
     assert set(jobs) == {("cell", s1), ("restart", s1, 1), ("source", s1, 2), ("restart", c2, 1), ("cell", c2)}
     assert deps[("cell", s1)] == [("restart", s1, 1)]
     assert source_config(make_config(npcs=2, **over)).selection.restarts == 2
@@ -111,7 +112,7 @@ def test_a_grid_trains_restarts_as_their_own_jobs_and_a_source_s_restarts_once()
 
 def test_each_job_of_a_grid_names_the_folder_it_trains():
     over = {**TINY, "warm_start": "n1", "warm_restarts": 3, "restarts": 2}
-    _, jobs, _, sources = job_graph("particle", ["failmaker"], [2], [0], over)
+    _, jobs, _, sources = job_graph("particle", ["failmaker"], [2], [0], over, workers=2)
     names = {
         j: job_folder("particle", j[0], sources.get(j, j[1]), j[2] if j[0] != "cell" else 0, "R", over).name
         for j in jobs
@@ -136,9 +137,21 @@ def test_runs_shorter_than_select_every_choose_among_their_last_policies(tmp_pat
 def test_a_cell_s_restarts_train_side_by_side():
     over = {**TINY, "restarts": 3}
     c = Cell("failmaker", 1, 0)
-    cells, jobs, deps, sources = job_graph("particle", ["failmaker"], [1], [0], over)
+    cells, jobs, deps, sources = job_graph("particle", ["failmaker"], [1], [0], over, workers=2)
     assert deps[("restart", c, 1)] == deps[("restart", c, 2)] == []
     assert deps[("cell", c)] == [("restart", c, 1), ("restart", c, 2)]
+
+
+def test_a_grid_trains_restarts_that_pack_in_their_run_s_job():
+    """One worker: a cell's and a source's restarts are no jobs of their own (the run's job batches them)."""
+    over = {**TINY, "warm_start": "n1", "warm_restarts": 3, "restarts": 2}
+    c2, s1 = Cell("failmaker", 2, 0), Cell("failmaker", 1, 0)
+    _, jobs, deps, _ = job_graph("particle", ["failmaker"], [2], [0], over, workers=1)
+    assert set(jobs) == {("source", s1, 0), ("source", s1, 2), ("cell", c2)}  # restart 2: warm_restarts, not restarts
+    assert deps[("cell", c2)] == [("source", s1, 0), ("source", s1, 2)] and not deps.get(("source", s1, 0))
+    _, jobs, deps, _ = job_graph("particle", ["failmaker"], [1, 2], [0], over, workers=1)
+    assert set(jobs) == {("cell", s1), ("source", s1, 2), ("cell", c2)}
+    assert deps[("cell", c2)] == [("cell", s1), ("source", s1, 2)]
 
 
 def test_a_source_with_restarts_offers_its_own_policy_where_warm_restarts_reads_the_others(tmp_path, monkeypatch):
@@ -199,7 +212,7 @@ def test_a_sweep_with_restarts(tmp_path):
     walls = [json.loads((d / "train_summary.json").read_text())["wall_time_s"] for d in runs.iterdir()]
     assert res["meta"]["train_runs"] == 4
     assert res["meta"]["train_time_s_total"] == pytest.approx(sum(walls), abs=0.06)
-    assert "summed over the 4 runs trained" in (tmp_path / "g" / "table1.md").read_text()
+    assert "summed over the 4 jobs trained" in (tmp_path / "g" / "table1.md").read_text()
 
 
 def test_train_cli_says_which_restart_it_delivered(tmp_path):

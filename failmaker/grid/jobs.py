@@ -17,7 +17,7 @@ from failmaker.evaluation.evaluate import TEST_SEED, evaluate, saved_evaluation
 from failmaker.grid.backends import PoolJobs, RayJobs, SerialJobs
 from failmaker.io import read_json
 from failmaker.training.folders import restart_path, run_name
-from failmaker.training.pipeline import finish_run, run_state
+from failmaker.training.pipeline import finish_run, restarts_pack, run_state
 from failmaker.training.restarts import restart_config
 from failmaker.training.run_folder import config_differences
 from failmaker.training.setup import make_config
@@ -89,11 +89,13 @@ def prepare_job(world: str, kind: str, cell: Cell, runs_dir: str, overrides: dic
 
 
 def job_graph(
-    world: str, methods: list[str], npcs: list[int], seeds: list[int], overrides: dict[str, Any]
+    world: str, methods: list[str], npcs: list[int], seeds: list[int], overrides: dict[str, Any], workers: int = 1
 ) -> tuple[list[Cell], list[tuple], dict[tuple, list], dict[tuple, Cell]]:
     """The grid's cells and jobs in the order they start, what each job waits for, and the N >= 2
     cell whose configuration each source job trains from. A job: ("cell", Cell), ("source", Cell,
-    restart) (a one-NPC source or its restart that the grid does not hold) or ("restart", Cell, k)."""
+    restart) (a one-NPC source or its restart that the grid does not hold) or ("restart", Cell, k).
+    Restarts that train in one batch with their run (pipeline.restarts_pack for `workers`) are no
+    jobs of their own: the run's job trains them."""
     cells = [Cell(m, n, s) for n in npcs for m in methods for s in seeds]
     deps: dict[tuple, list] = {}
     cfgs = {c: make_config(world=world, method=c.method, npcs=c.npcs, seed=c.seed, **overrides) for c in cells}
@@ -115,10 +117,22 @@ def job_graph(
                         "at their cold defaults where they hold the warm ones); pass "
                         'other values, or warm_start="" for a cold grid'
                     )
+    # a source's restarts that train in one batch with it: the job that trains the source
+    packed = {}
+    for c in cells:
+        cfg = cfgs[c]
+        if c.npcs > 1 and cfg.warm is not None and cfg.warm.source == WARM_N1:
+            src, src_cfg = Cell(c.method, 1, c.seed), source_config(cfg)
+            if restarts_pack(src_cfg, workers):
+                trains = ("cell", src) if src in cells else ("source", src, 0)
+                packed.update({("source", src, r): trains for r in range(1, src_cfg.selection.restarts)})
+    deps = {j: list(dict.fromkeys(packed.get(d, d) for d in ds if packed.get(d, d) != j)) for j, ds in deps.items()}
     sources = {d: j[1] for j, ds in deps.items() for d in ds if d[0] == "source"}  # one N >= 2 cell per source
     restarts = []  # a cell's restarts train side by side, after what the cell waits for
     for c in cells:
         before = list(deps.get(("cell", c), []))
+        if restarts_pack(cfgs[c], workers):
+            continue
         for k in range(1, cfgs[c].selection.restarts):
             restarts.append(("restart", c, k))
             deps[restarts[-1]] = list(before)
@@ -152,7 +166,7 @@ def run_grid(
     job the grid adds (trained, not tabulated)."""
     from tqdm import tqdm
 
-    cells, jobs, deps, sources = job_graph(world, methods, npcs, seeds, overrides)
+    cells, jobs, deps, sources = job_graph(world, methods, npcs, seeds, overrides, workers)
     root = str(Path(runs_dir).resolve())
 
     def call(j: tuple) -> tuple:
@@ -209,11 +223,18 @@ def job_folder(world: str, kind: str, cell: Cell, k: int, runs_dir: str | Path, 
 
 
 def training_compute(
-    world: str, methods: list[str], npcs: list[int], seeds: list[int], runs_dir: Path, overrides: dict[str, Any]
+    world: str,
+    methods: list[str],
+    npcs: list[int],
+    seeds: list[int],
+    runs_dir: Path,
+    overrides: dict[str, Any],
+    workers: int = 1,
 ) -> tuple[float, int]:
-    """Training seconds (train_summary.json's wall_time_s) summed over every run the grid trains:
-    its cells, their restarts and the warm-start sources; and how many runs that is."""
-    _, jobs, _, sources = job_graph(world, methods, npcs, seeds, overrides)
+    """Training seconds (train_summary.json's wall_time_s) summed over every job the grid runs: its
+    cells, their restarts and the warm-start sources (restarts trained in one batch with their run
+    count once, in the run's wall time); and how many jobs that is."""
+    _, jobs, _, sources = job_graph(world, methods, npcs, seeds, overrides, workers)
     total, runs = 0.0, 0
     for j in jobs:
         summary = job_folder(world, *_job_target(j, sources), runs_dir, overrides) / "train_summary.json"

@@ -285,7 +285,7 @@ def sweep(
     )
     wall = time.perf_counter() - start
     reused = sum(bool(r.pop("reused", False)) for r in results.values())
-    train_s, trained = training_compute(world, methods, npcs, seeds, runs_dir, overrides)
+    train_s, trained = training_compute(world, methods, npcs, seeds, runs_dir, overrides, workers)
     table = aggregate(results, methods, npcs)
     example = make_config(world=world, npcs=npcs[0], **overrides).flat()
     meta = {
@@ -339,7 +339,8 @@ def sweep(
             "",
             f"- command: `{meta['command']}`",
             f"- date: {meta['date']}; {timing}; training compute {train_s / 60:.1f} min summed over "
-            f"the {trained} runs trained (restarts and warm-start sources included; confirmations not)",
+            f"the {trained} jobs trained (restarts and warm-start sources included, a batch of restarts once; "
+            "confirmations not)",
             f"- seeds: {seeds}; {test_episodes} test episodes per run (deterministic NPC policies, test seed "
             f"{test_seed})",
             f"- training config (all methods{f', N={npcs[0]}' if len(npcs) > 1 else ''}): "

@@ -73,7 +73,7 @@ def train_run(trainer: Trainer, workers: int = 1) -> dict:
     Returns the summary."""
     cfg, out = trainer.cfg, trainer.out
     warm = warm_sources(trainer, workers) if cfg.warm is not None and trainer.episode == 0 else None
-    mates = packed_restarts(trainer) if cfg.selection.restarts > 1 else []
+    mates = packed_restarts(trainer, workers) if cfg.selection.restarts > 1 else []
     packed = [m.cfg.restart for m in mates]
     pool = train_restarts(cfg, out, trainer.progress, workers, packed) if cfg.selection.restarts > 1 else None
     try:
@@ -98,12 +98,23 @@ def finish_trained(trainer: Trainer, summary: dict) -> dict:
     return summary
 
 
-def packed_restarts(trainer: Trainer) -> list[Trainer]:
+def restarts_pack(cfg: TrainConfig, workers: int) -> bool:
+    """Do a run's restarts train in one batch with it (else as runs of their own, in processes when
+    workers >= 2)? A restart is bitwise the same either way (training/batch.py); on a CPU, processes
+    of one thread each on separate cores are faster than one batch at one thread, so a batch only
+    where there is one worker (`--threads 2 --workers 1` gives it both cores) or a GPU."""
+    return workers < 2 or cfg.hardware.device != "cpu"
+
+
+def packed_restarts(trainer: Trainer, workers: int = 1) -> list[Trainer]:
     """Trainers of the run's restarts that train in one batch with it: those new, or killed at the
-    run's own episode (a batch resumed); the others train_restarts finishes apart."""
+    run's own episode (a batch resumed), where restarts_pack says so; the others train_restarts
+    finishes apart."""
     cfg, out = trainer.cfg, trainer.out
     if out is None:
         return []  # (train_restarts says why restarts need a run folder)
+    if not restarts_pack(cfg, workers) and not multiprocessing.current_process().daemon:
+        return []
     mates = []
     for k in range(1, cfg.selection.restarts):
         rc, path = restart_config(cfg, k), restart_path(out, k)

@@ -41,7 +41,9 @@ class Profile:
 
     def report(self, wall: float) -> str:
         """A table of each part's seconds and share of `wall` (the run's training wall time)."""
-        lines = [f"where the time went ({wall:.1f} s of training, this run's own process):"]
+        lines = [
+            f"where the time went ({wall:.1f} s of training, this run's own process, with any restarts batched in it):"
+        ]
         for p in PARTS:
             s = self.seconds[p]
             lines.append(f"  {p:<20} {s:9.2f} s  {100 * s / wall if wall > 0 else 0.0:5.1f} %  ({self.calls[p]} calls)")
