@@ -228,19 +228,11 @@ class RunStack:
 
     def __init__(self, agents: list[MADDPG]):
         a0 = agents[0]
+        same = lambda a: (a.n, a.obs_dim, a.x_dim, a.act_dim, a.dtype, a.device, a.precision, a.cfg)
         for a in agents:
             if a.cfg.share_actor or a.n_q > 1:  # (retired study options: such runs evaluate, never train)
                 raise ValueError("a shared actor or twin critics (retired options) cannot be trained")
-            if (a.n, a.obs_dim, a.x_dim, a.act_dim, a.dtype, a.device, a.precision, a.cfg) != (
-                a0.n,
-                a0.obs_dim,
-                a0.x_dim,
-                a0.act_dim,
-                a0.dtype,
-                a0.device,
-                a0.precision,
-                a0.cfg,
-            ):
+            if same(a) != same(a0):
                 raise ValueError("runs stacked together must have the same networks, device and precision")
         self.agents, self.R, self.n, self.cfg = agents, len(agents), a0.n, a0.cfg
         self.rows = torch.arange(self.R * self.n, device=a0.device)
@@ -312,19 +304,11 @@ class RunStack:
 
     @torch.no_grad()
     def _anchor_actions(self, o_own: torch.Tensor) -> torch.Tensor:
-        """What actor_anchor pulls toward: each run's warm start's actions (zero for a run without one)."""
+        """What actor_anchor pulls toward: each run's warm start's actions."""
+        if not all(a.anchor_actors is not None for a in self.agents):  # (one config: all warm-started or none)
+            raise ValueError("runs stacked together must all have a warm start to anchor to, or none")
         with self.autocast():
-            if all(a.anchor_actors is not None for a in self.agents):
-                return self.forward("anchor_actors", o_own).float()
-            n, parts = self.n, []
-            for r, a in enumerate(self.agents):
-                o = o_own[r * n : (r + 1) * n]
-                parts.append(
-                    a.anchor_actors(o).float()
-                    if a.anchor_actors is not None
-                    else torch.zeros_like(o[..., : a.act_dim]).float()
-                )
-            return torch.cat(parts)
+            return self.forward("anchor_actors", o_own).float()
 
 
 def update_runs(agents: list[MADDPG], batches: list[dict[str, np.ndarray]], actors: list[bool]) -> None:

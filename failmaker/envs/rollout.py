@@ -182,7 +182,9 @@ def rollout(
 def split_runs(ep: Episodes, R: int) -> list[Episodes]:
     """The R equal parts of a rollout that played several runs' (or policies') episodes at once, each
     as its own rollout would have left it: the steps after its last episode ended, which the batch
-    played on for the others, are zeros again."""
+    played on for the others, are zeros again (one run: the rollout itself)."""
+    if R == 1:
+        return [ep]
     n = ep.player_fail_step.shape[0] // R
     parts = [ep.select(np.arange(r * n, (r + 1) * n)) for r in range(R)]
     for part in parts:

@@ -98,6 +98,7 @@ def job_graph(
     jobs of their own: the run's job trains them."""
     cells = [Cell(m, n, s) for n in npcs for m in methods for s in seeds]
     deps: dict[tuple, list] = {}
+    packed: dict[tuple, tuple] = {}  # a source's restarts that train in one batch with it -> the job training it
     cfgs = {c: make_config(world=world, method=c.method, npcs=c.npcs, seed=c.seed, **overrides) for c in cells}
     for c in cells:
         cfg = cfgs[c]
@@ -107,7 +108,10 @@ def job_graph(
             src_restarts = [("source", src, r) for r in range(1, max(warm_restarts(cfg), src_cfg.selection.restarts))]
             if src not in cells:
                 deps[("source", src, 0)] = [j for j in src_restarts if j[2] < src_cfg.selection.restarts]
-            deps[("cell", c)] = [("cell", src) if src in cells else ("source", src, 0), *src_restarts]
+            trains = ("cell", src) if src in cells else ("source", src, 0)
+            deps[("cell", c)] = [trains, *src_restarts]
+            if restarts_pack(src_cfg, workers):
+                packed.update({("source", src, r): trains for r in range(1, src_cfg.selection.restarts)})
             if src in cells:  # the grid's N=1 cell must be the source run: say so before anything trains
                 differ = config_differences(cfgs[src], src_cfg)
                 if differ:
@@ -117,15 +121,6 @@ def job_graph(
                         "at their cold defaults where they hold the warm ones); pass "
                         'other values, or warm_start="" for a cold grid'
                     )
-    # a source's restarts that train in one batch with it: the job that trains the source
-    packed = {}
-    for c in cells:
-        cfg = cfgs[c]
-        if c.npcs > 1 and cfg.warm is not None and cfg.warm.source == WARM_N1:
-            src, src_cfg = Cell(c.method, 1, c.seed), source_config(cfg)
-            if restarts_pack(src_cfg, workers):
-                trains = ("cell", src) if src in cells else ("source", src, 0)
-                packed.update({("source", src, r): trains for r in range(1, src_cfg.selection.restarts)})
     deps = {j: list(dict.fromkeys(packed.get(d, d) for d in ds if packed.get(d, d) != j)) for j, ds in deps.items()}
     sources = {d: j[1] for j, ds in deps.items() for d in ds if d[0] == "source"}  # one N >= 2 cell per source
     restarts = []  # a cell's restarts train side by side, after what the cell waits for

@@ -1,11 +1,11 @@
-"""Several independent runs trained as one batch (issue 54): the restarts of a run, or the cells of
-a grid that share a world, N and method. Each run is a Trainer with its own streams, buffer,
-networks and folder; here they play their rounds in one rollout (R x B episodes per world step),
-re-run their failed episodes in one CI rollout per level, and update in the same batched matmuls
-(algo/maddpg.update_runs). A run alone is a batch of one, and a run inside a batch draws, stores,
-samples and steps exactly what it would alone, so a finished run stays a valid restart or warm
-source whichever way it was trained. Selection stays per run (Trainer.validate); what a run
-delivers is chosen by training/pipeline.py."""
+"""Several independent runs trained as one batch (issue 54): the restarts of a run, which
+pipeline.py packs (runs of other seeds may share a batch too; nothing packs grid cells yet). Each
+run is a Trainer with its own streams, buffer, networks and folder; here they play their rounds in
+one rollout (R x B episodes per world step), re-run their failed episodes in one CI rollout per
+level, and update in the same batched matmuls (algo/maddpg.update_runs). A run alone is a batch of
+one, and a run inside a batch draws, stores, samples and steps exactly what it would alone, so a
+finished run stays a valid restart or warm source whichever way it was trained. Selection stays per
+run (Trainer.validate); what a run delivers is chosen by training/pipeline.py."""
 
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ def play_round(trainers: list, n: int) -> list[Episodes]:
         ep = rollout(world, player, _cat_init(inits), lambda obs, s: act_runs(agents, obs) + noise[:, s])
     with profile("CI re-runs"):
         classes = contributors(trainers, ep, noise)
-    parts = [ep] if R == 1 else split_runs(ep, R)
+    parts = split_runs(ep, R)
     for r, t in enumerate(trainers):
         cls = classes[r * n : (r + 1) * n]
         with profile("rewards and buffer"):
@@ -106,15 +106,19 @@ def contributors(trainers: list, ep: Episodes, noise: np.ndarray) -> np.ndarray:
     return classes
 
 
+def play_agents(world, player, agents: list, inits: list[dict]) -> list[Episodes]:
+    """Each agent's deterministic policy on its own initial states inits[r], all in one rollout."""
+    ep = rollout(world, player, _cat_init(inits), lambda obs, s: act_runs(agents, obs))
+    return split_runs(ep, len(agents))
+
+
 def validate_runs(trainers: list) -> None:
     """Every run's deterministic policy on its validation episodes (restarts share them), in one
     rollout; each run keeps its own best (Trainer.validate)."""
-    t0, R = trainers[0], len(trainers)
+    t0 = trainers[0]
     with t0.profile("validation"):
-        init = _cat_init([t._val_init for t in trainers])
-        agents = [t.agent for t in trainers]
-        ep = rollout(t0.world, t0.player, init, lambda obs, s: act_runs(agents, obs))
-        scores = [t.score_episodes(part) for t, part in zip(trainers, [ep] if R == 1 else split_runs(ep, R))]
+        played = play_agents(t0.world, t0.player, [t.agent for t in trainers], [t._val_init for t in trainers])
+        scores = [t.score_episodes(part) for t, part in zip(trainers, played)]
     for t, score in zip(trainers, scores):
         t.validate(score)
 

@@ -29,12 +29,11 @@ from typing import NamedTuple
 import numpy as np
 from tqdm import tqdm
 
-from failmaker.algo.maddpg import act_runs
 from failmaker.config.options import WARM_CANDIDATES_KEPT
-from failmaker.envs.rollout import rollout, split_runs
 from failmaker.errors import CheckpointError, ConfigError
 from failmaker.io import load_checkpoint
 from failmaker.training.agent import build_agent
+from failmaker.training.batch import play_agents
 from failmaker.training.folders import restart_path
 from failmaker.training.warm_start import source_candidates, source_path, warm_restarts
 
@@ -180,7 +179,7 @@ CONFIRM_BATCH = 4096  # episodes a confirmation rollout plays at once (candidate
 
 def play_policies(trainer, init: dict[str, np.ndarray], policies: list[dict], done=lambda n: None) -> list[float]:
     """Each policy's (actors state dict) score on the episodes `init`, several policies in one
-    rollout (training/batch.py's stacked actors; each scores what it scores alone)."""
+    rollout (batch.play_agents; each scores what it scores alone)."""
     per = max(1, CONFIRM_BATCH // max(1, next(iter(init.values())).shape[0]))
     scores = []
     for lo in range(0, len(policies), per):
@@ -190,9 +189,8 @@ def play_policies(trainer, init: dict[str, np.ndarray], policies: list[dict], do
             a = copy.deepcopy(trainer.agent)
             a.actors.load_state_dict(actors)
             agents.append(a)
-        both = {k: np.concatenate([v] * len(chunk)) for k, v in init.items()}
-        ep = rollout(trainer.world, trainer.player, both, lambda obs, t: act_runs(agents, obs))
-        scores += [round(trainer.score_episodes(part), 4) for part in split_runs(ep, len(chunk))]
+        played = play_agents(trainer.world, trainer.player, agents, [init] * len(chunk))
+        scores += [round(trainer.score_episodes(part), 4) for part in played]
         done(len(chunk))
     return scores
 

@@ -77,7 +77,8 @@ def train_run(trainer: Trainer, workers: int = 1) -> dict:
     packed = [m.cfg.restart for m in mates]
     pool = train_restarts(cfg, out, trainer.progress, workers, packed) if cfg.selection.restarts > 1 else None
     try:
-        warms = [warm] + [warm_sources(m, workers) if warm is not None and m.episode == 0 else None for m in mates]
+        # (a restart starts from the same sources: restart_config keeps the warm start)
+        warms = [warm] + [warm if warm is not None and m.episode == 0 else None for m in mates]
         summary, *theirs = train_batch([trainer, *mates], warms)
         for mate, entries in zip(mates, theirs):  # each restart is a plain run: delivered and saved as one
             finish_trained(mate, entries)
