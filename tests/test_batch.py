@@ -126,3 +126,26 @@ def test_the_confirmation_plays_several_policies_at_once_each_as_alone(monkeypat
         ep = rollout(t.world, t.player, init, lambda obs, s: t.agent.act(obs))
         alone.append(round(t.score_episodes(ep), 4))
     assert together == alone
+
+
+def test_a_grid_packs_a_method_s_seeds_in_one_job_and_each_cell_is_what_it_is_alone(tmp_path):
+    from failmaker.grid.jobs import Cell, job_graph, run_cells, run_grid
+
+    over = {**TINY, "warm_start": "n1", "restarts": 2}
+    cell = lambda n, s: Cell("failmaker", n, s)
+    _, jobs, deps, _ = job_graph("particle", ["failmaker"], [1, 2], [0, 1], over, workers=1)
+    n1, n2 = ("cells", (cell(1, 0), cell(1, 1))), ("cells", (cell(2, 0), cell(2, 1)))
+    assert jobs.index(n1) < jobs.index(n2) and n1 in deps[n2] and n2 not in deps[n2]
+    assert not any(j[0] == "cell" for j in jobs)  # every cell trains in its pack
+    _, jobs, _, _ = job_graph("particle", ["failmaker"], [1, 2], [0, 1], over, workers=2)
+    assert not any(j[0] == "cells" for j in jobs)  # processes on a CPU: a job per cell, as before
+    packed = run_grid("particle", ["failmaker"], [1, 2], [0, 1], tmp_path / "p", 1, over, 16, progress=False)
+    for c in (cell(1, 0), cell(1, 1), cell(2, 0), cell(2, 1)):  # (each N = 1 cell before the N = 2 one it starts)
+        alone = run_cells("particle", (c,), str(tmp_path / "a"), over, 16)[c]
+        differ = {k for k in alone if alone[k] != packed[c].get(k)}
+        assert differ <= {"run"} and alone["run"].endswith(packed[c]["run"][len(str(tmp_path / "p")) :])
+        final = lambda root: torch.load(root / c.folder("particle") / "checkpoints" / "final.pt", weights_only=True)[
+            "maddpg"
+        ]["actors"]
+        mine, theirs = final(tmp_path / "a"), final(tmp_path / "p")
+        assert all(torch.equal(mine[k], theirs[k]) for k in mine)

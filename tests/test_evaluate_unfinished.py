@@ -5,7 +5,7 @@ import subprocess
 import sys
 
 from failmaker.evaluation.evaluate import eval_path, evaluate, format_row, saved_evaluation
-from failmaker.grid.jobs import Cell, run_cell
+from failmaker.grid.jobs import Cell, run_cells
 from failmaker.training.setup import make_config
 from tests.helpers import crashed_run
 
@@ -43,7 +43,8 @@ def test_an_evaluation_saved_from_an_unfinished_run_is_not_reused(tmp_path):
     eval_path(out, 20).write_text(json.dumps(stale))
     assert saved_evaluation(out, 20) is None
     overrides = {k: v for k, v in cfg.flat().items() if k in CFG}
-    m = run_cell("particle", Cell("p-adv", 1, 0), str(tmp_path), overrides, 20)  # finishes the run, tests it anew
+    c = Cell("p-adv", 1, 0)
+    m = run_cells("particle", (c,), str(tmp_path), overrides, 20)[c]  # finishes the run, tests it anew
     assert not m.get("reused") and m["finished"] and m["trained_episodes"] == 192 and m["player_failure_pct"] >= 0
     assert saved_evaluation(out, 20)["player_failure_pct"] == m["player_failure_pct"]
-    assert run_cell("particle", Cell("p-adv", 1, 0), str(tmp_path), overrides, 20)["reused"]
+    assert run_cells("particle", (c,), str(tmp_path), overrides, 20)[c]["reused"]

@@ -320,15 +320,16 @@ def test_a_finished_one_run_folder_is_adopted_as_restart_0_as_if_trained_with_re
 
 
 def test_a_grid_adopts_a_one_run_cell_and_tests_what_it_delivers(tmp_path, monkeypatch):
-    from failmaker.grid.jobs import run_cell
+    from failmaker.grid.jobs import run_cells
 
     monkeypatch.setattr(
         Trainer,
         "score_episodes",  # seed 3: a restart wins
         lambda self, ep: float(sum(p.detach().sum() for p in self.agent.actors.parameters())),
     )
-    first = run_cell("particle", Cell("failmaker", 1, 3), str(tmp_path), {**TINY, "restarts": 1}, 8)
-    again = run_cell("particle", Cell("failmaker", 1, 3), str(tmp_path), {**TINY, "restarts": 2}, 8)
+    c = Cell("failmaker", 1, 3)
+    first = run_cells("particle", (c,), str(tmp_path), {**TINY, "restarts": 1}, 8)[c]
+    again = run_cells("particle", (c,), str(tmp_path), {**TINY, "restarts": 2}, 8)[c]
     run = tmp_path / "particle-failmaker-n1-s3"
     assert not again.get("reused") and load_config(run).selection.restarts == 2
     assert json.loads((run / "train_summary.json").read_text())["selected_restart"] == 1

@@ -17,10 +17,11 @@ from failmaker.evaluation.evaluate import TEST_SEED, evaluate, saved_evaluation
 from failmaker.grid.backends import PoolJobs, RayJobs, SerialJobs
 from failmaker.io import read_json
 from failmaker.training.folders import restart_path, run_name
-from failmaker.training.pipeline import finish_run, restarts_pack, run_state
+from failmaker.training.pipeline import finish_run, restarts_pack, run_state, train_runs
 from failmaker.training.restarts import restart_config
 from failmaker.training.run_folder import config_differences
 from failmaker.training.setup import make_config
+from failmaker.training.trainer import Trainer
 from failmaker.training.warm_start import source_config, source_path, warm_restarts
 
 TEST_EPISODES = 1000
@@ -40,23 +41,35 @@ def _short(world: str) -> str:
     return world_spec(world).name
 
 
-def run_cell(
-    world: str, cell: Cell, runs_dir: str, overrides: dict[str, Any], test_episodes: int, test_seed: int = TEST_SEED
+def run_cells(
+    world: str, cells: tuple, runs_dir: str, overrides: dict[str, Any], test_episodes: int, test_seed: int = TEST_SEED
 ) -> dict:
-    """Train (resuming a broken run, skipping a finished one) and evaluate one cell on the test
-    episodes of `test_seed`; returns its eval JSON."""
+    """Train the cells (resuming broken runs, skipping finished ones) and evaluate each on the test
+    episodes of `test_seed`; returns {cell: its eval JSON}. Cells of one method and N but other seeds
+    that are at one episode train as one batch (pipeline.train_runs): each is what it would be alone."""
     torch.set_num_threads(1)  # one core per worker
-    out = job_folder(world, "cell", cell, 0, runs_dir, overrides)
-    cfg = make_config(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
-    state = run_state(cfg, out)
-    if state == "finished":
-        saved = saved_evaluation(out, test_episodes, test_seed)
-        if saved is not None and ("contributors" in saved or cell.npcs == 1):
-            return {**saved, "reused": True, "delivered": delivered_policy(out)}
-    else:
-        finish_run(cfg, out, progress=False, state=state)
-    m = evaluate(out, test_episodes, test_seed, scenarios=False, contributors=True)
-    return {**m, "delivered": delivered_policy(out)}
+    results, todo = {}, {}
+    for cell in cells:
+        out = job_folder(world, "cell", cell, 0, runs_dir, overrides)
+        cfg = make_config(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
+        state = run_state(cfg, out)
+        if state == "finished":
+            saved = saved_evaluation(out, test_episodes, test_seed)
+            if saved is not None and ("contributors" in saved or cell.npcs == 1):
+                results[cell] = {**saved, "reused": True, "delivered": delivered_policy(out)}
+        elif state == "adopt":
+            finish_run(cfg, out, progress=False, state=state)
+        else:
+            trainer = Trainer.resume(out, False) if state == "unfinished" else Trainer(cfg, out, False)
+            todo.setdefault(trainer.episode, []).append(trainer)
+    for group in todo.values():
+        train_runs(group)
+    for cell in cells:
+        if cell not in results:
+            out = job_folder(world, "cell", cell, 0, runs_dir, overrides)
+            m = evaluate(out, test_episodes, test_seed, scenarios=False, contributors=True)
+            results[cell] = {**m, "delivered": delivered_policy(out)}
+    return results
 
 
 def delivered_policy(out: Path) -> dict | None:
@@ -139,7 +152,26 @@ def job_graph(
     # what others wait for first, then longest first (more NPCs cost more per update)
     needed = {d for ds in deps.values() for d in ds}
     jobs = sorted([*sources, *restarts, *(("cell", c) for c in cells)], key=lambda j: (j not in needed, -j[1].npcs))
+    jobs, deps = _pack_seeds(cells, cfgs, jobs, deps, workers)
     return cells, jobs, deps, sources
+
+
+def _pack_seeds(cells: list[Cell], cfgs: dict, jobs: list, deps: dict, workers: int) -> tuple[list, dict]:
+    """Where restarts train in one batch with their run, so do a method's cells of one N at other
+    seeds: one job ("cells", (cell, ...)) trains them all (run_cells), waiting for what each waits for."""
+    packs: dict[tuple, list[Cell]] = {}
+    for c in cells:
+        if restarts_pack(cfgs[c], workers):
+            packs.setdefault((c.method, c.npcs), []).append(c)
+    pack_of = {("cell", c): ("cells", tuple(cs)) for cs in packs.values() if len(cs) > 1 for c in cs}
+    if not pack_of:
+        return jobs, deps
+    merged: dict[tuple, list] = {}
+    for j, ds in deps.items():
+        job = pack_of.get(j, j)
+        merged.setdefault(job, []).extend(pack_of.get(d, d) for d in ds if pack_of.get(d, d) != job)
+    packed_jobs = list(dict.fromkeys(pack_of.get(j, j) for j in jobs))
+    return packed_jobs, {j: list(dict.fromkeys(ds)) for j, ds in merged.items()}
 
 
 def run_grid(
@@ -165,21 +197,19 @@ def run_grid(
     root = str(Path(runs_dir).resolve())
 
     def call(j: tuple) -> tuple:
+        if j[0] in ("cell", "cells"):
+            return run_cells, (world, _cells(j), root, overrides, test_episodes, test_seed)
         kind, cell, k = _job_target(j, sources)
-        if kind == "cell":
-            return run_cell, (world, cell, root, overrides, test_episodes, test_seed)
         return prepare_job, (world, kind, cell, root, overrides, k)
 
     results: dict[Cell, dict] = {}
     bar = tqdm(total=len(cells), disable=not progress, unit="run", desc=f"{_short(world)} grid")
 
     def done(j: tuple, r: dict) -> None:
-        if j[0] != "cell":
-            return
-        c = j[1]
-        results[c] = r
-        bar.set_postfix_str(f"last: {c.method} n{c.npcs} s{c.seed} player {r['player_failure_pct']:.1f}%")
-        bar.update(1)
+        for c, m in r.items():  # (a cell job's {cell: eval}; other jobs return {})
+            results[c] = m
+            bar.set_postfix_str(f"last: {c.method} n{c.npcs} s{c.seed} player {m['player_failure_pct']:.1f}%")
+            bar.update(1)
 
     if ray_address is not None:
         backend = RayJobs(workers, ray_address)
@@ -200,10 +230,13 @@ def run_grid(
     return results
 
 
+def _cells(job: tuple) -> tuple:
+    """The cells a cell job trains: one, or a pack of seeds."""
+    return job[1] if job[0] == "cells" else (job[1],)
+
+
 def _job_target(job: tuple, sources: dict[tuple, Cell]) -> tuple[str, Cell, int]:
-    """A job's (kind, cell, k): a source job trains from its N >= 2 cell's configuration."""
-    if job[0] == "cell":
-        return "cell", job[1], 0
+    """A source or restart job's (kind, cell, k): a source job trains from its N >= 2 cell's configuration."""
     return job[0], sources[job] if job[0] == "source" else job[1], job[2]
 
 
@@ -232,8 +265,13 @@ def training_compute(
     _, jobs, _, sources = job_graph(world, methods, npcs, seeds, overrides, workers)
     total, runs = 0.0, 0
     for j in jobs:
-        summary = job_folder(world, *_job_target(j, sources), runs_dir, overrides) / "train_summary.json"
-        if summary.exists():
-            total += float(read_json(summary).get("wall_time_s", 0.0))
+        if j[0] in ("cell", "cells"):  # (cells packed in one batch share its wall time: counted once)
+            folders = [job_folder(world, "cell", c, 0, runs_dir, overrides) for c in _cells(j)]
+        else:
+            folders = [job_folder(world, *_job_target(j, sources), runs_dir, overrides)]
+        summaries = [f / "train_summary.json" for f in folders]
+        walls = [float(read_json(p).get("wall_time_s", 0.0)) for p in summaries if p.exists()]
+        if walls:
+            total += max(walls)
             runs += 1
     return total, runs

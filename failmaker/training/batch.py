@@ -1,5 +1,5 @@
 """Several independent runs trained as one batch (issue 54): the restarts of a run, which
-pipeline.py packs (runs of other seeds may share a batch too; nothing packs grid cells yet). Each
+pipeline.py packs, and a grid's cells of other seeds (grid/jobs.py). Each
 run is a Trainer with its own streams, buffer, networks and folder; here they play their rounds in
 one rollout (R x B episodes per world step), re-run their failed episodes in one CI rollout per
 level, and update in the same batched matmuls (algo/maddpg.update_runs). A run alone is a batch of

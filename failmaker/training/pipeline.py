@@ -71,23 +71,42 @@ def train_run(trainer: Trainer, workers: int = 1) -> dict:
     batch with it where they are at its episode, training/batch.py; else first, or beside it with
     workers >= 2), its own episodes, then the delivery; writes final.pt and train_summary.json.
     Returns the summary."""
-    cfg, out = trainer.cfg, trainer.out
-    warm = warm_sources(trainer, workers) if cfg.warm is not None and trainer.episode == 0 else None
-    mates = packed_restarts(trainer, workers) if cfg.selection.restarts > 1 else []
-    packed = [m.cfg.restart for m in mates]
-    pool = train_restarts(cfg, out, trainer.progress, workers, packed) if cfg.selection.restarts > 1 else None
+    return train_runs([trainer], workers)[0]
+
+
+def train_runs(trainers: list[Trainer], workers: int = 1) -> list[dict]:
+    """train_run for several runs of one configuration but the seed, all at one episode (a grid's
+    cells of other seeds): their packed restarts and they train in one batch; each is delivered on
+    its own. Returns their summaries."""
+    batch, warms, mates, pools = [], [], [], []
     try:
-        # (a restart starts from the same sources: restart_config keeps the warm start)
-        warms = [warm] + [warm if warm is not None and m.episode == 0 else None for m in mates]
-        summary, *theirs = train_batch([trainer, *mates], warms)
-        for mate, entries in zip(mates, theirs):  # each restart is a plain run: delivered and saved as one
-            finish_trained(mate, entries)
-        finish_restarts(pool, trainer.progress)
-        pool = None
+        for trainer in trainers:
+            cfg = trainer.cfg
+            warm = warm_sources(trainer, workers) if cfg.warm is not None and trainer.episode == 0 else None
+            mine = packed_restarts(trainer, workers) if cfg.selection.restarts > 1 else []
+            packed = [m.cfg.restart for m in mine]
+            restarts = cfg.selection.restarts > 1
+            pools.append(train_restarts(cfg, trainer.out, trainer.progress, workers, packed) if restarts else None)
+            # (a restart starts from the same sources: restart_config keeps the warm start)
+            batch += [trainer, *mine]
+            warms += [warm] + [warm if warm is not None and m.episode == 0 else None for m in mine]
+            mates.append(mine)
+        for t in batch[1:]:
+            t.progress = False  # one bar: the batch's
+        summaries = iter(train_batch(batch, warms))
+        results = []
+        for i, trainer in enumerate(trainers):
+            summary = next(summaries)
+            for mate in mates[i]:  # each restart is a plain run: delivered and saved as one
+                finish_trained(mate, next(summaries))
+            finish_restarts(pools[i], trainer.progress)
+            pools[i] = None
+            results.append(finish_trained(trainer, summary))
     finally:
-        if pool is not None:
-            pool.shutdown(wait=False, cancel_futures=True)  # (after an error; a running restart finishes)
-    return finish_trained(trainer, summary)
+        for pool in pools:
+            if pool is not None:
+                pool.shutdown(wait=False, cancel_futures=True)  # (after an error; a running restart finishes)
+    return results
 
 
 def finish_trained(trainer: Trainer, summary: dict) -> dict:
@@ -126,8 +145,6 @@ def packed_restarts(trainer: Trainer, workers: int = 1) -> list[Trainer]:
             mate = Trainer.resume(path, trainer.progress)
             if mate.episode == trainer.episode:
                 mates.append(mate)
-    for m in mates:
-        m.progress = False  # one bar: the batch's
     return mates
 
 
