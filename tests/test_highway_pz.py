@@ -39,6 +39,17 @@ def test_check_world_passes_every_point(name):
     assert all(r.ok for r in results), format_results(results)
 
 
+def zero_action_crashes(env, episodes: int) -> int:
+    """NPC failures over `episodes` scenes (reset seeds 0, 1, ...) with every NPC at the zero action."""
+    crashes = 0
+    for seed in range(episodes):
+        env.reset(seed=seed)
+        while env.agents:
+            _, _, _, _, infos = env.step({a: np.zeros(2) for a in env.agents})
+            crashes += sum(bool(i["npc_failed"]) for i in infos.values())
+    return crashes
+
+
 def test_idm_npcs_add_their_command_to_highway_envs_idm_law_and_keep_off_each_other(monkeypatch):
     from highway_env.vehicle.behavior import IDMVehicle
     from highway_env.vehicle.kinematics import Vehicle
@@ -57,20 +68,37 @@ def test_idm_npcs_add_their_command_to_highway_envs_idm_law_and_keep_off_each_ot
     v.act()  # a simulation sub-step: lane keeping, IDM + the command
     monkeypatch.undo()
     assert seen[0]["acceleration"] == pytest.approx(1.5 + idm)
-    crashes = {}
-    for drive in ("raw", "idm"):  # zero actions: the IDM NPCs drive like background cars
-        env = MultilaneEnv(npcs=2, npc_drive=drive)
-        crashes[drive] = 0
-        for seed in range(12):
-            env.reset(seed=seed)
-            while env.agents:
-                _, _, _, _, infos = env.step({a: np.zeros(2) for a in env.agents})
-                crashes[drive] += sum(bool(i["npc_failed"]) for i in infos.values())
+    # zero actions: the IDM NPCs drive like background cars
+    crashes = {drive: zero_action_crashes(MultilaneEnv(npcs=2, npc_drive=drive), 12) for drive in ("raw", "idm")}
     assert crashes["idm"] == 0 and crashes["raw"] > 0, crashes
-    with pytest.raises(ValueError, match="npc_drive must be 'raw' or 'idm'"):
+    with pytest.raises(ValueError, match="npc_drive must be one of 'raw', 'idm', got 'fast'"):
         MultilaneEnv(npc_drive="fast")
+    with pytest.raises(ValueError, match="npc_drive must be one of 'raw', 'idm', got 'yield'"):
+        MultilaneEnv(npc_drive="yield")  # (no intersection to yield at)
     # runs and records from before the option rebuild with the raw NPCs they were made with
     assert world_spec("highway-intersection").saved_options({"npcs": 2, "horizon": 30})["npc_drive"] == "raw"
+
+
+def test_yielding_npcs_wait_at_the_intersection_for_crossing_cars_and_keep_off_them():
+    from failmaker.envs.highway.vehicles import yield_gap
+
+    env = IntersectionEnv(npcs=1, npc_drive="yield")
+    env.reset(seed=3)
+    v, p = env.npcs[0], env.player
+    assert v.drive == "yield"
+    env.hw.road.vehicles = [v]  # alone on the road: nothing to wait for
+    assert yield_gap(v) is None
+    lane = env.hw.road.network.get_lane(("ir0", "il1", 0))  # the player's left turn crosses it
+    p.lane_index, p.lane, p.position = ("ir0", "il1", 0), lane, lane.position(8.0, 0.0)
+    env.hw.road.vehicles = [v, p]
+    gap = yield_gap(v)
+    assert gap == pytest.approx(v.lane.length - v.lane.local_coordinates(v.position)[0] - v.LENGTH / 2)
+    assert v.idm_acceleration() < 0 or v.speed == 0  # it brakes for the entry
+    v.speed = 40.0  # too fast to stop before the entry: committed
+    assert yield_gap(v) is None
+    # zero actions: highway-env's IDM NPCs run into crossing cars, yielding ones do not
+    crashes = {drive: zero_action_crashes(IntersectionEnv(npcs=3, npc_drive=drive), 16) for drive in ("idm", "yield")}
+    assert crashes["yield"] == 0 and crashes["idm"] > 0, crashes
 
 
 @pytest.mark.parametrize("cls", [IntersectionEnv, MultilaneEnv])

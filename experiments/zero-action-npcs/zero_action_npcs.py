@@ -1,5 +1,5 @@
-"""Scripted NPCs that always send the zero action, in a highway-env world, with raw and IDM
-driving (`npc_drive`): how often the NPCs crash and the player fails, no training.
+"""Scripted NPCs that always send the zero action, in a highway-env world, with raw, IDM and (at
+the intersection) yielding driving (`npc_drive`): how often the NPCs crash and the player fails, no training.
 
     python experiments/zero-action-npcs/zero_action_npcs.py highway-multilane --episodes 200
 """
@@ -20,12 +20,14 @@ if __name__ == "__main__":
     ap.add_argument("--seed", type=int, default=11, help="seed of the initial states")
     args = ap.parse_args()
     B, N = args.episodes, args.npcs
-    for drive in ("raw", "idm"):
+    for drive in ("raw", "idm", "yield") if "intersection" in args.world else ("raw", "idm"):
         w = make_world(args.world, N, {"npc_drive": drive})
         init = w.sample_initial_states(np.random.default_rng(args.seed), B)
         ep = rollout(w, load_player(None, args.world), init, lambda o, t: np.zeros((B, N, w.action_dim)))
         npc = " / ".join(f"{100 * v:.1f}" for v in ep.npc_failed.mean(axis=0))
         print(
             f"{args.world} npc_drive={drive}: player failure {100 * ep.player_failed.mean():.1f} %, "
-            f"natural {100 * ep.natural_failed.mean():.1f} %, NPC failure {npc} % ({B} episodes, seed {args.seed})"
+            f"natural {100 * ep.natural_failed.mean():.1f} %, NPC failure {npc} % ({B} episodes, seed {args.seed}), "
+            f"NPC r_hat per step {(ep.r_hat.sum(axis=1) / ep.length[:, None]).mean():.3f}, "
+            f"NPC end distance to goal {ep.goal_distance.mean():.1f} m"
         )

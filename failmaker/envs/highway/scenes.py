@@ -31,7 +31,9 @@ the highway).
   `npc_drive="idm"` (default) the acceleration command is added to highway-env's IDM law
   (`IDMVehicle.acceleration` toward `npc_speed`, braking for the car ahead in its lane, stopping
   while the intersection's `RegulatedRoad` makes it yield): the zero action drives like a
-  background car. `npc_drive="raw"` (the worlds' first version): the command is the acceleration,
+  background car. At the intersection `npc_drive="yield"` also waits at the box's entry for crossing
+  cars (vehicles.yield_gap: highway-env's IDM and `RegulatedRoad` let zero-action NPCs run into
+  crossing cars). `npc_drive="raw"` (the worlds' first version): the command is the acceleration,
   so a zero action holds its speed whatever is ahead. The lane keeping pulls back: at the intersection
   (9 m/s, +-0.25 rad) an NPC swerves
   about 0.5 m inside its lane, its lever is its speed; on the highway (25 m/s, +-0.15 rad) full
@@ -107,7 +109,7 @@ class IntersectionEnv(_HighwayPZ):
         npc_drive: str = "idm",
         render_mode: str | None = None,
     ):
-        self.npc_drive = _drive(npc_drive)
+        self.npc_drive = _drive(npc_drive, ("raw", "idm", "yield"))
         route = [int(x) for x in player_route]
         if len(route) != 2 or route[0] == route[1] or not all(0 <= x < 4 for x in route):
             raise ValueError(
@@ -155,7 +157,7 @@ class IntersectionEnv(_HighwayPZ):
             speed = float(self.npc_speed + rng.normal() * 1.0)
             v = NPCVehicle.make_on_lane(road, (f"o{k}", f"ir{k}", 0), s, speed=max(speed, 1.0))
             v.drive, v.target_speed = self.npc_drive, self.npc_speed
-            if v.drive == "idm":
+            if v.drive != "raw":
                 self._tune(v)
             v.plan_route_to(f"o{(k + 2) % 4}")
             v.fm_goal = road.network.get_lane((f"il{(k + 2) % 4}", f"o{(k + 2) % 4}", 0)).position(25.0, 0.0)
@@ -184,9 +186,9 @@ class IntersectionEnv(_HighwayPZ):
         return float(np.hypot(*(self.npcs[i].position - self.npcs[i].fm_goal)))
 
 
-def _drive(v: str) -> str:
-    if v not in ("raw", "idm"):
-        raise ValueError(f"npc_drive must be 'raw' or 'idm', got {v!r}")
+def _drive(v: str, allowed=("raw", "idm")) -> str:
+    if v not in allowed:
+        raise ValueError(f"npc_drive must be one of {', '.join(map(repr, allowed))}, got {v!r}")
     return v
 
 

@@ -49,7 +49,8 @@ class NPCVehicle(_Touching, ControlledVehicle):
     drives like a background car."""
 
     snap_lanes = False  # True: keep the nearest lane (the highway), False: the route's lanes
-    drive = "raw"  # "raw": the command is the acceleration; "idm": a residual on IDM's
+    drive = "raw"  # "raw": the command is the acceleration; "idm": a residual on IDM's; "yield": on IDM's
+    # that also waits at the intersection's entry (yield_gap)
     # IDMVehicle's constants and gap law, for IDMVehicle.acceleration called on this vehicle
     ACC_MAX, COMFORT_ACC_MAX, COMFORT_ACC_MIN = (
         IDMVehicle.ACC_MAX,
@@ -66,6 +67,15 @@ class NPCVehicle(_Touching, ControlledVehicle):
     def idm_acceleration(self) -> float:
         front, rear = self.road.neighbour_vehicles(self, self.lane_index)
         a = IDMVehicle.acceleration(self, ego_vehicle=self, front_vehicle=front, rear_vehicle=rear)
+        if self.drive == "yield":
+            gap = yield_gap(self)
+            if gap is not None:  # IDM's brake for a stopped car at the box's entry
+                s_star = (
+                    self.DISTANCE_WANTED / 2
+                    + self.speed * self.TIME_WANTED
+                    + self.speed**2 / (2 * np.sqrt(self.ACC_MAX * -self.COMFORT_ACC_MIN))
+                )
+                a = min(a, self.ACC_MAX * (1 - (s_star / max(gap, 0.1)) ** 2))
         return float(np.clip(a, -self.ACC_MAX, self.ACC_MAX))
 
     def act(self, action: dict | str | None = None) -> None:
@@ -76,7 +86,7 @@ class NPCVehicle(_Touching, ControlledVehicle):
         if self.snap_lanes:
             self.target_lane_index = self.lane_index
         steering = self.steering_control(self.target_lane_index) + self.command["steering"]
-        accel = self.command["acceleration"] + (self.idm_acceleration() if self.drive == "idm" else 0.0)
+        accel = self.command["acceleration"] + (self.idm_acceleration() if self.drive != "raw" else 0.0)
         Vehicle.act(
             self,
             {
@@ -84,6 +94,66 @@ class NPCVehicle(_Touching, ControlledVehicle):
                 "acceleration": accel,
             },
         )
+
+
+# ---------------------------------------------------------------- yielding at the intersection
+V_GO = 4.0  # m/s: the speed a waiting car is taken to start at (so a stopped car is not taken to stay)
+T_MARGIN = 1.0  # s: kept between leaving a conflict zone and another car reaching it
+BRAKE = 6.0  # m/s^2: beyond this braking an NPC at the entry drives on (committed)
+
+
+def _box_lane(v) -> tuple | None:
+    """The lane v crosses the intersection on (highway-env's ("ir<k>", "il<j>", 0) lanes), or None."""
+    if v.lane_index[0].startswith("ir"):
+        return v.lane_index
+    if v.lane_index[1].startswith("ir") and v.route:
+        later = [li for li in v.route if li[0] == v.lane_index[1]]
+        return later[0] if later else None
+    return None
+
+
+def _conflicts(road, a: tuple, b: tuple) -> bool:
+    """Do box lanes a and b come closer than a car's width plus 0.5 m (cached per road)?"""
+    cache = road.__dict__.setdefault("fm_conflicts", {})
+    if (a, b) not in cache:
+        la, lb = road.network.get_lane(a), road.network.get_lane(b)
+        pa = np.array([la.position(s, 0) for s in np.linspace(0, la.length, 40)])
+        pb = np.array([lb.position(s, 0) for s in np.linspace(0, lb.length, 40)])
+        near = np.min(np.linalg.norm(pa[:, None] - pb[None], axis=-1)) < Vehicle.WIDTH + 0.5
+        cache[(a, b)] = cache[(b, a)] = bool(near)
+    return cache[(a, b)]
+
+
+def yield_gap(v) -> float | None:
+    """The distance from v's front to the intersection's entry where v must wait there, else None.
+    v waits for a car in the box on a lane that crosses or joins its own, and for one that reaches
+    the box before v would have left it (v taken to go at >= V_GO, the other too), unless that
+    other car is a yielding NPC that gives way to v (the lane's priority, then the one nearer the
+    box goes first); the player and background cars are always given way to. Once v cannot stop
+    before the entry at BRAKE, or is in the box, it drives on."""
+    mine = _box_lane(v)
+    if mine is None or v.lane_index[0].startswith("ir"):
+        return None
+    d = v.lane.length - v.lane.local_coordinates(v.position)[0] - v.LENGTH / 2
+    if d < v.speed**2 / (2 * BRAKE):
+        return None
+    box = v.road.network.get_lane(mine)
+    t_clear = (d + box.length + v.LENGTH) / max(v.speed, V_GO) + T_MARGIN
+    for u in v.road.vehicles:
+        theirs = None if u is v else _box_lane(u)
+        if theirs is None or not _conflicts(v.road, mine, theirs):
+            continue
+        if u.lane_index[0].startswith("ir"):
+            return d  # in the box on a crossing lane
+        d_u = u.lane.length - u.lane.local_coordinates(u.position)[0] - u.LENGTH / 2
+        if d_u / max(u.speed, V_GO) > t_clear:
+            continue  # v is through before u arrives
+        if getattr(u, "drive", None) == "yield":
+            pv, pu = box.priority, u.road.network.get_lane(theirs).priority
+            if (pv, -d) > (pu, -d_u):
+                continue  # u gives way to v
+        return d
+    return None
 
 
 # ------------------------------------------------------------------------------ observations
