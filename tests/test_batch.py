@@ -1,5 +1,6 @@
 """Runs trained as one batch (training/batch.py) equal the same runs trained alone (issue 54)."""
 
+import json
 from functools import partial
 
 import pytest
@@ -129,7 +130,7 @@ def test_the_confirmation_plays_several_policies_at_once_each_as_alone(monkeypat
 
 
 def test_a_grid_packs_a_method_s_seeds_in_one_job_and_each_cell_is_what_it_is_alone(tmp_path):
-    from failmaker.grid.jobs import Cell, job_graph, run_cells, run_grid
+    from failmaker.grid.jobs import Cell, job_graph, run_cells, run_grid, training_compute
 
     over = {**TINY, "warm_start": "n1", "restarts": 2}
     cell = lambda n, s: Cell("failmaker", n, s)
@@ -137,8 +138,8 @@ def test_a_grid_packs_a_method_s_seeds_in_one_job_and_each_cell_is_what_it_is_al
     n1, n2 = ("cells", (cell(1, 0), cell(1, 1))), ("cells", (cell(2, 0), cell(2, 1)))
     assert jobs.index(n1) < jobs.index(n2) and n1 in deps[n2] and n2 not in deps[n2]
     assert not any(j[0] == "cell" for j in jobs)  # every cell trains in its pack
-    _, jobs, _, _ = job_graph("particle", ["failmaker"], [1, 2], [0, 1], over, workers=2)
-    assert not any(j[0] == "cells" for j in jobs)  # processes on a CPU: a job per cell, as before
+    _, apart, _, _ = job_graph("particle", ["failmaker"], [1, 2], [0, 1], over, workers=2)
+    assert not any(j[0] == "cells" for j in apart)  # processes on a CPU: a job per cell, as before
     packed = run_grid("particle", ["failmaker"], [1, 2], [0, 1], tmp_path / "p", 1, over, 16, progress=False)
     for c in (cell(1, 0), cell(1, 1), cell(2, 0), cell(2, 1)):  # (each N = 1 cell before the N = 2 one it starts)
         alone = run_cells("particle", (c,), str(tmp_path / "a"), over, 16)[c]
@@ -149,3 +150,9 @@ def test_a_grid_packs_a_method_s_seeds_in_one_job_and_each_cell_is_what_it_is_al
         ]["actors"]
         mine, theirs = final(tmp_path / "a"), final(tmp_path / "p")
         assert all(torch.equal(mine[k], theirs[k]) for k in mine)
+    # the training compute counts a pack once: its batch's wall time
+    total, trained = training_compute("particle", ["failmaker"], [1, 2], [0, 1], tmp_path / "p", over, 1)
+    summary = lambda c: json.loads((tmp_path / "p" / c.folder("particle") / "train_summary.json").read_text())
+    wall = lambda c: summary(c)["wall_time_s"]
+    assert jobs == [n1, n2] and trained == 2
+    assert total == pytest.approx(max(wall(c) for c in n1[1]) + max(wall(c) for c in n2[1]))
