@@ -19,7 +19,8 @@ def test_every_study_is_indexed_with_a_status():
     listed = re.findall(r"^- \[([\w-]+)\]\(\1/\) — \*\*([^*]+)\*\*", index, flags=re.M)
     assert sorted(name for name, _ in listed) == studies
     for name, status in listed:
-        assert status.startswith(("became a default", "rejected", "superseded by")), (name, status)
+        # ("open": a study whose runs have not finished says so, and changes no default)
+        assert status.startswith(("became a default", "rejected", "superseded by", "open")), (name, status)
         assert (ROOT / "experiments" / name / "README.md").is_file(), name
 
 
