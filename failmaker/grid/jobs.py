@@ -49,8 +49,9 @@ def run_cells(
     that are at one episode train as one batch (pipeline.train_runs): each is what it would be alone."""
     torch.set_num_threads(1)  # one core per worker
     results, todo = {}, {}
+    outs = {cell: job_folder(world, "cell", cell, 0, runs_dir, overrides) for cell in cells}
     for cell in cells:
-        out = job_folder(world, "cell", cell, 0, runs_dir, overrides)
+        out = outs[cell]
         cfg = make_config(world=world, method=cell.method, npcs=cell.npcs, seed=cell.seed, **overrides)
         state = run_state(cfg, out)
         if state == "finished":
@@ -66,9 +67,8 @@ def run_cells(
         train_runs(group)
     for cell in cells:
         if cell not in results:
-            out = job_folder(world, "cell", cell, 0, runs_dir, overrides)
-            m = evaluate(out, test_episodes, test_seed, scenarios=False, contributors=True)
-            results[cell] = {**m, "delivered": delivered_policy(out)}
+            m = evaluate(outs[cell], test_episodes, test_seed, scenarios=False, contributors=True)
+            results[cell] = {**m, "delivered": delivered_policy(outs[cell])}
     return results
 
 

@@ -83,9 +83,9 @@ def train_runs(trainers: list[Trainer], workers: int = 1) -> list[dict]:
         for trainer in trainers:
             cfg = trainer.cfg
             warm = warm_sources(trainer, workers) if cfg.warm is not None and trainer.episode == 0 else None
-            mine = packed_restarts(trainer, workers) if cfg.selection.restarts > 1 else []
-            packed = [m.cfg.restart for m in mine]
             restarts = cfg.selection.restarts > 1
+            mine = packed_restarts(trainer, workers) if restarts else []
+            packed = [m.cfg.restart for m in mine]
             pools.append(train_restarts(cfg, trainer.out, trainer.progress, workers, packed) if restarts else None)
             # (a restart starts from the same sources: restart_config keeps the warm start)
             batch += [trainer, *mine]

@@ -102,9 +102,19 @@ T_MARGIN = 1.0  # s: kept between leaving a conflict zone and another car reachi
 BRAKE = 6.0  # m/s^2: beyond this braking an NPC at the entry drives on (committed)
 
 
+def _in_box(v) -> bool:
+    """Is v on one of the intersection's inner lanes (highway-env's ("ir<k>", "il<j>", 0))?"""
+    return v.lane_index[0].startswith("ir")
+
+
+def _to_entry(v) -> float:
+    """The distance from v's front to the end of its lane (on an approach: the box's entry)."""
+    return v.lane.length - v.lane.local_coordinates(v.position)[0] - v.LENGTH / 2
+
+
 def _box_lane(v) -> tuple | None:
-    """The lane v crosses the intersection on (highway-env's ("ir<k>", "il<j>", 0) lanes), or None."""
-    if v.lane_index[0].startswith("ir"):
+    """The lane v crosses the intersection on, or None."""
+    if _in_box(v):
         return v.lane_index
     if v.lane_index[1].startswith("ir") and v.route:
         later = [li for li in v.route if li[0] == v.lane_index[1]]
@@ -132,9 +142,9 @@ def yield_gap(v) -> float | None:
     box goes first); the player and background cars are always given way to. Once v cannot stop
     before the entry at BRAKE, or is in the box, it drives on."""
     mine = _box_lane(v)
-    if mine is None or v.lane_index[0].startswith("ir"):
+    if mine is None or _in_box(v):
         return None
-    d = v.lane.length - v.lane.local_coordinates(v.position)[0] - v.LENGTH / 2
+    d = _to_entry(v)
     if d < v.speed**2 / (2 * BRAKE):
         return None
     box = v.road.network.get_lane(mine)
@@ -143,9 +153,9 @@ def yield_gap(v) -> float | None:
         theirs = None if u is v else _box_lane(u)
         if theirs is None or not _conflicts(v.road, mine, theirs):
             continue
-        if u.lane_index[0].startswith("ir"):
+        if _in_box(u):
             return d  # in the box on a crossing lane
-        d_u = u.lane.length - u.lane.local_coordinates(u.position)[0] - u.LENGTH / 2
+        d_u = _to_entry(u)
         if d_u / max(u.speed, V_GO) > t_clear:
             continue  # v is through before u arrives
         if getattr(u, "drive", None) == "yield":
